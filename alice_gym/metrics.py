@@ -98,13 +98,19 @@ FloatArray = NDArray[np.float64]
 
 def _wrap_if_needed(theta: FloatArray) -> FloatArray:
     """Wrap angles to (-pi, pi], leaving those already inside bit-for-bit unchanged."""
+    theta = np.asarray(theta, dtype=np.float64)
     inside = (theta > -np.pi) & (theta <= np.pi)
+    if inside.all():  # the usual case: nothing to wrap
+        return theta.copy()
     return np.asarray(np.where(inside, theta, wrap_angle(theta)), dtype=np.float64)
 
 
 def _wrap1(angle: float) -> float:
     """Scalar :func:`_wrap_if_needed`."""
-    return float(_wrap_if_needed(np.asarray(angle, dtype=np.float64)))
+    a = float(angle)
+    if -math.pi < a <= math.pi:
+        return a
+    return float(wrap_angle(a))
 
 
 def _pose_array(value: object, argument: str, n: int | None = None) -> FloatArray:
@@ -118,9 +124,11 @@ def _pose_array(value: object, argument: str, n: int | None = None) -> FloatArra
                               argument=argument)
     if n is not None and arr.shape[0] != n:
         raise MetricSpecError(f"has {arr.shape[0]} objects, expected {n}", argument=argument)
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         raise MetricSpecError("contains NaN or infinity", argument=argument)
-    arr[:, 2] = _wrap_if_needed(arr[:, 2])
+    theta = arr[:, 2]
+    if not ((theta > -np.pi) & (theta <= np.pi)).all():
+        arr[:, 2] = _wrap_if_needed(theta)
     arr.setflags(write=False)
     return arr
 
@@ -163,6 +171,28 @@ class EffectContext:
                 "imitator_reference",
                 _pose_array(self.imitator_reference, "imitator_reference", n),
             )
+
+    @classmethod
+    def trusted(
+        cls,
+        model_before: FloatArray,
+        model_after: FloatArray,
+        imitator_before: FloatArray,
+        imitator_reference: FloatArray | None = None,
+    ) -> EffectContext:
+        """A context from arrays that are already valid, without copying or checking them.
+
+        For internal hot paths (the solver building one context per object) whose
+        inputs came out of a validated context: read-only float64 ``(N, 3)``
+        arrays with angles in (-pi, pi].  Anything else is undefined behaviour;
+        use the constructor.
+        """
+        ctx = object.__new__(cls)
+        object.__setattr__(ctx, "model_before", model_before)
+        object.__setattr__(ctx, "model_after", model_after)
+        object.__setattr__(ctx, "imitator_before", imitator_before)
+        object.__setattr__(ctx, "imitator_reference", imitator_reference)
+        return ctx
 
     @property
     def n_objects(self) -> int:
@@ -655,16 +685,22 @@ class ObjectMetric:
                                   argument="symmetric")
         object.__setattr__(self, "terms", terms)
         object.__setattr__(self, "symmetric", bool(self.symmetric))
+        # derived, cached (the dataclass is frozen): the solver asks for them per object
+        object.__setattr__(self, "_displacement_terms",
+                           tuple(t for t in terms if t.kind == "displacement"))
+        object.__setattr__(self, "_angular_terms", tuple(t for t in terms if t.kind == "angular"))
+        object.__setattr__(self, "_uses_relative_position",
+                           any(t.name == "relative_position" for t in terms))
 
     @property
     def displacement_terms(self) -> tuple[Term, ...]:
         """The displacement terms, in spec order."""
-        return tuple(t for t in self.terms if t.kind == "displacement")
+        return self._displacement_terms  # type: ignore[attr-defined,no-any-return]
 
     @property
     def angular_terms(self) -> tuple[Term, ...]:
         """The angular terms, in spec order."""
-        return tuple(t for t in self.terms if t.kind == "angular")
+        return self._angular_terms  # type: ignore[attr-defined,no-any-return]
 
     @property
     def uses_displacement(self) -> bool:
@@ -679,7 +715,7 @@ class ObjectMetric:
     @property
     def uses_relative_position(self) -> bool:
         """Whether a ``relative_position`` term is present (it depends on other objects)."""
-        return any(t.name == "relative_position" for t in self.terms)
+        return self._uses_relative_position  # type: ignore[attr-defined,no-any-return]
 
     def _target_position(self, ctx: EffectContext, i: int) -> FloatArray:
         start = np.asarray(ctx.imitator_before[i, :2], dtype=np.float64)
@@ -898,6 +934,39 @@ class MetricSpec:
             return _errors_core(proposed, targets, use_pos, use_ang, sym)
 
         return errors
+
+    def cost_function(
+        self, angle_weight: float, position_tolerance: float, angle_tolerance: float
+    ) -> Callable[[FloatArray, FloatArray], tuple[float, bool]]:
+        """A fast ``(proposed, targets) -> (summed value, within tolerances)`` for one configuration.
+
+        ``proposed`` and ``targets`` are trusted ``(N, 3)`` float64 arrays.  The
+        value is ``sum(pos + angle_weight * ang)`` and the flag says whether every
+        object's errors are within both tolerances, with the formulas of
+        :func:`_errors_core` written in plain Python (faster than numpy for a
+        handful of objects); the ALICE loop scores sequences with it.
+        """
+        w = _check_angle_weight(angle_weight)
+        masks = [tuple(bool(v) for v in m) for m in zip(*(x.tolist() for x in self._masks()))]
+        p_tol, a_tol = float(position_tolerance), float(angle_tolerance)
+        hypot, pi, two_pi = math.hypot, math.pi, 2.0 * math.pi
+
+        def cost(proposed: FloatArray, targets: FloatArray) -> tuple[float, bool]:
+            total, ok = 0.0, True
+            for (use_pos, use_ang, sym), (x, y, t), (tx, ty, tt) in zip(
+                masks, proposed.tolist(), targets.tolist()
+            ):
+                pos = hypot(x - tx, y - ty) if use_pos else 0.0
+                ang = 0.0
+                if use_ang:
+                    ang = abs((t - tt + pi) % two_pi - pi)
+                    if sym:
+                        ang = min(ang, pi - ang)
+                total += pos + w * ang
+                ok = ok and pos <= p_tol and ang <= a_tol
+            return total, ok
+
+        return cost
 
     def errors(self, proposed: ArrayLike, targets: ArrayLike) -> tuple[FloatArray, FloatArray]:
         """Per-object ``(position errors (N,), angle errors (N,))`` of ``(N, 3)`` poses.

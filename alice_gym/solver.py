@@ -120,19 +120,22 @@ def ideal_targets(
     Same order and dependency rules as :func:`solve`, with each
     ``relative_position`` object building on the targets solved before it.
     """
-    working = np.array(imitator_before, dtype=np.float64)
-    targets = working.copy()
-    joint = joint_similarity(spec, model_before, working)
+    # validated (and angle-wrapped) once; the per-object contexts reuse the arrays
     base_ctx = EffectContext(model_before=model_before, model_after=model_after,
                              imitator_before=imitator_before)
+    working = np.array(base_ctx.imitator_before)
+    targets = working.copy()
+    joint = joint_similarity(spec, base_ctx.model_before, working)
     for i in solve_order(spec):
         ctx = base_ctx
         if spec[i].uses_relative_position:  # builds on the targets solved so far
-            ctx = EffectContext(model_before=model_before, model_after=model_after,
-                                imitator_before=imitator_before, imitator_reference=working)
+            reference = working.copy()
+            reference.setflags(write=False)
+            ctx = EffectContext.trusted(base_ctx.model_before, base_ctx.model_after,
+                                        base_ctx.imitator_before, reference)
         targets[i] = spec[i].target(ctx, i)
         if joint is not None:
-            targets[i] = _apply_joint(targets[i], joint, model_after[i])
+            targets[i] = _apply_joint(targets[i], joint, base_ctx.model_after[i])
         working[i] = targets[i]
     return targets
 

@@ -7,7 +7,7 @@ Prints three tables:
 2. history mining time against history length (its ``bench_history``);
 3. per exposure of :func:`alice_gym.alice.run` on ``Jabberwocky-Robots-v0``:
    wall time, the time spent inside the environment (``env.step``,
-   ``get_state``/``set_state``, ``observe`` and the embodiment's physics and
+   ``get_state``/``set_state``/``begin_subgoal``, ``observe`` and the embodiment's physics and
    pose reads of internal rollouts, timed by wrapping those methods), history mining, and the rest
    (the loop's own overhead: keys, lookups, library updates, history
    appends), beside raw ``env.step`` of the same number of steps.
@@ -78,6 +78,7 @@ def bench_loop(args: argparse.Namespace) -> None:
             env.step = env_timer.wrap(env.step)
             env.get_state = env_timer.wrap(env.get_state)
             env.set_state = env_timer.wrap(env.set_state)
+            env.begin_subgoal = env_timer.wrap(env.begin_subgoal)
             env.reset = env_timer.wrap(env.reset)
             emb = env.embodiment
             emb.step = env_timer.wrap(emb.step)

@@ -136,16 +136,7 @@ class History:
                 "(as on the first step)",
                 argument="context",
             )
-        continuous = False
-        if self._last_after is not None and self._len > 0 and np.array_equal(b, self._last_after):
-            continuous = True  # the usual case: this step starts where the last one ended
-        elif self._last_after is not None and self._len > 0:
-            prev = self._last_after
-            diff = np.abs(b[:, :2] - prev[:, :2])
-            dang = np.abs(angle_diff(b[:, 2], prev[:, 2]))
-            continuous = bool(np.all(diff <= self.continuity_atol)) and bool(
-                np.all(dang <= self.continuity_atol)
-            )
+        continuous = self._continues(b)
         if self._len < self.window:
             slot = (self._head + self._len) % self.window
             self._len += 1
@@ -161,6 +152,111 @@ class History:
             al["context"][slot] = c
         self._last_after = al["after"][slot]
         self._total += 1
+
+    def _continues(self, before: NDArray[np.float64]) -> bool:
+        """Whether a step starting at ``before`` continues the last stored step."""
+        if self._last_after is None or self._len == 0:
+            return False
+        prev = self._last_after
+        if np.array_equal(before, prev):
+            return True  # the usual case: this step starts where the last one ended
+        diff = np.abs(before[:, :2] - prev[:, :2])
+        dang = np.abs(angle_diff(before[:, 2], prev[:, 2]))
+        return bool(np.all(diff <= self.continuity_atol)) and bool(
+            np.all(dang <= self.continuity_atol))
+
+    def extend(
+        self,
+        actions: ArrayLike,
+        poses: ArrayLike,
+        contexts: ArrayLike | None = None,
+    ) -> None:
+        """Record ``L`` consecutive actions at once: the same as ``L`` :meth:`append` calls.
+
+        Args:
+            actions: ``(L, A)`` the actions performed, in order.
+            poses: ``(L + 1, N, 3)`` the object poses before the first action and
+                after each one (step ``t`` goes from ``poses[t]`` to ``poses[t + 1]``,
+                so the steps after the first are continuous by construction).
+            contexts: optional ``(L, C)`` extra state at the start of each step.
+
+        Validated once for the whole block (shapes, finiteness, consistency with
+        the steps stored before), then written with a few slice copies.
+        """
+        a = np.asarray(actions)
+        if a.dtype not in (np.float32, np.float64):
+            a = a.astype(np.float64)
+        if a.ndim != 2:
+            raise ConfigurationError(f"must have shape (L, A), got {a.shape}", argument="actions")
+        m = a.shape[0]
+        p = np.asarray(poses, dtype=np.float64)
+        if p.ndim != 3 or p.shape[0] != m + 1 or p.shape[2] != 3:
+            raise ConfigurationError(
+                f"must have shape (L + 1, N, 3) = ({m + 1}, N, 3), got {p.shape}", argument="poses"
+            )
+        c = None if contexts is None else np.asarray(contexts, dtype=np.float64)
+        if c is not None and (c.ndim != 2 or c.shape[0] != m):
+            raise ConfigurationError(f"must have shape ({m}, C), got {c.shape}", argument="contexts")
+        if m == 0:
+            return
+        if not (np.isfinite(a).all() and np.isfinite(p).all()):
+            for name, arr in (("actions", a), ("poses", p)):
+                if not np.isfinite(arr).all():
+                    raise ConfigurationError("contains NaN or infinity", argument=name)
+        if c is not None and not np.isfinite(c).all():
+            raise ConfigurationError("contains NaN or infinity", argument="contexts")
+        al = self._alloc
+        first_continuous = True
+        if al is None or m == 1:  # allocation and shape checks on the first step: append()
+            self.append(a[0], p[0], p[1], None if c is None else c[0])
+            if m == 1:
+                return
+            a, p, c = a[1:], p[1:], None if c is None else c[1:]
+            rest = m - 1
+            al = self._alloc
+            assert al is not None
+        else:
+            if a.shape[1:] != al["actions"].shape[1:]:
+                raise ConfigurationError(f"have shape {a.shape[1:]} per step, expected "
+                                         f"{al['actions'].shape[1:]}", argument="actions")
+            if p.shape[1:] != al["before"].shape[1:]:
+                raise ConfigurationError(f"have shape {p.shape[1:]} per step, expected "
+                                         f"{al['before'].shape[1:]}", argument="poses")
+            if ("context" in al) != (c is not None) or (
+                c is not None and c.shape[1:] != al["context"].shape[1:]
+            ):
+                want = al["context"].shape[1:] if "context" in al else None
+                raise ConfigurationError(
+                    f"must be {'an array of shape (L, ' + str(want[0]) + ')' if want else 'None'}"
+                    " (as on the first step)", argument="contexts")
+            rest = m
+            # the first step continues the stored history if it starts where it ended
+            first_continuous = self._continues(p[0])
+        if rest > self.window:  # only the last ``window`` steps survive
+            drop = rest - self.window
+            self._total += drop
+            a, p, c = a[drop:], p[drop:], None if c is None else c[drop:]
+            rest = self.window
+        if self._len + rest <= self.window:
+            start = (self._head + self._len) % self.window
+            self._len += rest
+        else:
+            overflow = self._len + rest - self.window
+            start = (self._head + self._len) % self.window
+            self._len = self.window
+            self._head = (self._head + overflow) % self.window
+        idx = (start + np.arange(rest)) % self.window
+        al["actions"][idx] = a
+        al["before"][idx] = p[:-1]
+        al["after"][idx] = p[1:]
+        al["continuous"][idx] = True
+        if rest == m:
+            al["continuous"][idx[0]] = first_continuous
+        al["step"][idx] = self._total + np.arange(rest)
+        if c is not None:
+            al["context"][idx] = c
+        self._last_after = al["after"][idx[-1]]
+        self._total += rest
 
     def clear(self) -> None:
         """Forget every step (the window and array shapes are kept)."""

@@ -169,6 +169,8 @@ class EffectKey:
             )
         self.builder = builder
         self.effect_frame = effect_frame
+        # a key of the model's effect alone is built in plain Python (see build)
+        self._effect_only = builder.parts == ("model_effect",)
 
     def build(
         self,
@@ -177,11 +179,56 @@ class EffectKey:
         imitator_poses: NDArray[np.float64],
         proprioception: NDArray[np.float64] | None = None,
     ) -> NDArray[np.float64]:
-        """The key of the model's effect ``model_before -> model_after`` for this imitator."""
+        """The key of the model's effect ``model_before -> model_after`` for this imitator.
+
+        With the key being the model's effect alone (the default), one ``(N, 3)``
+        configuration is encoded in plain Python, the same formulas as
+        :meth:`KeyBuilder.build` (faster than numpy for a handful of objects).
+        """
+        if (self._effect_only and np.ndim(model_before) == 2 and np.ndim(model_after) == 2
+                and np.shape(model_before) == np.shape(model_after)):
+            return self._effect_key(model_before, model_after, imitator_poses)
         if self.effect_frame == "imitator":
             model_before, model_after = _body_frame(model_before, model_after,
                                                     np.asarray(imitator_poses)[..., 2])  # fmt: skip
         return self.builder.build(model_before, model_after, imitator_poses, proprioception)
+
+    def _effect_key(self, model_before: Any, model_after: Any, imitator_poses: Any
+                    ) -> NDArray[np.float64]:
+        b = self.builder
+        w = b.weights.get("model_effect", 1.0)
+        ls, an = b.length_scale * w, b.angle_scale * w
+        sincos = b.angle_encoding == "sincos"
+        before = np.asarray(model_before, dtype=np.float64).tolist()
+        after = np.asarray(model_after, dtype=np.float64).tolist()
+        headings = None
+        if self.effect_frame == "imitator":
+            if imitator_poses is None:
+                raise ConfigurationError("is required by the imitator effect frame",
+                                         argument="imitator_poses")
+            imitator = np.asarray(imitator_poses, dtype=np.float64)
+            if imitator.shape != np.shape(model_before):
+                raise ConfigurationError(f"has shape {imitator.shape}, model_before "
+                                         f"{np.shape(model_before)}", argument="imitator_poses")
+            headings = imitator[:, 2].tolist()
+        out: list[float] = []
+        cos, sin, pi, two_pi = math.cos, math.sin, math.pi, 2.0 * math.pi
+        for i, ((x0, y0, t0), (x1, y1, t1)) in enumerate(zip(before, after)):
+            dx, dy, dt = x1 - x0, y1 - y0, t1 - t0
+            if headings is not None:
+                c, s = cos(headings[i]), sin(headings[i])
+                dx, dy = c * dx + s * dy, -s * dx + c * dy
+            if sincos:
+                out += (dx * ls, dy * ls, cos(dt) * an, sin(dt) * an)
+            else:
+                wrapped = (dt + pi) % two_pi - pi
+                if wrapped <= -pi:
+                    wrapped += two_pi
+                out += (dx * ls, dy * ls, (dt if -pi < dt <= pi else wrapped) * an)
+        key = np.array(out, dtype=np.float64)
+        if not np.isfinite(key).all():
+            raise ConfigurationError("contains NaN or infinity", argument="model_before")
+        return key
 
     def history_key_fn(self) -> Any:
         """``key_fn(start, end, context=None)`` for :meth:`HistoryMechanism.mine`."""
@@ -410,12 +457,8 @@ def run(
     }  # fmt: skip
     record = Record(library=library, config=config)
 
-    errors = spec.error_function()  # the same errors as spec.errors, without re-validation
-
-    def cost_of(poses: NDArray[np.float64], targets: NDArray[np.float64]) -> tuple[float, bool]:
-        pos, ang = errors(np.asarray(poses, dtype=np.float64), targets)
-        ok = bool(np.all(pos <= pos_tol) and np.all(ang <= ang_tol))
-        return float(np.sum(pos + w_angle * ang)), ok
+    # the summed metric and the sub-goal test of one configuration, without re-validation
+    cost_of = spec.cost_function(w_angle, pos_tol, ang_tol)
 
     def evaluate(sit: Situation, actions: NDArray[np.floating[Any]]) -> tuple[float, bool]:
         poses, fault = rollout_poses(counted, sit, actions, restore=False)
@@ -449,9 +492,7 @@ def run(
             if faulted:  # the episode ended: the rest score as if nothing moved
                 values.append(cost_of(poses0, targets)[0])
                 continue
-            snap = base.get_state()
-            snap.update(k=k, targets=targets.copy(), subgoal_start=poses0.copy())
-            base.set_state(snap)
+            base.begin_subgoal(k, targets, poses0)
             snapshot = base.get_state()
             proprio = emb.proprioception().copy() if uses_proprio else None
             key = keys.build(m_before, m_after, poses0, proprio)
@@ -490,23 +531,33 @@ def run(
                         seq_obj = None if idx is None else entry.sequences[idx]
                         chosen = np.asarray(proposal)
                 base.set_state(snapshot)
-            # execute
-            info: dict[str, Any] = {}
-            after = emb.object_poses()
-            for a in np.asarray(chosen):
-                before = after  # the poses the last step ended at
-                _, _, _, _, info = base.step(a)
-                after = emb.object_poses()
-                env_steps += 1
-                actions_done += 1
-                if "fault" in info or not np.all(np.isfinite(after)):
+            # execute, recording every step into the history in one block
+            seq = np.asarray(chosen)
+            traj = np.empty((len(seq) + 1, n, 3))
+            traj[0] = emb.object_poses()
+            contexts = np.empty((len(seq), proprio_dim)) if uses_proprio else None
+            done = 0
+            for a in seq:
+                if contexts is not None:
+                    contexts[done] = proprio
+                info = base.step(a)[4]
+                traj[done + 1] = emb.object_poses()
+                done += 1
+                if "fault" in info:
                     faulted = True
                     break
-                hist.append(a, before, after,
-                            None if not uses_proprio else proprio)  # fmt: skip
                 if uses_proprio:
-                    proprio = emb.proprioception().copy()
-            end = emb.object_poses().copy() if not faulted else base._safe_poses()
+                    proprio = emb.proprioception()
+            finite: NDArray[np.bool_] = np.asarray(np.isfinite(traj[1 : done + 1]).all(axis=(1, 2)))
+            good = done - int(faulted)  # the steps that ended well
+            if not finite[:good].all():
+                faulted, good = True, int(np.argmin(finite))
+            env_steps += done
+            actions_done += done
+            if good:
+                hist.extend(seq[:good], traj[: good + 1],
+                            None if contexts is None else contexts[:good])  # fmt: skip
+            end = traj[done].copy() if not faulted else base._safe_poses()
             value, ok = cost_of(end, targets)
             achieved += ok
             values.append(value)

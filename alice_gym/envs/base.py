@@ -29,7 +29,7 @@ from typing import Any, SupportsFloat
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from alice_gym.angles import wrap_angle
 from alice_gym.embodiments.base import Embodiment
@@ -650,6 +650,30 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
         self._subgoal_start, self._start, self._fault = subgoal_start, start, fault
         self.achievements = achievements
         self._last_errors = self._goal_errors(encode_poses(self._safe_poses()))
+
+    def begin_subgoal(self, k: int, targets: ArrayLike,
+                      subgoal_start: ArrayLike | None = None) -> None:
+        """Make sub-goal ``k`` current with the given metric targets, without stepping.
+
+        What the ALICE loop needs at every sub-goal, whether or not the previous
+        one was achieved: the same as :meth:`set_state` of the current snapshot
+        with ``k``, ``targets`` and ``subgoal_start`` replaced, without rebuilding
+        the simulation.  ``subgoal_start`` defaults to the current poses.
+        """
+        n, k_count = self.n_objects, self._n_subgoals
+        if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 0 <= k <= k_count:
+            raise InputError(f"sub-goal index {k!r} out of range 0..{k_count}", argument="k")
+        t = np.array(targets, dtype=np.float64)
+        if t.shape != (n, 3) or not np.all(np.isfinite(t)):
+            raise InputError(f"must be finite with shape ({n}, 3), got {t.shape}", argument="targets")
+        poses = self._safe_poses()
+        start = poses.copy() if subgoal_start is None else np.array(subgoal_start, dtype=np.float64)
+        if start.shape != (n, 3):
+            raise InputError(f"must have shape ({n}, 3), got {start.shape}", argument="subgoal_start")
+        self._k = int(k)
+        self._set_targets(t)
+        self._subgoal_start = start
+        self._last_errors = self._goal_errors(encode_poses(poses))
 
     def observe(self) -> dict[str, NDArray[np.float32]]:
         """The current observation, without stepping (e.g. after :meth:`set_state`)."""

@@ -270,3 +270,60 @@ def test_find_matches_equals_exhaustive_search(
                 expected.append((s, e, entry.id))
     assert got == sorted(expected)
     note(f"{len(expected)} matches, segments {sorted(set(seg.tolist()))}")
+
+
+def _history_arrays(h: History) -> dict[str, np.ndarray | int | None]:
+    out: dict[str, np.ndarray | int | None] = {"len": len(h), "total": h.total}
+    if len(h):
+        out.update(actions=h.actions, before=h.states_before, after=h.states_after,
+                   continuous=h.continuous, steps=h.steps, contexts=h.contexts)
+    return out
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    blocks=st.lists(
+        st.tuples(st.integers(0, 9), st.booleans(), st.sampled_from([0.0, 1e-12, 0.5])),
+        min_size=1, max_size=8,
+    ),  # fmt: skip
+    window=st.integers(1, 12),
+    with_context=st.booleans(),
+)
+def test_extend_equals_appending_each_step(blocks, window, with_context) -> None:
+    """``extend`` is exactly ``L`` appends: ring wrap-around, forgetting, continuity, contexts."""
+    rng = np.random.default_rng(len(blocks) * 31 + window)
+    one, bulk = History(window), History(window)
+    pose = np.zeros((2, 3))
+    for length, _, jump in blocks:
+        pose = pose + jump  # 0: continues; 1e-12: within tolerance; 0.5: a discontinuity
+        actions = rng.uniform(-1, 1, (length, 2)).astype(np.float32)
+        poses = np.concatenate([pose[None], pose[None] + np.cumsum(
+            rng.uniform(-0.1, 0.1, (length, 2, 3)), axis=0)])  # fmt: skip
+        ctx = rng.uniform(size=(length, 4)) if with_context else None
+        for t in range(length):
+            one.append(actions[t], poses[t], poses[t + 1], None if ctx is None else ctx[t])
+        bulk.extend(actions, poses, ctx)
+        pose = poses[-1]
+        a, b = _history_arrays(one), _history_arrays(bulk)
+        assert a.keys() == b.keys()
+        for key in a:
+            if a[key] is None or isinstance(a[key], int):
+                assert a[key] == b[key], key
+            else:
+                np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+
+
+def test_extend_validates_the_whole_block_before_writing() -> None:
+    h = History(10)
+    h.extend(np.zeros((2, 2)), np.zeros((3, 1, 3)))
+    with pytest.raises(ConfigurationError, match="poses"):
+        h.extend(np.zeros((2, 2)), np.zeros((2, 1, 3)))  # one pose row short
+    bad = np.zeros((3, 1, 3))
+    bad[2, 0, 0] = np.nan
+    with pytest.raises(ConfigurationError, match="NaN"):
+        h.extend(np.zeros((2, 2)), bad)
+    with pytest.raises(ConfigurationError, match="actions"):
+        h.extend(np.zeros((2, 3)), np.zeros((3, 1, 3)))  # 3 action components, 2 stored
+    with pytest.raises(ConfigurationError, match="contexts"):
+        h.extend(np.zeros((2, 2)), np.zeros((3, 1, 3)), np.zeros((2, 4)))  # none before
+    assert len(h) == 2 and h.total == 2  # nothing half-written

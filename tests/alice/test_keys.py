@@ -7,6 +7,9 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
 
 from alice_gym.alice.keys import KEY_PARTS, KeyBuilder
 from alice_gym.alice.library import CorrespondenceLibrary
@@ -131,3 +134,25 @@ def test_history_key_fn_maps_imitator_effect_into_model_key_space() -> None:
     batch = fn(np.stack([start, end]), np.stack([end, start]))
     assert batch.shape == (2, kb.key_dim(1))
     assert set(KEY_PARTS) == {"model_effect", "model_pose", "imitator_pose", "proprioception"}
+
+
+@settings(max_examples=80, deadline=None)
+@given(
+    before=arrays(np.float64, (3, 3), elements=st.floats(-20.0, 20.0)),
+    after=arrays(np.float64, (3, 3), elements=st.floats(-20.0, 20.0)),
+    imitator=arrays(np.float64, (3, 3), elements=st.floats(-20.0, 20.0)),
+    encoding=st.sampled_from(["sincos", "wrapped"]),
+    frame=st.sampled_from(["world", "imitator"]),
+    scales=st.tuples(st.floats(0.1, 10.0), st.floats(1e-6, 10.0), st.floats(0.1, 5.0)),
+)
+def test_effect_key_fast_path_equals_key_builder(before, after, imitator, encoding, frame, scales):
+    """The loop's plain-Python effect key equals the vectorised KeyBuilder path."""
+    from alice_gym.alice.loop import EffectKey
+
+    builder = KeyBuilder(("model_effect",), length_scale=scales[0], angle_scale=scales[1],
+                         angle_encoding=encoding, weights={"model_effect": scales[2]})
+    keys = EffectKey(builder, frame)
+    fast = keys.build(before, after, imitator)
+    keys._effect_only = False  # the general path
+    slow = keys.build(before, after, imitator)
+    np.testing.assert_allclose(fast, slow, rtol=1e-12, atol=1e-12)

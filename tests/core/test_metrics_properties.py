@@ -193,6 +193,31 @@ def test_batch_values_equal_looping_values(metrics, proposed, targets, angle_wei
 
 
 @SETTINGS
+@given(metrics=st.lists(object_metrics(), min_size=3, max_size=3),
+       proposed=arrays(np.float64, (3, 3), elements=st.floats(-7.0, 7.0)),
+       targets=arrays(np.float64, (3, 3), elements=st.floats(-7.0, 7.0)),
+       angle_weight=st.floats(0.0, 10.0),
+       tolerances=st.tuples(st.floats(0.0, 3.0), st.floats(0.0, 3.2)))
+def test_cost_function_equals_values_and_tolerance_test(metrics, proposed, targets, angle_weight,
+                                                        tolerances):
+    """The loop's plain-Python cost is the vectorised metric sum and the sub-goal test."""
+    from alice_gym.metrics import MetricSpec
+
+    spec = MetricSpec(("red", "green", "blue"), tuple(metrics))
+    cost = spec.cost_function(angle_weight, *tolerances)
+    value, ok = cost(proposed, targets)
+    np.testing.assert_allclose(value, np.sum(spec.values(proposed, targets, angle_weight)),
+                               rtol=1e-12, atol=1e-12)
+    pos, ang = spec.errors(proposed, targets)
+    # the same test up to rounding at the boundary (math.hypot and np.hypot may differ by an ulp)
+    margin = 1e-12
+    if np.all(pos <= tolerances[0] - margin) and np.all(ang <= tolerances[1] - margin):
+        assert ok
+    if np.any(pos > tolerances[0] + margin) or np.any(ang > tolerances[1] + margin):
+        assert not ok
+
+
+@SETTINGS
 @given(metrics=st.lists(object_metrics(), min_size=3, max_size=3))
 def test_spec_string_round_trip(metrics):
     from alice_gym.metrics import MetricSpec

@@ -109,6 +109,37 @@ def test_get_state_set_state_is_exact(env_id):
 
 
 @pytest.mark.parametrize("env_id", IDS)
+def test_begin_subgoal_equals_restoring_an_edited_snapshot(env_id):
+    """begin_subgoal(k, targets, start) is set_state of the snapshot with those three replaced."""
+    env = _make(env_id).unwrapped
+    env.reset(seed=2)
+    env.action_space.seed(2)
+    for _ in range(5):
+        env.step(env.action_space.sample())
+    poses = env.embodiment.object_poses()
+    targets = poses + np.array([0.05, -0.03, 0.2])
+    snap = env.get_state()
+    snap.update(k=1, targets=targets, subgoal_start=poses)
+    other = _make(env_id).unwrapped
+    other.reset(seed=2)
+    other.set_state(env.get_state())
+    env.set_state(snap)
+    other.begin_subgoal(1, targets, poses)
+    assert other.subgoal_index == env.subgoal_index == 1
+    np.testing.assert_array_equal(other.targets, env.targets)
+    for key, value in env.observe().items():
+        np.testing.assert_array_equal(other.observe()[key], value, err_msg=key)
+    actions = [env.action_space.sample() for _ in range(5)]
+    for a in actions:
+        r1, r2 = env.step(a), other.step(a)
+        assert r1[1] == r2[1] and r1[4]["subgoal"] == r2[4]["subgoal"]
+    with pytest.raises(InputError, match="k"):
+        other.begin_subgoal(99, targets)
+    with pytest.raises(InputError, match="targets"):
+        other.begin_subgoal(0, targets[:2])
+
+
+@pytest.mark.parametrize("env_id", IDS)
 @pytest.mark.parametrize("mode", ["rgb_array", "human"])
 def test_render_modes(env_id, mode):
     import matplotlib
