@@ -54,7 +54,9 @@ ALGOS = ("sac", "td3", "ppo")
 OFF_POLICY = ("sac", "td3")
 #: keys of a hyperparameter entry that are not constructor arguments of the algorithm
 SPECIAL_KEYS = ("n_timesteps", "policy", "env_kwargs", "her_kwargs", "n_envs", "feasible_starts",
-                "per_robot", "per_robot_scale", "normalize", "frame_stack")
+                "per_robot", "per_robot_scale", "per_block", "per_block_scale", "per_block_reach",
+                "per_block_disturb", "per_block_grip_offset",
+                "per_block_max_steps", "normalize", "frame_stack")
 
 
 class TrainConfigurationError(ConfigurationError):
@@ -215,6 +217,8 @@ def make_env(env_id: str, env_kwargs: dict[str, Any], feasible_starts: bool = Fa
 def evaluate(model: Any, env: gym.Env[Any, Any], episodes: int, seed: int) -> dict[str, float]:
     """Deterministic episodes on starts drawn from ``seed, seed + 1, ...``."""
     successes, finals, lengths, feasible, feasible_successes = [], [], [], 0, 0
+    placed: list[int] = []
+    u: Any = env.unwrapped
     for ep in range(episodes):
         obs, info = env.reset(seed=seed + ep)
         ok_start = start_is_feasible(env)
@@ -227,6 +231,9 @@ def evaluate(model: Any, env: gym.Env[Any, Any], episodes: int, seed: int) -> di
         success = bool(info.get("is_success", False))
         successes.append(success)
         finals.append(float(sum(info["metric_values"].values())))
+        placed.append(sum(
+            p <= u.position_tolerance and a <= u.angle_tolerance
+            for p, a in zip(info["position_errors"].values(), info["angle_errors"].values())))
         lengths.append(length)
         feasible += ok_start
         feasible_successes += ok_start and success
@@ -236,6 +243,7 @@ def evaluate(model: Any, env: gym.Env[Any, Any], episodes: int, seed: int) -> di
         "mean_episode_length": float(np.mean(lengths)),
         "feasible_fraction": feasible / episodes,
         "success_rate_feasible": (feasible_successes / feasible) if feasible else float("nan"),
+        "mean_objects_within_tolerance": float(np.mean(placed)),
     }
 
 
@@ -267,7 +275,8 @@ def make_callbacks(model_env_steps: int, args: argparse.Namespace, eval_env: gym
         """Every ``--eval-freq`` environment steps: evaluate and append a row to eval.csv."""
 
         fields = ("timesteps", "success_rate", "mean_final_metric", "mean_episode_length",
-                  "feasible_fraction", "success_rate_feasible", "wall_time")
+                  "feasible_fraction", "success_rate_feasible", "mean_objects_within_tolerance",
+                  "wall_time")
 
         def _on_training_start(self) -> None:
             self.t0 = time.perf_counter()
@@ -285,10 +294,12 @@ def make_callbacks(model_env_steps: int, args: argparse.Namespace, eval_env: gym
                 csv.writer(fh).writerow([row[f] for f in self.fields])
             if row["success_rate"] > self.best:
                 self.best = row["success_rate"]
-                self.model.save(out / "best_model.zip")
+                _save_model(self.model, out / "best_model.zip")
+            _save_model(self.model, out / "model.zip")  # the latest, should the run stop early
             tqdm.write(f"[eval] {row['timesteps']} steps: success {row['success_rate']:.2f} "
                        f"(feasible starts {row['success_rate_feasible']:.2f}), final metric "
-                       f"{row['mean_final_metric']:.4f} m, {row['wall_time']:.0f} s")
+                       f"{row['mean_final_metric']:.4f} m, objects within tolerance "
+                       f"{row['mean_objects_within_tolerance']:.2f}, {row['wall_time']:.0f} s")
             return row
 
         def _on_step(self) -> bool:
@@ -299,6 +310,13 @@ def make_callbacks(model_env_steps: int, args: argparse.Namespace, eval_env: gym
 
     evaluator = Evaluate()
     return CallbackList([ProgressBar(), evaluator]), evaluator
+
+
+def _save_model(model: Any, path: Path) -> None:
+    """``model.save`` to a temporary name, then renamed: a reader never sees half a zip."""
+    tmp = path.with_name(path.stem + ".partial.zip")
+    model.save(tmp)
+    tmp.replace(path)
 
 
 def plot_learning_curve(out: Path, title: str) -> None:
@@ -374,6 +392,15 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     if per_robot and env_id != "Jabberwocky-Robots-v0":
         raise TrainConfigurationError("per_robot applies to Jabberwocky-Robots-v0 only",
                                       argument="--hyperparams")
+    per_block = bool(hp.pop("per_block", False))
+    per_block_kwargs = {"scale": float(hp.pop("per_block_scale", 6.67)),
+                        "reach": float(hp.pop("per_block_reach", 0.5)),
+                        "disturb": float(hp.pop("per_block_disturb", 0.0)),
+                        "grip_offset": float(hp.pop("per_block_grip_offset", 0.0)),
+                        "max_steps": int(hp.pop("per_block_max_steps", 150))}
+    if per_block and env_id != "Jabberwocky-Manipulator-v0":
+        raise TrainConfigurationError("per_block applies to Jabberwocky-Manipulator-v0 only",
+                                      argument="--hyperparams")
     for key in ("n_timesteps", "normalize", "frame_stack"):
         hp.pop(key, None)
     policy = hp.pop("policy", "MultiInputPolicy")
@@ -385,6 +412,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
               "env_kwargs": env_kwargs, "policy": policy, "hyperparams": hp,
               "her_kwargs": her_kwargs if args.her else None, "feasible_starts": feasible,
               "per_robot": per_robot, "per_robot_scale": per_robot_scale,
+              "per_block": per_block, "per_block_kwargs": per_block_kwargs if per_block else None,
               "eval": {"freq": args.eval_freq, "episodes": args.eval_episodes,
                        "final_episodes": args.final_eval_episodes, "seed": args.eval_seed},
               "command": " ".join(sys.argv)}
@@ -399,6 +427,13 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
             from agents.per_robot import PerRobotVecEnv
 
             train_env = PerRobotVecEnv(make_env(env_id, env_kwargs, feasible), per_robot_scale)
+        elif per_block:  # one block at a time (agents/per_block.py)
+            from agents.per_block import PerBlockVecEnv
+
+            try:
+                train_env = PerBlockVecEnv(make_env(env_id, env_kwargs, feasible), **per_block_kwargs)
+            except ValueError as exc:
+                raise TrainConfigurationError(str(exc), argument="--env-kwargs") from exc
         else:
             train_env = DummyVecEnv([lambda: make_env(env_id, env_kwargs, feasible)] * n_envs)
         eval_env = gym.make(env_id, **env_kwargs)
@@ -436,11 +471,15 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
 
         factor = train_env.num_envs
         wrap = lambda m: PerRobotPolicy(m, factor, per_robot_scale)  # noqa: E731
+    elif per_block:
+        from agents.per_block import PerBlockPolicy
+
+        wrap = lambda m: PerBlockPolicy(m, eval_env, per_block_kwargs["scale"])  # noqa: E731
     callbacks, evaluator = make_callbacks(timesteps, args, eval_env, out, factor, wrap)
     t0 = time.perf_counter()
     model.learn(total_timesteps=timesteps * factor, callback=callbacks)
     train_time = time.perf_counter() - t0
-    model.save(out / "model.zip")
+    _save_model(model, out / "model.zip")
 
     final = evaluator.record(args.final_eval_episodes)
     final.update({"episodes": args.final_eval_episodes, "train_wall_time": round(train_time, 1),

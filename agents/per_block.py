@@ -1,0 +1,365 @@
+"""One block at a time: the manipulator's task as a chain of single-block goal episodes.
+
+``Jabberwocky-Manipulator-v0`` asks one arm to put every block at its target,
+with a goal of ``4N`` numbers and a reward that says nothing until a block
+moves.  :class:`PerBlockVecEnv` presents it to stable-baselines3 as a sequence
+of single-block goal-conditioned episodes on the same running environment
+(object-centric goal decomposition, as in the Fetch pick-and-place tasks with
+distractors):
+
+* At the start of each sub-episode one block is *selected* by
+  :func:`select_block`: the block the cup holds, else the block furthest from
+  its target among those outside the tolerances.
+* The learner sees the tool, the selected block, its target and the other
+  blocks (table below); the goal is the selected block's ``x, y, cos theta,
+  sin theta`` (positions scaled by ``scale`` about the table centre).
+* Reward: minus the selected block's term of the environment's reward (metres,
+  ``position error + angle_weight * angle error``; aspects the block's metric
+  does not use count zero), minus ``reach`` times the distance from the cup to
+  the block's top face (plus ``grip_offset``) while the block is not held, minus ``disturb`` times how
+  far the *other* blocks have been moved since the sub-episode began (summed
+  distances, m).  The shaping terms depend on the transition only (they travel
+  in ``info["reach"]`` and ``info["disturb"]``), so hindsight relabelling (HER)
+  recomputes the goal term alone and keeps the shaping.
+* A sub-episode ends *terminated* when the selected block lies within both
+  tolerances with the cup released; *truncated* after ``max_steps`` steps or
+  when :func:`select_block` would now pick another block (the cup picked up a
+  different one, or dropped this one away from its target).  The next
+  sub-episode continues the same environment episode; the environment is reset
+  only when its own episode ends.
+
+| key | shape | content |
+|---|---|---|
+| ``observation`` | ``(23 + 2 (N - 1),)`` | tool ``x, y, z, cos yaw, sin yaw``; joint velocities (4); suction; holds the selected block; holds another; selected block ``x, y, cos, sin``; cup-to-block and block-to-target ``dx, dy``; target ``cos, sin`` relative to the block; progress; the other blocks' ``x, y`` |
+| ``achieved_goal`` | ``(4,)`` | the selected block's ``x, y, cos theta, sin theta`` |
+| ``desired_goal`` | ``(4,)`` | its current target, same encoding |
+
+The action space is the environment's.  :class:`PerBlockPolicy` puts a trained
+model back on the real environment: it applies the same selection rule to the
+environment's observation (as the training view does), builds the single-block observation and
+predicts the arm's action.  Everything is computed from the environment's
+observation alone (the tool pose by the arm's forward kinematics), so the
+policy needs no access to the simulator.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from numpy.typing import NDArray
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv
+
+from alice_gym.embodiments.manipulator import ManipulatorEmbodiment
+
+__all__ = ["PerBlockVecEnv", "PerBlockPolicy", "BlockView", "select_block", "block_spaces"]
+
+_CENTER = 0.25
+_BLOCK_TOP = 0.03  # the blocks' height: the cup face touches a resting block's top at z = 0.03 m
+
+
+def block_spaces(n: int) -> tuple[spaces.Dict, int]:
+    """The single-block observation space for ``n`` blocks and its observation size."""
+    dim = 23 + 2 * (n - 1)
+    obs = spaces.Dict({
+        "observation": spaces.Box(-10.0, 10.0, (dim,), np.float32),
+        "achieved_goal": spaces.Box(-10.0, 10.0, (4,), np.float32),
+        "desired_goal": spaces.Box(-10.0, 10.0, (4,), np.float32),
+    })
+    return obs, dim
+
+
+class BlockView:
+    """Parses the manipulator environment's observation and scores single blocks.
+
+    Args:
+        env: the (unwrapped) manipulator environment whose observation layout,
+            tolerances, ``angle_weight`` and metric aspects are used.
+        scale: position scale about the table centre for the learner's inputs.
+    """
+
+    def __init__(self, env: Any, scale: float = 6.67) -> None:
+        u = env.unwrapped
+        self.n = int(u.n_objects)
+        self.scale = float(scale)
+        self.angle_weight = float(u.angle_weight)
+        self.position_tolerance = float(u.position_tolerance)
+        self.angle_tolerance = float(u.angle_tolerance)
+        self.aspects = [tuple(a) for a in u._aspects]  # (use_position, use_angle, symmetric)
+        if not any(p or a for p, a, _ in self.aspects):
+            raise ValueError("the metric constrains no block")
+        self.n_prop = int(u._n_prop)
+
+    # ----------------------------------------------------------- parsing
+    def parts(self, obs: dict[str, NDArray[Any]]) -> dict[str, Any]:
+        """Joint state, suction, held block, block poses, targets and progress."""
+        o = np.asarray(obs["observation"], dtype=np.float64)
+        n = self.n
+        q, qd = o[0:4], o[4:8]
+        held_onehot = o[9 : 9 + n]
+        held = int(np.argmax(held_onehot)) if held_onehot.max() > 0.5 else -1
+        ach = np.asarray(obs["achieved_goal"], dtype=np.float64).reshape(n, 4)
+        des = np.asarray(obs["desired_goal"], dtype=np.float64).reshape(n, 4)
+        return {"q": q, "qd": qd, "suction": o[8] > 0.5, "held": held, "achieved": ach,
+                "desired": des, "progress": o[-1]}
+
+    def block_errors(self, achieved: NDArray[np.float64], desired: NDArray[np.float64],
+                     i: int) -> tuple[float, float]:
+        """Block ``i``'s position (m) and angle (rad) errors; unused aspects count zero."""
+        use_p, use_a, sym = self.aspects[i]
+        a, d = achieved[i], desired[i]
+        p = math.hypot(a[0] - d[0], a[1] - d[1]) if use_p else 0.0
+        ang = 0.0
+        if use_a:
+            dth = math.atan2(a[3] * d[2] - a[2] * d[3], a[2] * d[2] + a[3] * d[3])
+            ang = abs(dth)
+            if sym:
+                ang = min(ang, math.pi - ang)
+        return p, ang
+
+    def done(self, parts: dict[str, Any], i: int) -> bool:
+        """Block ``i`` within both tolerances and not held."""
+        p, a = self.block_errors(parts["achieved"], parts["desired"], i)
+        return (parts["held"] != i and p <= self.position_tolerance
+                and a <= self.angle_tolerance)
+
+    def observe(self, parts: dict[str, Any], i: int) -> dict[str, NDArray[np.float32]]:
+        """The single-block observation for block ``i`` (see the module's table)."""
+        s, c = self.scale, _CENTER
+        tool = ManipulatorEmbodiment.forward_kinematics(parts["q"])
+        ach, des = parts["achieved"], parts["desired"]
+        b, g = ach[i], des[i]
+        others = np.delete(ach[:, :2], i, axis=0).ravel()
+        held = parts["held"]
+        # target orientation relative to the block's: cos, sin of (target - current)
+        rel_c = g[2] * b[2] + g[3] * b[3]
+        rel_s = g[3] * b[2] - g[2] * b[3]
+        obs = np.concatenate([
+            [(tool[0] - c) * s, (tool[1] - c) * s, tool[2] * s, math.cos(tool[3]), math.sin(tool[3])],
+            parts["qd"] * 0.2,
+            [1.0 if parts["suction"] else 0.0, 1.0 if held == i else 0.0,
+             1.0 if held >= 0 and held != i else 0.0],
+            [(b[0] - c) * s, (b[1] - c) * s, b[2], b[3]],
+            [(b[0] - tool[0]) * s, (b[1] - tool[1]) * s, (g[0] - b[0]) * s, (g[1] - b[1]) * s],
+            [rel_c, rel_s, parts["progress"]],
+            (others - c) * s,
+        ])
+        return {
+            "observation": np.clip(obs, -10.0, 10.0).astype(np.float32),
+            "achieved_goal": np.array([(b[0] - c) * s, (b[1] - c) * s, b[2], b[3]], np.float32),
+            "desired_goal": np.array([(g[0] - c) * s, (g[1] - c) * s, g[2], g[3]], np.float32),
+        }
+
+    def reach(self, parts: dict[str, Any], i: int, grip_offset: float = 0.0) -> float:
+        """Distance (m) from the cup face to block ``i``'s top-face centre, plus
+        ``grip_offset`` while the block is not held; 0 while it is held."""
+        if parts["held"] == i:
+            return 0.0
+        tool = ManipulatorEmbodiment.forward_kinematics(parts["q"])
+        b = parts["achieved"][i]
+        return grip_offset + math.sqrt(
+            (tool[0] - b[0]) ** 2 + (tool[1] - b[1]) ** 2 + (tool[2] - _BLOCK_TOP) ** 2)
+
+    def goal_reward(self, achieved: NDArray[Any], desired: NDArray[Any]) -> NDArray[np.float64]:
+        """Minus the position + weighted angle error between ``(..., 4)`` scaled goals (m).
+
+        Both aspects are used (the aspects of the block are not known from a
+        relabelled goal alone); :class:`PerBlockVecEnv` refuses metrics whose
+        blocks do not all constrain the same aspects.
+        """
+        a = np.asarray(achieved, np.float64)
+        d = np.asarray(desired, np.float64)
+        use_p, use_a, sym = self.aspects[0]
+        r = np.zeros(a.shape[:-1])
+        if use_p:
+            r -= np.linalg.norm(a[..., :2] - d[..., :2], axis=-1) / self.scale
+        if use_a:
+            dth = np.abs(np.arctan2(a[..., 3] * d[..., 2] - a[..., 2] * d[..., 3],
+                                    a[..., 2] * d[..., 2] + a[..., 3] * d[..., 3]))
+            if sym:
+                dth = np.minimum(dth, np.pi - dth)
+            r -= self.angle_weight * dth
+        return r
+
+
+def select_block(view: BlockView, parts: dict[str, Any]) -> int:
+    """The block to work on: the one held, else the furthest from its target among those
+    not done (ties to the lowest index); if every block is done, the furthest overall."""
+    if parts["held"] >= 0:
+        return int(parts["held"])
+    best, best_err, best_any, best_any_err = -1, -1.0, 0, -1.0
+    for i in range(view.n):
+        p, a = view.block_errors(parts["achieved"], parts["desired"], i)
+        err = p + view.angle_weight * a
+        if err > best_any_err:
+            best_any, best_any_err = i, err
+        if not view.done(parts, i) and err > best_err:
+            best, best_err = i, err
+    return best if best >= 0 else best_any
+
+
+class PerBlockVecEnv(VecEnv):
+    """The manipulator environment as a chain of single-block goal episodes (module doc).
+
+    Args:
+        env: a ``Jabberwocky-Manipulator-v0`` environment (wrappers such as
+            ``Monitor`` are kept for stepping).
+        scale: position scale of the learner's inputs (rewards stay in metres).
+        reach: weight of the cup-to-block shaping term (0 disables it).
+        max_steps: step limit of one sub-episode.
+        disturb: weight of the other blocks' displacement since the
+            sub-episode began (0 disables it).
+        grip_offset: added to the reach distance (m) while the block is not
+            held, so that holding it is worth ``reach * grip_offset`` per step.
+    """
+
+    def __init__(self, env: Any, scale: float = 6.67, reach: float = 0.5,
+                 max_steps: int = 150, disturb: float = 0.0, grip_offset: float = 0.0) -> None:
+        self.env = env
+        self.view = BlockView(env, scale)
+        if len(set(self.view.aspects)) != 1:
+            raise ValueError("per_block needs every block to use the same metric aspects")
+        self.reach_weight = float(reach)
+        self.disturb_weight = float(disturb)
+        self.grip_offset = float(grip_offset)
+        self._others0: NDArray[np.float64] = np.zeros((self.view.n, 2))
+        self.max_steps = int(max_steps)
+        obs_space, _ = block_spaces(self.view.n)
+        super().__init__(1, obs_space, env.action_space)
+        self._action: NDArray[np.float32] = np.zeros(env.action_space.shape, np.float32)
+        self._seed: int | None = None
+        self._parts: dict[str, Any] | None = None
+        self._block = 0
+        self._steps = 0
+        self._env_done = True
+        self._episode_return = 0.0
+        self._episode_len = 0
+        self._t0 = 0.0
+
+    @staticmethod
+    def _batch(o: dict[str, NDArray[np.float32]]) -> dict[str, NDArray[np.float32]]:
+        return {k: v[None] for k, v in o.items()}
+
+    def _start_subepisode(self) -> dict[str, NDArray[np.float32]]:
+        if self._env_done:
+            obs, _ = self.env.reset(seed=self._seed)
+            self._seed = None
+            self._env_done = False
+            self._parts = self.view.parts(obs)
+        assert self._parts is not None
+        self._block = select_block(self.view, self._parts)
+        self._others0 = self._parts["achieved"][:, :2].copy()
+        self._steps = 0
+        self._episode_return, self._episode_len = 0.0, 0
+        return self.view.observe(self._parts, self._block)
+
+    # ----------------------------------------------------------- VecEnv API
+    def reset(self) -> dict[str, NDArray[np.float32]]:  # type: ignore[override]
+        """Reset the environment (seeded once by :meth:`seed`) and select a block."""
+        self._env_done = True
+        return self._batch(self._start_subepisode())
+
+    def step_async(self, actions: NDArray[Any]) -> None:
+        """Store the action."""
+        self._action = np.asarray(actions, dtype=np.float32).reshape(self.env.action_space.shape)
+
+    def step_wait(self) -> Any:
+        """Step the environment; end the sub-episode as described in the module doc."""
+        obs, _, terminated, truncated, info = self.env.step(self._action)
+        parts = self.view.parts(obs)
+        self._parts = parts
+        self._steps += 1
+        i = self._block
+        single = self.view.observe(parts, i)
+        reach = self.view.reach(parts, i, self.grip_offset)
+        moved = np.linalg.norm(parts["achieved"][:, :2] - self._others0, axis=1)
+        disturb = float(np.sum(moved) - moved[i])
+        reward = float(self.view.goal_reward(single["achieved_goal"], single["desired_goal"])
+                       - self.reach_weight * reach - self.disturb_weight * disturb)
+        self._episode_return += reward
+        self._episode_len += 1
+        env_done = bool(terminated or truncated)
+        block_done = self.view.done(parts, i)
+        switched = select_block(self.view, parts) != i
+        sub_terminated = block_done or bool(terminated)
+        sub_truncated = not sub_terminated and (
+            env_done or switched or self._steps >= self.max_steps)
+        out: dict[str, Any] = {"reach": reach, "disturb": disturb, "is_success": bool(block_done),
+                               "env_is_success": bool(info.get("is_success", False))}
+        done = sub_terminated or sub_truncated
+        if done:
+            out["TimeLimit.truncated"] = bool(sub_truncated)
+            out["terminal_observation"] = single
+            out["episode"] = {"r": self._episode_return, "l": self._episode_len, "t": 0.0}
+            self._env_done = env_done
+            single = self._start_subepisode()
+        return (self._batch(single), np.array([reward], np.float32), np.array([done]), [out])
+
+    def compute_reward(self, achieved_goal: NDArray[Any], desired_goal: NDArray[Any],
+                       info: Any) -> NDArray[np.float64]:
+        """The goal term for ``(..., 4)`` goals minus the stored shaping terms (vectorised, HER)."""
+        r = self.view.goal_reward(achieved_goal, desired_goal)
+        if info is not None and (self.reach_weight or self.disturb_weight):
+            infos = np.ravel(info)
+            shaping = np.array([self.reach_weight * float(d.get("reach", 0.0))
+                                + self.disturb_weight * float(d.get("disturb", 0.0))
+                                for d in infos])
+            r = r - shaping.reshape(r.shape)
+        return r
+
+    def close(self) -> None:
+        """Close the real environment."""
+        self.env.close()
+
+    def seed(self, seed: int | None = None) -> list[int | None]:  # type: ignore[override]
+        """Seed the next environment reset."""
+        self._seed = seed
+        return [seed]
+
+    def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
+        """An attribute of the real environment."""
+        return [getattr(self.env, attr_name)]
+
+    def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
+        """Set an attribute on the real environment."""
+        setattr(self.env, attr_name, value)
+
+    def env_method(self, method_name: str, *method_args: Any, indices: Any = None,
+                   **method_kwargs: Any) -> list[Any]:
+        """``compute_reward`` is the single-block one (HER); others go to the real environment."""
+        if method_name == "compute_reward":
+            return [self.compute_reward(*method_args, **method_kwargs)]
+        return [getattr(self.env, method_name)(*method_args, **method_kwargs)]
+
+    def env_is_wrapped(self, wrapper_class: Any, indices: Any = None) -> list[bool]:
+        """Never reported as wrapped (the single-block view is not a gym wrapper)."""
+        return [False]
+
+    def get_images(self) -> Any:
+        """No images."""
+        return [None]
+
+
+class PerBlockPolicy:
+    """A single-block SB3 model acting on the full manipulator environment.
+
+    ``predict(obs)`` takes the environment's observation and returns its action,
+    like an SB3 model's ``predict``.  The block worked on is :func:`select_block`
+    of the observation: the training view ends a sub-episode as soon as that
+    rule picks another block, so it, too, always works on the rule's block.
+    """
+
+    def __init__(self, model: Any, env: Any, scale: float = 6.67) -> None:
+        self.model = model
+        self.view = BlockView(env, scale)
+        self.action_space = env.action_space
+
+    def predict(self, obs: dict[str, NDArray[Any]], state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[Any, None]:
+        """The arm's action for the environment's observation."""
+        parts = self.view.parts(obs)
+        single = self.view.observe(parts, select_block(self.view, parts))
+        action, _ = self.model.predict(single, deterministic=deterministic)
+        return np.asarray(action, dtype=np.float32).reshape(self.action_space.shape), None

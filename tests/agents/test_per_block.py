@@ -1,0 +1,110 @@
+"""agents.per_block: the manipulator's task as a chain of single-block goal episodes."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+import gymnasium as gym  # noqa: E402
+
+from agents import train  # noqa: E402
+from agents.per_block import PerBlockPolicy, PerBlockVecEnv, select_block  # noqa: E402
+
+ENV_ID = "Jabberwocky-Manipulator-v0"
+
+
+def _scripted(env):
+    u = env.unwrapped
+    return u.embodiment.controller(u.embodiment.commands(u.solve_recipe()))
+
+
+def test_scripted_imitation_through_the_view_chains_block_episodes() -> None:
+    """The scripted controller's actions, fed through the view: each block's sub-episode ends
+    terminated once it is placed, the environment's success ends the last one, and the
+    policy-side selection always names the view's block."""
+    env = gym.make(ENV_ID, granularity="end")
+    vec = PerBlockVecEnv(env, reach=0.5, disturb=1.0, grip_offset=0.05)
+    vec.seed(0)
+    vec.reset()
+    policy_view = PerBlockPolicy(model=None, env=env)
+    ctrl = _scripted(env)
+    u = env.unwrapped
+    ends = []
+    for _ in range(1200):
+        parts = policy_view.view.parts(u.observe())
+        assert select_block(policy_view.view, parts) == vec._block
+        action = ctrl.act(u.embodiment)
+        if action is None:
+            action = np.zeros(5, np.float32)
+        block = vec._block
+        _, reward, done, infos = vec.step(action[None])
+        info = infos[0]
+        assert reward.shape == (1,) and np.isfinite(reward).all()
+        if done[0]:
+            ends.append((block, info["is_success"], info["TimeLimit.truncated"]))
+            assert set(info["terminal_observation"]) == {"observation", "achieved_goal",
+                                                         "desired_goal"}
+            if info["env_is_success"]:
+                break
+    assert info["env_is_success"], ends
+    placed = [b for b, ok, _ in ends if ok]
+    assert sorted(placed) == [0, 1, 2]  # every block ended one sub-episode placed
+    assert all(ok != trunc for _, ok, trunc in ends)  # terminated xor truncated
+
+
+def test_rewards_equal_compute_reward_from_the_stored_info() -> None:
+    """HER recomputes rewards from (achieved, desired, info): it must reproduce the step's."""
+    env = gym.make(ENV_ID, granularity="end", imitator_start="random")
+    vec = PerBlockVecEnv(env, reach=0.7, disturb=2.0, grip_offset=0.05)
+    vec.seed(3)
+    obs = vec.reset()
+    ctrl = _scripted(env)
+    rng = np.random.default_rng(0)
+    shaping_seen = []
+    for t in range(150):
+        action = ctrl.act(env.unwrapped.embodiment) if t % 3 else rng.uniform(-1, 1, 5)
+        action = np.zeros(5, np.float32) if action is None else action
+        new_obs, reward, done, infos = vec.step(np.asarray(action, np.float32)[None])
+        final = infos[0]["terminal_observation"] if done[0] else {k: v[0] for k, v in new_obs.items()}
+        again = vec.env_method("compute_reward", final["achieved_goal"][None],
+                               final["desired_goal"][None], [infos[0]], indices=[0])[0]
+        np.testing.assert_allclose(again, reward, rtol=1e-5, atol=1e-6)
+        shaping_seen.append(infos[0]["reach"] + infos[0]["disturb"])
+        obs = new_obs
+    assert max(shaping_seen) > 0.0
+    # without info (no shaping), the goal term alone: zero for a goal equal to the achieved one
+    g = obs["achieved_goal"]
+    np.testing.assert_allclose(vec.compute_reward(g, g, None), 0.0, atol=1e-6)
+    far = g.copy()
+    far[..., 0] += 6.67 * 0.1  # 10 cm in scaled units
+    np.testing.assert_allclose(vec.compute_reward(g, far, None), -0.1, rtol=1e-5)
+
+
+def test_per_block_training_smoke_and_errors(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "run"
+    argv = ["--env", ENV_ID, "--algo", "sac", "--her", "--timesteps", "120", "--out", str(out),
+            "--env-kwargs", json.dumps({"granularity": "end", "imitator_start": "random",
+                                        "max_episode_steps": 60}),
+            "--eval-freq", "60", "--eval-episodes", "1", "--final-eval-episodes", "1",
+            "--no-progress", "--hyperparams", "per_block=true", "per_block_disturb=1.0",
+            "per_block_grip_offset=0.05", "per_block_max_steps=30", "learning_starts=100",
+            "batch_size=16", "buffer_size=2000", "policy_kwargs={net_arch: [16, 16]}"]
+    assert train.main(argv) == 0
+    config = json.loads((out / "config.json").read_text())
+    assert config["per_block"] is True and config["per_block_kwargs"]["disturb"] == 1.0
+    rows = list(csv.DictReader((out / "eval.csv").open()))
+    assert [r["timesteps"] for r in rows][:2] == ["60", "120"]  # then the final evaluation
+    assert all(0.0 <= float(r["mean_objects_within_tolerance"]) <= 3.0 for r in rows)
+    assert (out / "model.zip").exists() and not list(out.glob("*.partial.zip"))
+    capsys.readouterr()
+    bad = ["--env", "Jabberwocky-Robots-v0", "--algo", "sac", "--timesteps", "10", "--out",
+           str(tmp_path / "bad"), "--no-progress", "--hyperparams", "per_block=true"]
+    assert train.main(bad) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "per_block" in err[0]
