@@ -54,7 +54,8 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from alice_gym.embodiments.manipulator import ManipulatorEmbodiment
 
-__all__ = ["PerBlockVecEnv", "PerBlockPolicy", "BlockView", "select_block", "block_spaces"]
+__all__ = ["PerBlockVecEnv", "PerBlockPolicy", "BlockView", "select_block", "block_spaces",
+           "prefill_with_scripted"]
 
 _CENTER = 0.25
 _BLOCK_TOP = 0.03  # the blocks' height: the cup face touches a resting block's top at z = 0.03 m
@@ -236,7 +237,9 @@ class PerBlockVecEnv(VecEnv):
         self._env_done = True
         self._episode_return = 0.0
         self._episode_len = 0
-        self._t0 = 0.0
+        self._end_requested = False
+        #: how many environment episodes have been started
+        self.env_episodes = 0
 
     @staticmethod
     def _batch(o: dict[str, NDArray[np.float32]]) -> dict[str, NDArray[np.float32]]:
@@ -247,6 +250,8 @@ class PerBlockVecEnv(VecEnv):
             obs, _ = self.env.reset(seed=self._seed)
             self._seed = None
             self._env_done = False
+            self._end_requested = False
+            self.env_episodes += 1
             self._parts = self.view.parts(obs)
         assert self._parts is not None
         self._block = select_block(self.view, self._parts)
@@ -280,7 +285,7 @@ class PerBlockVecEnv(VecEnv):
                        - self.reach_weight * reach - self.disturb_weight * disturb)
         self._episode_return += reward
         self._episode_len += 1
-        env_done = bool(terminated or truncated)
+        env_done = bool(terminated or truncated) or self._end_requested
         block_done = self.view.done(parts, i)
         switched = select_block(self.view, parts) != i
         sub_terminated = block_done or bool(terminated)
@@ -296,6 +301,10 @@ class PerBlockVecEnv(VecEnv):
             self._env_done = env_done
             single = self._start_subepisode()
         return (self._batch(single), np.array([reward], np.float32), np.array([done]), [out])
+
+    def end_env_episode(self) -> None:
+        """Make the next step end the environment's episode (truncated, then reset)."""
+        self._end_requested = True
 
     def compute_reward(self, achieved_goal: NDArray[Any], desired_goal: NDArray[Any],
                        info: Any) -> NDArray[np.float64]:
@@ -363,3 +372,43 @@ class PerBlockPolicy:
         single = self.view.observe(parts, select_block(self.view, parts))
         action, _ = self.model.predict(single, deterministic=deterministic)
         return np.asarray(action, dtype=np.float32).reshape(self.action_space.shape), None
+
+
+def prefill_with_scripted(model: Any, vec: PerBlockVecEnv, episodes: int,
+                          idle_steps: int = 50) -> int:
+    """Put ``episodes`` environment episodes of the scripted controller into ``model``'s replay buffer.
+
+    The analytic solver's recipe from each episode's start, executed by the
+    manipulator's scripted controller (the analytic generating mechanism),
+    seen through the single-block view exactly as the learner's own steps are
+    (same observations, rewards, sub-episode ends), and stored with SB3's own
+    ``_store_transition`` (HER relabels them like any episode).  Demonstrations
+    in the replay buffer against the exploration problem of pick-and-place
+    (Nair et al. 2018, "Overcoming exploration in reinforcement learning with
+    demonstrations"), without their behaviour-cloning loss.  An episode whose
+    commands are done is ended ``idle_steps`` later if the environment has not
+    ended it.  Returns the number of environment steps taken (count them in the
+    training budget).
+    """
+    u = vec.env.unwrapped
+    emb = u.embodiment
+    zero = np.zeros(vec.action_space.shape, dtype=np.float32)
+    obs = vec.reset()
+    steps = 0
+    for _ in range(int(episodes)):
+        controller = emb.controller(emb.commands(u.solve_recipe()))
+        episode, idle = vec.env_episodes, 0
+        while vec.env_episodes == episode:
+            action = controller.act(emb)
+            if action is None:
+                action = zero
+                idle += 1
+                if idle == idle_steps:
+                    vec.end_env_episode()
+            buffer_action = np.asarray(action, dtype=np.float32)[None]
+            model._last_obs = obs
+            new_obs, reward, done, infos = vec.step(buffer_action)
+            model._store_transition(model.replay_buffer, buffer_action, new_obs, reward, done, infos)
+            obs = new_obs
+            steps += 1
+    return steps

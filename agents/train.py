@@ -55,7 +55,7 @@ OFF_POLICY = ("sac", "td3")
 #: keys of a hyperparameter entry that are not constructor arguments of the algorithm
 SPECIAL_KEYS = ("n_timesteps", "policy", "env_kwargs", "her_kwargs", "n_envs", "feasible_starts",
                 "per_robot", "per_robot_scale", "per_block", "per_block_scale", "per_block_reach",
-                "per_block_disturb", "per_block_grip_offset",
+                "per_block_disturb", "per_block_grip_offset", "scripted_episodes",
                 "per_block_max_steps", "normalize", "frame_stack")
 
 
@@ -248,11 +248,13 @@ def evaluate(model: Any, env: gym.Env[Any, Any], episodes: int, seed: int) -> di
 
 
 def make_callbacks(model_env_steps: int, args: argparse.Namespace, eval_env: gym.Env[Any, Any],
-                   out: Path, factor: int = 1, wrap: Any = None) -> Any:
+                   out: Path, factor: int = 1, wrap: Any = None, offset: int = 0) -> Any:
     """The progress-bar and periodic-evaluation callbacks.
 
     ``factor`` is the number of learner transitions per environment step (``N``
-    with the per-robot view); ``wrap`` turns the model into the policy evaluated.
+    with the per-robot view); ``wrap`` turns the model into the policy evaluated;
+    ``offset`` environment steps were taken before learning (scripted episodes)
+    and count in the reported timesteps.
     """
     from stable_baselines3.common.callbacks import BaseCallback, CallbackList
     from tqdm import tqdm
@@ -287,7 +289,7 @@ def make_callbacks(model_env_steps: int, args: argparse.Namespace, eval_env: gym
 
         def record(self, episodes: int) -> dict[str, float]:
             policy = wrap(self.model) if wrap is not None else self.model
-            row = {"timesteps": self.num_timesteps // factor,
+            row = {"timesteps": self.num_timesteps // factor + offset,
                    **evaluate(policy, eval_env, episodes, args.eval_seed),
                    "wall_time": round(time.perf_counter() - self.t0, 1)}
             with open(out / "eval.csv", "a", newline="") as fh:
@@ -303,7 +305,7 @@ def make_callbacks(model_env_steps: int, args: argparse.Namespace, eval_env: gym
             return row
 
         def _on_step(self) -> bool:
-            if args.eval_freq > 0 and self.num_timesteps // factor >= self.next_eval:
+            if args.eval_freq > 0 and self.num_timesteps // factor + offset >= self.next_eval:
                 self.next_eval += args.eval_freq
                 self.record(args.eval_episodes)
             return True
@@ -398,6 +400,10 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
                         "disturb": float(hp.pop("per_block_disturb", 0.0)),
                         "grip_offset": float(hp.pop("per_block_grip_offset", 0.0)),
                         "max_steps": int(hp.pop("per_block_max_steps", 150))}
+    scripted_episodes = int(hp.pop("scripted_episodes", 0))
+    if scripted_episodes and not per_block:
+        raise TrainConfigurationError("scripted_episodes needs per_block=true",
+                                      argument="--hyperparams")
     if per_block and env_id != "Jabberwocky-Manipulator-v0":
         raise TrainConfigurationError("per_block applies to Jabberwocky-Manipulator-v0 only",
                                       argument="--hyperparams")
@@ -413,6 +419,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
               "her_kwargs": her_kwargs if args.her else None, "feasible_starts": feasible,
               "per_robot": per_robot, "per_robot_scale": per_robot_scale,
               "per_block": per_block, "per_block_kwargs": per_block_kwargs if per_block else None,
+              "scripted_episodes": scripted_episodes,
               "eval": {"freq": args.eval_freq, "episodes": args.eval_episodes,
                        "final_episodes": args.final_eval_episodes, "seed": args.eval_seed},
               "command": " ".join(sys.argv)}
@@ -475,14 +482,23 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         from agents.per_block import PerBlockPolicy
 
         wrap = lambda m: PerBlockPolicy(m, eval_env, per_block_kwargs["scale"])  # noqa: E731
-    callbacks, evaluator = make_callbacks(timesteps, args, eval_env, out, factor, wrap)
     t0 = time.perf_counter()
-    model.learn(total_timesteps=timesteps * factor, callback=callbacks)
+    scripted_steps = 0
+    if scripted_episodes:  # demonstrations of the scripted controller in the replay buffer
+        from agents.per_block import prefill_with_scripted
+
+        scripted_steps = prefill_with_scripted(model, train_env, scripted_episodes)
+        _write_json(out / "config.json", {**config, "scripted_steps": scripted_steps})
+    learn_steps = max(timesteps - scripted_steps, 1)
+    callbacks, evaluator = make_callbacks(learn_steps, args, eval_env, out, factor, wrap,
+                                          offset=scripted_steps)
+    model.learn(total_timesteps=learn_steps * factor, callback=callbacks)
     train_time = time.perf_counter() - t0
     _save_model(model, out / "model.zip")
 
     final = evaluator.record(args.final_eval_episodes)
     final.update({"episodes": args.final_eval_episodes, "train_wall_time": round(train_time, 1),
+                  "scripted_steps": scripted_steps,
                   "format": "alice-gym-final-eval", "version": 1})
     _write_json(out / "final_eval.json", final)
     plot_learning_curve(out, f"{algo}{'+her' if args.her else ''} on {env_id} {env_kwargs}")

@@ -108,3 +108,31 @@ def test_per_block_training_smoke_and_errors(tmp_path: Path, capsys) -> None:
     assert train.main(bad) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "per_block" in err[0]
+
+
+def test_prefill_with_scripted_fills_the_her_buffer_with_whole_episodes() -> None:
+    from stable_baselines3 import SAC, HerReplayBuffer
+
+    from agents.per_block import prefill_with_scripted
+
+    env = gym.make(ENV_ID, granularity="end", imitator_start="random")
+    vec = PerBlockVecEnv(env, grip_offset=0.05)
+    vec.seed(5)
+    model = SAC("MultiInputPolicy", vec, buffer_size=5000, learning_starts=10, batch_size=16,
+                policy_kwargs={"net_arch": [16, 16]}, replay_buffer_class=HerReplayBuffer,
+                seed=0)
+    steps = prefill_with_scripted(model, vec, episodes=2)
+    buf = model.replay_buffer
+    assert buf.size() == steps > 0 and vec.env_episodes == 3  # two done, the third just begun
+    dones = buf.dones[:steps, 0]
+    assert dones[steps - 1] == 1.0  # the last episode is complete: HER never mixes episodes
+    rewards = buf.rewards[:steps, 0]
+    assert np.all(rewards <= 0.0) and np.any(dones[: steps - 1] == 1.0)
+    model.learn(20)  # learning continues from the filled buffer
+
+
+def test_scripted_episodes_need_the_per_block_view(tmp_path: Path, capsys) -> None:
+    argv = ["--env", ENV_ID, "--algo", "sac", "--timesteps", "10", "--out", str(tmp_path / "x"),
+            "--no-progress", "--hyperparams", "scripted_episodes=2"]
+    assert train.main(argv) == 2
+    assert "per_block" in capsys.readouterr().err
