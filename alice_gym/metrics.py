@@ -194,6 +194,12 @@ class EffectContext:
         object.__setattr__(ctx, "imitator_reference", imitator_reference)
         return ctx
 
+    def with_imitator(self, imitator_before: ArrayLike) -> EffectContext:
+        """This model effect for another imitator configuration (only that array is validated)."""
+        return EffectContext.trusted(
+            self.model_before, self.model_after,
+            _pose_array(imitator_before, "imitator_before", self.n_objects))
+
     @property
     def n_objects(self) -> int:
         """Number of objects ``N``."""

@@ -60,7 +60,8 @@ from alice_gym.recipe import Recipe
 from alice_gym.types import Subgoals, check_poses_array
 from alice_gym.workspace import Workspace, default_footprint, validate_configuration
 
-__all__ = ["solve", "solve_order", "ideal_targets", "joint_similarity", "BLOCKED_POLICIES"]
+__all__ = ["solve", "solve_order", "ideal_targets", "ideal_targets_in", "joint_similarity",
+           "BLOCKED_POLICIES"]
 
 
 SOLVE_ORDERS = ("dependency", "objects")
@@ -121,8 +122,13 @@ def ideal_targets(
     ``relative_position`` object building on the targets solved before it.
     """
     # validated (and angle-wrapped) once; the per-object contexts reuse the arrays
-    base_ctx = EffectContext(model_before=model_before, model_after=model_after,
-                             imitator_before=imitator_before)
+    return ideal_targets_in(spec, EffectContext(model_before=model_before,
+                                                model_after=model_after,
+                                                imitator_before=imitator_before))
+
+
+def ideal_targets_in(spec: MetricSpec, base_ctx: EffectContext) -> NDArray[np.float64]:
+    """:func:`ideal_targets` for an already validated context (e.g. one reused per sub-goal)."""
     working = np.array(base_ctx.imitator_before)
     targets = working.copy()
     joint = joint_similarity(spec, base_ctx.model_before, working)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -215,31 +214,26 @@ def test_merge_window_merges_close_events() -> None:
     assert len(extract_subgoals(demo, merge_window=0.0)) == 6
 
 
-def _timed(demo: Demonstration, repeat: int) -> float:
-    best = math.inf
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        extract_subgoals(demo, "fine")
-        best = min(best, time.perf_counter() - t0)
-    return best
+def test_large_demonstration_keeps_every_objects_net_motion() -> None:
+    """20 objects, 10,000 frames, noisy: the extracted end poses carry each object's net move.
 
-
-def test_speed() -> None:
-    demo = scenarios.load("report-run1").demonstration
-    assert _timed(demo, 10) < 0.02  # a few ms in practice
+    (Speed is measured by ``benchmarks/core.py``, not asserted here.)
+    """
     rng = np.random.default_rng(1)
     n_t, n_obj = 10_000, 20
     t = np.arange(n_t) / RATE
-    grid = np.array([(0.06 + 0.095 * (i % 5), 0.06 + 0.12 * (i // 5)) for i in range(n_obj)])
+    grid = np.array([(0.05 + 0.09 * (i % 5), 0.06 + 0.12 * (i // 5)) for i in range(n_obj)])
     poses = np.zeros((n_t, n_obj, 3))
     poses[..., :2] = grid[None]
-    for i in range(n_obj):  # each object makes a few 2 cm moves
-        for t0 in rng.uniform(0, t[-1] - 1, 4):
-            poses[:, i, 0] += 0.005 * min_jerk((t - t0) / 0.5)
+    for i in range(n_obj):  # each object makes four 2 cm moves along x, net +4 cm
+        for t0, sign in zip(rng.uniform(0, t[-1] - 1, 4), (1.0, -1.0, 1.0, 1.0)):
+            poses[:, i, 0] += sign * 0.02 * min_jerk((t - t0) / 0.5)
     poses[..., :2] += rng.normal(0, SIGMA, poses[..., :2].shape)
     fps = np.full((n_obj, 2), [0.04, 0.04])
     big = Demonstration(tuple(f"o{i}" for i in range(n_obj)), t, poses, fps)
-    elapsed = _timed(big, 2)
-    assert elapsed < 1.0
-    quarter = Demonstration(big.objects, t[: n_t // 4], poses[: n_t // 4], fps)
-    assert elapsed < 8 * _timed(quarter, 2) + 0.05  # roughly linear in frames
+    fine = extract_subgoals(big, "fine")
+    assert len(fine) > 2 * n_obj  # most moves separate from the others
+    sg = extract_subgoals(big, "end")
+    net = sg.poses[-1] - sg.poses[0]
+    np.testing.assert_allclose(net[:, 0], 0.04, atol=0.002)
+    np.testing.assert_allclose(net[:, 1], 0.0, atol=0.002)
