@@ -80,7 +80,8 @@ class SB3Generator:
 
     The policy acts on ``env.observe()`` and then on each step's observation
     (a model trained with ``per_robot: true`` -- see :mod:`agents.per_robot` --
-    acts per robot, as recorded in the ``config.json`` beside it);
+    acts per robot, one trained with ``per_block: true`` -- :mod:`agents.per_block`
+    -- one block at a time, as recorded in the ``config.json`` beside it);
     the rollout stops when ``env.subgoal_index`` passes ``situation.subgoal``,
     the episode ends (termination, truncation or a fault), or after
     ``situation.max_steps`` actions.  The snapshot is restored before returning.
@@ -102,6 +103,8 @@ class SB3Generator:
         config = _config(self.path)
         self.per_robot = bool(config.get("per_robot", False))
         self.per_robot_scale = float(config.get("per_robot_scale", 1.0))
+        self.per_block = bool(config.get("per_block", False))
+        self.per_block_scale = float((config.get("per_block_kwargs") or {}).get("scale", 6.67))
         self.policy: Any = self.model
 
     def _check_spaces(self, env: Any) -> None:
@@ -115,6 +118,21 @@ class SB3Generator:
                     f"the per-robot model {str(self.path)!r} was trained for another number of "
                     f"robots than the environment's {n}", argument="path")
             self.policy = PerRobotPolicy(self.model, n, self.per_robot_scale)
+            return
+        if self.per_block:
+            from agents.per_block import PerBlockPolicy, block_spaces
+
+            n = int(env.n_objects)
+            if getattr(env.embodiment, "name", None) != "manipulator":
+                raise ConfigurationError(
+                    f"the per-block model {str(self.path)!r} acts on the manipulator platform, "
+                    f"not {getattr(env.embodiment, 'name', '?')!r}", argument="path")
+            obs_space, _ = block_spaces(n)
+            if self.model.observation_space["observation"].shape != obs_space["observation"].shape:
+                raise ConfigurationError(
+                    f"the per-block model {str(self.path)!r} was trained for another number of "
+                    f"blocks than the environment's {n}", argument="path")
+            self.policy = PerBlockPolicy(self.model, env, self.per_block_scale)
             return
         model_obs = self.model.observation_space
         env_obs = env.observation_space

@@ -102,6 +102,26 @@ def test_per_block_training_smoke_and_errors(tmp_path: Path, capsys) -> None:
     assert [r["timesteps"] for r in rows][:2] == ["60", "120"]  # then the final evaluation
     assert all(0.0 <= float(r["mean_objects_within_tolerance"]) <= 3.0 for r in rows)
     assert (out / "model.zip").exists() and not list(out.glob("*.partial.zip"))
+    # the model drives the sb3 generating mechanism through the per-block policy
+    from alice_gym.alice import generators
+
+    mech = generators.get("sb3", path=str(out / "model.zip"))
+    env = gym.make(ENV_ID, granularity="end").unwrapped
+    env.reset(seed=4)
+    snapshot, before = env.get_state(), env.embodiment.object_poses().copy()
+    sit = generators.Situation(observation=env.observe(), snapshot=snapshot,
+                               subgoal=env.subgoal_index, targets=env.targets,
+                               rng=np.random.default_rng(0), max_steps=15)
+    actions = mech.propose(env, sit)
+    assert actions.shape == (15, 5) and np.all(np.abs(actions) <= 1)
+    assert type(mech.policy).__name__ == "PerBlockPolicy"
+    np.testing.assert_array_equal(env.embodiment.object_poses(), before)
+    robots = gym.make("Jabberwocky-Robots-v0").unwrapped
+    robots.reset(seed=0)
+    with pytest.raises(Exception, match="manipulator"):
+        mech.propose(robots, generators.Situation(
+            observation=robots.observe(), snapshot=robots.get_state(), subgoal=0,
+            targets=robots.targets, rng=np.random.default_rng(0), max_steps=5))
     capsys.readouterr()
     bad = ["--env", "Jabberwocky-Robots-v0", "--algo", "sac", "--timesteps", "10", "--out",
            str(tmp_path / "bad"), "--no-progress", "--hyperparams", "per_block=true"]
