@@ -102,6 +102,20 @@ def test_per_block_training_smoke_and_errors(tmp_path: Path, capsys) -> None:
     assert [r["timesteps"] for r in rows][:2] == ["60", "120"]  # then the final evaluation
     assert all(0.0 <= float(r["mean_objects_within_tolerance"]) <= 3.0 for r in rows)
     assert (out / "model.zip").exists() and not list(out.glob("*.partial.zip"))
+    # evaluated again, as agents.train evaluates it
+    from agents import evaluate
+
+    report = tmp_path / "eval.json"
+    assert evaluate.main([str(out / "model.zip"), "--episodes", "1", "--seed", "7",
+                          "--env-kwargs", '{"max_episode_steps": 20}', "--out", str(report)]) == 0
+    result = json.loads(report.read_text())
+    assert result["episodes"] == 1 and result["env_kwargs"]["max_episode_steps"] == 20
+    assert result["mean_episode_length"] <= 20 and 0.0 <= result["success_rate"] <= 1.0
+    (tmp_path / "lonely").mkdir()
+    (tmp_path / "lonely" / "m.zip").write_bytes((out / "model.zip").read_bytes())
+    capsys.readouterr()
+    assert evaluate.main([str(tmp_path / "lonely" / "m.zip")]) == 2
+    assert "config.json" in capsys.readouterr().err
     # the model drives the sb3 generating mechanism through the per-block policy
     from alice_gym.alice import generators
 
