@@ -55,7 +55,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 from alice_gym.embodiments.manipulator import ManipulatorEmbodiment
 
 __all__ = ["PerBlockVecEnv", "PerBlockPolicy", "BlockView", "select_block", "block_spaces",
-           "prefill_with_scripted"]
+           "prefill_with_scripted", "behaviour_clone"]
 
 _CENTER = 0.25
 _BLOCK_TOP = 0.03  # the blocks' height: the cup face touches a resting block's top at z = 0.03 m
@@ -375,7 +375,9 @@ class PerBlockPolicy:
 
 
 def prefill_with_scripted(model: Any, vec: PerBlockVecEnv, episodes: int,
-                          idle_steps: int = 50) -> int:
+                          idle_steps: int = 50,
+                          collect: list[tuple[dict[str, NDArray[Any]], NDArray[np.float32]]]
+                          | None = None) -> int:
     """Put ``episodes`` environment episodes of the scripted controller into ``model``'s replay buffer.
 
     The analytic solver's recipe from each episode's start, executed by the
@@ -387,8 +389,9 @@ def prefill_with_scripted(model: Any, vec: PerBlockVecEnv, episodes: int,
     (Nair et al. 2018, "Overcoming exploration in reinforcement learning with
     demonstrations"), without their behaviour-cloning loss.  An episode whose
     commands are done is ended ``idle_steps`` later if the environment has not
-    ended it.  Returns the number of environment steps taken (count them in the
-    training budget).
+    ended it.  With ``collect`` a list, every ``(observation, action)`` pair is
+    appended to it as well (for :func:`behaviour_clone`).  Returns the number of
+    environment steps taken (count them in the training budget).
     """
     u = vec.env.unwrapped
     emb = u.embodiment
@@ -407,8 +410,50 @@ def prefill_with_scripted(model: Any, vec: PerBlockVecEnv, episodes: int,
                     vec.end_env_episode()
             buffer_action = np.asarray(action, dtype=np.float32)[None]
             model._last_obs = obs
+            if collect is not None:
+                collect.append(({k: v[0].copy() for k, v in obs.items()}, buffer_action[0].copy()))
             new_obs, reward, done, infos = vec.step(buffer_action)
             model._store_transition(model.replay_buffer, buffer_action, new_obs, reward, done, infos)
             obs = new_obs
             steps += 1
     return steps
+
+
+def behaviour_clone(model: Any, pairs: list[tuple[dict[str, NDArray[Any]], NDArray[np.float32]]],
+                    steps: int, batch_size: int = 256, learning_rate: float = 1e-3,
+                    seed: int = 0) -> float:
+    """Fit a SAC model's actor to ``(observation, action)`` pairs (behaviour cloning).
+
+    Minimises the squared error between the actor's deterministic (squashed)
+    action and the demonstrated one, with its own Adam optimiser, for ``steps``
+    mini-batches; the critics are left to learn from the replay buffer.  An
+    initialisation for fine-tuning with reinforcement learning ("BC
+    pre-training", as in Nair et al. 2018 and Rajeswaran et al. 2018).  Returns
+    the last batch's loss.
+    """
+    import torch
+
+    if not hasattr(model, "actor") or not hasattr(model.actor, "action_dist"):
+        raise ValueError("behaviour cloning supports SAC models only")
+    if not pairs:
+        raise ValueError("no demonstration pairs to clone")
+    keys = list(pairs[0][0])
+    obs_all = {k: np.stack([o[k] for o, _ in pairs]) for k in keys}
+    act_all = np.stack([a for _, a in pairs]).astype(np.float32)
+    rng = np.random.default_rng(seed)
+    actor = model.actor
+    optimiser = torch.optim.Adam(actor.parameters(), lr=learning_rate)
+    loss_value = math.nan
+    actor.set_training_mode(True)
+    for _ in range(int(steps)):
+        idx = rng.integers(0, len(pairs), size=min(batch_size, len(pairs)))
+        obs_t, _ = model.policy.obs_to_tensor({k: v[idx] for k, v in obs_all.items()})
+        target = torch.as_tensor(act_all[idx], device=model.device)
+        predicted = actor(obs_t, deterministic=True)
+        loss = torch.nn.functional.mse_loss(predicted, target)
+        optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+        loss_value = float(loss.item())
+    actor.set_training_mode(False)
+    return loss_value

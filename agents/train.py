@@ -56,6 +56,7 @@ OFF_POLICY = ("sac", "td3")
 SPECIAL_KEYS = ("n_timesteps", "policy", "env_kwargs", "her_kwargs", "n_envs", "feasible_starts",
                 "per_robot", "per_robot_scale", "per_block", "per_block_scale", "per_block_reach",
                 "per_block_disturb", "per_block_grip_offset", "scripted_episodes",
+                "bc_steps",
                 "per_block_max_steps", "normalize", "frame_stack")
 
 
@@ -314,6 +315,13 @@ def make_callbacks(model_env_steps: int, args: argparse.Namespace, eval_env: gym
     return CallbackList([ProgressBar(), evaluator]), evaluator
 
 
+def tqdm_write(text: str) -> None:
+    """A line that does not break a progress bar."""
+    from tqdm import tqdm
+
+    tqdm.write(text)
+
+
 def _save_model(model: Any, path: Path) -> None:
     """``model.save`` to a temporary name, then renamed: a reader never sees half a zip."""
     tmp = path.with_name(path.stem + ".partial.zip")
@@ -401,6 +409,10 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
                         "grip_offset": float(hp.pop("per_block_grip_offset", 0.0)),
                         "max_steps": int(hp.pop("per_block_max_steps", 150))}
     scripted_episodes = int(hp.pop("scripted_episodes", 0))
+    bc_steps = int(hp.pop("bc_steps", 0))
+    if bc_steps and (not scripted_episodes or algo != "sac"):
+        raise TrainConfigurationError("bc_steps needs scripted_episodes and --algo sac",
+                                      argument="--hyperparams")
     if scripted_episodes and not per_block:
         raise TrainConfigurationError("scripted_episodes needs per_block=true",
                                       argument="--hyperparams")
@@ -419,7 +431,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
               "her_kwargs": her_kwargs if args.her else None, "feasible_starts": feasible,
               "per_robot": per_robot, "per_robot_scale": per_robot_scale,
               "per_block": per_block, "per_block_kwargs": per_block_kwargs if per_block else None,
-              "scripted_episodes": scripted_episodes,
+              "scripted_episodes": scripted_episodes, "bc_steps": bc_steps,
               "eval": {"freq": args.eval_freq, "episodes": args.eval_episodes,
                        "final_episodes": args.final_eval_episodes, "seed": args.eval_seed},
               "command": " ".join(sys.argv)}
@@ -485,10 +497,16 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     t0 = time.perf_counter()
     scripted_steps = 0
     if scripted_episodes:  # demonstrations of the scripted controller in the replay buffer
-        from agents.per_block import prefill_with_scripted
+        from agents.per_block import behaviour_clone, prefill_with_scripted
 
-        scripted_steps = prefill_with_scripted(model, train_env, scripted_episodes)
-        _write_json(out / "config.json", {**config, "scripted_steps": scripted_steps})
+        pairs: list[Any] | None = [] if bc_steps else None
+        scripted_steps = prefill_with_scripted(model, train_env, scripted_episodes, collect=pairs)
+        extra: dict[str, Any] = {"scripted_steps": scripted_steps}
+        if bc_steps and pairs:
+            extra["bc_final_loss"] = behaviour_clone(model, pairs, bc_steps, seed=args.seed)
+            tqdm_write(f"[bc] {bc_steps} steps on {len(pairs)} pairs, final loss "
+                       f"{extra['bc_final_loss']:.4f}")
+        _write_json(out / "config.json", {**config, **extra})
     learn_steps = max(timesteps - scripted_steps, 1)
     callbacks, evaluator = make_callbacks(learn_steps, args, eval_env, out, factor, wrap,
                                           offset=scripted_steps)
