@@ -88,10 +88,11 @@ class BlockView:
         self.angle_weight = float(u.angle_weight)
         self.position_tolerance = float(u.position_tolerance)
         self.angle_tolerance = float(u.angle_tolerance)
-        self.aspects = [tuple(a) for a in u._aspects]  # (use_position, use_angle, symmetric)
+        # per block: (uses position, uses angle, symmetric under a half turn)
+        self.aspects = [tuple(bool(v) for v in m)
+                        for m in zip(*(x.tolist() for x in u.metric_spec.aspect_masks()))]
         if not any(p or a for p, a, _ in self.aspects):
             raise ValueError("the metric constrains no block")
-        self.n_prop = int(u._n_prop)
 
     # ----------------------------------------------------------- parsing
     def parts(self, obs: dict[str, NDArray[Any]]) -> dict[str, Any]:
