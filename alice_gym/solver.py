@@ -81,9 +81,8 @@ def solve_order(spec: MetricSpec, mode: str = "dependency") -> list[int]:
     n = len(spec.objects)
     if mode == "objects":
         return list(range(n))
-    first = [i for i in range(n) if not spec[i].uses_relative_position]
-    later = [i for i in range(n) if spec[i].uses_relative_position]
-    return first + later
+    relative = [m.uses_relative_position for m in spec.per_object]
+    return [i for i in range(n) if not relative[i]] + [i for i in range(n) if relative[i]]
 
 
 def joint_similarity(
@@ -95,7 +94,7 @@ def joint_similarity(
     model's positions at the previous sub-goal onto the imitator's.
     """
     n = len(spec.objects)
-    if n < 3 or not all(spec[i].uses_relative_position for i in range(n)):
+    if n < 3 or not all(m.uses_relative_position for m in spec.per_object):
         return None
     return similarity_transform(model_before[:, :2], imitator_before[:, :2])
 
@@ -132,14 +131,15 @@ def ideal_targets_in(spec: MetricSpec, base_ctx: EffectContext) -> NDArray[np.fl
     working = np.array(base_ctx.imitator_before)
     targets = working.copy()
     joint = joint_similarity(spec, base_ctx.model_before, working)
+    per = spec.per_object
     for i in solve_order(spec):
         ctx = base_ctx
-        if spec[i].uses_relative_position:  # builds on the targets solved so far
+        if per[i].uses_relative_position:  # builds on the targets solved so far
             reference = working.copy()
             reference.setflags(write=False)
             ctx = EffectContext.trusted(base_ctx.model_before, base_ctx.model_after,
                                         base_ctx.imitator_before, reference)
-        targets[i] = spec[i].target(ctx, i)
+        targets[i] = per[i].target(ctx, i)
         if joint is not None:
             targets[i] = _apply_joint(targets[i], joint, base_ctx.model_after[i])
         working[i] = targets[i]

@@ -7,8 +7,9 @@ Prints three tables:
 2. history mining time against history length (its ``bench_history``);
 3. per exposure of :func:`alice_gym.alice.run` on ``Jabberwocky-Robots-v0``:
    wall time, the time spent inside the environment (``env.step``,
-   ``get_state``/``set_state``/``begin_subgoal``, ``observe`` and the embodiment's physics and
-   pose reads of internal rollouts, timed by wrapping those methods), history mining, and the rest
+   ``get_state``/``set_state``/``begin_subgoal``, ``observe`` and the embodiment's
+   physics and pose reads of internal rollouts (``step``, ``rollout``,
+   ``object_poses``), timed by wrapping those methods), history mining, and the rest
    (the loop's own overhead: keys, lookups, library updates, history
    appends), beside raw ``env.step`` of the same number of steps.
 
@@ -82,6 +83,7 @@ def bench_loop(args: argparse.Namespace) -> None:
             env.reset = env_timer.wrap(env.reset)
             emb = env.embodiment
             emb.step = env_timer.wrap(emb.step)
+            emb.rollout = env_timer.wrap(emb.rollout)
             emb.fault = env_timer.wrap(emb.fault)
             emb.object_poses = env_timer.wrap(emb.object_poses)
             emb.proprioception = env_timer.wrap(emb.proprioception)

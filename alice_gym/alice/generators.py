@@ -153,9 +153,7 @@ def rollout_poses(
     out = np.empty((seq.shape[0], *np.shape(situation.targets)), dtype=np.float64)
     fault = False
     try:
-        for t in range(seq.shape[0]):
-            emb.step(seq[t])
-            out[t] = emb.object_poses()
+        out[:] = emb.rollout(seq)
         fault = emb.fault() is not None or not bool(np.all(np.isfinite(out)))
     except Exception:  # physics blew up: a hopeless candidate, never an error
         fault = True

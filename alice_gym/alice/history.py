@@ -245,17 +245,22 @@ class History:
             start = (self._head + self._len) % self.window
             self._len = self.window
             self._head = (self._head + overflow) % self.window
-        idx = (start + np.arange(rest)) % self.window
-        al["actions"][idx] = a
-        al["before"][idx] = p[:-1]
-        al["after"][idx] = p[1:]
-        al["continuous"][idx] = True
+        # slots start, start + 1, ... (mod window): one slice, or two across the ring's end
+        first_len = min(rest, self.window - start)
+        for lo, hi, off in ((start, start + first_len, 0), (0, rest - first_len, first_len)):
+            if hi <= lo:
+                continue
+            sl, src = slice(lo, hi), slice(off, off + hi - lo)
+            al["actions"][sl] = a[src]
+            al["before"][sl] = p[:-1][src]
+            al["after"][sl] = p[1:][src]
+            al["continuous"][sl] = True
+            al["step"][sl] = self._total + np.arange(off, off + hi - lo)
+            if c is not None:
+                al["context"][sl] = c[src]
         if rest == m:
-            al["continuous"][idx[0]] = first_continuous
-        al["step"][idx] = self._total + np.arange(rest)
-        if c is not None:
-            al["context"][idx] = c
-        self._last_after = al["after"][idx[-1]]
+            al["continuous"][start] = first_continuous
+        self._last_after = al["after"][(start + rest - 1) % self.window]
         self._total += rest
 
     def clear(self) -> None:

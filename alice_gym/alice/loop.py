@@ -554,9 +554,9 @@ def run(
                     break
                 if uses_proprio:
                     proprio = emb.proprioception()
-            finite: NDArray[np.bool_] = np.asarray(np.isfinite(traj[1 : done + 1]).all(axis=(1, 2)))
             good = done - int(faulted)  # the steps that ended well
-            if not finite[:good].all():
+            if not np.isfinite(traj[1 : good + 1]).all():  # (the environment reports it first)
+                finite = np.isfinite(traj[1 : good + 1]).all(axis=(1, 2))
                 faulted, good = True, int(np.argmin(finite))
             env_steps += done
             actions_done += done

@@ -77,6 +77,26 @@ class Embodiment(ABC):
     def object_poses(self) -> NDArray[np.float64]:
         """Current ``(N, 3)`` table-plane poses of the objects (or robots)."""
 
+    def rollout(self, actions: NDArray[np.floating[Any]]) -> NDArray[np.float64]:
+        """Apply ``(L, A)`` (already clipped, finite) actions in turn; ``(L, N, 3)`` poses after each.
+
+        The physics of ``L`` :meth:`step` calls, each followed by
+        :meth:`object_poses`, for planners and generating mechanisms that score
+        candidate sequences; embodiments may override it with a faster
+        equivalent.
+        """
+        seq = np.asarray(actions)
+        out: NDArray[np.float64] | None = None
+        for t in range(seq.shape[0]):
+            self.step(seq[t])
+            poses = self.object_poses()
+            if out is None:
+                out = np.empty((seq.shape[0], *poses.shape), dtype=np.float64)
+            out[t] = poses
+        if out is None:
+            return np.empty((0, *self.object_poses().shape), dtype=np.float64)
+        return out
+
     @abstractmethod
     def proprioception(self) -> NDArray[np.float64]:
         """The body's own state as a flat vector (joint positions, velocities, suction...)."""

@@ -499,6 +499,24 @@ class RobotsEmbodiment(Embodiment):
         self._fresh = True  # fault() may use the state just read
         self._record_trail()
 
+    def rollout(self, actions: NDArray[np.floating[Any]]) -> NDArray[np.float64]:
+        """:meth:`step` through ``(L, 2N)`` actions; ``(L, N, 3)`` poses after each.
+
+        The same numbers as ``step`` + :meth:`object_poses` per action, read from
+        the pose cache that ``step`` fills, without an array per step.
+        """
+        seq = np.asarray(actions)
+        rows: list[list[float]] = []
+        for t in range(seq.shape[0]):
+            self.step(seq[t])
+            rows.append(self._pose_flat)
+        n = self._n
+        out = np.array(rows, dtype=np.float64).reshape(len(rows), n, 3)
+        if rows:
+            out[:, :, 2] = np.array([_wrap(a) for a in out[:, :, 2].ravel().tolist()]
+                                    ).reshape(len(rows), n)
+        return out
+
     def object_poses(self) -> NDArray[np.float64]:
         """``(N, 3)`` robot poses, angles wrapped to (-pi, pi]."""
         p = np.array(self._pose_flat, dtype=np.float64).reshape(self._n, 3)
