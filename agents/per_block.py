@@ -164,6 +164,23 @@ class BlockView:
         return grip_offset + math.sqrt(
             (tool[0] - b[0]) ** 2 + (tool[1] - b[1]) ** 2 + (tool[2] - _BLOCK_TOP) ** 2)
 
+    def within(self, achieved: NDArray[Any], desired: NDArray[Any]) -> NDArray[np.bool_]:
+        """Whether ``(..., 4)`` scaled goals are within both tolerances (aspects as in
+        :meth:`goal_reward`)."""
+        a = np.asarray(achieved, np.float64)
+        d = np.asarray(desired, np.float64)
+        use_p, use_a, sym = self.aspects[0]
+        ok = np.ones(a.shape[:-1], dtype=bool)
+        if use_p:
+            ok &= np.linalg.norm(a[..., :2] - d[..., :2], axis=-1) / self.scale <= self.position_tolerance
+        if use_a:
+            dth = np.abs(np.arctan2(a[..., 3] * d[..., 2] - a[..., 2] * d[..., 3],
+                                    a[..., 2] * d[..., 2] + a[..., 3] * d[..., 3]))
+            if sym:
+                dth = np.minimum(dth, np.pi - dth)
+            ok &= dth <= self.angle_tolerance
+        return ok
+
     def goal_reward(self, achieved: NDArray[Any], desired: NDArray[Any]) -> NDArray[np.float64]:
         """Minus the position + weighted angle error between ``(..., 4)`` scaled goals (m).
 
@@ -215,10 +232,14 @@ class PerBlockVecEnv(VecEnv):
             sub-episode began (0 disables it).
         grip_offset: added to the reach distance (m) while the block is not
             held, so that holding it is worth ``reach * grip_offset`` per step.
+        success_bonus: added to the reward of every step that ends with the
+            block within both tolerances of the goal and not held (a function of
+            the goals and the stored ``info["held"]``, so HER relabels it too).
     """
 
     def __init__(self, env: Any, scale: float = 6.67, reach: float = 0.5,
-                 max_steps: int = 150, disturb: float = 0.0, grip_offset: float = 0.0) -> None:
+                 max_steps: int = 150, disturb: float = 0.0, grip_offset: float = 0.0,
+                 success_bonus: float = 0.0) -> None:
         self.env = env
         self.view = BlockView(env, scale)
         if len(set(self.view.aspects)) != 1:
@@ -226,6 +247,7 @@ class PerBlockVecEnv(VecEnv):
         self.reach_weight = float(reach)
         self.disturb_weight = float(disturb)
         self.grip_offset = float(grip_offset)
+        self.success_bonus = float(success_bonus)
         self._others0: NDArray[np.float64] = np.zeros((self.view.n, 2))
         self.max_steps = int(max_steps)
         obs_space, _ = block_spaces(self.view.n)
@@ -282,8 +304,12 @@ class PerBlockVecEnv(VecEnv):
         reach = self.view.reach(parts, i, self.grip_offset)
         moved = np.linalg.norm(parts["achieved"][:, :2] - self._others0, axis=1)
         disturb = float(np.sum(moved) - moved[i])
+        held = parts["held"] == i
         reward = float(self.view.goal_reward(single["achieved_goal"], single["desired_goal"])
                        - self.reach_weight * reach - self.disturb_weight * disturb)
+        if self.success_bonus and not held and self.view.within(single["achieved_goal"],
+                                                                single["desired_goal"]):
+            reward += self.success_bonus
         self._episode_return += reward
         self._episode_len += 1
         env_done = bool(terminated or truncated) or self._end_requested
@@ -292,7 +318,8 @@ class PerBlockVecEnv(VecEnv):
         sub_terminated = block_done or bool(terminated)
         sub_truncated = not sub_terminated and (
             env_done or switched or self._steps >= self.max_steps)
-        out: dict[str, Any] = {"reach": reach, "disturb": disturb, "is_success": bool(block_done),
+        out: dict[str, Any] = {"reach": reach, "disturb": disturb, "held": bool(held),
+                               "is_success": bool(block_done),
                                "env_is_success": bool(info.get("is_success", False))}
         done = sub_terminated or sub_truncated
         if done:
@@ -317,6 +344,12 @@ class PerBlockVecEnv(VecEnv):
                                 + self.disturb_weight * float(d.get("disturb", 0.0))
                                 for d in infos])
             r = r - shaping.reshape(r.shape)
+        if self.success_bonus:
+            released = np.ones(r.shape, dtype=bool)
+            if info is not None:
+                released = ~np.array([bool(d.get("held", False)) for d in np.ravel(info)]
+                                     ).reshape(r.shape)
+            r = r + self.success_bonus * (self.view.within(achieved_goal, desired_goal) & released)
         return r
 
     def close(self) -> None:

@@ -55,7 +55,8 @@ OFF_POLICY = ("sac", "td3")
 #: keys of a hyperparameter entry that are not constructor arguments of the algorithm
 SPECIAL_KEYS = ("n_timesteps", "policy", "env_kwargs", "her_kwargs", "n_envs", "feasible_starts",
                 "per_robot", "per_robot_scale", "per_block", "per_block_scale", "per_block_reach",
-                "per_block_disturb", "per_block_grip_offset", "scripted_episodes",
+                "per_block_disturb", "per_block_grip_offset", "per_block_success_bonus",
+                "scripted_episodes",
                 "bc_steps",
                 "per_block_max_steps", "normalize", "frame_stack")
 
@@ -373,6 +374,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--eval-seed", type=int, default=10_000)
     p.add_argument("--n-envs", type=int, default=None)
     p.add_argument("--threads", type=int, default=1, help="torch threads")
+    p.add_argument("--init-model", type=Path, default=None,
+                   help="start from the parameters of this model zip (same algorithm and "
+                        "spaces; its steps do not count here); unpickles code: trust the file")
     p.add_argument("--no-progress", action="store_true")
     return p
 
@@ -407,6 +411,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
                         "reach": float(hp.pop("per_block_reach", 0.5)),
                         "disturb": float(hp.pop("per_block_disturb", 0.0)),
                         "grip_offset": float(hp.pop("per_block_grip_offset", 0.0)),
+                        "success_bonus": float(hp.pop("per_block_success_bonus", 0.0)),
                         "max_steps": int(hp.pop("per_block_max_steps", 150))}
     scripted_episodes = int(hp.pop("scripted_episodes", 0))
     bc_steps = int(hp.pop("bc_steps", 0))
@@ -434,6 +439,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
               "scripted_episodes": scripted_episodes, "bc_steps": bc_steps,
               "eval": {"freq": args.eval_freq, "episodes": args.eval_episodes,
                        "final_episodes": args.final_eval_episodes, "seed": args.eval_seed},
+              "init_model": None if args.init_model is None else str(args.init_model),
               "command": " ".join(sys.argv)}
     _write_json(out / "config.json", config)
 
@@ -484,6 +490,16 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         raise TrainConfigurationError(str(exc).splitlines()[0] if str(exc) else repr(exc),
                                       argument="--hyperparams") from exc
 
+    if args.init_model is not None:
+        if not args.init_model.is_file():
+            raise TrainConfigurationError(f"no model file at {str(args.init_model)!r}",
+                                          argument="--init-model")
+        try:
+            model.set_parameters(str(args.init_model), exact_match=True, device="cpu")
+        except (ValueError, KeyError, RuntimeError) as exc:
+            raise TrainConfigurationError(f"cannot start from {str(args.init_model)!r}: "
+                                          f"{str(exc).splitlines()[0]}",
+                                          argument="--init-model") from exc
     factor, wrap = 1, None
     if per_robot:
         from agents.per_robot import PerRobotPolicy

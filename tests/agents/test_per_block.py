@@ -61,14 +61,15 @@ def test_scripted_imitation_through_the_view_chains_block_episodes() -> None:
 def test_rewards_equal_compute_reward_from_the_stored_info() -> None:
     """HER recomputes rewards from (achieved, desired, info): it must reproduce the step's."""
     env = gym.make(ENV_ID, granularity="end", imitator_start="random")
-    vec = PerBlockVecEnv(env, reach=0.7, disturb=2.0, grip_offset=0.05)
+    vec = PerBlockVecEnv(env, reach=0.7, disturb=2.0, grip_offset=0.05, success_bonus=1.0)
     vec.seed(3)
     obs = vec.reset()
     ctrl = _scripted(env)
     rng = np.random.default_rng(0)
-    shaping_seen = []
-    for t in range(150):
-        action = ctrl.act(env.unwrapped.embodiment) if t % 3 else rng.uniform(-1, 1, 5)
+    shaping_seen, bonus_seen = [], False
+    for t in range(300):
+        # scripted (it places blocks: the success bonus), with a few random steps early on
+        action = ctrl.act(env.unwrapped.embodiment) if t % 3 or t > 30 else rng.uniform(-1, 1, 5)
         action = np.zeros(5, np.float32) if action is None else action
         new_obs, reward, done, infos = vec.step(np.asarray(action, np.float32)[None])
         final = infos[0]["terminal_observation"] if done[0] else {k: v[0] for k, v in new_obs.items()}
@@ -76,11 +77,13 @@ def test_rewards_equal_compute_reward_from_the_stored_info() -> None:
                                final["desired_goal"][None], [infos[0]], indices=[0])[0]
         np.testing.assert_allclose(again, reward, rtol=1e-5, atol=1e-6)
         shaping_seen.append(infos[0]["reach"] + infos[0]["disturb"])
+        bonus_seen |= bool(reward[0] > 0.5)
         obs = new_obs
-    assert max(shaping_seen) > 0.0
+    assert max(shaping_seen) > 0.0 and bonus_seen
     # without info (no shaping), the goal term alone: zero for a goal equal to the achieved one
     g = obs["achieved_goal"]
-    np.testing.assert_allclose(vec.compute_reward(g, g, None), 0.0, atol=1e-6)
+    np.testing.assert_allclose(vec.compute_reward(g, g, None), 1.0, atol=1e-6)  # the bonus
+    np.testing.assert_allclose(vec.compute_reward(g, g, [{"held": True}]), 0.0, atol=1e-6)
     far = g.copy()
     far[..., 0] += 6.67 * 0.1  # 10 cm in scaled units
     np.testing.assert_allclose(vec.compute_reward(g, far, None), -0.1, rtol=1e-5)
@@ -142,6 +145,14 @@ def test_per_block_training_smoke_and_errors(tmp_path: Path, capsys) -> None:
     assert train.main(bad) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "per_block" in err[0]
+    # continuing from a model: a missing file, or one of other spaces, is a one-line error
+    again = [*argv[:argv.index("--out") + 1], str(tmp_path / "again"), *argv[argv.index("--out") + 2:]]
+    assert train.main([*again, "--init-model", str(tmp_path / "none.zip")]) == 2
+    assert "init-model" in capsys.readouterr().err
+    assert train.main([*again, "--init-model", str(out / "model.zip"), "--timesteps", "20"]) == 0
+    assert json.loads((tmp_path / "again" / "config.json").read_text())["init_model"].endswith(
+        "model.zip")
+    capsys.readouterr()
 
 
 def test_prefill_with_scripted_fills_the_her_buffer_with_whole_episodes() -> None:
