@@ -16,11 +16,14 @@ distractors):
 * Reward: minus the selected block's term of the environment's reward (metres,
   ``position error + angle_weight * angle error``; aspects the block's metric
   does not use count zero), minus ``reach`` times the distance from the cup to
-  the block's top face (plus ``grip_offset``) while the block is not held, minus ``disturb`` times how
-  far the *other* blocks have been moved since the sub-episode began (summed
-  distances, m).  The shaping terms depend on the transition only (they travel
-  in ``info["reach"]`` and ``info["disturb"]``), so hindsight relabelling (HER)
-  recomputes the goal term alone and keeps the shaping.
+  the block's top face (plus ``grip_offset``) while the block is not held,
+  minus ``disturb`` times how far the *other* blocks have been moved since the
+  sub-episode began (summed distances, m), plus ``success_bonus`` on steps that
+  end with the block within tolerance of the goal and released.  The shaping
+  terms depend on the transition only (they travel in ``info["reach"]`` and
+  ``info["disturb"]``) and the bonus on the goals and ``info["held"]``, so
+  hindsight relabelling (HER) recomputes the goal-dependent parts and keeps
+  the shaping.
 * A sub-episode ends *terminated* when the selected block lies within both
   tolerances with the cup released; *truncated* after ``max_steps`` steps or
   when :func:`select_block` would now pick another block (the cup picked up a
@@ -36,8 +39,8 @@ distractors):
 
 The action space is the environment's.  :class:`PerBlockPolicy` puts a trained
 model back on the real environment: it applies the same selection rule to the
-environment's observation (as the training view does), builds the single-block observation and
-predicts the arm's action.  Everything is computed from the environment's
+environment's observation (as the training view does), builds the
+single-block observation and predicts the arm's action.  Everything is computed from the environment's
 observation alone (the tool pose by the arm's forward kinematics), so the
 policy needs no access to the simulator.
 """
