@@ -40,12 +40,35 @@ Jabberwocky-Robots-v0:
   train_freq: 2
   gradient_steps: 1
 
-# Not solved.  SAC+HER, granularity "end", scenario start, metrics relative_displacement+rotation,
-# train_freq 2, learning_starts 2500: 0% success at 25k, 50k, 75k, 100k steps (stopped at 100k,
-# 1080 s); the mean final metric stayed at 0.470 m, the start's: the arm never displaced a block.
+# Not solved: 0% success.  The best configuration found, below.  It is SAC+HER on the per-block
+# view (agents/per_block.py), with reach, grip and disturbance shaping, and 100 scripted-controller
+# episodes in the replay buffer first (46,724 of the steps).  Task: report-run1,
+# relative_displacement+rotation, granularity "end", random starts.  Seed 0, one torch thread,
+# the 2 cores shared with a second run.  Stopped at 700k of the 1M steps (6709 s).
+# In-training evaluation, 20 fixed starts (eval seed 10000), success 0% throughout.  Mean blocks
+# within tolerance at the end: 0.00 up to 200k; 0.05-0.10 at 225k-300k; 0.25-0.55 at 425k-700k.
+# The mean final metric went from 0.470 m (the start's) to 0.32-0.33 m.
+# The 700k model over 100 fresh starts (python -m agents.evaluate ... --seed 50000 / 50050,
+# 50 each): 0/100 successes, 0.29 blocks within tolerance per episode, mean final metric 0.327 m.
+# What limits it: the policy grips the red block, carries it to within about 2 cm and 5 degrees
+# of its target, and then holds it for the rest of the episode.  It never releases it inside the
+# 1 cm / 5 degree tolerance, so it never goes on to the other two blocks.
+# Runs that did worse (all 0%):
+#   plain SAC+HER on the environment, scenario start: 100k steps; no block ever moved.
+#   per-block view, reach shaping only (gamma 0.98 and 0.95): 100k steps; no grip.
+#   + disturbance shaping and grip offset, no scripted episodes: 150k steps; no grip.
+#   + behaviour cloning of the scripted episodes (bc_steps 20000): 375k steps; 0.15-0.45 blocks.
+#   the 500k model above continued with a success bonus (1.0) and no grip offset
+#   (--init-model): it forgot the skill (0 blocks, final metric 0.47-0.50 m at 40k-200k).
 Jabberwocky-Manipulator-v0:
   n_timesteps: 1000000
-  env_kwargs: {granularity: end, metrics: relative_displacement+rotation}
+  env_kwargs: {granularity: end, imitator_start: random}
+  per_block: true
+  per_block_reach: 0.5
+  per_block_disturb: 1.0
+  per_block_grip_offset: 0.05
+  scripted_episodes: 100
+  gamma: 0.98
   train_freq: 2
   gradient_steps: 1
-  learning_starts: 2500
+  learning_starts: 1000

@@ -38,6 +38,8 @@ def _argv(tmp_path: Path, env: str, algo: str, her: bool, steps: int = 150) -> l
             "--no-progress", "--hyperparams", *hp]
     if algo == "ppo":
         argv += ["--n-envs", "1"]
+    if algo == "sac" and env == "Jabberwocky-Manipulator-v0":
+        argv += ["scripted_episodes=1"]  # the YAML's per-block entry, with one scripted episode
     return argv + (["--her"] if her else [])
 
 
