@@ -95,7 +95,8 @@ def test_per_block_training_smoke_and_errors(tmp_path: Path, capsys) -> None:
             "--env-kwargs", json.dumps({"granularity": "end", "imitator_start": "random",
                                         "max_episode_steps": 60}),
             "--eval-freq", "60", "--eval-episodes", "1", "--final-eval-episodes", "1",
-            "--no-progress", "--hyperparams", "per_block=true", "per_block_disturb=1.0",
+            "--no-progress", "--hyperparams", "per_block=true", "scripted_episodes=0",
+            "per_block_disturb=1.0",
             "per_block_grip_offset=0.05", "per_block_max_steps=30", "learning_starts=100",
             "batch_size=16", "buffer_size=2000", "policy_kwargs={net_arch: [16, 16]}"]
     assert train.main(argv) == 0
@@ -178,6 +179,6 @@ def test_prefill_with_scripted_fills_the_her_buffer_with_whole_episodes() -> Non
 
 def test_scripted_episodes_need_the_per_block_view(tmp_path: Path, capsys) -> None:
     argv = ["--env", ENV_ID, "--algo", "sac", "--timesteps", "10", "--out", str(tmp_path / "x"),
-            "--no-progress", "--hyperparams", "scripted_episodes=2"]
+            "--no-progress", "--hyperparams", "per_block=false", "scripted_episodes=2"]
     assert train.main(argv) == 2
     assert "per_block" in capsys.readouterr().err
