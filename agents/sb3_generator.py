@@ -107,16 +107,19 @@ class SB3Generator:
         self.per_block_scale = float((config.get("per_block_kwargs") or {}).get("scale", 6.67))
         self.policy: Any = self.model
 
+    def _require_view(self, view_space: Any, what: str, n: int) -> None:
+        """The model's observation must be the per-robot / per-block view's for ``n`` objects."""
+        if self.model.observation_space["observation"].shape != view_space["observation"].shape:
+            raise ConfigurationError(
+                f"the per-{what[:-1]} model {str(self.path)!r} was trained for another number of "
+                f"{what} than the environment's {n}", argument="path")
+
     def _check_spaces(self, env: Any) -> None:
         if self.per_robot:
             from agents.per_robot import PerRobotPolicy, robot_spaces
 
             n = int(env.n_objects)
-            obs_space, _ = robot_spaces(n)
-            if self.model.observation_space["observation"].shape != obs_space["observation"].shape:
-                raise ConfigurationError(
-                    f"the per-robot model {str(self.path)!r} was trained for another number of "
-                    f"robots than the environment's {n}", argument="path")
+            self._require_view(robot_spaces(n)[0], "robots", n)
             self.policy = PerRobotPolicy(self.model, n, self.per_robot_scale)
             return
         if self.per_block:
@@ -127,11 +130,7 @@ class SB3Generator:
                 raise ConfigurationError(
                     f"the per-block model {str(self.path)!r} acts on the manipulator platform, "
                     f"not {getattr(env.embodiment, 'name', '?')!r}", argument="path")
-            obs_space, _ = block_spaces(n)
-            if self.model.observation_space["observation"].shape != obs_space["observation"].shape:
-                raise ConfigurationError(
-                    f"the per-block model {str(self.path)!r} was trained for another number of "
-                    f"blocks than the environment's {n}", argument="path")
+            self._require_view(block_spaces(n)[0], "blocks", n)
             self.policy = PerBlockPolicy(self.model, env, self.per_block_scale)
             return
         model_obs = self.model.observation_space
