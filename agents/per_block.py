@@ -167,43 +167,38 @@ class BlockView:
         return grip_offset + math.sqrt(
             (tool[0] - b[0]) ** 2 + (tool[1] - b[1]) ** 2 + (tool[2] - _BLOCK_TOP) ** 2)
 
-    def within(self, achieved: NDArray[Any], desired: NDArray[Any]) -> NDArray[np.bool_]:
-        """Whether ``(..., 4)`` scaled goals are within both tolerances (aspects as in
-        :meth:`goal_reward`)."""
-        a = np.asarray(achieved, np.float64)
-        d = np.asarray(desired, np.float64)
-        use_p, use_a, sym = self.aspects[0]
-        ok = np.ones(a.shape[:-1], dtype=bool)
-        if use_p:
-            ok &= np.linalg.norm(a[..., :2] - d[..., :2], axis=-1) / self.scale <= self.position_tolerance
-        if use_a:
-            dth = np.abs(np.arctan2(a[..., 3] * d[..., 2] - a[..., 2] * d[..., 3],
-                                    a[..., 2] * d[..., 2] + a[..., 3] * d[..., 3]))
-            if sym:
-                dth = np.minimum(dth, np.pi - dth)
-            ok &= dth <= self.angle_tolerance
-        return ok
+    def goal_errors(self, achieved: NDArray[Any], desired: NDArray[Any]
+                    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Position (m) and angle (rad) errors between ``(..., 4)`` scaled goals.
 
-    def goal_reward(self, achieved: NDArray[Any], desired: NDArray[Any]) -> NDArray[np.float64]:
-        """Minus the position + weighted angle error between ``(..., 4)`` scaled goals (m).
-
-        Both aspects are used (the aspects of the block are not known from a
-        relabelled goal alone); :class:`PerBlockVecEnv` refuses metrics whose
-        blocks do not all constrain the same aspects.
+        An aspect the metric does not use counts zero.  The aspects are the
+        first block's (those of a relabelled goal's block are unknown);
+        :class:`PerBlockVecEnv` refuses metrics whose blocks do not all
+        constrain the same aspects.
         """
         a = np.asarray(achieved, np.float64)
         d = np.asarray(desired, np.float64)
         use_p, use_a, sym = self.aspects[0]
-        r = np.zeros(a.shape[:-1])
+        pos = np.zeros(a.shape[:-1])
+        ang = np.zeros(a.shape[:-1])
         if use_p:
-            r -= np.linalg.norm(a[..., :2] - d[..., :2], axis=-1) / self.scale
+            pos = np.linalg.norm(a[..., :2] - d[..., :2], axis=-1) / self.scale
         if use_a:
-            dth = np.abs(np.arctan2(a[..., 3] * d[..., 2] - a[..., 2] * d[..., 3],
+            ang = np.abs(np.arctan2(a[..., 3] * d[..., 2] - a[..., 2] * d[..., 3],
                                     a[..., 2] * d[..., 2] + a[..., 3] * d[..., 3]))
             if sym:
-                dth = np.minimum(dth, np.pi - dth)
-            r -= self.angle_weight * dth
-        return r
+                ang = np.minimum(ang, np.pi - ang)
+        return pos, ang
+
+    def within(self, achieved: NDArray[Any], desired: NDArray[Any]) -> NDArray[np.bool_]:
+        """Whether ``(..., 4)`` scaled goals are within both tolerances."""
+        pos, ang = self.goal_errors(achieved, desired)
+        return np.asarray((pos <= self.position_tolerance) & (ang <= self.angle_tolerance))
+
+    def goal_reward(self, achieved: NDArray[Any], desired: NDArray[Any]) -> NDArray[np.float64]:
+        """Minus the position + weighted angle error between ``(..., 4)`` scaled goals (m)."""
+        pos, ang = self.goal_errors(achieved, desired)
+        return np.asarray(-(pos + self.angle_weight * ang))
 
 
 def select_block(view: BlockView, parts: dict[str, Any]) -> int:

@@ -93,13 +93,19 @@ def test_reset_restores_the_start(env_id):
                                alice_gym.scenarios.load("report-run1").imitator_start, atol=1e-9)
 
 
+def _stepped(env_id: str, seed: int, steps: int):
+    """The unwrapped env after a seeded reset and ``steps`` seeded random actions."""
+    env = _make(env_id).unwrapped
+    env.reset(seed=seed)
+    env.action_space.seed(seed)
+    for _ in range(steps):
+        env.step(env.action_space.sample())
+    return env
+
+
 @pytest.mark.parametrize("env_id", IDS)
 def test_get_state_set_state_is_exact(env_id):
-    env = _make(env_id).unwrapped
-    env.reset(seed=1)
-    env.action_space.seed(1)
-    for _ in range(10):
-        env.step(env.action_space.sample())
+    env = _stepped(env_id, seed=1, steps=10)
     snap = env.get_state()
     actions = [env.action_space.sample() for _ in range(20)]
     first = [env.step(a)[0]["observation"] for a in actions]
@@ -111,11 +117,7 @@ def test_get_state_set_state_is_exact(env_id):
 @pytest.mark.parametrize("env_id", IDS)
 def test_begin_subgoal_equals_restoring_an_edited_snapshot(env_id):
     """begin_subgoal(k, targets, start) is set_state of the snapshot with those three replaced."""
-    env = _make(env_id).unwrapped
-    env.reset(seed=2)
-    env.action_space.seed(2)
-    for _ in range(5):
-        env.step(env.action_space.sample())
+    env = _stepped(env_id, seed=2, steps=5)
     poses = env.embodiment.object_poses()
     targets = poses + np.array([0.05, -0.03, 0.2])
     snap = env.get_state()
