@@ -65,8 +65,9 @@ def evaluate_model(path: str | Path, episodes: int = 100, seed: int = 50_000,
     elif config.get("per_block"):
         from agents.per_block import PerBlockPolicy
 
-        policy = PerBlockPolicy(model, env, float((config.get("per_block_kwargs") or {})
-                                                  .get("scale", 6.67)))
+        view = config.get("per_block_kwargs") or {}
+        policy = PerBlockPolicy(model, env, float(view.get("scale", 6.67)),
+                                bool(view.get("fine", False)))
     t0 = time.perf_counter()
     result = evaluate(policy, env, episodes, seed)
     env.close()

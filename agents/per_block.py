@@ -33,7 +33,7 @@ distractors):
 
 | key | shape | content |
 |---|---|---|
-| ``observation`` | ``(23 + 2 (N - 1),)`` | tool ``x, y, z, cos yaw, sin yaw``; joint velocities (4); suction; holds the selected block; holds another; selected block ``x, y, cos, sin``; cup-to-block and block-to-target ``dx, dy``; target ``cos, sin`` relative to the block; progress; the other blocks' ``x, y`` |
+| ``observation`` | ``(23 + 2 (N - 1),)``, ``+ 5`` with ``fine`` | tool ``x, y, z, cos yaw, sin yaw``; joint velocities (4); suction; holds the selected block; holds another; selected block ``x, y, cos, sin``; cup-to-block and block-to-target ``dx, dy``; target ``cos, sin`` relative to the block; progress; the other blocks' ``x, y``; with ``fine``, five fine-error features (:class:`BlockView`) |
 | ``achieved_goal`` | ``(4,)`` | the selected block's ``x, y, cos theta, sin theta`` |
 | ``desired_goal`` | ``(4,)`` | its current target, same encoding |
 
@@ -62,11 +62,15 @@ __all__ = ["PerBlockVecEnv", "PerBlockPolicy", "BlockView", "select_block", "blo
 
 _CENTER = 0.25
 _BLOCK_TOP = 0.03  # the blocks' height: the cup face touches a resting block's top at z = 0.03 m
+_FINE_FEATURES = 5
+_FINE_POSITION_GAIN = 30.0  # 1/m: tanh(30 * 1 cm) = 0.29, tanh(30 * 5 cm) = 0.91
+_FINE_ANGLE_GAIN = 6.0  # 1/rad: tanh(6 * 5 degrees) = 0.48
 
 
-def block_spaces(n: int) -> tuple[spaces.Dict, int]:
-    """The single-block observation space for ``n`` blocks and its observation size."""
-    dim = 23 + 2 * (n - 1)
+def block_spaces(n: int, fine: bool = False) -> tuple[spaces.Dict, int]:
+    """The single-block observation space for ``n`` blocks and its observation size
+    (``fine`` adds the five fine-error features, see :class:`BlockView`)."""
+    dim = 23 + 2 * (n - 1) + (_FINE_FEATURES if fine else 0)
     obs = spaces.Dict({
         "observation": spaces.Box(-10.0, 10.0, (dim,), np.float32),
         "achieved_goal": spaces.Box(-10.0, 10.0, (4,), np.float32),
@@ -82,12 +86,21 @@ class BlockView:
         env: the (unwrapped) manipulator environment whose observation layout,
             tolerances, ``angle_weight`` and metric aspects are used.
         scale: position scale about the table centre for the learner's inputs.
+        fine: append five *fine-error* features to the observation: ``tanh`` of
+            30/m times the block-to-target ``dx, dy``, of 6/rad times the
+            block's signed angle error (wrapped to a half turn for a symmetric
+            metric), and of 30/m times the cup-to-block ``dx, dy``.  With
+            positions scaled by ``scale`` alone, the last centimetre of the
+            1 cm tolerance spans 0.07 input units; these features spread the
+            region around the tolerances over most of ``(-1, 1)`` and saturate
+            far away.
     """
 
-    def __init__(self, env: Any, scale: float = 6.67) -> None:
+    def __init__(self, env: Any, scale: float = 6.67, fine: bool = False) -> None:
         u = env.unwrapped
         self.n = int(u.n_objects)
         self.scale = float(scale)
+        self.fine = bool(fine)
         self.angle_weight = float(u.angle_weight)
         self.position_tolerance = float(u.position_tolerance)
         self.angle_tolerance = float(u.angle_tolerance)
@@ -151,6 +164,14 @@ class BlockView:
             [rel_c, rel_s, parts["progress"]],
             (others - c) * s,
         ])
+        if self.fine:
+            dth = math.atan2(rel_s, rel_c)
+            if self.aspects[i][2]:  # symmetric under a half turn: the nearer of the two
+                dth = (dth + 0.5 * math.pi) % math.pi - 0.5 * math.pi
+            k = _FINE_POSITION_GAIN
+            obs = np.concatenate([obs, np.tanh([
+                k * (g[0] - b[0]), k * (g[1] - b[1]), _FINE_ANGLE_GAIN * dth,
+                k * (b[0] - tool[0]), k * (b[1] - tool[1])])])
         return {
             "observation": np.clip(obs, -10.0, 10.0).astype(np.float32),
             "achieved_goal": np.array([(b[0] - c) * s, (b[1] - c) * s, b[2], b[3]], np.float32),
@@ -233,13 +254,14 @@ class PerBlockVecEnv(VecEnv):
         success_bonus: added to the reward of every step that ends with the
             block within both tolerances of the goal and not held (a function of
             the goals and the stored ``info["held"]``, so HER relabels it too).
+        fine: add the fine-error features to the observation (:class:`BlockView`).
     """
 
     def __init__(self, env: Any, scale: float = 6.67, reach: float = 0.5,
                  max_steps: int = 150, disturb: float = 0.0, grip_offset: float = 0.0,
-                 success_bonus: float = 0.0) -> None:
+                 success_bonus: float = 0.0, fine: bool = False) -> None:
         self.env = env
-        self.view = BlockView(env, scale)
+        self.view = BlockView(env, scale, fine)
         if len(set(self.view.aspects)) != 1:
             raise ValueError("per_block needs every block to use the same metric aspects")
         self.reach_weight = float(reach)
@@ -248,7 +270,7 @@ class PerBlockVecEnv(VecEnv):
         self.success_bonus = float(success_bonus)
         self._others0: NDArray[np.float64] = np.zeros((self.view.n, 2))
         self.max_steps = int(max_steps)
-        obs_space, _ = block_spaces(self.view.n)
+        obs_space, _ = block_spaces(self.view.n, self.view.fine)
         super().__init__(1, obs_space, env.action_space)
         self._action: NDArray[np.float32] = np.zeros(env.action_space.shape, np.float32)
         self._seed: int | None = None
@@ -392,9 +414,9 @@ class PerBlockPolicy:
     rule picks another block, so it, too, always works on the rule's block.
     """
 
-    def __init__(self, model: Any, env: Any, scale: float = 6.67) -> None:
+    def __init__(self, model: Any, env: Any, scale: float = 6.67, fine: bool = False) -> None:
         self.model = model
-        self.view = BlockView(env, scale)
+        self.view = BlockView(env, scale, fine)
         self.action_space = env.action_space
 
     def predict(self, obs: dict[str, NDArray[Any]], state: Any = None, episode_start: Any = None,

@@ -55,7 +55,7 @@ OFF_POLICY = ("sac", "td3")
 #: keys of a hyperparameter entry that are not constructor arguments of the algorithm
 SPECIAL_KEYS = ("n_timesteps", "policy", "env_kwargs", "her_kwargs", "n_envs", "feasible_starts",
                 "per_robot", "per_robot_scale", "per_block", "per_block_scale", "per_block_reach",
-                "per_block_disturb", "per_block_grip_offset", "per_block_success_bonus",
+                "per_block_disturb", "per_block_grip_offset", "per_block_success_bonus", "per_block_fine",
                 "scripted_episodes",
                 "bc_steps",
                 "per_block_max_steps", "normalize", "frame_stack")
@@ -412,7 +412,8 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
                         "disturb": float(hp.pop("per_block_disturb", 0.0)),
                         "grip_offset": float(hp.pop("per_block_grip_offset", 0.0)),
                         "success_bonus": float(hp.pop("per_block_success_bonus", 0.0)),
-                        "max_steps": int(hp.pop("per_block_max_steps", 150))}
+                        "max_steps": int(hp.pop("per_block_max_steps", 150)),
+                        "fine": bool(hp.pop("per_block_fine", False))}
     scripted_episodes = int(hp.pop("scripted_episodes", 0))
     bc_steps = int(hp.pop("bc_steps", 0))
     if bc_steps and (not scripted_episodes or algo != "sac"):
@@ -509,7 +510,8 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     elif per_block:
         from agents.per_block import PerBlockPolicy
 
-        wrap = lambda m: PerBlockPolicy(m, eval_env, per_block_kwargs["scale"])  # noqa: E731
+        wrap = lambda m: PerBlockPolicy(m, eval_env, per_block_kwargs["scale"],  # noqa: E731
+                                        per_block_kwargs["fine"])
     t0 = time.perf_counter()
     scripted_steps = 0
     if scripted_episodes:  # demonstrations of the scripted controller in the replay buffer

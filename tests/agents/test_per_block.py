@@ -96,12 +96,13 @@ def test_per_block_training_smoke_and_errors(tmp_path: Path, capsys) -> None:
                                         "max_episode_steps": 60}),
             "--eval-freq", "60", "--eval-episodes", "1", "--final-eval-episodes", "1",
             "--no-progress", "--hyperparams", "per_block=true", "scripted_episodes=0",
-            "per_block_disturb=1.0",
+            "per_block_disturb=1.0", "per_block_fine=true",
             "per_block_grip_offset=0.05", "per_block_max_steps=30", "learning_starts=100",
             "batch_size=16", "buffer_size=2000", "policy_kwargs={net_arch: [16, 16]}"]
     assert train.main(argv) == 0
     config = json.loads((out / "config.json").read_text())
     assert config["per_block"] is True and config["per_block_kwargs"]["disturb"] == 1.0
+    assert config["per_block_kwargs"]["fine"] is True  # evaluate and sb3 below read it back
     rows = list(csv.DictReader((out / "eval.csv").open()))
     assert [r["timesteps"] for r in rows][:2] == ["60", "120"]  # then the final evaluation
     assert all(0.0 <= float(r["mean_objects_within_tolerance"]) <= 3.0 for r in rows)
@@ -154,6 +155,34 @@ def test_per_block_training_smoke_and_errors(tmp_path: Path, capsys) -> None:
     assert json.loads((tmp_path / "again" / "config.json").read_text())["init_model"].endswith(
         "model.zip")
     capsys.readouterr()
+
+
+def test_fine_features_measure_the_selected_blocks_errors() -> None:
+    """The five fine-error inputs: tanh of 30/m times the block-to-target and cup-to-block
+    offsets and of 6/rad times the signed angle error; zero position and angle features for a
+    block lying on its target, and the plain observation is a prefix of the fine one."""
+    from agents.per_block import BlockView, block_spaces
+    from alice_gym.embodiments.manipulator import ManipulatorEmbodiment
+
+    env = gym.make(ENV_ID, granularity="end", imitator_start="random")
+    obs, _ = env.reset(seed=3)
+    plain, fine = BlockView(env), BlockView(env, fine=True)
+    parts = fine.parts(obs)
+    for i in range(fine.n):
+        o_fine, o_plain = fine.observe(parts, i)["observation"], plain.observe(parts, i)["observation"]
+        assert o_fine.shape == block_spaces(fine.n, fine=True)[0]["observation"].shape
+        assert o_plain.shape == block_spaces(fine.n)[0]["observation"].shape
+        np.testing.assert_array_equal(o_fine[: o_plain.size], o_plain)
+        b, g = parts["achieved"][i], parts["desired"][i]
+        tool = ManipulatorEmbodiment.forward_kinematics(parts["q"])
+        dth = np.angle(complex(g[2], g[3]) / complex(b[2], b[3]))
+        expected = np.tanh([30 * (g[0] - b[0]), 30 * (g[1] - b[1]), 6 * dth,
+                            30 * (b[0] - tool[0]), 30 * (b[1] - tool[1])])
+        np.testing.assert_allclose(o_fine[o_plain.size:], expected, atol=1e-6)
+    on_target = {**parts, "achieved": parts["desired"].copy()}
+    np.testing.assert_allclose(fine.observe(on_target, 0)["observation"][-5:-2], 0.0, atol=1e-6)
+    vec = PerBlockVecEnv(env, fine=True)
+    assert vec.observation_space["observation"].shape == o_fine.shape
 
 
 def test_prefill_with_scripted_fills_the_her_buffer_with_whole_episodes() -> None:
