@@ -11,7 +11,10 @@ Prints three tables:
    physics and pose reads of internal rollouts (``step``, ``rollout``,
    ``object_poses``), timed by wrapping those methods), history mining, and the rest
    (the loop's own overhead: keys, lookups, library updates, history
-   appends), beside raw ``env.step`` of the same number of steps.
+   appends), beside raw ``env.step`` of the same number of steps.  The timing
+   wrappers' own cost per call is measured first (:func:`timer_overhead`) and
+   taken off both the environment's time and the loop's, times the number of
+   timed calls.
 
 Usage::
 
@@ -40,11 +43,12 @@ from alice_gym.alice import HistoryMechanism, generators, loop  # noqa: E402
 
 
 class Timer:
-    """Accumulates the time spent in wrapped callables."""
+    """Accumulates the time spent in wrapped callables, and counts the timed calls."""
 
     def __init__(self) -> None:
         self.seconds = 0.0
         self.depth = 0
+        self.calls = 0
 
     def wrap(self, fn: Any) -> Any:
         """``fn`` timed (nested calls are counted once)."""
@@ -53,6 +57,7 @@ class Timer:
             if self.depth:
                 return fn(*args, **kwargs)
             self.depth += 1
+            self.calls += 1
             t = time.perf_counter()
             try:
                 return fn(*args, **kwargs)
@@ -63,10 +68,42 @@ class Timer:
         return timed
 
 
+def timer_overhead(calls: int = 200_000, repeats: int = 5) -> tuple[float, float]:
+    """The timing wrapper's own cost per call, ``(inside, outside)`` seconds.
+
+    ``inside`` is what a timed no-op adds to :attr:`Timer.seconds` (it inflates
+    the environment's time), ``outside`` the rest of the wrapper's cost, which
+    lands in whatever the caller's time is (it inflates the loop's own time).
+    Medians of ``repeats`` runs of ``calls`` calls, measured in this process.
+    """
+
+    def noop() -> None:
+        return None
+
+    inside, outside = [], []
+    for _ in range(repeats):
+        timer = Timer()
+        timed = timer.wrap(noop)
+        t = time.perf_counter()
+        for _ in range(calls):
+            noop()
+        plain = time.perf_counter() - t
+        t = time.perf_counter()
+        for _ in range(calls):
+            timed()
+        wrapped = time.perf_counter() - t
+        inside.append(timer.seconds / calls)
+        outside.append(max(wrapped - timer.seconds - plain, 0.0) / calls)
+    return float(np.median(inside)), float(np.median(outside))
+
+
 def bench_loop(args: argparse.Namespace) -> None:
     """Table 3: the loop's overhead beside the environment's time, per exposure."""
+    inside, outside = timer_overhead()
     print(f"\nLoop: Jabberwocky-Robots-v0 ({args.granularity}), {args.exposures} exposures per "
           "row, mean per exposure")  # fmt: skip
+    print(f"(timing wrapper: {1e6 * inside:.2f} us inside and {1e6 * outside:.2f} us outside the "
+          "timed span per call, measured now and taken off env ms and loop ms)")
     header = (f"{'generator':>13} {'history':>7} {'wall ms':>8} {'env ms':>8} {'mine ms':>8} "
               f"{'gen ms':>7} {'loop ms':>8} {'loop/env':>8} {'steps':>6} {'raw env ms':>10} "
               f"{'metric':>7}")  # fmt: skip
@@ -120,8 +157,12 @@ def bench_loop(args: argparse.Namespace) -> None:
             for a in acts:
                 raw_env.step(a)
             raw = time.perf_counter() - t
-            env_s, mine_s, gen_s = env_timer.seconds, mine_timer.seconds, gen_own[0]
-            own = wall - env_s - mine_s - gen_s
+            # the wrappers' own cost is a measuring artefact: off both sides
+            calls = env_timer.calls + mine_timer.calls
+            env_s = env_timer.seconds - env_timer.calls * inside
+            mine_s = mine_timer.seconds - mine_timer.calls * inside
+            gen_s = gen_own[0]
+            own = wall - env_s - mine_s - gen_s - calls * (inside + outside)
             metric = float(np.mean(rec.column("mean_metric")[-3:]))
             print(f"{gen:>13} {str(history):>7} {1e3 * wall / n:8.1f} {1e3 * env_s / n:8.1f} "
                   f"{1e3 * mine_s / n:8.1f} {1e3 * gen_s / n:7.1f} {1e3 * own / n:8.1f} "
