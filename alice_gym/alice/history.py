@@ -392,6 +392,11 @@ class HistoryMechanism:
             is the key distance between the effect and the entry key.  Values
             should be on the scale of the metric values recorded with
             :meth:`CorrespondenceLibrary.record_use`, since they are compared.
+            A ``value_fn`` whose value depends on the keys alone may carry a
+            ``batch(effect_keys (M, D), entry_keys (M, D)) -> (M,)`` attribute
+            giving the same values for all matches at once; mining then calls
+            that instead of one Python call per match (see
+            :meth:`alice_gym.alice.loop.EffectKey.effect_value_fn`).
         chunk_pairs: about how many (start, end) pairs are keyed at once; bounds
             the memory of mining.
         use_context: pass the history's context at each start as the third
@@ -561,16 +566,26 @@ class HistoryMechanism:
         lengths = matches.end - matches.start
         values = matches.distance
         if self.retention == "best" and self.value_fn is not None:
-            values = np.array(
-                [
-                    float(
-                        self.value_fn(
-                            actions[s:e], matches.keys[i], library[int(matches.entry_id[i])].key
+            batch = getattr(self.value_fn, "batch", None)
+            if batch is not None:  # a value of the keys alone, for every match at once
+                values = np.asarray(batch(matches.keys, library.keys()[matches.entry_id]),
+                                    dtype=np.float64).reshape(-1)  # fmt: skip
+                if values.shape != matches.distance.shape:
+                    raise ConfigurationError(
+                        f"value_fn.batch returned {values.size} values for {len(matches)} "
+                        "matches", argument="value_fn")
+            else:
+                values = np.array(
+                    [
+                        float(
+                            self.value_fn(
+                                actions[s:e], matches.keys[i],
+                                library[int(matches.entry_id[i])].key,
+                            )
                         )
-                    )
-                    for i, (s, e) in enumerate(zip(matches.start, matches.end))
-                ]
-            )
+                        for i, (s, e) in enumerate(zip(matches.start, matches.end))
+                    ]
+                )
         if self.retention == "shortest":
             order = np.lexsort((matches.start, values, lengths, matches.entry_id))
         else:

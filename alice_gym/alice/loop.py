@@ -254,6 +254,11 @@ class EffectKey:
         ``length_scale``: what a displacement metric would score if the
         sequence had the same effect when replayed.  ``None`` without a
         ``model_effect`` part.
+
+        The function carries ``batch(effect_keys (M, D), entry_keys (M, D)) ->
+        (M,)``, the same values for many matches at once (the scalar form is
+        that batch of one, so both give identical numbers), which
+        :meth:`HistoryMechanism.mine` uses when present.
         """
         b = self.builder
         if "model_effect" not in b.parts:
@@ -264,12 +269,18 @@ class EffectKey:
             offset += proprioception_dim if p == "proprioception" else n_objects * width
         scale = b.length_scale * b.weights.get("model_effect", 1.0)
 
+        def batch(effect_keys: NDArray[np.float64], entry_keys: NDArray[np.float64]
+                  ) -> NDArray[np.float64]:  # fmt: skip
+            diff = (np.asarray(effect_keys, dtype=np.float64)
+                    - np.asarray(entry_keys, dtype=np.float64))[:, offset : offset + n_objects * width]
+            per = np.sqrt(np.sum(diff.reshape(-1, n_objects, width) ** 2, axis=2))
+            return np.asarray(np.sum(per, axis=1) / scale, dtype=np.float64)
+
         def value_fn(actions: Any, effect_key: NDArray[np.float64],
                      entry_key: NDArray[np.float64]) -> float:  # fmt: skip
-            diff = (effect_key - entry_key)[offset : offset + n_objects * width]
-            per = np.sqrt(np.sum(diff.reshape(n_objects, width) ** 2, axis=1))
-            return float(np.sum(per) / scale)
+            return float(batch(np.asarray(effect_key)[None], np.asarray(entry_key)[None])[0])
 
+        value_fn.batch = batch  # type: ignore[attr-defined]
         return value_fn
 
     def to_dict(self) -> dict[str, Any]:

@@ -118,3 +118,41 @@ def test_bad_arguments():
         run(make(), "random", exposures=1, effect_frame="body", progress=False)
     with pytest.raises(ConfigurationError, match="env"):
         run(object(), "random", exposures=1, progress=False)
+
+
+def test_batched_history_values_equal_one_call_per_match():
+    """The loop's history value function carries a batch form; mining with it gives exactly
+    the library that one Python call per match gives (same values, same order, same
+    sequences), and the batch of many equals the scalar form row by row, bit for bit."""
+    from alice_gym.alice import HistoryMechanism
+    from alice_gym.alice.loop import EffectKey, default_key_builder
+
+    env = make(granularity="coarse").unwrapped
+    keys = EffectKey(default_key_builder(env), "imitator")
+    value_fn = keys.effect_value_fn(env.n_objects)
+    rng = np.random.default_rng(0)
+    dim = int(np.size(keys.build(*env.subgoals.model_pair(0), env.embodiment.object_poses())))
+    a, b = rng.normal(size=(50, dim)), rng.normal(size=(50, dim))
+    batch = value_fn.batch(a, b)
+    assert batch.shape == (50,)
+    assert [value_fn(None, a[i], b[i]) for i in range(50)] == batch.tolist()
+    libraries = []
+    for batched in (True, False):
+        fn = value_fn if batched else (lambda acts, e, k: value_fn(acts, e, k))
+        assert hasattr(fn, "batch") == batched
+        mech = HistoryMechanism(max_length=40, retention="best", keep=5, value_fn=fn)
+        rec = run(make(granularity="coarse"), "random", exposures=4, seed=2,
+                  history_mechanism=mech, progress=False)
+        assert sum(rec.column("history_updates")) > 0
+        libraries.append((without_wall_time(rec),
+                          [[(s.actions.tobytes(), s.source, s.created, s.created_step, s.recent_values)
+                            for s in e.sequences]
+                           for e in rec.library.entries]))
+    assert libraries[0] == libraries[1]
+    bad = HistoryMechanism(max_length=5, retention="best", value_fn=value_fn)
+    value_fn_short = lambda acts, e, k: 0.0  # noqa: E731
+    value_fn_short.batch = lambda e, k: np.zeros(1)  # type: ignore[attr-defined]
+    bad.value_fn = value_fn_short
+    with pytest.raises(ConfigurationError, match="value_fn"):
+        run(make(granularity="coarse"), "random", exposures=2, seed=2, history_mechanism=bad,
+            progress=False)
