@@ -41,12 +41,14 @@ others that are about to move.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import math
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from alice_gym.angles import angle_diff
 from alice_gym.errors import ConfigurationError, choices_text
 from alice_gym.metrics import (
     DEFAULT_ANGLE_WEIGHT,
@@ -55,13 +57,14 @@ from alice_gym.metrics import (
     parse_metrics,
     similarity_transform,
 )
+from alice_gym.metrics import _wrap1 as _wrap_scalar
 from alice_gym.motion import BLOCKED_POLICIES, Move, Obstacles, move_object
 from alice_gym.recipe import Recipe
 from alice_gym.types import Subgoals, check_poses_array
 from alice_gym.workspace import Workspace, default_footprint, validate_configuration
 
-__all__ = ["solve", "solve_order", "ideal_targets", "ideal_targets_in", "joint_similarity",
-           "BLOCKED_POLICIES"]
+__all__ = ["solve", "solve_order", "ideal_targets", "ideal_targets_in", "target_function",
+           "joint_similarity", "BLOCKED_POLICIES"]
 
 
 SOLVE_ORDERS = ("dependency", "objects")
@@ -143,6 +146,94 @@ def ideal_targets_in(spec: MetricSpec, base_ctx: EffectContext) -> NDArray[np.fl
         if joint is not None:
             targets[i] = _apply_joint(targets[i], joint, base_ctx.model_after[i])
         working[i] = targets[i]
+    return targets
+
+
+# how one object's ideal target follows from the imitator's pose, per single term
+_POSITION_FORMS = {"absolute_displacement": "const", "relative_displacement": "plus",
+                   "mirror_displacement": "minus"}
+_ANGLE_FORMS = {"orientation": "const", "parallel_orientation": "const", "rotation": "plus",
+                "mirror_rotation": "minus"}
+
+
+def _affine_plan(spec: MetricSpec, ctx: EffectContext
+                 ) -> list[tuple[str, float, float, str, float]] | None:
+    """Per object ``(position form, px, py, angle form, a)``, or None if some object's
+    target is not one of the simple forms (several terms of a kind, ``relative_position``,
+    ``symmetric``, a non-finite feature angle)."""
+    plan = []
+    mb, ma = ctx.model_before.tolist(), ctx.model_after.tolist()
+    for i, m in enumerate(spec.per_object):
+        if m.symmetric or m.uses_relative_position:
+            return None
+        pos, ang = m.displacement_terms, m.angular_terms
+        if len(pos) > 1 or len(ang) > 1:
+            return None
+        pform, px, py = "keep", 0.0, 0.0
+        if pos:
+            pform = _POSITION_FORMS[pos[0].name]
+            if pform == "const":
+                px, py = ma[i][0], ma[i][1]
+            else:  # the model's displacement, as the minimisers compute it
+                px, py = ma[i][0] - mb[i][0], ma[i][1] - mb[i][1]
+        aform, a = "keep", 0.0
+        if ang:
+            name = ang[0].name
+            aform = _ANGLE_FORMS[name]
+            if name == "orientation":
+                a = ma[i][2]
+            elif name == "parallel_orientation":
+                if not math.isfinite(ang[0].feature_angle):
+                    return None  # the general path raises the minimiser's error
+                a = _wrap_scalar(ang[0].feature_angle)
+            else:  # the model's smallest turn
+                a = float(angle_diff(ctx.model_after[i, 2], ctx.model_before[i, 2]))
+        plan.append((pform, px, py, aform, a))
+    return plan
+
+
+def target_function(
+    spec: MetricSpec, model_before: NDArray[np.float64], model_after: NDArray[np.float64]
+) -> Callable[[ArrayLike], NDArray[np.float64]]:
+    """``f(imitator_before) -> (N, 3)``: :func:`ideal_targets` of one model effect, for any
+    imitator configuration, prepared once.
+
+    Where every object's metric is at most one displacement and one angular
+    term that do not depend on the other objects (no ``relative_position``,
+    not ``symmetric``) -- the report's single metrics and their pairs, e.g.
+    ``relative_displacement+rotation`` -- each target is the imitator's pose
+    plus, minus or replaced by a constant of the model's effect, and ``f``
+    computes it in plain Python with the same floating-point operations as the
+    minimisers (so the same numbers, bit for bit; tested).  Otherwise ``f`` is
+    :func:`ideal_targets_in` on the prepared context.  The model's poses are
+    validated here, the imitator's at each call.
+    """
+    ctx = EffectContext(model_before=model_before, model_after=model_after,
+                        imitator_before=model_before)  # fmt: skip
+    plan = _affine_plan(spec, ctx)
+    if plan is None:
+        return lambda imitator_before: ideal_targets_in(spec, ctx.with_imitator(imitator_before))
+    wrap = _wrap_scalar
+
+    def targets(imitator_before: ArrayLike) -> NDArray[np.float64]:
+        poses = ctx.with_imitator(imitator_before).imitator_before.tolist()
+        out = []
+        for (pform, px, py, aform, a), (x, y, t) in zip(plan, poses):
+            if pform == "plus":
+                x, y = x + px, y + py
+            elif pform == "minus":
+                x, y = x - px, y - py
+            elif pform == "const":
+                x, y = px, py
+            if aform == "plus":
+                t = wrap(t + a)
+            elif aform == "minus":
+                t = wrap(t - a)
+            elif aform == "const":
+                t = a
+            out.append((x, y, t))
+        return np.array(out, dtype=np.float64)
+
     return targets
 
 

@@ -5,8 +5,8 @@ to the demonstration again and again.  Each exposure is one episode; for each
 of the model's sub-goals ``k`` in turn:
 
 1. the sub-goal's metric targets are computed from the imitator's poses now
-   (:func:`alice_gym.solver.ideal_targets_in`), and the environment's sub-goal
-   bookkeeping is set to ``k`` (so that observations, ``env.targets`` and
+   (:func:`alice_gym.solver.target_function`, prepared once per sub-goal), and
+   the environment's sub-goal bookkeeping is set to ``k`` (so that observations, ``env.targets`` and
    ``env.subgoal_index`` describe it, whether or not the previous sub-goal was
    achieved: a weak imitator still sees every sub-goal);
 2. the *key* is built (:class:`EffectKey`): the model's effect at ``k``
@@ -66,8 +66,7 @@ from alice_gym.alice.keys import KeyBuilder
 from alice_gym.alice.library import SELECTION_CRITERIA, CorrespondenceLibrary
 from alice_gym.errors import ConfigurationError, choices_text
 from alice_gym.io import atomic_write_text
-from alice_gym.metrics import EffectContext
-from alice_gym.solver import ideal_targets_in
+from alice_gym.solver import target_function
 
 __all__ = ["run", "Record", "EffectKey", "RECORD_COLUMNS", "EFFECT_FRAMES", "SELECTIONS"]
 
@@ -476,11 +475,8 @@ def run(
         poses, fault = rollout_poses(counted, sit, actions, restore=False)
         return (math.inf, False) if fault else cost_of(poses[-1], sit.targets)
 
-    # each sub-goal's model effect, validated once (the imitator's poses change per exposure)
-    model_contexts = []
-    for k in range(n_sub):
-        m_before, m_after = base.subgoals.model_pair(k)
-        model_contexts.append(EffectContext(m_before, m_after, m_before))
+    # each sub-goal's targets as a function of the imitator's poses, prepared once
+    target_fns = [target_function(spec, *base.subgoals.model_pair(k)) for k in range(n_sub)]
     bar = None
     if progress:
         from tqdm.auto import tqdm
@@ -505,7 +501,7 @@ def run(
         for k in range(n_sub):
             poses0 = emb.object_poses().copy()
             m_before, m_after = base.subgoals.model_pair(k)
-            targets = ideal_targets_in(spec, model_contexts[k].with_imitator(poses0))
+            targets = target_fns[k](poses0)
             if faulted:  # the episode ended: the rest score as if nothing moved
                 values.append(cost_of(poses0, targets)[0])
                 continue

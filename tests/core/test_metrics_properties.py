@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
@@ -254,3 +255,61 @@ def test_polar_length_is_weighted_mean_of_lengths(ctx, ws, data):
     else:
         assume(resultant < 1e-12)  # only exact cancellation is a guaranteed fallback
         np.testing.assert_allclose(got, vec, atol=1e-12)
+
+
+@st.composite
+def simple_object_metrics(draw):
+    """At most one displacement and one angular term, not symmetric: target_function's fast
+    forms (relative_position excluded)."""
+    pos = draw(st.sampled_from([None, "absolute_displacement", "relative_displacement",
+                                "mirror_displacement"]))
+    ang = draw(st.sampled_from([None, "rotation", "orientation", "mirror_rotation",
+                                "parallel_orientation"]))
+    terms = []
+    if pos:
+        terms.append(Term(pos, draw(st.one_of(st.just(1.0), weight))))
+    if ang:
+        fa = math.radians(draw(st.floats(-720, 720))) if ang == "parallel_orientation" else 0.0
+        terms.append(Term(ang, draw(st.one_of(st.just(1.0), weight)), fa))
+    return ObjectMetric(tuple(terms), draw(st.sampled_from(("vector", "polar"))), False)
+
+
+@SETTINGS
+@given(metrics=st.lists(st.one_of(simple_object_metrics(), object_metrics()), min_size=3,
+                        max_size=3),
+       poses=arrays(np.float64, (3, 3, 3), elements=st.floats(-7.0, 7.0)))
+def test_target_function_equals_ideal_targets_bit_for_bit(metrics, poses):
+    """solver.target_function, prepared once per model effect (plain Python for the simple
+    forms, the general solver otherwise), gives exactly solver.ideal_targets's numbers."""
+    from alice_gym.metrics import MetricSpec
+    from alice_gym.solver import _affine_plan, ideal_targets, target_function
+
+    spec = MetricSpec(("red", "green", "blue"), tuple(metrics))
+    model_before, model_after, imitator = poses
+    f = target_function(spec, model_before, model_after)
+    expected = ideal_targets(spec, model_before, model_after, imitator)
+    got = f(imitator)
+    assert got.shape == (3, 3) and got.dtype == np.float64
+    np.testing.assert_array_equal(got, expected)
+    np.testing.assert_array_equal(f(imitator + 0.25), ideal_targets(spec, model_before,
+                                                                    model_after, imitator + 0.25))
+    simple = all(len(m.displacement_terms) <= 1 and len(m.angular_terms) <= 1
+                 and not m.symmetric and not m.uses_relative_position for m in metrics)
+    from alice_gym.metrics import EffectContext
+
+    assert (_affine_plan(spec, EffectContext(model_before, model_after, model_before))
+            is not None) == simple
+
+
+def test_target_function_validates_the_imitator_poses():
+    from alice_gym.metrics import MetricSpec, MetricSpecError
+    from alice_gym.solver import target_function
+
+    spec = MetricSpec(("red", "green", "blue"),
+                      tuple(ObjectMetric((Term("relative_displacement", 1.0),)) for _ in range(3)))
+    f = target_function(spec, np.zeros((3, 3)), np.ones((3, 3)))
+    np.testing.assert_array_equal(f(np.zeros((3, 3)))[:, :2], 1.0)
+    with pytest.raises(MetricSpecError, match="imitator_before"):
+        f(np.full((3, 3), np.nan))
+    with pytest.raises(MetricSpecError, match="imitator_before"):
+        f(np.zeros((2, 3)))
