@@ -154,7 +154,7 @@ def rollout_poses(
     fault = False
     try:
         out[:] = emb.rollout(seq)
-        fault = emb.fault() is not None or not bool(np.all(np.isfinite(out)))
+        fault = emb.fault() is not None or not bool(np.isfinite(out).all())
     except Exception:  # physics blew up: a hopeless candidate, never an error
         fault = True
     situation.env_steps += int(seq.shape[0])

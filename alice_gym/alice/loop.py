@@ -472,7 +472,8 @@ def run(
     cost_of = spec.cost_function(w_angle, pos_tol, ang_tol)
 
     def evaluate(sit: Situation, actions: NDArray[np.floating[Any]]) -> tuple[float, bool]:
-        poses, fault = rollout_poses(counted, sit, actions, restore=False)
+        # (rollout_poses counts its steps in sit.env_steps, not through env.step)
+        poses, fault = rollout_poses(base, sit, actions, restore=False)
         return (math.inf, False) if fault else cost_of(poses[-1], sit.targets)
 
     # each sub-goal's targets as a function of the imitator's poses, prepared once
