@@ -193,6 +193,68 @@ class EffectKey:
                                                     np.asarray(imitator_poses)[..., 2])  # fmt: skip
         return self.builder.build(model_before, model_after, imitator_poses, proprioception)
 
+    def prepare(self, model_before: NDArray[np.float64], model_after: NDArray[np.float64]
+                ) -> Any:
+        """``key_of(imitator_poses, proprioception=None)``: :meth:`build` for one model effect.
+
+        For the default key (the model's effect alone) the per-object effect is
+        computed once here and only the imitator frame's rotation at each call
+        (the same operations as :meth:`build`, so the same key, bit for bit;
+        tested); otherwise ``key_of`` calls :meth:`build`.
+        """
+        if not (self._effect_only and np.ndim(model_before) == 2 and np.ndim(model_after) == 2
+                and np.shape(model_before) == np.shape(model_after)):
+            return lambda imitator_poses, proprioception=None: self.build(
+                model_before, model_after, imitator_poses, proprioception)
+        b = self.builder
+        w = b.weights.get("model_effect", 1.0)
+        ls, an = b.length_scale * w, b.angle_scale * w
+        sincos = b.angle_encoding == "sincos"
+        pi, two_pi = math.pi, 2.0 * math.pi
+        moves, angles = [], []
+        before = np.asarray(model_before, dtype=np.float64).tolist()
+        after = np.asarray(model_after, dtype=np.float64).tolist()
+        for (x0, y0, t0), (x1, y1, t1) in zip(before, after):
+            dt = t1 - t0
+            moves.append((x1 - x0, y1 - y0))
+            if sincos:
+                angles.append((math.cos(dt) * an, math.sin(dt) * an))
+            else:
+                wrapped = (dt + pi) % two_pi - pi
+                if wrapped <= -pi:
+                    wrapped += two_pi
+                angles.append(((dt if -pi < dt <= pi else wrapped) * an,))
+        shape = np.shape(model_before)
+        if self.effect_frame == "world":
+            out: list[float] = []
+            for (dx, dy), ang in zip(moves, angles):
+                out += (dx * ls, dy * ls, *ang)
+            key = np.array(out, dtype=np.float64)
+            if not np.isfinite(key).all():
+                raise ConfigurationError("contains NaN or infinity", argument="model_before")
+            key.setflags(write=False)
+            return lambda imitator_poses=None, proprioception=None: key.copy()
+        cos, sin = math.cos, math.sin
+
+        def key_of(imitator_poses: Any, proprioception: Any = None) -> NDArray[np.float64]:
+            if imitator_poses is None:
+                raise ConfigurationError("is required by the imitator effect frame",
+                                         argument="imitator_poses")
+            imitator = np.asarray(imitator_poses, dtype=np.float64)
+            if imitator.shape != shape:
+                raise ConfigurationError(f"has shape {imitator.shape}, model_before {shape}",
+                                         argument="imitator_poses")
+            out: list[float] = []
+            for (dx, dy), ang, h in zip(moves, angles, imitator[:, 2].tolist()):
+                c, s = cos(h), sin(h)
+                out += ((c * dx + s * dy) * ls, (-s * dx + c * dy) * ls, *ang)
+            key = np.array(out, dtype=np.float64)
+            if not np.isfinite(key).all():
+                raise ConfigurationError("contains NaN or infinity", argument="model_before")
+            return key
+
+        return key_of
+
     def _effect_key(self, model_before: Any, model_after: Any, imitator_poses: Any
                     ) -> NDArray[np.float64]:
         b = self.builder
@@ -478,6 +540,7 @@ def run(
 
     # each sub-goal's targets as a function of the imitator's poses, prepared once
     target_fns = [target_function(spec, *base.subgoals.model_pair(k)) for k in range(n_sub)]
+    key_fns = [keys.prepare(*base.subgoals.model_pair(k)) for k in range(n_sub)]
     bar = None
     if progress:
         from tqdm.auto import tqdm
@@ -501,7 +564,6 @@ def run(
         faulted = False
         for k in range(n_sub):
             poses0 = emb.object_poses().copy()
-            m_before, m_after = base.subgoals.model_pair(k)
             targets = target_fns[k](poses0)
             if faulted:  # the episode ended: the rest score as if nothing moved
                 values.append(cost_of(poses0, targets)[0])
@@ -509,7 +571,7 @@ def run(
             base.begin_subgoal(k, targets, poses0)
             snapshot = base.get_state()
             proprio = emb.proprioception().copy() if uses_proprio else None
-            key = keys.build(m_before, m_after, poses0, proprio)
+            key = key_fns[k](poses0, proprio)
             sit = Situation(observation=base.observe(), snapshot=snapshot, subgoal=k,
                             targets=targets, rng=rng, max_steps=max_steps)  # fmt: skip
             entry = library.lookup(key)

@@ -153,6 +153,27 @@ def test_effect_key_fast_path_equals_key_builder(before, after, imitator, encodi
                          angle_encoding=encoding, weights={"model_effect": scales[2]})
     keys = EffectKey(builder, frame)
     fast = keys.build(before, after, imitator)
+    # prepared once per model effect (the loop's form): the same key, bit for bit
+    prepared = keys.prepare(before, after)
+    assert prepared(imitator).tobytes() == fast.tobytes()
+    assert prepared(imitator + 0.5).tobytes() == keys.build(before, after, imitator + 0.5).tobytes()
     keys._effect_only = False  # the general path
     slow = keys.build(before, after, imitator)
     np.testing.assert_allclose(fast, slow, rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(keys.prepare(before, after)(imitator), slow)
+
+
+def test_prepared_effect_key_checks_the_imitator_poses():
+    from alice_gym.alice.loop import EffectKey
+
+    keys = EffectKey(KeyBuilder(("model_effect",)), "imitator")
+    key_of = keys.prepare(np.zeros((3, 3)), np.ones((3, 3)))
+    with pytest.raises(ConfigurationError, match="imitator_poses"):
+        key_of(None)
+    with pytest.raises(ConfigurationError, match="imitator_poses"):
+        key_of(np.zeros((2, 3)))
+    world = EffectKey(KeyBuilder(("model_effect",)), "world").prepare(np.zeros((3, 3)),
+                                                                       np.ones((3, 3)))
+    k1 = world(None)
+    k1[0] = 99.0  # each call returns a fresh array
+    assert world(None)[0] == 1.0
