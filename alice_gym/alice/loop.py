@@ -211,7 +211,8 @@ class EffectKey:
         ls, an = b.length_scale * w, b.angle_scale * w
         sincos = b.angle_encoding == "sincos"
         pi, two_pi = math.pi, 2.0 * math.pi
-        moves, angles = [], []
+        moves: list[tuple[float, float]] = []
+        angles: list[tuple[float, ...]] = []
         before = np.asarray(model_before, dtype=np.float64).tolist()
         after = np.asarray(model_after, dtype=np.float64).tolist()
         for (x0, y0, t0), (x1, y1, t1) in zip(before, after):
