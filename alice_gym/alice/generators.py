@@ -132,22 +132,32 @@ def _as_sequence(env: Any, actions: Any) -> NDArray[np.float32]:
     return np.ascontiguousarray(np.clip(arr, low, high), dtype=np.float32)
 
 
+def clip_sequence(env: Any, actions: Any) -> NDArray[np.float32]:
+    """``actions`` clipped to ``env``'s action space as a C-contiguous ``(L, A)`` float32 array
+    (as ``env.step`` clips each action): the form :func:`rollout_poses` takes with
+    ``clipped=True``."""
+    return _as_sequence(env, actions)
+
+
 def rollout_poses(
-    env: Any, situation: Situation, actions: NDArray[np.floating[Any]], *, restore: bool = True
+    env: Any, situation: Situation, actions: NDArray[np.floating[Any]], *, restore: bool = True,
+    clipped: bool = False,
 ) -> tuple[NDArray[np.float64], bool]:
     """Roll ``actions`` out from the snapshot, fast: the embodiment's physics only.
 
     The actions are clipped to the action space as ``env.step`` clips them, so
     the physics is exactly what executing them with ``env.step`` from the
     snapshot gives (the environment's bookkeeping is not updated, which
-    ``restore`` makes moot).
+    ``restore`` makes moot).  ``clipped=True`` says ``actions`` is already a
+    C-contiguous ``(L, A)`` float32 array inside the action space (what
+    :func:`clip_sequence` returns), which skips that step.
 
     Returns:
         ``(poses (L, N, 3), fault)``: the object poses after each action, and
         whether the embodiment reported a fault at the end.  Counts the steps
         in ``situation.env_steps``.
     """
-    seq = _as_sequence(env, actions)
+    seq = actions if clipped else _as_sequence(env, actions)
     env.set_state(situation.snapshot)
     emb = env.embodiment
     out = np.empty((seq.shape[0], *np.shape(situation.targets)), dtype=np.float64)

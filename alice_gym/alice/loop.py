@@ -48,6 +48,7 @@ import csv
 import io
 import math
 import time
+import weakref
 from dataclasses import dataclass, field
 from os import PathLike
 from typing import Any
@@ -58,6 +59,7 @@ from numpy.typing import NDArray
 from alice_gym.alice.generators import (
     GeneratingMechanism,
     Situation,
+    clip_sequence,
     get,
     rollout_poses,
 )
@@ -534,9 +536,22 @@ def run(
     # the summed metric and the sub-goal test of one configuration, without re-validation
     cost_of = spec.cost_function(w_angle, pos_tol, ang_tol)
 
-    def evaluate(sit: Situation, actions: NDArray[np.floating[Any]]) -> tuple[float, bool]:
+    # stored sequences clipped to the action space once (their actions are read-only;
+    # a replaced actions array is noticed); weak keys: a sequence the library drops
+    # leaves the cache too
+    clipped: weakref.WeakKeyDictionary[Any, tuple[Any, NDArray[np.float32]]] = (
+        weakref.WeakKeyDictionary())
+
+    def evaluate(sit: Situation, actions: NDArray[np.floating[Any]], stored: Any = None
+                 ) -> tuple[float, bool]:  # fmt: skip
+        if stored is not None:
+            cached = clipped.get(stored)
+            if cached is None or cached[0] is not actions:
+                cached = clipped[stored] = (actions, clip_sequence(base, actions))
+            actions = cached[1]
         # (rollout_poses counts its steps in sit.env_steps, not through env.step)
-        poses, fault = rollout_poses(base, sit, actions, restore=False)
+        poses, fault = rollout_poses(base, sit, actions, restore=False,
+                                     clipped=stored is not None)  # fmt: skip
         return (math.inf, False) if fault else cost_of(poses[-1], sit.targets)
 
     # each sub-goal's targets as a function of the imitator's poses, prepared once
@@ -591,7 +606,7 @@ def run(
                     cands = list(entry.sequences)
                 else:
                     cands = [library.use(entry, selection, rng=rng)]
-                scores = [evaluate(sit, c.actions) for c in cands]
+                scores = [evaluate(sit, c.actions, c) for c in cands]
                 i_best = min(range(len(cands)), key=lambda j: (scores[j][0], j))
                 seq_obj = cands[i_best]
                 chosen = seq_obj.actions

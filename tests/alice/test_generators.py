@@ -82,6 +82,14 @@ def test_rollout_poses_match_env_step(env):
         env.step(a)
         stepped.append(env.embodiment.object_poses())
     np.testing.assert_array_equal(poses, np.array(stepped))
+    # clipped once beforehand (the loop's cache of stored sequences): the same physics
+    from alice_gym.alice.generators import clip_sequence
+
+    pre = clip_sequence(env, acts)
+    assert pre.dtype == np.float32 and pre.flags.c_contiguous and np.all(np.abs(pre) <= 1.0)
+    again, fault = rollout_poses(env, sit, pre, clipped=True)
+    assert not fault and sit.env_steps == 24
+    np.testing.assert_array_equal(again, poses)
 
 
 def test_random_lengths_vary_and_respect_max_steps(env):
