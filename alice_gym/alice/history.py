@@ -158,7 +158,7 @@ class History:
         if self._last_after is None or self._len == 0:
             return False
         prev = self._last_after
-        if np.array_equal(before, prev):
+        if (before == prev).all():  # (same shapes: the callers checked them)
             return True  # the usual case: this step starts where the last one ended
         diff = np.abs(before[:, :2] - prev[:, :2])
         dang = np.abs(angle_diff(before[:, 2], prev[:, 2]))
