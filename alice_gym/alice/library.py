@@ -609,7 +609,7 @@ class CorrespondenceLibrary:
                     best_i = int(cand[ok & (d == best_d)].min())
         if n > nt:
             d = self._dist(self._keys[nt:n], q)
-            j = int(np.argmin(d))  # first minimum: lowest id among ties
+            j = int(d.argmin())  # first minimum: lowest id among ties
             dj = float(d[j])
             if dj <= thr and dj < best_d:  # a tie keeps the (lower) tree id
                 best_i, best_d = nt + j, dj
