@@ -214,11 +214,20 @@ def target_function(
     if plan is None:
         return lambda imitator_before: ideal_targets_in(spec, ctx.with_imitator(imitator_before))
     wrap = _wrap_scalar
+    shape = ctx.model_before.shape
+    pi = math.pi
 
     def targets(imitator_before: ArrayLike) -> NDArray[np.float64]:
-        poses = ctx.with_imitator(imitator_before).imitator_before.tolist()
+        try:
+            arr = np.asarray(imitator_before, dtype=np.float64)
+        except (TypeError, ValueError):
+            arr = None
+        if arr is None or arr.shape != shape or not np.isfinite(arr).all():
+            arr = ctx.with_imitator(imitator_before).imitator_before  # (raises the error)
         out = []
-        for (pform, px, py, aform, a), (x, y, t) in zip(plan, poses):
+        for (pform, px, py, aform, a), (x, y, t) in zip(plan, arr.tolist()):
+            if not -pi < t <= pi:  # as the validated context wraps it
+                t = wrap(t)
             if pform == "plus":
                 x, y = x + px, y + py
             elif pform == "minus":

@@ -160,12 +160,13 @@ def rollout_poses(
     seq = actions if clipped else _as_sequence(env, actions)
     env.set_state(situation.snapshot)
     emb = env.embodiment
-    out = np.empty((seq.shape[0], *np.shape(situation.targets)), dtype=np.float64)
+    shape = (seq.shape[0], *np.shape(situation.targets))
     fault = False
-    try:
-        out[:] = emb.rollout(seq)
+    try:  # (Embodiment.rollout returns a new array)
+        out = np.asarray(emb.rollout(seq), dtype=np.float64).reshape(shape)
         fault = emb.fault() is not None or not bool(np.isfinite(out).all())
     except Exception:  # physics blew up: a hopeless candidate, never an error
+        out = np.empty(shape, dtype=np.float64)
         fault = True
     situation.env_steps += int(seq.shape[0])
     if restore:

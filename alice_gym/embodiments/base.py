@@ -78,7 +78,8 @@ class Embodiment(ABC):
         """Current ``(N, 3)`` table-plane poses of the objects (or robots)."""
 
     def rollout(self, actions: NDArray[np.floating[Any]]) -> NDArray[np.float64]:
-        """Apply ``(L, A)`` (already clipped, finite) actions in turn; ``(L, N, 3)`` poses after each.
+        """Apply ``(L, A)`` (already clipped, finite) actions in turn; ``(L, N, 3)`` poses after each
+        (a new array, which the caller may keep).
 
         The physics of ``L`` :meth:`step` calls, each followed by
         :meth:`object_poses`, for planners and generating mechanisms that score
