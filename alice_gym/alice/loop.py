@@ -646,7 +646,7 @@ def run(
                 faulted, good = True, int(np.argmin(finite))
             env_steps += done
             actions_done += done
-            if good:
+            if good and history:  # (without the history mechanism nothing reads it)
                 hist.extend(seq[:good], traj[: good + 1],
                             None if contexts is None else contexts[:good])  # fmt: skip
             end = traj[done].copy() if not faulted else base._safe_poses()
