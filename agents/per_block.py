@@ -58,7 +58,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 from alice_gym.embodiments.manipulator import ManipulatorEmbodiment
 
 __all__ = ["PerBlockVecEnv", "PerBlockPolicy", "BlockView", "select_block", "block_spaces",
-           "prefill_with_scripted", "behaviour_clone"]
+           "prefill_with_scripted", "behaviour_clone", "SuctionReleaseNoise"]
 
 _CENTER = 0.25
 _BLOCK_TOP = 0.03  # the blocks' height: the cup face touches a resting block's top at z = 0.03 m
@@ -426,6 +426,56 @@ class PerBlockPolicy:
         single = self.view.observe(parts, select_block(self.view, parts))
         action, _ = self.model.predict(single, deterministic=deterministic)
         return np.asarray(action, dtype=np.float32).reshape(self.action_space.shape), None
+
+
+class SuctionReleaseNoise:
+    """Exploration of the suction switch: on a random ``probability`` of the steps, push the
+    suction action below zero (release), otherwise add nothing.
+
+    A trained SAC policy that holds a block drives the suction's pre-squash mean
+    far above zero (about 2.3 with a standard deviation of 0.4, measured on a
+    250k-step model), so its own sampling essentially never releases and the
+    critic never learns what releasing at the target is worth beyond the
+    demonstrations.  This noise, SB3's ``action_noise`` slot (added to the scaled
+    action, clipped to ``[-1, 1]``, stored in the replay buffer as executed),
+    makes the learner try releases: since the policy spends most of a held
+    sub-episode near the target, most tries happen there.  Like epsilon-greedy
+    on the one binary part of the action.
+
+    Args:
+        dim: the action dimension.
+        probability: the chance per step of a release push.
+        index: the suction component (the manipulator's last, 4).
+        seed: seeds the draws.
+        base: another action noise to add (e.g. Gaussian for TD3), or None.
+    """
+
+    def __init__(self, dim: int, probability: float, index: int = 4, seed: int = 0,
+                 base: Any = None) -> None:
+        p = float(probability)
+        if not 0.0 <= p <= 1.0:
+            raise ValueError(f"release probability must be in [0, 1], got {probability!r}")
+        if not 0 <= int(index) < int(dim):
+            raise ValueError(f"suction index {index} outside the action's {dim} components")
+        self.dim, self.probability, self.index = int(dim), p, int(index)
+        self.base = base
+        self._rng = np.random.default_rng(seed)
+
+    def __call__(self) -> NDArray[np.float64]:
+        """This step's noise: ``-2`` on the suction component with the given probability."""
+        out = np.zeros(self.dim) if self.base is None else np.asarray(self.base(), np.float64)
+        if self._rng.random() < self.probability:
+            out = out.copy()
+            out[self.index] -= 2.0  # any scaled action in [-1, 1] ends at or below -1
+        return out
+
+    def reset(self) -> None:
+        """Reset the base noise, if any (the draws are independent per step)."""
+        if self.base is not None and hasattr(self.base, "reset"):
+            self.base.reset()
+
+    def __repr__(self) -> str:
+        return f"SuctionReleaseNoise(p={self.probability}, index={self.index})"
 
 
 def prefill_with_scripted(model: Any, vec: PerBlockVecEnv, episodes: int,

@@ -56,6 +56,7 @@ OFF_POLICY = ("sac", "td3")
 SPECIAL_KEYS = ("n_timesteps", "policy", "env_kwargs", "her_kwargs", "n_envs", "feasible_starts",
                 "per_robot", "per_robot_scale", "per_block", "per_block_scale", "per_block_reach",
                 "per_block_disturb", "per_block_grip_offset", "per_block_success_bonus", "per_block_fine",
+                "per_block_release_noise",
                 "scripted_episodes",
                 "bc_steps",
                 "per_block_max_steps", "normalize", "frame_stack")
@@ -368,7 +369,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--env-kwargs", default="{}", help="JSON object of constructor kwargs")
     p.add_argument("--hyperparams", nargs="*", default=[], metavar="KEY=VALUE")
     p.add_argument("--hyperparams-dir", type=Path, default=HYPERPARAMS_DIR)
-    p.add_argument("--eval-freq", type=int, default=10_000, help="env steps between evaluations")
+    p.add_argument("--eval-freq", type=int, default=10_000,
+                   help="env steps between evaluations (0: only the final one)")
     p.add_argument("--eval-episodes", type=int, default=20)
     p.add_argument("--final-eval-episodes", type=int, default=100)
     p.add_argument("--eval-seed", type=int, default=10_000)
@@ -393,6 +395,10 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     if args.her and algo not in OFF_POLICY:
         raise TrainConfigurationError(f"--her needs an off-policy algorithm ({choices_text(OFF_POLICY)})",
                                       argument="--her")
+    for flag, value in (("--eval-episodes", args.eval_episodes),
+                        ("--final-eval-episodes", args.final_eval_episodes)):
+        if value < 1:
+            raise TrainConfigurationError(f"must be an integer >= 1, got {value}", argument=flag)
 
     hp = resolve_hyperparams(algo, env_id, parse_overrides(args.hyperparams), args.hyperparams_dir)
     timesteps = int(args.timesteps if args.timesteps is not None else hp.get("n_timesteps", 100_000))
@@ -414,6 +420,16 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
                         "success_bonus": float(hp.pop("per_block_success_bonus", 0.0)),
                         "max_steps": int(hp.pop("per_block_max_steps", 150)),
                         "fine": bool(hp.pop("per_block_fine", False))}
+    release_noise = float(hp.pop("per_block_release_noise", 0.0))
+    if release_noise and not per_block:
+        raise TrainConfigurationError("per_block_release_noise needs per_block=true",
+                                      argument="--hyperparams")
+    if release_noise and algo == "ppo":
+        raise TrainConfigurationError("per_block_release_noise needs an off-policy algorithm "
+                                      "(sac, td3)", argument="--hyperparams")
+    if not 0.0 <= release_noise <= 1.0:
+        raise TrainConfigurationError(f"per_block_release_noise must be in [0, 1], got "
+                                      f"{release_noise}", argument="--hyperparams")
     scripted_episodes = int(hp.pop("scripted_episodes", 0))
     bc_steps = int(hp.pop("bc_steps", 0))
     if bc_steps and (not scripted_episodes or algo != "sac"):
@@ -437,6 +453,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
               "her_kwargs": her_kwargs if args.her else None, "feasible_starts": feasible,
               "per_robot": per_robot, "per_robot_scale": per_robot_scale,
               "per_block": per_block, "per_block_kwargs": per_block_kwargs if per_block else None,
+              "per_block_release_noise": release_noise,
               "scripted_episodes": scripted_episodes, "bc_steps": bc_steps,
               "eval": {"freq": args.eval_freq, "episodes": args.eval_episodes,
                        "final_episodes": args.final_eval_episodes, "seed": args.eval_seed},
@@ -479,6 +496,12 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
 
         dim = int(np.prod(train_env.action_space.shape or (1,)))
         kwargs["action_noise"] = NormalActionNoise(np.zeros(dim), float(kwargs["action_noise"]) * np.ones(dim))
+    if release_noise:  # exploration of the suction switch (agents/per_block.py)
+        from agents.per_block import SuctionReleaseNoise
+
+        dim = int(np.prod(train_env.action_space.shape or (1,)))
+        kwargs["action_noise"] = SuctionReleaseNoise(dim, release_noise, seed=args.seed,
+                                                     base=kwargs.get("action_noise"))
     if args.her:
         from stable_baselines3 import HerReplayBuffer
 

@@ -211,3 +211,40 @@ def test_scripted_episodes_need_the_per_block_view(tmp_path: Path, capsys) -> No
             "--no-progress", "--hyperparams", "per_block=false", "scripted_episodes=2"]
     assert train.main(argv) == 2
     assert "per_block" in capsys.readouterr().err
+
+
+def test_suction_release_noise_pushes_the_suction_off_at_the_given_rate(tmp_path: Path,
+                                                                        capsys) -> None:
+    from agents.per_block import SuctionReleaseNoise
+
+    noise = SuctionReleaseNoise(5, 0.1, seed=3)
+    draws = np.array([noise() for _ in range(5000)])
+    assert np.all(draws[:, :4] == 0.0) and set(np.unique(draws[:, 4])) == {-2.0, 0.0}
+    assert 0.08 < np.mean(draws[:, 4] < 0) < 0.12
+    # added to any scaled action and clipped to [-1, 1], a push always means "release"
+    assert np.all(np.clip(1.0 + draws[draws[:, 4] < 0, 4], -1, 1) <= 0.0)
+    with pytest.raises(ValueError, match="probability"):
+        SuctionReleaseNoise(5, 1.5)
+    with pytest.raises(ValueError, match="index"):
+        SuctionReleaseNoise(4, 0.1, index=4)
+    # through agents.train: the noise is SAC's action noise; bad values are one-line errors
+    out = tmp_path / "run"
+    argv = ["--env", ENV_ID, "--algo", "sac", "--her", "--timesteps", "60", "--out", str(out),
+            "--env-kwargs", json.dumps({"granularity": "end", "max_episode_steps": 40}),
+            "--eval-freq", "1000", "--eval-episodes", "1", "--final-eval-episodes", "1",
+            "--no-progress", "--hyperparams", "per_block=true", "scripted_episodes=0",
+            "per_block_max_steps=10",
+            "per_block_release_noise=0.5", "learning_starts=20", "batch_size=8",
+            "buffer_size=500", "policy_kwargs={net_arch: [8]}"]
+    assert train.main(argv) == 0
+    assert json.loads((out / "config.json").read_text())["per_block_release_noise"] == 0.5
+    capsys.readouterr()
+    for bad in ("per_block_release_noise=2", "per_block=false"):
+        assert train.main([*argv[:-5], "per_block_release_noise=0.5", bad, *argv[-4:]]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "release_noise" in err[0]
+    zero = list(argv)
+    zero[zero.index("--final-eval-episodes") + 1] = "0"
+    assert train.main(zero) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--final-eval-episodes" in err[0]
