@@ -85,12 +85,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=50_000, help="first start's seed")
     p.add_argument("--env-kwargs", default="{}", help="JSON object overriding the run's kwargs")
     p.add_argument("--out", type=Path, default=None, help="also write the JSON here")
+    p.add_argument("--threads", type=int, default=1,
+                   help="torch threads (default 1: several evaluations share the cores)")
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point: 0 on success, 2 on a bad argument."""
     args = build_parser().parse_args(argv)
+    if args.threads < 1:
+        print(f"error: --threads: must be an integer >= 1, got {args.threads}", file=sys.stderr)
+        return 2
+    import torch
+
+    torch.set_num_threads(args.threads)
     try:
         result = evaluate_model(args.model, args.episodes, args.seed,
                                 parse_json_object(args.env_kwargs, "--env-kwargs"))

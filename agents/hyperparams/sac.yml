@@ -40,26 +40,43 @@ Jabberwocky-Robots-v0:
   train_freq: 2
   gradient_steps: 1
 
-# Not solved: 0% success.  The best configuration found, below.  It is SAC+HER on the per-block
-# view (agents/per_block.py), with reach, grip and disturbance shaping, and 100 scripted-controller
-# episodes in the replay buffer first (46,724 of the steps).  Task: report-run1,
-# relative_displacement+rotation, granularity "end", random starts.  Seed 0, one torch thread,
-# the 2 cores shared with a second run.  Stopped at 700k of the 1M steps (6709 s).
-# In-training evaluation, 20 fixed starts (eval seed 10000), success 0% throughout.  Mean blocks
-# within tolerance at the end: 0.00 up to 200k; 0.05-0.10 at 225k-300k; 0.25-0.55 at 425k-700k.
-# The mean final metric went from 0.470 m (the start's) to 0.32-0.33 m.
-# The 700k model over 100 fresh starts (python -m agents.evaluate ... --seed 50000 / 50050,
-# 50 each): 0/100 successes, 0.29 blocks within tolerance per episode, mean final metric 0.327 m.
-# What limits it: the policy grips the red block, carries it to within about 2 cm and 5 degrees
-# of its target, and then holds it for the rest of the episode.  It never releases it inside the
-# 1 cm / 5 degree tolerance, so it never goes on to the other two blocks.
-# Runs that did worse (all 0%):
+# Not solved: 0% success.  The best configuration found, below: SAC+HER on the per-block view
+# (agents/per_block.py) with the fine-error inputs (per_block_fine), reach, grip and disturbance
+# shaping, a success bonus of 0.2 for a released block within tolerance, and 100 scripted-controller
+# episodes in the replay buffer first (46,723 of the steps).  Task: report-run1,
+# relative_displacement+rotation, granularity "end", random starts.  Seed 0, one torch thread, the
+# 2 cores shared with a second run.  Stopped at 600k of the 1M steps (6506 s).
+#   python -m agents.train --env Jabberwocky-Manipulator-v0 --algo sac --her --seed 0 \
+#       --timesteps 1000000 --out runs/manip-fine-G --eval-freq 50000 --eval-episodes 10
+# In-training evaluation, 10 fixed starts (eval seed 10000), success 0% throughout.  Mean blocks
+# within tolerance at the end: 0.0 up to 150k, 0.6 at 200k, 0.8 at 250k, 0.4-1.0 at 300k-600k
+# (0.9 at 350k-500k, 1.0 at 550k); mean final metric 0.470 m (the start's) -> 0.28-0.31 m.
+# The 600k model over 50 fresh starts (python -m agents.evaluate ... --seed 50000): 0/50 successes,
+# 0.88 blocks within tolerance per episode, mean final metric 0.291 m.
+# What limits it: the policy grips one block and carries it to within 0.05-0.6 cm and 0.1-3.4
+# degrees of its target (inside the 1 cm / 5 degree tolerance), then holds it for the rest of the
+# episode: it never switches the suction off.  Its suction output while holding a block inside
+# the tolerance has a pre-squash mean of 2.3 and a standard deviation of 0.4 (250k and 350k
+# models), so SAC's own sampling essentially never tries a release (tanh saturation of a binary
+# switch); at 600k the mean is down to 1.16 (lowest 0.57, standard deviation 0.13), still no release.
+# Forcing the release by rule at evaluation (a probe, not a configuration) gives 0/10 too: the
+# policy then disturbs the placed block and mishandles the other two, which it rarely trained on.
+# Compared with the previous best (same without per_block_fine and the bonus; 0.25-0.55 blocks at
+# 425k-700k, 0.29 over 100 fresh starts at 700k), the fine inputs solve the placement precision.
+# Runs that did worse or no better (all 0%):
+#   the same without the success bonus (fine inputs only): 250k steps, 0.3 blocks.
+#   the 250k model above continued with per_block_release_noise 0.02 (the suction pushed off on
+#   2% of the steps) and seed 1 (--init-model, a new replay buffer): 375k more steps; 0.0 blocks
+#   just after the restart, 0.2-0.9 later; in deterministic evaluation it still never releases
+#   (pre-squash suction mean 2.4-3.0).  Its final model over the same 50 fresh starts: 0/50,
+#   0.94 blocks within tolerance, mean final metric 0.296 m.
+#   without the fine inputs and the bonus (the previous best): 700k steps, 0.29 blocks (above).
 #   plain SAC+HER on the environment, scenario start: 100k steps; no block ever moved.
 #   per-block view, reach shaping only (gamma 0.98 and 0.95): 100k steps; no grip.
 #   + disturbance shaping and grip offset, no scripted episodes: 150k steps; no grip.
 #   + behaviour cloning of the scripted episodes (bc_steps 20000): 375k steps; 0.15-0.45 blocks.
-#   the 500k model above continued with a success bonus (1.0) and no grip offset
-#   (--init-model): it forgot the skill (0 blocks, final metric 0.47-0.50 m at 40k-200k).
+#   a 500k model continued with a success bonus (1.0) and no grip offset (--init-model): it
+#   forgot the skill (0 blocks, final metric 0.47-0.50 m at 40k-200k).
 Jabberwocky-Manipulator-v0:
   n_timesteps: 1000000
   env_kwargs: {granularity: end, imitator_start: random}
@@ -67,6 +84,8 @@ Jabberwocky-Manipulator-v0:
   per_block_reach: 0.5
   per_block_disturb: 1.0
   per_block_grip_offset: 0.05
+  per_block_fine: true
+  per_block_success_bonus: 0.2
   scripted_episodes: 100
   gamma: 0.98
   train_freq: 2

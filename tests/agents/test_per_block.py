@@ -121,6 +121,8 @@ def test_per_block_training_smoke_and_errors(tmp_path: Path, capsys) -> None:
     capsys.readouterr()
     assert evaluate.main([str(tmp_path / "lonely" / "m.zip")]) == 2
     assert "config.json" in capsys.readouterr().err
+    assert evaluate.main([str(out / "model.zip"), "--threads", "0"]) == 2
+    assert "--threads" in capsys.readouterr().err
     # the model drives the sb3 generating mechanism through the per-block policy
     from alice_gym.alice import generators
 
