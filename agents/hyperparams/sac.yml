@@ -50,7 +50,8 @@ Jabberwocky-Robots-v0:
 #       --timesteps 1000000 --out runs/manip-fine-G --eval-freq 50000 --eval-episodes 10
 # In-training evaluation, 10 fixed starts (eval seed 10000), success 0% throughout.  Mean blocks
 # within tolerance at the end: 0.0 up to 150k, 0.6 at 200k, 0.8 at 250k, 0.4-1.0 at 300k-600k
-# (0.9 at 350k-500k, 1.0 at 550k); mean final metric 0.470 m (the start's) -> 0.28-0.31 m.
+# (0.9 at 350k-500k, 1.0 at 550k); mean final metric 0.470 m (the start's) -> 0.28-0.42 m
+# from 200k on.
 # The 600k model over 50 fresh starts (python -m agents.evaluate ... --seed 50000): 0/50 successes,
 # 0.88 blocks within tolerance per episode, mean final metric 0.291 m.
 # What limits it: the policy grips one block and carries it to within 0.05-0.6 cm and 0.1-3.4
