@@ -6,9 +6,10 @@ of the model's sub-goals ``k`` in turn:
 
 1. the sub-goal's metric targets are computed from the imitator's poses now
    (:func:`alice_gym.solver.target_function`, prepared once per sub-goal), and
-   the environment's sub-goal bookkeeping is set to ``k`` (so that observations, ``env.targets`` and
-   ``env.subgoal_index`` describe it, whether or not the previous sub-goal was
-   achieved: a weak imitator still sees every sub-goal);
+   the environment's sub-goal bookkeeping is set to ``k`` (so that
+   observations, ``env.targets`` and ``env.subgoal_index`` describe it, whether
+   or not the previous sub-goal was achieved: a weak imitator still sees every
+   sub-goal);
 2. the *key* is built (:class:`EffectKey`): the model's effect at ``k``
    (displacement and rotation per object) and optionally the imitator's
    state;
@@ -189,7 +190,7 @@ class EffectKey:
         """
         if (self._effect_only and np.ndim(model_before) == 2 and np.ndim(model_after) == 2
                 and np.shape(model_before) == np.shape(model_after)):
-            return self._effect_key(model_before, model_after, imitator_poses)
+            return self.prepare(model_before, model_after)(imitator_poses)  # type: ignore[no-any-return]
         if self.effect_frame == "imitator":
             model_before, model_after = _body_frame(model_before, model_after,
                                                     np.asarray(imitator_poses)[..., 2])  # fmt: skip
@@ -257,43 +258,6 @@ class EffectKey:
             return key
 
         return key_of
-
-    def _effect_key(self, model_before: Any, model_after: Any, imitator_poses: Any
-                    ) -> NDArray[np.float64]:
-        b = self.builder
-        w = b.weights.get("model_effect", 1.0)
-        ls, an = b.length_scale * w, b.angle_scale * w
-        sincos = b.angle_encoding == "sincos"
-        before = np.asarray(model_before, dtype=np.float64).tolist()
-        after = np.asarray(model_after, dtype=np.float64).tolist()
-        headings = None
-        if self.effect_frame == "imitator":
-            if imitator_poses is None:
-                raise ConfigurationError("is required by the imitator effect frame",
-                                         argument="imitator_poses")
-            imitator = np.asarray(imitator_poses, dtype=np.float64)
-            if imitator.shape != np.shape(model_before):
-                raise ConfigurationError(f"has shape {imitator.shape}, model_before "
-                                         f"{np.shape(model_before)}", argument="imitator_poses")
-            headings = imitator[:, 2].tolist()
-        out: list[float] = []
-        cos, sin, pi, two_pi = math.cos, math.sin, math.pi, 2.0 * math.pi
-        for i, ((x0, y0, t0), (x1, y1, t1)) in enumerate(zip(before, after)):
-            dx, dy, dt = x1 - x0, y1 - y0, t1 - t0
-            if headings is not None:
-                c, s = cos(headings[i]), sin(headings[i])
-                dx, dy = c * dx + s * dy, -s * dx + c * dy
-            if sincos:
-                out += (dx * ls, dy * ls, cos(dt) * an, sin(dt) * an)
-            else:
-                wrapped = (dt + pi) % two_pi - pi
-                if wrapped <= -pi:
-                    wrapped += two_pi
-                out += (dx * ls, dy * ls, (dt if -pi < dt <= pi else wrapped) * an)
-        key = np.array(out, dtype=np.float64)
-        if not np.isfinite(key).all():
-            raise ConfigurationError("contains NaN or infinity", argument="model_before")
-        return key
 
     def history_key_fn(self) -> Any:
         """``key_fn(start, end, context=None)`` for :meth:`HistoryMechanism.mine`."""

@@ -152,15 +152,16 @@ def test_effect_key_fast_path_equals_key_builder(before, after, imitator, encodi
     builder = KeyBuilder(("model_effect",), length_scale=scales[0], angle_scale=scales[1],
                          angle_encoding=encoding, weights={"model_effect": scales[2]})
     keys = EffectKey(builder, frame)
-    fast = keys.build(before, after, imitator)
-    # prepared once per model effect (the loop's form): the same key, bit for bit
-    prepared = keys.prepare(before, after)
-    assert prepared(imitator).tobytes() == fast.tobytes()
-    assert prepared(imitator + 0.5).tobytes() == keys.build(before, after, imitator + 0.5).tobytes()
+    fast = keys.build(before, after, imitator)  # (EffectKey.prepare underneath)
+    prepared = keys.prepare(before, after)  # once per model effect, as the loop uses it
+    moved = imitator + 0.5
+    fast_moved = prepared(moved)
     keys._effect_only = False  # the general path
     slow = keys.build(before, after, imitator)
     np.testing.assert_allclose(fast, slow, rtol=1e-12, atol=1e-12)
-    np.testing.assert_array_equal(keys.prepare(before, after)(imitator), slow)
+    np.testing.assert_allclose(fast_moved, keys.build(before, after, moved), rtol=1e-12,
+                               atol=1e-12)
+    np.testing.assert_array_equal(keys.prepare(before, after)(imitator), slow)  # the fallback
 
 
 def test_prepared_effect_key_checks_the_imitator_poses():
