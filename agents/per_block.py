@@ -30,6 +30,18 @@ distractors):
   different one, or dropped this one away from its target).  The next
   sub-episode continues the same environment episode; the environment is reset
   only when its own episode ends.
+* With ``prefix_starts`` ``p > 0``, a share ``p`` of the environment's episodes
+  begin with a *scripted prefix*: the scripted controller (the analytic
+  solver's recipe, as in :func:`prefill_with_scripted`) runs for a random
+  number of steps, uniform in ``1 .. prefix_max``, before the learner takes
+  over.  The learner then starts from every stage of a demonstration: a block
+  carried, a block held over its target, one or two blocks already placed.
+  This is starting from demonstration states (Backplay, Resnick et al. 2018;
+  Salimans and Chen 2018, "Learning Montezuma's Revenge from a single
+  demonstration"), reached by replaying the controller rather than by
+  restoring simulator states.  The prefix's steps are environment steps: they
+  are counted in :attr:`PerBlockVecEnv.prefix_steps` (``agents.train`` counts
+  them in the training budget) and are not stored as transitions.
 
 | key | shape | content |
 |---|---|---|
@@ -255,11 +267,28 @@ class PerBlockVecEnv(VecEnv):
             block within both tolerances of the goal and not held (a function of
             the goals and the stored ``info["held"]``, so HER relabels it too).
         fine: add the fine-error features to the observation (:class:`BlockView`).
+        prefix_starts: the share of environment episodes that begin with a
+            scripted prefix (module doc); 0 disables it.
+        prefix_max: the longest scripted prefix (steps); the controller's
+            whole run from a start is about 400 steps for three blocks.
     """
 
     def __init__(self, env: Any, scale: float = 6.67, reach: float = 0.5,
                  max_steps: int = 150, disturb: float = 0.0, grip_offset: float = 0.0,
-                 success_bonus: float = 0.0, fine: bool = False) -> None:
+                 success_bonus: float = 0.0, fine: bool = False, prefix_starts: float = 0.0,
+                 prefix_max: int = 400) -> None:
+        if not 0.0 <= float(prefix_starts) <= 1.0:
+            raise ValueError(f"prefix_starts must be in [0, 1], got {prefix_starts!r}")
+        if int(prefix_max) < 1:
+            raise ValueError(f"prefix_max must be at least 1, got {prefix_max!r}")
+        self.prefix_starts = float(prefix_starts)
+        self.prefix_max = int(prefix_max)
+        #: environment steps taken by scripted prefixes (not seen by the learner)
+        self.prefix_steps = 0
+        #: how many environment episodes began with a scripted prefix
+        self.prefix_episodes = 0
+        self._prefix_rng = np.random.default_rng(0)
+        self._prefix_enabled = True
         self.env = env
         self.view = BlockView(env, scale, fine)
         if len(set(self.view.aspects)) != 1:
@@ -295,6 +324,9 @@ class PerBlockVecEnv(VecEnv):
             self._env_done = False
             self._end_requested = False
             self.env_episodes += 1
+            if (self._prefix_enabled and self.prefix_starts > 0.0
+                    and self._prefix_rng.random() < self.prefix_starts):
+                obs = self._scripted_prefix(obs)
             self._parts = self.view.parts(obs)
         assert self._parts is not None
         self._block = select_block(self.view, self._parts)
@@ -302,6 +334,26 @@ class PerBlockVecEnv(VecEnv):
         self._steps = 0
         self._episode_return, self._episode_len = 0.0, 0
         return self.view.observe(self._parts, self._block)
+
+    def _scripted_prefix(self, obs: dict[str, NDArray[Any]]) -> dict[str, NDArray[Any]]:
+        """Run the scripted controller for a random number of steps from the episode's start;
+        the observation where the learner takes over (the start's again, after a fresh
+        reset, should the environment's episode end during the prefix)."""
+        u = self.env.unwrapped
+        emb = u.embodiment
+        k = int(self._prefix_rng.integers(1, self.prefix_max + 1))
+        controller = emb.controller(emb.commands(u.solve_recipe()))
+        self.prefix_episodes += 1
+        for _ in range(k):
+            action = controller.act(emb)
+            if action is None:
+                break
+            obs, _, terminated, truncated, _ = self.env.step(action)
+            self.prefix_steps += 1
+            if terminated or truncated:  # e.g. all blocks placed: start plainly instead
+                obs, _ = self.env.reset()
+                break
+        return obs
 
     # ----------------------------------------------------------- VecEnv API
     def reset(self) -> dict[str, NDArray[np.float32]]:  # type: ignore[override]
@@ -377,8 +429,10 @@ class PerBlockVecEnv(VecEnv):
         self.env.close()
 
     def seed(self, seed: int | None = None) -> list[int | None]:  # type: ignore[override]
-        """Seed the next environment reset."""
+        """Seed the next environment reset (and the scripted prefixes' draws)."""
         self._seed = seed
+        if seed is not None:
+            self._prefix_rng = np.random.default_rng([int(seed), 7])
         return [seed]
 
     def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
@@ -500,6 +554,16 @@ def prefill_with_scripted(model: Any, vec: PerBlockVecEnv, episodes: int,
     u = vec.env.unwrapped
     emb = u.embodiment
     zero = np.zeros(vec.action_space.shape, dtype=np.float32)
+    enabled, vec._prefix_enabled = vec._prefix_enabled, False  # demonstrations from true starts
+    try:
+        return _prefill(model, vec, episodes, idle_steps, collect, u, emb, zero)
+    finally:
+        vec._prefix_enabled = enabled
+
+
+def _prefill(model: Any, vec: PerBlockVecEnv, episodes: int, idle_steps: int, collect: Any,
+             u: Any, emb: Any, zero: NDArray[np.float32]) -> int:
+    """:func:`prefill_with_scripted`'s loop (scripted prefixes switched off by the caller)."""
     obs = vec.reset()
     steps = 0
     for _ in range(int(episodes)):

@@ -56,7 +56,7 @@ OFF_POLICY = ("sac", "td3")
 SPECIAL_KEYS = ("n_timesteps", "policy", "env_kwargs", "her_kwargs", "n_envs", "feasible_starts",
                 "per_robot", "per_robot_scale", "per_block", "per_block_scale", "per_block_reach",
                 "per_block_disturb", "per_block_grip_offset", "per_block_success_bonus", "per_block_fine",
-                "per_block_release_noise",
+                "per_block_release_noise", "per_block_prefix_starts", "per_block_prefix_max",
                 "scripted_episodes",
                 "bc_steps",
                 "per_block_max_steps", "normalize", "frame_stack")
@@ -250,28 +250,73 @@ def evaluate(model: Any, env: gym.Env[Any, Any], episodes: int, seed: int) -> di
     }
 
 
+def init_from_model(model: Any, path: Path) -> None:
+    """Start ``model`` from a saved model zip's parameters (``--init-model``).
+
+    The network and optimiser states (``set_parameters``) and the other saved
+    torch variables, SAC's learned entropy coefficient ``log_ent_coef`` among
+    them.  ``set_parameters`` alone leaves that coefficient at its initial value
+    (1.0 with ``ent_coef: auto``), hundreds of times the trained one, and the
+    first gradient steps then push the trained policy towards maximum entropy.
+    The replay buffer is not restored.  Like every model load, this unpickles
+    the zip's data: pass only files you trust.
+    """
+    from stable_baselines3.common.save_util import load_from_zip_file
+    from stable_baselines3.common.utils import get_device
+
+    _, params, variables = load_from_zip_file(str(path), device=get_device("cpu"))
+    if params is None:
+        raise ValueError("the file holds no parameters")
+    model.set_parameters(params, exact_match=True, device="cpu")
+    for name, value in (variables or {}).items():
+        if value is None:
+            continue
+        target = model
+        *parents, leaf = name.split(".")
+        for part in parents:
+            target = getattr(target, part)
+        current = getattr(target, leaf, None)
+        if current is None or not hasattr(current, "data"):
+            raise ValueError(f"the model has no torch variable {name!r} to restore")
+        if tuple(current.shape) != tuple(value.shape):
+            raise ValueError(f"torch variable {name!r} has shape {tuple(value.shape)}, the model "
+                             f"{tuple(current.shape)}")
+        current.data = value.data.to(current.device)
+
+
 def make_callbacks(model_env_steps: int, args: argparse.Namespace, eval_env: gym.Env[Any, Any],
-                   out: Path, factor: int = 1, wrap: Any = None, offset: int = 0) -> Any:
+                   out: Path, factor: int = 1, wrap: Any = None, offset: int = 0,
+                   unseen: Any = None) -> Any:
     """The progress-bar and periodic-evaluation callbacks.
 
     ``factor`` is the number of learner transitions per environment step (``N``
     with the per-robot view); ``wrap`` turns the model into the policy evaluated;
     ``offset`` environment steps were taken before learning (scripted episodes)
-    and count in the reported timesteps.
+    and count in the reported timesteps.  ``unseen``, if given, returns the
+    environment steps taken so far that the learner did not see (the per-block
+    view's scripted prefixes); they count too, and learning stops once
+    ``model_env_steps`` steps are reached in all.
     """
     from stable_baselines3.common.callbacks import BaseCallback, CallbackList
     from tqdm import tqdm
 
+    def hidden() -> int:
+        return int(unseen()) if unseen is not None else 0
+
     class ProgressBar(BaseCallback):
-        """A tqdm bar over environment steps (SB3's own needs ``rich``)."""
+        """A tqdm bar over environment steps (SB3's own needs ``rich``); stops learning at
+        the budget when some steps are unseen by the learner."""
 
         def _on_training_start(self) -> None:
             self.bar = tqdm(total=model_env_steps, unit="step", dynamic_ncols=True,
                             disable=args.no_progress)
+            self.shown = 0
 
         def _on_step(self) -> bool:
-            self.bar.update(self.training_env.num_envs // factor)
-            return True
+            taken = self.num_timesteps // factor + hidden()
+            self.bar.update(min(taken, model_env_steps) - self.shown)
+            self.shown = min(taken, model_env_steps)
+            return unseen is None or taken < model_env_steps
 
         def _on_training_end(self) -> None:
             self.bar.close()
@@ -292,7 +337,7 @@ def make_callbacks(model_env_steps: int, args: argparse.Namespace, eval_env: gym
 
         def record(self, episodes: int) -> dict[str, float]:
             policy = wrap(self.model) if wrap is not None else self.model
-            row = {"timesteps": self.num_timesteps // factor + offset,
+            row = {"timesteps": self.num_timesteps // factor + offset + hidden(),
                    **evaluate(policy, eval_env, episodes, args.eval_seed),
                    "wall_time": round(time.perf_counter() - self.t0, 1)}
             with open(out / "eval.csv", "a", newline="") as fh:
@@ -308,7 +353,8 @@ def make_callbacks(model_env_steps: int, args: argparse.Namespace, eval_env: gym
             return row
 
         def _on_step(self) -> bool:
-            if args.eval_freq > 0 and self.num_timesteps // factor + offset >= self.next_eval:
+            if (args.eval_freq > 0
+                    and self.num_timesteps // factor + offset + hidden() >= self.next_eval):
                 self.next_eval += args.eval_freq
                 self.record(args.eval_episodes)
             return True
@@ -419,7 +465,9 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
                         "grip_offset": float(hp.pop("per_block_grip_offset", 0.0)),
                         "success_bonus": float(hp.pop("per_block_success_bonus", 0.0)),
                         "max_steps": int(hp.pop("per_block_max_steps", 150)),
-                        "fine": bool(hp.pop("per_block_fine", False))}
+                        "fine": bool(hp.pop("per_block_fine", False)),
+                        "prefix_starts": float(hp.pop("per_block_prefix_starts", 0.0)),
+                        "prefix_max": int(hp.pop("per_block_prefix_max", 400))}
     release_noise = float(hp.pop("per_block_release_noise", 0.0))
     if release_noise and not per_block:
         raise TrainConfigurationError("per_block_release_noise needs per_block=true",
@@ -430,6 +478,15 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     if not 0.0 <= release_noise <= 1.0:
         raise TrainConfigurationError(f"per_block_release_noise must be in [0, 1], got "
                                       f"{release_noise}", argument="--hyperparams")
+    if not per_block and (per_block_kwargs["prefix_starts"] or "per_block_prefix_max" in hp):
+        raise TrainConfigurationError("per_block_prefix_starts needs per_block=true",
+                                      argument="--hyperparams")
+    if not 0.0 <= per_block_kwargs["prefix_starts"] <= 1.0:
+        raise TrainConfigurationError(f"per_block_prefix_starts must be in [0, 1], got "
+                                      f"{per_block_kwargs['prefix_starts']}", argument="--hyperparams")
+    if per_block_kwargs["prefix_max"] < 1:
+        raise TrainConfigurationError(f"per_block_prefix_max must be at least 1, got "
+                                      f"{per_block_kwargs['prefix_max']}", argument="--hyperparams")
     scripted_episodes = int(hp.pop("scripted_episodes", 0))
     bc_steps = int(hp.pop("bc_steps", 0))
     if bc_steps and (not scripted_episodes or algo != "sac"):
@@ -519,7 +576,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
             raise TrainConfigurationError(f"no model file at {str(args.init_model)!r}",
                                           argument="--init-model")
         try:
-            model.set_parameters(str(args.init_model), exact_match=True, device="cpu")
+            init_from_model(model, args.init_model)
         except (ValueError, KeyError, RuntimeError) as exc:
             raise TrainConfigurationError(f"cannot start from {str(args.init_model)!r}: "
                                           f"{str(exc).splitlines()[0]}",
@@ -549,8 +606,9 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
                        f"{extra['bc_final_loss']:.4f}")
         _write_json(out / "config.json", {**config, **extra})
     learn_steps = max(timesteps - scripted_steps, 1)
+    unseen = (lambda: train_env.prefix_steps) if per_block else None  # noqa: E731
     callbacks, evaluator = make_callbacks(learn_steps, args, eval_env, out, factor, wrap,
-                                          offset=scripted_steps)
+                                          offset=scripted_steps, unseen=unseen)
     model.learn(total_timesteps=learn_steps * factor, callback=callbacks)
     train_time = time.perf_counter() - t0
     _save_model(model, out / "model.zip")
@@ -558,6 +616,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     final = evaluator.record(args.final_eval_episodes)
     final.update({"episodes": args.final_eval_episodes, "train_wall_time": round(train_time, 1),
                   "scripted_steps": scripted_steps,
+                  "prefix_steps": int(train_env.prefix_steps) if per_block else 0,
                   "format": "alice-gym-final-eval", "version": 1})
     _write_json(out / "final_eval.json", final)
     plot_learning_curve(out, f"{algo}{'+her' if args.her else ''} on {env_id} {env_kwargs}")

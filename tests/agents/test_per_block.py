@@ -250,3 +250,105 @@ def test_suction_release_noise_pushes_the_suction_off_at_the_given_rate(tmp_path
     assert train.main(zero) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--final-eval-episodes" in err[0]
+
+
+def test_scripted_prefix_starts_move_the_start_and_are_counted() -> None:
+    """With prefix_starts=1 every environment episode begins after 1..prefix_max scripted
+    steps: counted, reproducible under a seed, switched off while demonstrations are
+    recorded, and the arm has moved from the plain start."""
+    from stable_baselines3 import SAC, HerReplayBuffer
+
+    from agents.per_block import prefill_with_scripted
+
+    def started(prefix: float, seed: int = 2):
+        env = gym.make(ENV_ID, granularity="end", imitator_start="random")
+        vec = PerBlockVecEnv(env, prefix_starts=prefix, prefix_max=120)
+        vec.seed(seed)
+        return vec, vec.reset()
+
+    vec, obs = started(1.0)
+    plain_vec, plain = started(0.0)
+    assert vec.prefix_episodes == 1 and 1 <= vec.prefix_steps <= 120
+    assert plain_vec.prefix_episodes == 0 and plain_vec.prefix_steps == 0
+    assert vec.env.unwrapped._steps == vec.prefix_steps  # the env counts them as steps
+    assert not np.array_equal(obs["observation"], plain["observation"])  # the arm has moved
+    again, obs2 = started(1.0)
+    assert again.prefix_steps == vec.prefix_steps
+    np.testing.assert_array_equal(obs["observation"], obs2["observation"])
+    other, _ = started(1.0, seed=3)
+    lengths, total = [other.prefix_steps], other.prefix_steps
+    for _ in range(4):
+        other.reset()
+        lengths.append(other.prefix_steps - total)
+        total = other.prefix_steps
+    assert other.prefix_episodes == 5 and len(set(lengths)) > 1  # random lengths
+    assert all(1 <= n <= 120 for n in lengths)
+    # demonstrations are recorded from true starts, and prefixes resume afterwards
+    model = SAC("MultiInputPolicy", vec, buffer_size=3000, learning_starts=10, batch_size=8,
+                policy_kwargs={"net_arch": [8]}, replay_buffer_class=HerReplayBuffer, seed=0)
+    before = vec.prefix_steps
+    prefill_with_scripted(model, vec, episodes=1)
+    assert vec.prefix_steps == before
+    assert vec._prefix_enabled
+    vec.reset()
+    assert vec.prefix_steps > before
+    with pytest.raises(ValueError, match="prefix_starts"):
+        PerBlockVecEnv(vec.env, prefix_starts=1.5)
+    with pytest.raises(ValueError, match="prefix_max"):
+        PerBlockVecEnv(vec.env, prefix_max=0)
+
+
+def test_training_budget_counts_the_prefix_steps(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "run"
+    argv = ["--env", ENV_ID, "--algo", "sac", "--her", "--timesteps", "300", "--out", str(out),
+            "--env-kwargs", json.dumps({"granularity": "end", "imitator_start": "random",
+                                        "max_episode_steps": 80}),
+            "--eval-freq", "100", "--eval-episodes", "1", "--final-eval-episodes", "1",
+            "--no-progress", "--hyperparams", "per_block=true", "scripted_episodes=0",
+            "per_block_prefix_starts=1.0", "per_block_prefix_max=40", "per_block_max_steps=20",
+            "learning_starts=50", "batch_size=8", "buffer_size=2000",
+            "policy_kwargs={net_arch: [8]}"]
+    assert train.main(argv) == 0
+    final = json.loads((out / "final_eval.json").read_text())
+    config = json.loads((out / "config.json").read_text())
+    assert config["per_block_kwargs"]["prefix_starts"] == 1.0
+    assert config["per_block_kwargs"]["prefix_max"] == 40
+    assert final["prefix_steps"] > 0
+    assert final["timesteps"] == 300  # learner steps + prefix steps, the budget exactly
+    rows = list(csv.DictReader((out / "eval.csv").open()))
+    stamps = [int(r["timesteps"]) for r in rows]
+    assert stamps == sorted(stamps) and stamps[-1] == 300
+    capsys.readouterr()
+    for bad, word in (("per_block_prefix_starts=2", "prefix_starts"),
+                      ("per_block_prefix_max=0", "prefix_max"),
+                      ("per_block=false", "per_block")):
+        assert train.main([*argv, bad]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and word in err[0], err
+
+
+def test_init_model_restores_the_entropy_coefficient(tmp_path: Path) -> None:
+    """--init-model brings back SAC's learned entropy coefficient along with the networks:
+    set_parameters alone would leave it at its initial 1.0."""
+    import torch
+    from stable_baselines3 import SAC
+
+    env = gym.make("Pendulum-v1")
+    trained = SAC("MlpPolicy", env, learning_starts=10, batch_size=8,
+                  policy_kwargs={"net_arch": [8]}, seed=0)
+    trained.learn(60)
+    with torch.no_grad():
+        trained.log_ent_coef.fill_(-4.0)
+    trained.save(tmp_path / "m.zip")
+    fresh = SAC("MlpPolicy", env, policy_kwargs={"net_arch": [8]}, seed=1)
+    assert fresh.log_ent_coef.detach().item() == 0.0
+    train.init_from_model(fresh, tmp_path / "m.zip")
+    assert fresh.log_ent_coef.detach().item() == pytest.approx(-4.0)
+    # the optimiser still updates the same tensor
+    assert fresh.ent_coef_optimizer.param_groups[0]["params"][0] is fresh.log_ent_coef
+    for a, b in zip(trained.policy.parameters(), fresh.policy.parameters()):
+        torch.testing.assert_close(a, b)
+    other = SAC("MlpPolicy", gym.make("MountainCarContinuous-v0"),
+                policy_kwargs={"net_arch": [8]}, seed=1)
+    with pytest.raises((ValueError, RuntimeError)):
+        train.init_from_model(other, tmp_path / "m.zip")
