@@ -42,6 +42,20 @@ distractors):
   restoring simulator states.  The prefix's steps are environment steps: they
   are counted in :attr:`PerBlockVecEnv.prefix_steps` (``agents.train`` counts
   them in the training budget) and are not stored as transitions.
+* With ``suction="bernoulli"`` the suction component ``a`` of the learner's
+  action is a probability rather than a threshold: the environment receives
+  "on" with probability ``(1 + a) / 2`` and "off" otherwise, drawn afresh at
+  every step (the replay buffer keeps ``a``).  A squashed-Gaussian policy
+  (SAC) drives a binary switch's output into saturation, where its own
+  sampling never tries the other state and the critic's value of the switch
+  is a step it cannot differentiate; through the Bernoulli draw the value is
+  linear in ``a``, so the actor's gradient points towards releasing wherever
+  releasing is worth more, and the policy itself sets how often it tries
+  (a Bernoulli head for the one binary part of the action, without changing
+  the algorithm).  Evaluation and :class:`PerBlockPolicy` use the
+  environment's own threshold at 0, the Bernoulli's more likely outcome.
+  The scripted controller's suction commands are exactly -1 or +1, so its
+  demonstrations are not affected.
 
 | key | shape | content |
 |---|---|---|
@@ -70,8 +84,11 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 from alice_gym.embodiments.manipulator import ManipulatorEmbodiment
 
 __all__ = ["PerBlockVecEnv", "PerBlockPolicy", "BlockView", "select_block", "block_spaces",
-           "prefill_with_scripted", "behaviour_clone", "SuctionReleaseNoise"]
+           "prefill_with_scripted", "behaviour_clone", "SuctionReleaseNoise", "SUCTION_MODES"]
 
+#: how the learner's suction component drives the switch (PerBlockVecEnv's ``suction``)
+SUCTION_MODES = ("threshold", "bernoulli")
+_SUCTION = 4  # the manipulator action's suction component
 _CENTER = 0.25
 _BLOCK_TOP = 0.03  # the blocks' height: the cup face touches a resting block's top at z = 0.03 m
 _FINE_FEATURES = 5
@@ -271,12 +288,18 @@ class PerBlockVecEnv(VecEnv):
             scripted prefix (module doc); 0 disables it.
         prefix_max: the longest scripted prefix (steps); the controller's
             whole run from a start is about 400 steps for three blocks.
+        suction: ``"threshold"`` (the environment's: on when the suction
+            component is above 0) or ``"bernoulli"`` (module doc).
     """
 
     def __init__(self, env: Any, scale: float = 6.67, reach: float = 0.5,
                  max_steps: int = 150, disturb: float = 0.0, grip_offset: float = 0.0,
                  success_bonus: float = 0.0, fine: bool = False, prefix_starts: float = 0.0,
-                 prefix_max: int = 400) -> None:
+                 prefix_max: int = 400, suction: str = "threshold") -> None:
+        if suction not in SUCTION_MODES:
+            raise ValueError(f"suction must be one of {', '.join(SUCTION_MODES)}, got {suction!r}")
+        self.suction = suction
+        self._suction_rng = np.random.default_rng(1)
         if not 0.0 <= float(prefix_starts) <= 1.0:
             raise ValueError(f"prefix_starts must be in [0, 1], got {prefix_starts!r}")
         if int(prefix_max) < 1:
@@ -364,6 +387,10 @@ class PerBlockVecEnv(VecEnv):
     def step_async(self, actions: NDArray[Any]) -> None:
         """Store the action."""
         self._action = np.asarray(actions, dtype=np.float32).reshape(self.env.action_space.shape)
+        if self.suction == "bernoulli":
+            a = float(np.clip(self._action[_SUCTION], -1.0, 1.0))
+            self._action = self._action.copy()
+            self._action[_SUCTION] = 1.0 if self._suction_rng.random() < 0.5 * (1.0 + a) else -1.0
 
     def step_wait(self) -> Any:
         """Step the environment; end the sub-episode as described in the module doc."""
@@ -433,6 +460,7 @@ class PerBlockVecEnv(VecEnv):
         self._seed = seed
         if seed is not None:
             self._prefix_rng = np.random.default_rng([int(seed), 7])
+            self._suction_rng = np.random.default_rng([int(seed), 11])
         return [seed]
 
     def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:

@@ -57,6 +57,7 @@ SPECIAL_KEYS = ("n_timesteps", "policy", "env_kwargs", "her_kwargs", "n_envs", "
                 "per_robot", "per_robot_scale", "per_block", "per_block_scale", "per_block_reach",
                 "per_block_disturb", "per_block_grip_offset", "per_block_success_bonus", "per_block_fine",
                 "per_block_release_noise", "per_block_prefix_starts", "per_block_prefix_max",
+                "per_block_suction",
                 "scripted_episodes",
                 "bc_steps",
                 "per_block_max_steps", "normalize", "frame_stack")
@@ -467,7 +468,8 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
                         "max_steps": int(hp.pop("per_block_max_steps", 150)),
                         "fine": bool(hp.pop("per_block_fine", False)),
                         "prefix_starts": float(hp.pop("per_block_prefix_starts", 0.0)),
-                        "prefix_max": int(hp.pop("per_block_prefix_max", 400))}
+                        "prefix_max": int(hp.pop("per_block_prefix_max", 400)),
+                        "suction": str(hp.pop("per_block_suction", "threshold"))}
     release_noise = float(hp.pop("per_block_release_noise", 0.0))
     if release_noise and not per_block:
         raise TrainConfigurationError("per_block_release_noise needs per_block=true",
@@ -487,6 +489,15 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     if per_block_kwargs["prefix_max"] < 1:
         raise TrainConfigurationError(f"per_block_prefix_max must be at least 1, got "
                                       f"{per_block_kwargs['prefix_max']}", argument="--hyperparams")
+    from agents.per_block import SUCTION_MODES
+
+    if per_block_kwargs["suction"] not in SUCTION_MODES:
+        raise TrainConfigurationError(f"per_block_suction must be one of {', '.join(SUCTION_MODES)}"
+                                      f", got {per_block_kwargs['suction']!r}",
+                                      argument="--hyperparams")
+    if not per_block and per_block_kwargs["suction"] != "threshold":
+        raise TrainConfigurationError("per_block_suction needs per_block=true",
+                                      argument="--hyperparams")
     scripted_episodes = int(hp.pop("scripted_episodes", 0))
     bc_steps = int(hp.pop("bc_steps", 0))
     if bc_steps and (not scripted_episodes or algo != "sac"):

@@ -352,3 +352,58 @@ def test_init_model_restores_the_entropy_coefficient(tmp_path: Path) -> None:
                 policy_kwargs={"net_arch": [8]}, seed=1)
     with pytest.raises((ValueError, RuntimeError)):
         train.init_from_model(other, tmp_path / "m.zip")
+
+
+def test_bernoulli_suction_switches_with_probability_one_plus_a_over_two(tmp_path: Path,
+                                                                         capsys) -> None:
+    """suction="bernoulli": the environment gets "on" with probability (1 + a) / 2, drawn per
+    step and reproducible under a seed; -1 and +1 (the scripted commands) stay deterministic;
+    the threshold mode passes the action through; bad modes are errors."""
+    env = gym.make(ENV_ID, granularity="end")
+    vec = PerBlockVecEnv(env, suction="bernoulli")
+    vec.seed(4)
+    for a, expected in ((0.5, 0.75), (-0.6, 0.2), (0.0, 0.5)):
+        executed = []
+        for _ in range(4000):
+            vec.step_async(np.array([[0.1, 0.2, 0.3, 0.4, a]], np.float32))
+            executed.append(vec._action.copy())
+        ex = np.array(executed)
+        np.testing.assert_array_equal(ex[:, :4], np.tile([0.1, 0.2, 0.3, 0.4], (4000, 1)).astype(
+            np.float32))
+        assert set(np.unique(ex[:, 4])) == {-1.0, 1.0}
+        assert abs(np.mean(ex[:, 4] > 0) - expected) < 0.03, (a, np.mean(ex[:, 4] > 0))
+    for a in (-1.0, 1.0):
+        for _ in range(200):
+            vec.step_async(np.array([[0, 0, 0, 0, a]], np.float32))
+            assert vec._action[4] == a
+    draws = []
+    for _ in range(2):
+        v = PerBlockVecEnv(env, suction="bernoulli")
+        v.seed(9)
+        seq = []
+        for _ in range(50):
+            v.step_async(np.array([[0, 0, 0, 0, 0.0]], np.float32))
+            seq.append(v._action[4])
+        draws.append(seq)
+    assert draws[0] == draws[1]
+    plain = PerBlockVecEnv(env)
+    plain.step_async(np.array([[0, 0, 0, 0, 0.3]], np.float32))
+    assert plain._action[4] == np.float32(0.3)
+    with pytest.raises(ValueError, match="threshold, bernoulli"):
+        PerBlockVecEnv(env, suction="coin")
+    # through agents.train: recorded in config.json; bad values are one-line errors
+    out = tmp_path / "run"
+    argv = ["--env", ENV_ID, "--algo", "sac", "--her", "--timesteps", "60", "--out", str(out),
+            "--env-kwargs", json.dumps({"granularity": "end", "max_episode_steps": 40}),
+            "--eval-freq", "1000", "--eval-episodes", "1", "--final-eval-episodes", "1",
+            "--no-progress", "--hyperparams", "per_block=true", "scripted_episodes=1",
+            "per_block_max_steps=10", "per_block_suction=bernoulli", "learning_starts=20",
+            "batch_size=8", "buffer_size=2000", "policy_kwargs={net_arch: [8]}"]
+    assert train.main(argv) == 0
+    assert json.loads((out / "config.json").read_text())["per_block_kwargs"]["suction"] == "bernoulli"
+    capsys.readouterr()
+    for bad, word in (("per_block_suction=coin", "threshold, bernoulli"),
+                      ("per_block=false", "per_block_suction")):
+        assert train.main([*argv, bad]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and word in err[0], err
