@@ -70,14 +70,17 @@ Jabberwocky-Robots-v0:
 #   2% of the steps) and seed 1 (--init-model, a new replay buffer): 375k more steps; 0.0 blocks
 #   just after the restart, 0.2-0.9 later; in deterministic evaluation it still never releases
 #   (pre-squash suction mean 2.4-3.0).  Its final model over the same 50 fresh starts: 0/50,
-#   0.94 blocks within tolerance, mean final metric 0.296 m.
+#   0.94 blocks within tolerance, mean final metric 0.296 m.  (Confounded: --init-model then
+#   reset SAC's entropy coefficient to 1.0, about 380 times the trained 0.0026, which explains
+#   the drop to 0.0 after the restart; fixed since.)
 #   without the fine inputs and the bonus (the previous best): 700k steps, 0.29 blocks (above).
 #   plain SAC+HER on the environment, scenario start: 100k steps; no block ever moved.
 #   per-block view, reach shaping only (gamma 0.98 and 0.95): 100k steps; no grip.
 #   + disturbance shaping and grip offset, no scripted episodes: 150k steps; no grip.
 #   + behaviour cloning of the scripted episodes (bc_steps 20000): 375k steps; 0.15-0.45 blocks.
 #   a 500k model continued with a success bonus (1.0) and no grip offset (--init-model): it
-#   forgot the skill (0 blocks, final metric 0.47-0.50 m at 40k-200k).
+#   forgot the skill (0 blocks, final metric 0.47-0.50 m at 40k-200k).  (Confounded by the same
+#   entropy-coefficient reset.)
 Jabberwocky-Manipulator-v0:
   n_timesteps: 1000000
   env_kwargs: {granularity: end, imitator_start: random}
