@@ -24,8 +24,8 @@ distractors):
   ``info["disturb"]``) and the bonus on the goals and ``info["held"]``, so
   hindsight relabelling (HER) recomputes the goal-dependent parts and keeps
   the shaping.
-* A sub-episode ends *terminated* when the selected block lies within both
-  tolerances with the cup released; *truncated* after ``max_steps`` steps or
+* A sub-episode ends *terminated* (*truncated* with ``success_truncates``)
+  when the selected block lies within both tolerances with the cup released; *truncated* after ``max_steps`` steps or
   when :func:`select_block` would now pick another block (the cup picked up a
   different one, or dropped this one away from its target).  The next
   sub-episode continues the same environment episode; the environment is reset
@@ -290,12 +290,28 @@ class PerBlockVecEnv(VecEnv):
             whole run from a start is about 400 steps for three blocks.
         suction: ``"threshold"`` (the environment's: on when the suction
             component is above 0) or ``"bernoulli"`` (module doc).
+        success_truncates: end a sub-episode whose block is placed (and the
+            environment's successful end) as *truncated* rather than
+            *terminated*, so that the learner bootstraps from the placed state
+            instead of counting its future as zero.  Needed with a positive
+            ``success_bonus``: HER relabels rewards but keeps the stored
+            termination flags, so relabelled goals that a resting block already
+            meets earn the bonus at every step without ever terminating, the
+            critic learns a positive value for "not yet done" (measured: Q of
+            holding a block over its target 5-7 against 1-3 for releasing it,
+            on the 600k model of configuration G), and a real placement, which
+            terminated at a value of about 0.17, looked like a loss.  With the
+            flag, every end is a truncation and a placed, released block is
+            worth ``(success_bonus - reach * grip_offset) / (1 - gamma)``
+            whether its goal is real or relabelled.
     """
 
     def __init__(self, env: Any, scale: float = 6.67, reach: float = 0.5,
                  max_steps: int = 150, disturb: float = 0.0, grip_offset: float = 0.0,
                  success_bonus: float = 0.0, fine: bool = False, prefix_starts: float = 0.0,
-                 prefix_max: int = 400, suction: str = "threshold") -> None:
+                 prefix_max: int = 400, suction: str = "threshold",
+                 success_truncates: bool = False) -> None:
+        self.success_truncates = bool(success_truncates)
         if suction not in SUCTION_MODES:
             raise ValueError(f"suction must be one of {', '.join(SUCTION_MODES)}, got {suction!r}")
         self.suction = suction
@@ -417,6 +433,8 @@ class PerBlockVecEnv(VecEnv):
         sub_terminated = block_done or bool(terminated)
         sub_truncated = not sub_terminated and (
             env_done or switched or self._steps >= self.max_steps)
+        if self.success_truncates and sub_terminated:
+            sub_terminated, sub_truncated = False, True
         out: dict[str, Any] = {"reach": reach, "disturb": disturb, "held": bool(held),
                                "is_success": bool(block_done),
                                "env_is_success": bool(info.get("is_success", False))}

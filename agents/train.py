@@ -57,7 +57,7 @@ SPECIAL_KEYS = ("n_timesteps", "policy", "env_kwargs", "her_kwargs", "n_envs", "
                 "per_robot", "per_robot_scale", "per_block", "per_block_scale", "per_block_reach",
                 "per_block_disturb", "per_block_grip_offset", "per_block_success_bonus", "per_block_fine",
                 "per_block_release_noise", "per_block_prefix_starts", "per_block_prefix_max",
-                "per_block_suction",
+                "per_block_suction", "per_block_success_truncates",
                 "scripted_episodes",
                 "bc_steps",
                 "per_block_max_steps", "normalize", "frame_stack")
@@ -469,7 +469,8 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
                         "fine": bool(hp.pop("per_block_fine", False)),
                         "prefix_starts": float(hp.pop("per_block_prefix_starts", 0.0)),
                         "prefix_max": int(hp.pop("per_block_prefix_max", 400)),
-                        "suction": str(hp.pop("per_block_suction", "threshold"))}
+                        "suction": str(hp.pop("per_block_suction", "threshold")),
+                        "success_truncates": bool(hp.pop("per_block_success_truncates", False))}
     release_noise = float(hp.pop("per_block_release_noise", 0.0))
     if release_noise and not per_block:
         raise TrainConfigurationError("per_block_release_noise needs per_block=true",
@@ -497,6 +498,9 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
                                       argument="--hyperparams")
     if not per_block and per_block_kwargs["suction"] != "threshold":
         raise TrainConfigurationError("per_block_suction needs per_block=true",
+                                      argument="--hyperparams")
+    if not per_block and per_block_kwargs["success_truncates"]:
+        raise TrainConfigurationError("per_block_success_truncates needs per_block=true",
                                       argument="--hyperparams")
     scripted_episodes = int(hp.pop("scripted_episodes", 0))
     bc_steps = int(hp.pop("bc_steps", 0))

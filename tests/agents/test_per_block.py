@@ -407,3 +407,35 @@ def test_bernoulli_suction_switches_with_probability_one_plus_a_over_two(tmp_pat
         assert train.main([*argv, bad]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and word in err[0], err
+
+
+def test_success_truncates_ends_placements_as_truncations() -> None:
+    """success_truncates: the scripted run's placements (and the environment's successful end)
+    end their sub-episodes as truncations, which the replay buffer bootstraps; the rewards and
+    the successes are those of the terminating view."""
+    runs = {}
+    for flag in (False, True):
+        env = gym.make(ENV_ID, granularity="end")
+        vec = PerBlockVecEnv(env, reach=0.5, disturb=1.0, grip_offset=0.05, success_bonus=0.2,
+                             success_truncates=flag)
+        vec.seed(0)
+        vec.reset()
+        ctrl = _scripted(env)
+        ends, rewards = [], []
+        for _ in range(1200):
+            action = ctrl.act(env.unwrapped.embodiment)
+            if action is None:
+                action = np.zeros(5, np.float32)
+            _, reward, done, infos = vec.step(action[None])
+            rewards.append(float(reward[0]))
+            if done[0]:
+                ends.append((infos[0]["is_success"], infos[0]["TimeLimit.truncated"]))
+                if infos[0]["env_is_success"]:
+                    break
+        runs[flag] = (ends, rewards)
+    (ends_t, rewards_t), (ends_f, rewards_f) = runs[False], runs[True]
+    assert rewards_t == rewards_f
+    assert [ok for ok, _ in ends_t] == [ok for ok, _ in ends_f]
+    assert sum(ok for ok, _ in ends_f) == 3  # three placements
+    assert all(trunc for _, trunc in ends_f)  # none terminated
+    assert all(ok != trunc for ok, trunc in ends_t)  # the default still terminates them
