@@ -67,7 +67,7 @@ def evaluate_model(path: str | Path, episodes: int = 100, seed: int = 50_000,
 
         view = config.get("per_block_kwargs") or {}
         policy = PerBlockPolicy(model, env, float(view.get("scale", 6.67)),
-                                bool(view.get("fine", False)))
+                                bool(view.get("fine", False)), float(view.get("auto_release", 0.0)))
     t0 = time.perf_counter()
     result = evaluate(policy, env, episodes, seed)
     env.close()

@@ -172,6 +172,18 @@ class BlockView:
         return (parts["held"] != i and p <= self.position_tolerance
                 and a <= self.angle_tolerance)
 
+    def releases(self, parts: dict[str, Any], i: int, height: float) -> bool:
+        """The release rule (``auto_release``): block ``i`` is held, within both tolerances of
+        its target, and the cup face is at most ``height`` m above a resting block's top face
+        (so the block's underside is at most that high above the table)."""
+        if height <= 0.0 or parts["held"] != i:
+            return False
+        p, a = self.block_errors(parts["achieved"], parts["desired"], i)
+        if p > self.position_tolerance or a > self.angle_tolerance:
+            return False
+        z = ManipulatorEmbodiment.forward_kinematics(parts["q"])[2]
+        return bool(z <= _BLOCK_TOP + height)
+
     def observe(self, parts: dict[str, Any], i: int) -> dict[str, NDArray[np.float32]]:
         """The single-block observation for block ``i`` (see the module's table)."""
         s, c = self.scale, _CENTER
@@ -290,6 +302,13 @@ class PerBlockVecEnv(VecEnv):
             whole run from a start is about 400 steps for three blocks.
         suction: ``"threshold"`` (the environment's: on when the suction
             component is above 0) or ``"bernoulli"`` (module doc).
+        auto_release: with a height ``h > 0`` (m), a *release rule* overrides the
+            suction component: the cup lets go as soon as the selected block is
+            held within both tolerances of its target with the cup face at most
+            ``h`` above a resting block's top (:meth:`BlockView.releases`).  The
+            learner then reaches, grips, carries, turns and lowers; releasing is
+            no longer its decision.  :class:`PerBlockPolicy` applies the same
+            rule, so evaluation and the ``sb3`` mechanism run the same hybrid.
         success_truncates: end a sub-episode whose block is placed (and the
             environment's successful end) as *truncated* rather than
             *terminated*, so that the learner bootstraps from the placed state
@@ -310,7 +329,10 @@ class PerBlockVecEnv(VecEnv):
                  max_steps: int = 150, disturb: float = 0.0, grip_offset: float = 0.0,
                  success_bonus: float = 0.0, fine: bool = False, prefix_starts: float = 0.0,
                  prefix_max: int = 400, suction: str = "threshold",
-                 success_truncates: bool = False) -> None:
+                 success_truncates: bool = False, auto_release: float = 0.0) -> None:
+        if not 0.0 <= float(auto_release) <= 0.2:
+            raise ValueError(f"auto_release must be a height in [0, 0.2] m, got {auto_release!r}")
+        self.auto_release = float(auto_release)
         self.success_truncates = bool(success_truncates)
         if suction not in SUCTION_MODES:
             raise ValueError(f"suction must be one of {', '.join(SUCTION_MODES)}, got {suction!r}")
@@ -407,6 +429,10 @@ class PerBlockVecEnv(VecEnv):
             a = float(np.clip(self._action[_SUCTION], -1.0, 1.0))
             self._action = self._action.copy()
             self._action[_SUCTION] = 1.0 if self._suction_rng.random() < 0.5 * (1.0 + a) else -1.0
+        if self.auto_release and self._parts is not None and self.view.releases(
+                self._parts, self._block, self.auto_release):
+            self._action = self._action.copy()
+            self._action[_SUCTION] = -1.0
 
     def step_wait(self) -> Any:
         """Step the environment; end the sub-episode as described in the module doc."""
@@ -514,18 +540,26 @@ class PerBlockPolicy:
     rule picks another block, so it, too, always works on the rule's block.
     """
 
-    def __init__(self, model: Any, env: Any, scale: float = 6.67, fine: bool = False) -> None:
+    def __init__(self, model: Any, env: Any, scale: float = 6.67, fine: bool = False,
+                 auto_release: float = 0.0) -> None:
         self.model = model
         self.view = BlockView(env, scale, fine)
         self.action_space = env.action_space
+        #: the release rule's height (m, 0: off), as in :class:`PerBlockVecEnv`
+        self.auto_release = float(auto_release)
 
     def predict(self, obs: dict[str, NDArray[Any]], state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[Any, None]:
         """The arm's action for the environment's observation."""
         parts = self.view.parts(obs)
-        single = self.view.observe(parts, select_block(self.view, parts))
+        block = select_block(self.view, parts)
+        single = self.view.observe(parts, block)
         action, _ = self.model.predict(single, deterministic=deterministic)
-        return np.asarray(action, dtype=np.float32).reshape(self.action_space.shape), None
+        out = np.asarray(action, dtype=np.float32).reshape(self.action_space.shape)
+        if self.auto_release and self.view.releases(parts, block, self.auto_release):
+            out = out.copy()
+            out[_SUCTION] = -1.0
+        return out, None
 
 
 class SuctionReleaseNoise:

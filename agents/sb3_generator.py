@@ -106,6 +106,8 @@ class SB3Generator:
         self.per_block = bool(config.get("per_block", False))
         self.per_block_scale = float((config.get("per_block_kwargs") or {}).get("scale", 6.67))
         self.per_block_fine = bool((config.get("per_block_kwargs") or {}).get("fine", False))
+        self.per_block_auto_release = float(
+            (config.get("per_block_kwargs") or {}).get("auto_release", 0.0))
         self.policy: Any = self.model
 
     def _require_view(self, view_space: Any, what: str, n: int) -> None:
@@ -132,7 +134,8 @@ class SB3Generator:
                     f"the per-block model {str(self.path)!r} acts on the manipulator platform, "
                     f"not {getattr(env.embodiment, 'name', '?')!r}", argument="path")
             self._require_view(block_spaces(n, self.per_block_fine)[0], "blocks", n)
-            self.policy = PerBlockPolicy(self.model, env, self.per_block_scale, self.per_block_fine)
+            self.policy = PerBlockPolicy(self.model, env, self.per_block_scale, self.per_block_fine,
+                                         self.per_block_auto_release)
             return
         model_obs = self.model.observation_space
         env_obs = env.observation_space

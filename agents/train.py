@@ -58,6 +58,7 @@ SPECIAL_KEYS = ("n_timesteps", "policy", "env_kwargs", "her_kwargs", "n_envs", "
                 "per_block_disturb", "per_block_grip_offset", "per_block_success_bonus", "per_block_fine",
                 "per_block_release_noise", "per_block_prefix_starts", "per_block_prefix_max",
                 "per_block_suction", "per_block_success_truncates",
+                "per_block_auto_release",
                 "scripted_episodes",
                 "bc_steps",
                 "per_block_max_steps", "normalize", "frame_stack")
@@ -470,7 +471,8 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
                         "prefix_starts": float(hp.pop("per_block_prefix_starts", 0.0)),
                         "prefix_max": int(hp.pop("per_block_prefix_max", 400)),
                         "suction": str(hp.pop("per_block_suction", "threshold")),
-                        "success_truncates": bool(hp.pop("per_block_success_truncates", False))}
+                        "success_truncates": bool(hp.pop("per_block_success_truncates", False)),
+                        "auto_release": float(hp.pop("per_block_auto_release", 0.0))}
     release_noise = float(hp.pop("per_block_release_noise", 0.0))
     if release_noise and not per_block:
         raise TrainConfigurationError("per_block_release_noise needs per_block=true",
@@ -498,6 +500,12 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
                                       argument="--hyperparams")
     if not per_block and per_block_kwargs["suction"] != "threshold":
         raise TrainConfigurationError("per_block_suction needs per_block=true",
+                                      argument="--hyperparams")
+    if not 0.0 <= per_block_kwargs["auto_release"] <= 0.2:
+        raise TrainConfigurationError(f"per_block_auto_release must be a height in [0, 0.2] m, got "
+                                      f"{per_block_kwargs['auto_release']}", argument="--hyperparams")
+    if not per_block and per_block_kwargs["auto_release"]:
+        raise TrainConfigurationError("per_block_auto_release needs per_block=true",
                                       argument="--hyperparams")
     if not per_block and per_block_kwargs["success_truncates"]:
         raise TrainConfigurationError("per_block_success_truncates needs per_block=true",
@@ -606,7 +614,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         from agents.per_block import PerBlockPolicy
 
         wrap = lambda m: PerBlockPolicy(m, eval_env, per_block_kwargs["scale"],  # noqa: E731
-                                        per_block_kwargs["fine"])
+                                        per_block_kwargs["fine"], per_block_kwargs["auto_release"])
     t0 = time.perf_counter()
     scripted_steps = 0
     if scripted_episodes:  # demonstrations of the scripted controller in the replay buffer

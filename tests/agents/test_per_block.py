@@ -439,3 +439,59 @@ def test_success_truncates_ends_placements_as_truncations() -> None:
     assert sum(ok for ok, _ in ends_f) == 3  # three placements
     assert all(trunc for _, trunc in ends_f)  # none terminated
     assert all(ok != trunc for ok, trunc in ends_t)  # the default still terminates them
+
+
+def test_auto_release_lets_go_of_a_lowered_block_within_tolerance(tmp_path: Path,
+                                                                  capsys) -> None:
+    """The release rule: the suction is switched off exactly when the selected block is held
+    within both tolerances with the cup face at most h above a resting block's top, by the
+    training view and by PerBlockPolicy alike; the scripted run still places every block."""
+    from agents.per_block import BlockView
+
+    env = gym.make(ENV_ID, granularity="end")
+    vec = PerBlockVecEnv(env, reach=0.5, grip_offset=0.05, auto_release=0.005)
+    vec.seed(0)
+    vec.reset()
+    view = BlockView(env)
+    ctrl = _scripted(env)
+    u = env.unwrapped
+
+    class Hold:  # a model that always asks for suction on
+        def predict(self, obs, deterministic=True):
+            return np.array([0, 0, 0, 0, 1.0], np.float32), None
+
+    policy = PerBlockPolicy(Hold(), env, auto_release=0.005)
+    fired = 0
+    for _ in range(1200):
+        parts = view.parts(u.observe())
+        block = select_block(view, parts)
+        rule = view.releases(parts, block, 0.005)
+        if rule:  # the conditions, checked independently
+            p, a = view.block_errors(parts["achieved"], parts["desired"], block)
+            z = u.embodiment.forward_kinematics(parts["q"])[2]
+            assert parts["held"] == block and p <= view.position_tolerance
+            assert a <= view.angle_tolerance and z <= 0.03 + 0.005
+        assert (policy.predict(u.observe())[0][4] == -1.0) == rule
+        action = ctrl.act(u.embodiment)
+        if action is None:
+            action = np.zeros(5, np.float32)
+        vec.step_async(np.asarray(action)[None])
+        if rule:
+            assert vec._action[4] == -1.0
+            fired += 1
+        else:
+            assert vec._action[4] == np.float32(action[4])
+        _, _, done, infos = vec.step_wait()
+        if done[0] and infos[0]["env_is_success"]:
+            break
+    assert infos[0]["env_is_success"] and fired >= 3  # at least once per block
+    assert not view.releases(parts, block, 0.0)  # 0 disables the rule
+    with pytest.raises(ValueError, match="auto_release"):
+        PerBlockVecEnv(env, auto_release=0.5)
+    argv = ["--env", ENV_ID, "--algo", "sac", "--timesteps", "10", "--out", str(tmp_path / "x"),
+            "--no-progress", "--hyperparams", "per_block=true"]
+    for bad, word in (("per_block_auto_release=0.5", "auto_release"),
+                      ("per_block=false", "per_block_auto_release")):
+        assert train.main([*argv, "per_block_auto_release=0.005", bad]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and word in err[0], err
