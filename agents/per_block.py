@@ -18,7 +18,8 @@ distractors):
   does not use count zero), minus ``reach`` times the distance from the cup to
   the block's top face (plus ``grip_offset``) while the block is not held,
   minus ``disturb`` times how far the *other* blocks have been moved since the
-  sub-episode began (summed distances, m), plus ``success_bonus`` on steps that
+  sub-episode began (summed distances, m), minus ``lift`` times the cup's
+  height above a resting block's top while it holds the block, plus ``success_bonus`` on steps that
   end with the block within tolerance of the goal and released.  The shaping
   terms depend on the transition only (they travel in ``info["reach"]`` and
   ``info["disturb"]``) and the bonus on the goals and ``info["held"]``, so
@@ -302,6 +303,11 @@ class PerBlockVecEnv(VecEnv):
             whole run from a start is about 400 steps for three blocks.
         suction: ``"threshold"`` (the environment's: on when the suction
             component is above 0) or ``"bernoulli"`` (module doc).
+        lift: weight of the cup face's height above a resting block's top (m)
+            while the cup holds the selected block: the cost of carrying high.
+            It makes the learner lower a block it holds over its target, which
+            the release rule (``auto_release``) needs; it depends on the
+            transition only (``info["lift"]``), so HER keeps it.
         auto_release: with a height ``h > 0`` (m), a *release rule* overrides the
             suction component: the cup lets go as soon as the selected block is
             held within both tolerances of its target with the cup face at most
@@ -329,7 +335,9 @@ class PerBlockVecEnv(VecEnv):
                  max_steps: int = 150, disturb: float = 0.0, grip_offset: float = 0.0,
                  success_bonus: float = 0.0, fine: bool = False, prefix_starts: float = 0.0,
                  prefix_max: int = 400, suction: str = "threshold",
-                 success_truncates: bool = False, auto_release: float = 0.0) -> None:
+                 success_truncates: bool = False, auto_release: float = 0.0,
+                 lift: float = 0.0) -> None:
+        self.lift_weight = float(lift)
         if not 0.0 <= float(auto_release) <= 0.2:
             raise ValueError(f"auto_release must be a height in [0, 0.2] m, got {auto_release!r}")
         self.auto_release = float(auto_release)
@@ -446,8 +454,11 @@ class PerBlockVecEnv(VecEnv):
         moved = np.linalg.norm(parts["achieved"][:, :2] - self._others0, axis=1)
         disturb = float(np.sum(moved) - moved[i])
         held = parts["held"] == i
+        lift = (max(0.0, ManipulatorEmbodiment.forward_kinematics(parts["q"])[2] - _BLOCK_TOP)
+                if held else 0.0)
         reward = float(self.view.goal_reward(single["achieved_goal"], single["desired_goal"])
-                       - self.reach_weight * reach - self.disturb_weight * disturb)
+                       - self.reach_weight * reach - self.disturb_weight * disturb
+                       - self.lift_weight * lift)
         if self.success_bonus and not held and self.view.within(single["achieved_goal"],
                                                                 single["desired_goal"]):
             reward += self.success_bonus
@@ -461,7 +472,8 @@ class PerBlockVecEnv(VecEnv):
             env_done or switched or self._steps >= self.max_steps)
         if self.success_truncates and sub_terminated:
             sub_terminated, sub_truncated = False, True
-        out: dict[str, Any] = {"reach": reach, "disturb": disturb, "held": bool(held),
+        out: dict[str, Any] = {"reach": reach, "disturb": disturb, "lift": lift,
+                               "held": bool(held),
                                "is_success": bool(block_done),
                                "env_is_success": bool(info.get("is_success", False))}
         done = sub_terminated or sub_truncated
@@ -481,10 +493,11 @@ class PerBlockVecEnv(VecEnv):
                        info: Any) -> NDArray[np.float64]:
         """The goal term for ``(..., 4)`` goals minus the stored shaping terms (vectorised, HER)."""
         r = self.view.goal_reward(achieved_goal, desired_goal)
-        if info is not None and (self.reach_weight or self.disturb_weight):
+        if info is not None and (self.reach_weight or self.disturb_weight or self.lift_weight):
             infos = np.ravel(info)
             shaping = np.array([self.reach_weight * float(d.get("reach", 0.0))
                                 + self.disturb_weight * float(d.get("disturb", 0.0))
+                                + self.lift_weight * float(d.get("lift", 0.0))
                                 for d in infos])
             r = r - shaping.reshape(r.shape)
         if self.success_bonus:

@@ -58,7 +58,7 @@ SPECIAL_KEYS = ("n_timesteps", "policy", "env_kwargs", "her_kwargs", "n_envs", "
                 "per_block_disturb", "per_block_grip_offset", "per_block_success_bonus", "per_block_fine",
                 "per_block_release_noise", "per_block_prefix_starts", "per_block_prefix_max",
                 "per_block_suction", "per_block_success_truncates",
-                "per_block_auto_release",
+                "per_block_auto_release", "per_block_lift",
                 "scripted_episodes",
                 "bc_steps",
                 "per_block_max_steps", "normalize", "frame_stack")
@@ -472,7 +472,8 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
                         "prefix_max": int(hp.pop("per_block_prefix_max", 400)),
                         "suction": str(hp.pop("per_block_suction", "threshold")),
                         "success_truncates": bool(hp.pop("per_block_success_truncates", False)),
-                        "auto_release": float(hp.pop("per_block_auto_release", 0.0))}
+                        "auto_release": float(hp.pop("per_block_auto_release", 0.0)),
+                        "lift": float(hp.pop("per_block_lift", 0.0))}
     release_noise = float(hp.pop("per_block_release_noise", 0.0))
     if release_noise and not per_block:
         raise TrainConfigurationError("per_block_release_noise needs per_block=true",

@@ -61,12 +61,13 @@ def test_scripted_imitation_through_the_view_chains_block_episodes() -> None:
 def test_rewards_equal_compute_reward_from_the_stored_info() -> None:
     """HER recomputes rewards from (achieved, desired, info): it must reproduce the step's."""
     env = gym.make(ENV_ID, granularity="end", imitator_start="random")
-    vec = PerBlockVecEnv(env, reach=0.7, disturb=2.0, grip_offset=0.05, success_bonus=1.0)
+    vec = PerBlockVecEnv(env, reach=0.7, disturb=2.0, grip_offset=0.05, success_bonus=1.0,
+                         lift=0.3)
     vec.seed(3)
     obs = vec.reset()
     ctrl = _scripted(env)
     rng = np.random.default_rng(0)
-    shaping_seen, bonus_seen = [], False
+    shaping_seen, bonus_seen, lift_seen = [], False, []
     for t in range(300):
         # scripted (it places blocks: the success bonus), with a few random steps early on
         action = ctrl.act(env.unwrapped.embodiment) if t % 3 or t > 30 else rng.uniform(-1, 1, 5)
@@ -77,9 +78,15 @@ def test_rewards_equal_compute_reward_from_the_stored_info() -> None:
                                final["desired_goal"][None], [infos[0]], indices=[0])[0]
         np.testing.assert_allclose(again, reward, rtol=1e-5, atol=1e-6)
         shaping_seen.append(infos[0]["reach"] + infos[0]["disturb"])
+        lift_seen.append(infos[0]["lift"])
+        if infos[0]["held"]:  # the cup's height above a resting block's top
+            z = env.unwrapped.embodiment.forward_kinematics(vec._parts["q"])[2]
+            assert infos[0]["lift"] == pytest.approx(max(0.0, z - 0.03))
+        else:
+            assert infos[0]["lift"] == 0.0
         bonus_seen |= bool(reward[0] > 0.5)
         obs = new_obs
-    assert max(shaping_seen) > 0.0 and bonus_seen
+    assert max(shaping_seen) > 0.0 and bonus_seen and max(lift_seen) > 0.05
     # without info (no shaping), the goal term alone: zero for a goal equal to the achieved one
     g = obs["achieved_goal"]
     np.testing.assert_allclose(vec.compute_reward(g, g, None), 1.0, atol=1e-6)  # the bonus
