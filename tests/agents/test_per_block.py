@@ -130,6 +130,24 @@ def test_per_block_training_smoke_and_errors(tmp_path: Path, capsys) -> None:
     assert "config.json" in capsys.readouterr().err
     assert evaluate.main([str(out / "model.zip"), "--threads", "0"]) == 2
     assert "--threads" in capsys.readouterr().err
+    # agents.diagnose: grips, releases, holding over the target, the critic's view of releasing
+    from agents import diagnose
+
+    diag = tmp_path / "diag.json"
+    assert diagnose.main([str(out / "model.zip"), "--episodes", "2", "--seed", "3",
+                          "--env-kwargs", '{"max_episode_steps": 25}', "--out", str(diag)]) == 0
+    d = json.loads(diag.read_text())
+    assert d["summary"]["episodes"] == 2 and len(d["per_episode"]) == 2
+    for row in d["per_episode"]:
+        assert row["length"] <= 25 and len(row["grips"]) == 3
+        assert 0 <= row["objects_placed"] <= 3
+        assert row["held_in_tolerance_steps"] <= row["length"]
+    assert d["summary"]["releases"] == sum(len(r["releases"]) for r in d["per_episode"])
+    capsys.readouterr()
+    assert diagnose.main([str(tmp_path / "lonely" / "m.zip")]) == 2
+    assert "per_block" in capsys.readouterr().err
+    assert diagnose.main([str(out / "model.zip"), "--episodes", "0"]) == 2
+    assert "--episodes" in capsys.readouterr().err
     # the model drives the sb3 generating mechanism through the per-block policy
     from alice_gym.alice import generators
 

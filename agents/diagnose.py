@@ -1,0 +1,182 @@
+"""Diagnose a per-block manipulator model: where does it grip, carry, hold and let go?
+
+::
+
+    python -m agents.diagnose runs/NAME/model.zip --episodes 5 --seed 50000 [--out FILE.json]
+
+Runs the model (deterministically, as :mod:`agents.evaluate` does, with the
+release rule of its run if it had one) on fresh starts and reports, per
+episode and summed over them:
+
+* ``objects_placed``: blocks within both tolerances and not held at the end;
+* ``grips``: how often each block was picked up; ``releases``: each let-go
+  with the block, step, the block's position error (m) and angle error (rad)
+  just after it, and the cup face's height above a resting block's top (m);
+* ``held_in_tolerance_steps``: steps on which the cup held a block that lay
+  within both tolerances of its target (where releasing would place it), with
+  the cup's height over those steps (``cup_lift``: min and median, m);
+* for SAC models, on those steps: the actor's suction component before the
+  squash (``suction_mean``, ``suction_std``: median over the steps) and the
+  smaller critic's value of the policy's action with the suction set to hold
+  (+1) or release (-1) (``q_hold``, ``q_release``: medians).
+
+These are the measurements behind the manipulator entry of
+``agents/hyperparams/sac.yml``: a policy that carries a block to its target
+and then holds it shows ``held_in_tolerance_steps`` in the hundreds and no
+releases; ``q_release`` below ``q_hold`` says the critic, not exploration,
+keeps it holding.  Loading a model zip unpickles code: name only files you
+trust.  Exit status 2 with one line on a bad argument.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+import alice_gym  # noqa: F401  (registers the environment ids)
+from alice_gym.errors import AliceGymError, ConfigurationError
+from alice_gym.io import atomic_write_text, parse_json_object
+
+__all__ = ["diagnose_model", "main"]
+
+_BLOCK_TOP = 0.03  # a resting block's top face (m), as in agents.per_block
+
+
+def _actor_critic(model: Any, single: dict[str, Any], action: Any) -> tuple[float, float, float,
+                                                                             float] | None:
+    """Suction pre-squash mean and std, and min-critic Q with the suction at +1 and -1."""
+    import torch
+
+    actor = getattr(model, "actor", None)
+    if actor is None or not hasattr(actor, "get_action_dist_params"):
+        return None
+    obs, _ = model.policy.obs_to_tensor(single)
+    acts = np.repeat(np.asarray(action, np.float32)[None], 2, axis=0)
+    acts[0, 4], acts[1, 4] = 1.0, -1.0
+    with torch.no_grad():
+        mean, log_std, _ = actor.get_action_dist_params(obs)
+        batch = {k: v.repeat(2, *([1] * (v.dim() - 1))) for k, v in obs.items()}
+        q = torch.min(*model.critic(batch, torch.as_tensor(acts))).numpy().ravel()
+    return float(mean[0, 4]), float(log_std[0, 4].exp()), float(q[0]), float(q[1])
+
+
+def diagnose_model(path: str | Path, episodes: int = 5, seed: int = 50_000,
+                   env_kwargs: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The per-episode and summed measurements of the module doc for the model at ``path``."""
+    from agents.per_block import PerBlockPolicy, select_block
+    from agents.sb3_generator import _config, load_model
+    from agents.train import check_env_id
+    from alice_gym.embodiments.manipulator import ManipulatorEmbodiment
+
+    p = Path(path)
+    config = _config(p)
+    if not config.get("per_block"):
+        raise ConfigurationError(f"{str(p)!r} is not a per-block manipulator model (no config.json "
+                                 "with per_block: true beside it)", argument="path")
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+        raise ConfigurationError(f"must be an integer >= 1, got {episodes!r}", argument="--episodes")
+    view_kw = config.get("per_block_kwargs") or {}
+    env = gym.make(check_env_id(str(config["env"])),
+                   **{**dict(config.get("env_kwargs") or {}), **dict(env_kwargs or {})})
+    model = load_model(p, config.get("algo"))
+    policy = PerBlockPolicy(model, env, float(view_kw.get("scale", 6.67)),
+                            bool(view_kw.get("fine", False)), float(view_kw.get("auto_release", 0.0)))
+    view = policy.view
+    rows = []
+    for ep in range(episodes):
+        obs, info = env.reset(seed=seed + ep)
+        grips = [0] * view.n
+        releases: list[dict[str, Any]] = []
+        lifts: list[float] = []
+        probes: list[tuple[float, float, float, float]] = []
+        held_before, done, t = -1, False, 0
+        while not done:
+            action, _ = policy.predict(obs)
+            parts = view.parts(obs)
+            held = parts["held"]
+            if held >= 0 and view.done({**parts, "held": -1}, held):
+                lifts.append(float(ManipulatorEmbodiment.forward_kinematics(parts["q"])[2]
+                                   - _BLOCK_TOP))
+                probe = _actor_critic(model, view.observe(parts, select_block(view, parts)), action)
+                if probe is not None:
+                    probes.append(probe)
+            obs, _, terminated, truncated, info = env.step(action)
+            t += 1
+            done = bool(terminated or truncated)
+            after = view.parts(obs)
+            if after["held"] != held_before:
+                if after["held"] >= 0:
+                    grips[after["held"]] += 1
+                if held_before >= 0:
+                    pos, ang = view.block_errors(after["achieved"], after["desired"], held_before)
+                    z = ManipulatorEmbodiment.forward_kinematics(after["q"])[2]
+                    releases.append({"block": held_before, "step": t, "position_error": pos,
+                                     "angle_error": ang, "cup_lift": float(z - _BLOCK_TOP)})
+                held_before = after["held"]
+        within = sum(1 for i in range(view.n) if view.done(view.parts(obs), i))
+        row: dict[str, Any] = {"episode": ep, "seed": seed + ep,
+                               "success": bool(info.get("is_success", False)),
+                               "objects_placed": within, "length": t, "grips": grips,
+                               "releases": releases, "held_in_tolerance_steps": len(lifts),
+                               "cup_lift": ([min(lifts), float(np.median(lifts))] if lifts else None)}
+        if probes:
+            arr = np.array(probes)
+            row.update({"suction_mean": float(np.median(arr[:, 0])),
+                        "suction_std": float(np.median(arr[:, 1])),
+                        "q_hold": float(np.median(arr[:, 2])),
+                        "q_release": float(np.median(arr[:, 3]))})
+        rows.append(row)
+    env.close()
+    summary = {"episodes": episodes, "successes": sum(r["success"] for r in rows),
+               "mean_objects_placed": float(np.mean([r["objects_placed"]
+                                                               for r in rows])),
+               "grips": int(sum(sum(r["grips"]) for r in rows)),
+               "releases": int(sum(len(r["releases"]) for r in rows)),
+               "held_in_tolerance_steps": int(sum(r["held_in_tolerance_steps"] for r in rows))}
+    return {"model": str(p), "seed": seed, "summary": summary, "per_episode": rows,
+            "format": "alice-gym-diagnose", "version": 1}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The command-line interface."""
+    p = argparse.ArgumentParser(prog="python -m agents.diagnose",
+                                description=__doc__.splitlines()[0])
+    p.add_argument("model", type=Path, help="a per-block model zip written by agents.train")
+    p.add_argument("--episodes", type=int, default=5)
+    p.add_argument("--seed", type=int, default=50_000, help="first start's seed")
+    p.add_argument("--env-kwargs", default="{}", help="JSON object overriding the run's kwargs")
+    p.add_argument("--out", type=Path, default=None, help="also write the JSON here")
+    p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point: 0 on success, 2 on a bad argument."""
+    args = build_parser().parse_args(argv)
+    if args.threads < 1:
+        print(f"error: --threads: must be an integer >= 1, got {args.threads}", file=sys.stderr)
+        return 2
+    import torch
+
+    torch.set_num_threads(args.threads)
+    try:
+        result = diagnose_model(args.model, args.episodes, args.seed,
+                                parse_json_object(args.env_kwargs, "--env-kwargs"))
+    except AliceGymError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    text = json.dumps(result, indent=2, sort_keys=True)
+    if args.out is not None:
+        atomic_write_text(args.out, text + "\n")
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
