@@ -31,17 +31,14 @@ trust.  Exit status 2 with one line on a bad argument.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 
 import alice_gym  # noqa: F401  (registers the environment ids)
-from alice_gym.errors import AliceGymError, ConfigurationError
-from alice_gym.io import atomic_write_text, parse_json_object
+from alice_gym.errors import ConfigurationError
 
 __all__ = ["diagnose_model", "main"]
 
@@ -69,24 +66,16 @@ def _actor_critic(model: Any, single: dict[str, Any], action: Any) -> tuple[floa
 def diagnose_model(path: str | Path, episodes: int = 5, seed: int = 50_000,
                    env_kwargs: dict[str, Any] | None = None) -> dict[str, Any]:
     """The per-episode and summed measurements of the module doc for the model at ``path``."""
-    from agents.per_block import PerBlockPolicy, select_block
-    from agents.sb3_generator import _config, load_model
-    from agents.train import check_env_id
+    from agents.evaluate import load_run_policy
+    from agents.per_block import select_block
+    from agents.sb3_generator import _config
     from alice_gym.embodiments.manipulator import ManipulatorEmbodiment
 
     p = Path(path)
-    config = _config(p)
-    if not config.get("per_block"):
+    if not _config(p).get("per_block"):
         raise ConfigurationError(f"{str(p)!r} is not a per-block manipulator model (no config.json "
                                  "with per_block: true beside it)", argument="path")
-    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
-        raise ConfigurationError(f"must be an integer >= 1, got {episodes!r}", argument="--episodes")
-    view_kw = config.get("per_block_kwargs") or {}
-    env = gym.make(check_env_id(str(config["env"])),
-                   **{**dict(config.get("env_kwargs") or {}), **dict(env_kwargs or {})})
-    model = load_model(p, config.get("algo"))
-    policy = PerBlockPolicy(model, env, float(view_kw.get("scale", 6.67)),
-                            bool(view_kw.get("fine", False)), float(view_kw.get("auto_release", 0.0)))
+    _, _, _, env, model, policy = load_run_policy(p, episodes, env_kwargs)
     view = policy.view
     rows = []
     for ep in range(episodes):
@@ -145,37 +134,16 @@ def diagnose_model(path: str | Path, episodes: int = 5, seed: int = 50_000,
 
 def build_parser() -> argparse.ArgumentParser:
     """The command-line interface."""
-    p = argparse.ArgumentParser(prog="python -m agents.diagnose",
-                                description=__doc__.splitlines()[0])
-    p.add_argument("model", type=Path, help="a per-block model zip written by agents.train")
-    p.add_argument("--episodes", type=int, default=5)
-    p.add_argument("--seed", type=int, default=50_000, help="first start's seed")
-    p.add_argument("--env-kwargs", default="{}", help="JSON object overriding the run's kwargs")
-    p.add_argument("--out", type=Path, default=None, help="also write the JSON here")
-    p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
-    return p
+    from agents.evaluate import model_parser
+
+    return model_parser("python -m agents.diagnose", __doc__.splitlines()[0], 5)
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point: 0 on success, 2 on a bad argument."""
-    args = build_parser().parse_args(argv)
-    if args.threads < 1:
-        print(f"error: --threads: must be an integer >= 1, got {args.threads}", file=sys.stderr)
-        return 2
-    import torch
+    from agents.evaluate import run_model_command
 
-    torch.set_num_threads(args.threads)
-    try:
-        result = diagnose_model(args.model, args.episodes, args.seed,
-                                parse_json_object(args.env_kwargs, "--env-kwargs"))
-    except AliceGymError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    text = json.dumps(result, indent=2, sort_keys=True)
-    if args.out is not None:
-        atomic_write_text(args.out, text + "\n")
-    print(text)
-    return 0
+    return run_model_command(build_parser().parse_args(argv), diagnose_model)
 
 
 if __name__ == "__main__":

@@ -33,14 +33,22 @@ import alice_gym  # noqa: F401  (registers the environment ids)
 from alice_gym.errors import AliceGymError, ConfigurationError
 from alice_gym.io import atomic_write_text, parse_json_object
 
-__all__ = ["evaluate_model", "main"]
+__all__ = ["evaluate_model", "load_run_policy", "model_parser", "run_model_command", "main"]
 
 
-def evaluate_model(path: str | Path, episodes: int = 100, seed: int = 50_000,
-                   env_kwargs: dict[str, Any] | None = None) -> dict[str, Any]:
-    """Deterministic episodes of the model at ``path`` on starts from ``seed, seed + 1, ...``."""
+def load_run_policy(path: str | Path, episodes: int,
+                    env_kwargs: dict[str, Any] | None = None) -> tuple[dict[str, Any], str,
+                                                                       dict[str, Any], Any, Any, Any]:
+    """A saved model with what its run's ``config.json`` says about it.
+
+    Returns ``(config, env_id, env_kwargs, env, model, policy)``: the
+    environment made with the run's kwargs updated by ``env_kwargs``, and the
+    policy seen through the run's view (``per_robot`` / ``per_block``).
+    ``episodes`` is checked here too (an integer of at least 1), so that a bad
+    count fails before anything is loaded.
+    """
     from agents.sb3_generator import _config, load_model
-    from agents.train import check_env_id, evaluate
+    from agents.train import check_env_id
 
     p = Path(path)
     config = _config(p)
@@ -65,9 +73,17 @@ def evaluate_model(path: str | Path, episodes: int = 100, seed: int = 50_000,
     elif config.get("per_block"):
         from agents.per_block import PerBlockPolicy
 
-        view = config.get("per_block_kwargs") or {}
-        policy = PerBlockPolicy(model, env, float(view.get("scale", 6.67)),
-                                bool(view.get("fine", False)), float(view.get("auto_release", 0.0)))
+        policy = PerBlockPolicy.from_kwargs(model, env, config.get("per_block_kwargs"))
+    return config, env_id, kwargs, env, model, policy
+
+
+def evaluate_model(path: str | Path, episodes: int = 100, seed: int = 50_000,
+                   env_kwargs: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Deterministic episodes of the model at ``path`` on starts from ``seed, seed + 1, ...``."""
+    from agents.train import evaluate
+
+    p = Path(path)
+    _, env_id, kwargs, env, _, policy = load_run_policy(p, episodes, env_kwargs)
     t0 = time.perf_counter()
     result = evaluate(policy, env, episodes, seed)
     env.close()
@@ -76,12 +92,11 @@ def evaluate_model(path: str | Path, episodes: int = 100, seed: int = 50_000,
             "format": "alice-gym-eval", "version": 1}
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The command-line interface."""
-    p = argparse.ArgumentParser(prog="python -m agents.evaluate",
-                                description=__doc__.splitlines()[0])
+def model_parser(prog: str, description: str, episodes: int) -> argparse.ArgumentParser:
+    """The command line shared by ``agents.evaluate`` and ``agents.diagnose``."""
+    p = argparse.ArgumentParser(prog=prog, description=description)
     p.add_argument("model", type=Path, help="a model zip written by agents.train")
-    p.add_argument("--episodes", type=int, default=100)
+    p.add_argument("--episodes", type=int, default=episodes)
     p.add_argument("--seed", type=int, default=50_000, help="first start's seed")
     p.add_argument("--env-kwargs", default="{}", help="JSON object overriding the run's kwargs")
     p.add_argument("--out", type=Path, default=None, help="also write the JSON here")
@@ -90,9 +105,9 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Entry point: 0 on success, 2 on a bad argument."""
-    args = build_parser().parse_args(argv)
+def run_model_command(args: argparse.Namespace, run: Any) -> int:
+    """Call ``run(model, episodes, seed, env_kwargs)`` with the parsed ``args`` and print (with
+    ``--out`` also write, atomically) its JSON result: 0, or 2 with one line on a bad argument."""
     if args.threads < 1:
         print(f"error: --threads: must be an integer >= 1, got {args.threads}", file=sys.stderr)
         return 2
@@ -100,8 +115,8 @@ def main(argv: list[str] | None = None) -> int:
 
     torch.set_num_threads(args.threads)
     try:
-        result = evaluate_model(args.model, args.episodes, args.seed,
-                                parse_json_object(args.env_kwargs, "--env-kwargs"))
+        result = run(args.model, args.episodes, args.seed,
+                     parse_json_object(args.env_kwargs, "--env-kwargs"))
     except AliceGymError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -111,6 +126,16 @@ def main(argv: list[str] | None = None) -> int:
         atomic_write_text(args.out, text + "\n")
     print(text)
     return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The command-line interface."""
+    return model_parser("python -m agents.evaluate", __doc__.splitlines()[0], 100)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point: 0 on success, 2 on a bad argument."""
+    return run_model_command(build_parser().parse_args(argv), evaluate_model)
 
 
 if __name__ == "__main__":

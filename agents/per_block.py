@@ -561,6 +561,14 @@ class PerBlockPolicy:
         #: the release rule's height (m, 0: off), as in :class:`PerBlockVecEnv`
         self.auto_release = float(auto_release)
 
+    @classmethod
+    def from_kwargs(cls, model: Any, env: Any, kwargs: dict[str, Any] | None) -> PerBlockPolicy:
+        """The policy for a run's ``per_block_kwargs`` (its ``config.json``): the view's scale,
+        the fine inputs and the release rule; missing keys take their defaults."""
+        kw = kwargs or {}
+        return cls(model, env, float(kw.get("scale", 6.67)), bool(kw.get("fine", False)),
+                   float(kw.get("auto_release", 0.0)))
+
     def predict(self, obs: dict[str, NDArray[Any]], state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[Any, None]:
         """The arm's action for the environment's observation."""

@@ -104,10 +104,7 @@ class SB3Generator:
         self.per_robot = bool(config.get("per_robot", False))
         self.per_robot_scale = float(config.get("per_robot_scale", 1.0))
         self.per_block = bool(config.get("per_block", False))
-        self.per_block_scale = float((config.get("per_block_kwargs") or {}).get("scale", 6.67))
-        self.per_block_fine = bool((config.get("per_block_kwargs") or {}).get("fine", False))
-        self.per_block_auto_release = float(
-            (config.get("per_block_kwargs") or {}).get("auto_release", 0.0))
+        self.per_block_kwargs = dict(config.get("per_block_kwargs") or {})
         self.policy: Any = self.model
 
     def _require_view(self, view_space: Any, what: str, n: int) -> None:
@@ -133,9 +130,9 @@ class SB3Generator:
                 raise ConfigurationError(
                     f"the per-block model {str(self.path)!r} acts on the manipulator platform, "
                     f"not {getattr(env.embodiment, 'name', '?')!r}", argument="path")
-            self._require_view(block_spaces(n, self.per_block_fine)[0], "blocks", n)
-            self.policy = PerBlockPolicy(self.model, env, self.per_block_scale, self.per_block_fine,
-                                         self.per_block_auto_release)
+            self._require_view(block_spaces(n, bool(self.per_block_kwargs.get("fine", False)))[0],
+                               "blocks", n)
+            self.policy = PerBlockPolicy.from_kwargs(self.model, env, self.per_block_kwargs)
             return
         model_obs = self.model.observation_space
         env_obs = env.observation_space

@@ -614,8 +614,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     elif per_block:
         from agents.per_block import PerBlockPolicy
 
-        wrap = lambda m: PerBlockPolicy(m, eval_env, per_block_kwargs["scale"],  # noqa: E731
-                                        per_block_kwargs["fine"], per_block_kwargs["auto_release"])
+        wrap = lambda m: PerBlockPolicy.from_kwargs(m, eval_env, per_block_kwargs)  # noqa: E731
     t0 = time.perf_counter()
     scripted_steps = 0
     if scripted_episodes:  # demonstrations of the scripted controller in the replay buffer
