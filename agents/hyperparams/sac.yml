@@ -64,6 +64,30 @@ Jabberwocky-Robots-v0:
 # policy then disturbs the placed block and mishandles the other two, which it rarely trained on.
 # Compared with the previous best (same without per_block_fine and the bonus; 0.25-0.55 blocks at
 # 425k-700k, 0.29 over 100 fresh starts at 700k), the fine inputs solve the placement precision.
+# 2026-12-16, G's 600k model continued (--init-model, which now restores the entropy
+# coefficient; a new replay buffer and 100 new scripted episodes, counted), per_block_prefix_starts
+# 0.5 in all; steps below are the continuation's, the total is 600k more; in-training evaluation
+# as above (blocks within tolerance at the end, held ones included / final metric):
+#   J  prefix starts only:                       0.9 / 0.29 at 50k, 0.2-0.7 / 0.41-0.51 to 250k (stopped)
+#   K  + per_block_suction bernoulli:            0.6 at 50k, 0.2 at 100k (stopped)
+#   L1 + per_block_success_truncates:            0.9, 0.2, 0.5 at 50k-150k (stopped)
+#   L2 + success_truncates + bernoulli:          0.9, 0.2, 0.3, 0.1 at 50k-200k (stopped)
+#   M  + success_truncates + auto_release 0.005: 350k (950k in all), 0.6-0.86; final 100 episodes
+#      0/100, 0.86, 0.305 m; 50 fresh starts (seed 50000): 0/50, 0.96, 0.303 m
+#   N  + M's options + per_block_lift 0.2:       300k (900k in all), 0.3-0.9; final 0/100, 0.70, 0.325 m
+# A fresh run with prefix starts (I): 0.0 blocks to 150k, 0.2 at 200k (stopped; G had 0.6 there).
+# What python -m agents.diagnose measured: none of them ever releases a block it holds within
+# tolerance (0 releases in 5 episodes each, 1100-1150 steps per episode spent holding the block
+# over its target).  The critic prefers holding: on G's 600k model Q(hold) 4.8-5.2 against
+# Q(release) 0.7-0.9, even with the block lowered to 0.7 cm above the table; that is HER relabelling
+# the success bonus onto goals a resting block meets without the termination flag
+# (per_block_success_truncates removes that, but the continued critics still had Q(hold) >
+# Q(release): L1 4.2 / 3.1 at 150k, M 2.3-3.9 / 1.4-4.1 at 350k).  The policies carry the block at
+# the lift's top (cup 16.9 cm above a resting block's top) and lower it to 1.5-2.7 cm at best, above
+# the release rule's 0.5 cm; with the rule at 3 cm (evaluation only) M's model does release and
+# places the block (0.2 cm, 1-2 degrees) but, its suction still on, picks it up again at once:
+# 0/50, 0.94.  The next attempt should start fresh (these continuations inherit G's saturated
+# suction and lift outputs) with a bonus that HER cannot move onto relabelled goals, or none.
 # Runs that did worse or no better (all 0%):
 #   the same without the success bonus (fine inputs only): 250k steps, 0.3 blocks.
 #   the 250k model above continued with per_block_release_noise 0.02 (the suction pushed off on
