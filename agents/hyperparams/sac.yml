@@ -81,8 +81,9 @@ Jabberwocky-Robots-v0:
 # over its target).  The critic prefers holding: on G's 600k model Q(hold) 4.8-5.2 against
 # Q(release) 0.7-0.9, even with the block lowered to 0.7 cm above the table; that is HER relabelling
 # the success bonus onto goals a resting block meets without the termination flag
-# (per_block_success_truncates removes that, but the continued critics still had Q(hold) >
-# Q(release): L1 4.2 / 3.1 at 150k, M 2.3-3.9 / 1.4-4.1 at 350k).  The policies carry the block at
+# (per_block_success_truncates removes that, but the continued critics still mostly had Q(hold) >
+# Q(release): L1 4.2 / 3.1 at 150k; M at 350k in 4 of 5 episodes, 2.3-3.3 / 1.4-2.6, and 3.9 / 4.1
+# in the fifth).  The policies carry the block at
 # the lift's top (cup 16.9 cm above a resting block's top) and lower it to 1.5-2.7 cm at best, above
 # the release rule's 0.5 cm; with the rule at 3 cm (evaluation only) M's model does release and
 # places the block (0.2 cm, 1-2 degrees) but, its suction still on, picks it up again at once:
