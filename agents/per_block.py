@@ -322,13 +322,16 @@ class PerBlockVecEnv(VecEnv):
             ``success_bonus``: HER relabels rewards but keeps the stored
             termination flags, so relabelled goals that a resting block already
             meets earn the bonus at every step without ever terminating, the
-            critic learns a positive value for "not yet done" (measured: Q of
-            holding a block over its target 5-7 against 1-3 for releasing it,
-            on the 600k model of configuration G), and a real placement, which
-            terminated at a value of about 0.17, looked like a loss.  With the
-            flag, every end is a truncation and a placed, released block is
-            worth ``(success_bonus - reach * grip_offset) / (1 - gamma)``
-            whether its goal is real or relabelled.
+            critic learns a positive value for "not yet done" (measured with
+            ``agents.diagnose`` on the 600k model of configuration G: Q of
+            holding a block over its target 4.8-5.2 against 0.7-0.9 for
+            releasing it), and a real placement, which terminated at a value
+            of about 0.17, looked like a loss.  With the flag, every end is a
+            truncation, and a placed block's value is the critic's estimate
+            for the placed state whether its goal is real or relabelled (about
+            ``(success_bonus - reach * grip_offset) / (1 - gamma)`` if nothing
+            moves it).  On its own it did not make G's continued runs release
+            (``agents/hyperparams/sac.yml``).
     """
 
     def __init__(self, env: Any, scale: float = 6.67, reach: float = 0.5,
