@@ -484,9 +484,6 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     if not 0.0 <= release_noise <= 1.0:
         raise TrainConfigurationError(f"per_block_release_noise must be in [0, 1], got "
                                       f"{release_noise}", argument="--hyperparams")
-    if not per_block and (per_block_kwargs["prefix_starts"] or "per_block_prefix_max" in hp):
-        raise TrainConfigurationError("per_block_prefix_starts needs per_block=true",
-                                      argument="--hyperparams")
     if not 0.0 <= per_block_kwargs["prefix_starts"] <= 1.0:
         raise TrainConfigurationError(f"per_block_prefix_starts must be in [0, 1], got "
                                       f"{per_block_kwargs['prefix_starts']}", argument="--hyperparams")
@@ -499,18 +496,15 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         raise TrainConfigurationError(f"per_block_suction must be one of {', '.join(SUCTION_MODES)}"
                                       f", got {per_block_kwargs['suction']!r}",
                                       argument="--hyperparams")
-    if not per_block and per_block_kwargs["suction"] != "threshold":
-        raise TrainConfigurationError("per_block_suction needs per_block=true",
-                                      argument="--hyperparams")
     if not 0.0 <= per_block_kwargs["auto_release"] <= 0.2:
         raise TrainConfigurationError(f"per_block_auto_release must be a height in [0, 0.2] m, got "
                                       f"{per_block_kwargs['auto_release']}", argument="--hyperparams")
-    if not per_block and per_block_kwargs["auto_release"]:
-        raise TrainConfigurationError("per_block_auto_release needs per_block=true",
-                                      argument="--hyperparams")
-    if not per_block and per_block_kwargs["success_truncates"]:
-        raise TrainConfigurationError("per_block_success_truncates needs per_block=true",
-                                      argument="--hyperparams")
+    # options that change the per-block view's behaviour: set without the view, an error
+    for key, default in (("prefix_starts", 0.0), ("suction", "threshold"),
+                         ("success_truncates", False), ("auto_release", 0.0), ("lift", 0.0)):
+        if not per_block and per_block_kwargs[key] != default:
+            raise TrainConfigurationError(f"per_block_{key} needs per_block=true",
+                                          argument="--hyperparams")
     scripted_episodes = int(hp.pop("scripted_episodes", 0))
     bc_steps = int(hp.pop("bc_steps", 0))
     if bc_steps and (not scripted_episodes or algo != "sac"):
