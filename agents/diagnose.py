@@ -42,9 +42,6 @@ from alice_gym.errors import ConfigurationError
 
 __all__ = ["diagnose_model", "main"]
 
-_BLOCK_TOP = 0.03  # a resting block's top face (m), as in agents.per_block
-
-
 def _actor_critic(model: Any, single: dict[str, Any], action: Any) -> tuple[float, float, float,
                                                                              float] | None:
     """Suction pre-squash mean and std, and min-critic Q with the suction at +1 and -1."""
@@ -69,7 +66,6 @@ def diagnose_model(path: str | Path, episodes: int = 5, seed: int = 50_000,
     from agents.evaluate import load_run_policy
     from agents.per_block import select_block
     from agents.sb3_generator import _config
-    from alice_gym.embodiments.manipulator import ManipulatorEmbodiment
 
     p = Path(path)
     if not _config(p).get("per_block"):
@@ -90,8 +86,7 @@ def diagnose_model(path: str | Path, episodes: int = 5, seed: int = 50_000,
             parts = view.parts(obs)
             held = parts["held"]
             if held >= 0 and view.done({**parts, "held": -1}, held):
-                lifts.append(float(ManipulatorEmbodiment.forward_kinematics(parts["q"])[2]
-                                   - _BLOCK_TOP))
+                lifts.append(view.cup_lift(parts))
                 probe = _actor_critic(model, view.observe(parts, select_block(view, parts)), action)
                 if probe is not None:
                     probes.append(probe)
@@ -104,11 +99,10 @@ def diagnose_model(path: str | Path, episodes: int = 5, seed: int = 50_000,
                     grips[after["held"]] += 1
                 if held_before >= 0:
                     pos, ang = view.block_errors(after["achieved"], after["desired"], held_before)
-                    z = ManipulatorEmbodiment.forward_kinematics(after["q"])[2]
                     releases.append({"block": held_before, "step": t, "position_error": pos,
-                                     "angle_error": ang, "cup_lift": float(z - _BLOCK_TOP)})
+                                     "angle_error": ang, "cup_lift": view.cup_lift(after)})
                 held_before = after["held"]
-        within = sum(1 for i in range(view.n) if view.done(view.parts(obs), i))
+        within = sum(1 for i in range(view.n) if view.done(after, i))
         row: dict[str, Any] = {"episode": ep, "seed": seed + ep,
                                "success": bool(info.get("is_success", False)),
                                "objects_placed": within, "length": t, "grips": grips,
@@ -123,8 +117,7 @@ def diagnose_model(path: str | Path, episodes: int = 5, seed: int = 50_000,
         rows.append(row)
     env.close()
     summary = {"episodes": episodes, "successes": sum(r["success"] for r in rows),
-               "mean_objects_placed": float(np.mean([r["objects_placed"]
-                                                               for r in rows])),
+               "mean_objects_placed": float(np.mean([r["objects_placed"] for r in rows])),
                "grips": int(sum(sum(r["grips"]) for r in rows)),
                "releases": int(sum(len(r["releases"]) for r in rows)),
                "held_in_tolerance_steps": int(sum(r["held_in_tolerance_steps"] for r in rows))}

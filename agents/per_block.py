@@ -19,15 +19,17 @@ distractors):
   the block's top face (plus ``grip_offset``) while the block is not held,
   minus ``disturb`` times how far the *other* blocks have been moved since the
   sub-episode began (summed distances, m), minus ``lift`` times the cup's
-  height above a resting block's top while it holds the block, plus ``success_bonus`` on steps that
-  end with the block within tolerance of the goal and released.  The shaping
-  terms depend on the transition only (they travel in ``info["reach"]`` and
-  ``info["disturb"]``) and the bonus on the goals and ``info["held"]``, so
+  height above a resting block's top while it holds the block, plus
+  ``success_bonus`` on steps that end with the block within tolerance of the
+  goal and released.  The shaping terms depend on the transition only (they
+  travel in ``info["reach"]``, ``info["disturb"]`` and ``info["lift"]``) and
+  the bonus on the goals and ``info["held"]``, so
   hindsight relabelling (HER) recomputes the goal-dependent parts and keeps
   the shaping.
 * A sub-episode ends *terminated* (*truncated* with ``success_truncates``)
-  when the selected block lies within both tolerances with the cup released; *truncated* after ``max_steps`` steps or
-  when :func:`select_block` would now pick another block (the cup picked up a
+  when the selected block lies within both tolerances with the cup released;
+  *truncated* after ``max_steps`` steps or when :func:`select_block` would now
+  pick another block (the cup picked up a
   different one, or dropped this one away from its target).  The next
   sub-episode continues the same environment episode; the environment is reset
   only when its own episode ends.
@@ -173,6 +175,11 @@ class BlockView:
         return (parts["held"] != i and p <= self.position_tolerance
                 and a <= self.angle_tolerance)
 
+    @staticmethod
+    def cup_lift(parts: dict[str, Any]) -> float:
+        """The cup face's height (m) above a resting block's top face (0 when touching it)."""
+        return float(ManipulatorEmbodiment.forward_kinematics(parts["q"])[2] - _BLOCK_TOP)
+
     def releases(self, parts: dict[str, Any], i: int, height: float) -> bool:
         """The release rule (``auto_release``): block ``i`` is held, within both tolerances of
         its target, and the cup face is at most ``height`` m above a resting block's top face
@@ -182,8 +189,7 @@ class BlockView:
         p, a = self.block_errors(parts["achieved"], parts["desired"], i)
         if p > self.position_tolerance or a > self.angle_tolerance:
             return False
-        z = ManipulatorEmbodiment.forward_kinematics(parts["q"])[2]
-        return bool(z <= _BLOCK_TOP + height)
+        return self.cup_lift(parts) <= height
 
     def observe(self, parts: dict[str, Any], i: int) -> dict[str, NDArray[np.float32]]:
         """The single-block observation for block ``i`` (see the module's table)."""
@@ -457,8 +463,7 @@ class PerBlockVecEnv(VecEnv):
         moved = np.linalg.norm(parts["achieved"][:, :2] - self._others0, axis=1)
         disturb = float(np.sum(moved) - moved[i])
         held = parts["held"] == i
-        lift = (max(0.0, ManipulatorEmbodiment.forward_kinematics(parts["q"])[2] - _BLOCK_TOP)
-                if held else 0.0)
+        lift = max(0.0, self.view.cup_lift(parts)) if held else 0.0
         reward = float(self.view.goal_reward(single["achieved_goal"], single["desired_goal"])
                        - self.reach_weight * reach - self.disturb_weight * disturb
                        - self.lift_weight * lift)
@@ -660,34 +665,28 @@ def prefill_with_scripted(model: Any, vec: PerBlockVecEnv, episodes: int,
     zero = np.zeros(vec.action_space.shape, dtype=np.float32)
     enabled, vec._prefix_enabled = vec._prefix_enabled, False  # demonstrations from true starts
     try:
-        return _prefill(model, vec, episodes, idle_steps, collect, u, emb, zero)
+        obs = vec.reset()
+        steps = 0
+        for _ in range(int(episodes)):
+            controller = emb.controller(emb.commands(u.solve_recipe()))
+            episode, idle = vec.env_episodes, 0
+            while vec.env_episodes == episode:
+                action = controller.act(emb)
+                if action is None:
+                    action = zero
+                    idle += 1
+                    if idle == idle_steps:
+                        vec.end_env_episode()
+                buffer_action = np.asarray(action, dtype=np.float32)[None]
+                model._last_obs = obs
+                if collect is not None:
+                    collect.append(({k: v[0].copy() for k, v in obs.items()}, buffer_action[0].copy()))
+                new_obs, reward, done, infos = vec.step(buffer_action)
+                model._store_transition(model.replay_buffer, buffer_action, new_obs, reward, done, infos)
+                obs = new_obs
+                steps += 1
     finally:
         vec._prefix_enabled = enabled
-
-
-def _prefill(model: Any, vec: PerBlockVecEnv, episodes: int, idle_steps: int, collect: Any,
-             u: Any, emb: Any, zero: NDArray[np.float32]) -> int:
-    """:func:`prefill_with_scripted`'s loop (scripted prefixes switched off by the caller)."""
-    obs = vec.reset()
-    steps = 0
-    for _ in range(int(episodes)):
-        controller = emb.controller(emb.commands(u.solve_recipe()))
-        episode, idle = vec.env_episodes, 0
-        while vec.env_episodes == episode:
-            action = controller.act(emb)
-            if action is None:
-                action = zero
-                idle += 1
-                if idle == idle_steps:
-                    vec.end_env_episode()
-            buffer_action = np.asarray(action, dtype=np.float32)[None]
-            model._last_obs = obs
-            if collect is not None:
-                collect.append(({k: v[0].copy() for k, v in obs.items()}, buffer_action[0].copy()))
-            new_obs, reward, done, infos = vec.step(buffer_action)
-            model._store_transition(model.replay_buffer, buffer_action, new_obs, reward, done, infos)
-            obs = new_obs
-            steps += 1
     return steps
 
 
