@@ -61,8 +61,11 @@ def _actor_critic(model: Any, single: dict[str, Any], action: Any) -> tuple[floa
 
 
 def diagnose_model(path: str | Path, episodes: int = 5, seed: int = 50_000,
-                   env_kwargs: dict[str, Any] | None = None) -> dict[str, Any]:
-    """The per-episode and summed measurements of the module doc for the model at ``path``."""
+                   env_kwargs: dict[str, Any] | None = None,
+                   view_kwargs: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The per-episode and summed measurements of the module doc for the model at ``path``
+    (``view_kwargs``: the release rule and grip gate, as ``agents.evaluate``'s
+    ``--per-block-kwargs``)."""
     from agents.evaluate import load_run_policy
     from agents.per_block import select_block
     from agents.sb3_generator import _config
@@ -71,7 +74,7 @@ def diagnose_model(path: str | Path, episodes: int = 5, seed: int = 50_000,
     if not _config(p).get("per_block"):
         raise ConfigurationError(f"{str(p)!r} is not a per-block manipulator model (no config.json "
                                  "with per_block: true beside it)", argument="path")
-    _, _, _, env, model, policy = load_run_policy(p, episodes, env_kwargs)
+    _, _, _, env, model, policy = load_run_policy(p, episodes, env_kwargs, view_kwargs)
     view = policy.view
     rows = []
     for ep in range(episodes):

@@ -36,16 +36,25 @@ from alice_gym.io import atomic_write_text, parse_json_object
 __all__ = ["evaluate_model", "load_run_policy", "model_parser", "run_model_command", "main"]
 
 
+#: the per-block view's options that act at evaluation (``--per-block-kwargs``)
+POLICY_VIEW_KEYS = ("auto_release", "no_regrip", "select")
+
+
 def load_run_policy(path: str | Path, episodes: int,
-                    env_kwargs: dict[str, Any] | None = None) -> tuple[dict[str, Any], str,
-                                                                       dict[str, Any], Any, Any, Any]:
+                    env_kwargs: dict[str, Any] | None = None,
+                    view_kwargs: dict[str, Any] | None = None) -> tuple[dict[str, Any], str,
+                                                                        dict[str, Any], Any, Any,
+                                                                        Any]:
     """A saved model with what its run's ``config.json`` says about it.
 
     Returns ``(config, env_id, env_kwargs, env, model, policy)``: the
     environment made with the run's kwargs updated by ``env_kwargs``, and the
     policy seen through the run's view (``per_robot`` / ``per_block``).
     ``episodes`` is checked here too (an integer of at least 1), so that a bad
-    count fails before anything is loaded.
+    count fails before anything is loaded.  ``view_kwargs`` overrides the
+    per-block policy's release rule, grip gate and selection rule (keys
+    :data:`POLICY_VIEW_KEYS`) for a probe: how would this model do with
+    another rule.
     """
     from agents.sb3_generator import _config, load_model
     from agents.train import check_env_id
@@ -57,6 +66,14 @@ def load_run_policy(path: str | Path, episodes: int,
                                  "agents.train)", argument="path")
     if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
         raise ConfigurationError(f"must be an integer >= 1, got {episodes!r}", argument="--episodes")
+    view_kwargs = dict(view_kwargs or {})
+    unknown = sorted(set(view_kwargs) - set(POLICY_VIEW_KEYS))
+    if unknown:
+        raise ConfigurationError(f"unknown key(s) {', '.join(map(repr, unknown))}; valid: "
+                                 f"{', '.join(POLICY_VIEW_KEYS)}", argument="--per-block-kwargs")
+    if view_kwargs and not config.get("per_block"):
+        raise ConfigurationError(f"{str(p)!r} is not a per-block model (its config.json has no "
+                                 "per_block: true)", argument="--per-block-kwargs")
     env_id = check_env_id(str(config["env"]))
     kwargs = {**dict(config.get("env_kwargs") or {}), **dict(env_kwargs or {})}
     try:
@@ -73,22 +90,29 @@ def load_run_policy(path: str | Path, episodes: int,
     elif config.get("per_block"):
         from agents.per_block import PerBlockPolicy
 
-        policy = PerBlockPolicy.from_kwargs(model, env, config.get("per_block_kwargs"))
+        try:
+            policy = PerBlockPolicy.from_kwargs(
+                model, env, {**dict(config.get("per_block_kwargs") or {}), **view_kwargs})
+        except (TypeError, ValueError) as exc:
+            raise ConfigurationError(str(exc), argument="--per-block-kwargs") from exc
     return config, env_id, kwargs, env, model, policy
 
 
 def evaluate_model(path: str | Path, episodes: int = 100, seed: int = 50_000,
-                   env_kwargs: dict[str, Any] | None = None) -> dict[str, Any]:
-    """Deterministic episodes of the model at ``path`` on starts from ``seed, seed + 1, ...``."""
+                   env_kwargs: dict[str, Any] | None = None,
+                   view_kwargs: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Deterministic episodes of the model at ``path`` on starts from ``seed, seed + 1, ...``
+    (``view_kwargs``: see :func:`load_run_policy`)."""
     from agents.train import evaluate
 
     p = Path(path)
-    _, env_id, kwargs, env, _, policy = load_run_policy(p, episodes, env_kwargs)
+    _, env_id, kwargs, env, _, policy = load_run_policy(p, episodes, env_kwargs, view_kwargs)
     t0 = time.perf_counter()
     result = evaluate(policy, env, episodes, seed)
     env.close()
     return {**result, "episodes": episodes, "seed": seed, "model": str(p), "env": env_id,
-            "env_kwargs": kwargs, "wall_time": round(time.perf_counter() - t0, 1),
+            "env_kwargs": kwargs, **({"per_block_kwargs": view_kwargs} if view_kwargs else {}),
+            "wall_time": round(time.perf_counter() - t0, 1),
             "format": "alice-gym-eval", "version": 1}
 
 
@@ -99,6 +123,10 @@ def model_parser(prog: str, description: str, episodes: int) -> argparse.Argumen
     p.add_argument("--episodes", type=int, default=episodes)
     p.add_argument("--seed", type=int, default=50_000, help="first start's seed")
     p.add_argument("--env-kwargs", default="{}", help="JSON object overriding the run's kwargs")
+    p.add_argument("--per-block-kwargs", default="{}",
+                   help="JSON object overriding a per-block model's release rule, grip gate "
+                        "and block selection "
+                        f"(keys: {', '.join(POLICY_VIEW_KEYS)})")
     p.add_argument("--out", type=Path, default=None, help="also write the JSON here")
     p.add_argument("--threads", type=int, default=1,
                    help="torch threads (default 1: several evaluations share the cores)")
@@ -106,7 +134,7 @@ def model_parser(prog: str, description: str, episodes: int) -> argparse.Argumen
 
 
 def run_model_command(args: argparse.Namespace, run: Any) -> int:
-    """Call ``run(model, episodes, seed, env_kwargs)`` with the parsed ``args`` and print (with
+    """Call ``run(model, episodes, seed, env_kwargs, view_kwargs)`` with the parsed ``args`` and print (with
     ``--out`` also write, atomically) its JSON result: 0, or 2 with one line on a bad argument."""
     if args.threads < 1:
         print(f"error: --threads: must be an integer >= 1, got {args.threads}", file=sys.stderr)
@@ -116,7 +144,8 @@ def run_model_command(args: argparse.Namespace, run: Any) -> int:
     torch.set_num_threads(args.threads)
     try:
         result = run(args.model, args.episodes, args.seed,
-                     parse_json_object(args.env_kwargs, "--env-kwargs"))
+                     parse_json_object(args.env_kwargs, "--env-kwargs"),
+                     parse_json_object(args.per_block_kwargs, "--per-block-kwargs"))
     except AliceGymError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -85,12 +85,16 @@ from numpy.typing import NDArray
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from alice_gym.embodiments.manipulator import ManipulatorEmbodiment
+from alice_gym.workspace import OVERLAP_AREA_TOLERANCE, overlap_area
 
 __all__ = ["PerBlockVecEnv", "PerBlockPolicy", "BlockView", "select_block", "block_spaces",
-           "prefill_with_scripted", "behaviour_clone", "SuctionReleaseNoise", "SUCTION_MODES"]
+           "prefill_with_scripted", "behaviour_clone", "SuctionReleaseNoise", "SUCTION_MODES",
+           "SELECT_RULES"]
 
 #: how the learner's suction component drives the switch (PerBlockVecEnv's ``suction``)
 SUCTION_MODES = ("threshold", "bernoulli")
+#: the block-selection rules of :func:`select_block` (the view's ``select``)
+SELECT_RULES = ("furthest", "free_target")
 _SUCTION = 4  # the manipulator action's suction component
 _CENTER = 0.25
 _BLOCK_TOP = 0.03  # the blocks' height: the cup face touches a resting block's top at z = 0.03 m
@@ -126,9 +130,16 @@ class BlockView:
             1 cm tolerance spans 0.07 input units; these features spread the
             region around the tolerances over most of ``(-1, 1)`` and saturate
             far away.
+        select: the block-selection rule of :func:`select_block`, one of
+            :data:`SELECT_RULES`.
     """
 
-    def __init__(self, env: Any, scale: float = 6.67, fine: bool = False) -> None:
+    def __init__(self, env: Any, scale: float = 6.67, fine: bool = False,
+                 select: str = "furthest") -> None:
+        if select not in SELECT_RULES:
+            raise ValueError(f"select must be one of {', '.join(SELECT_RULES)}, got {select!r}")
+        #: the block-selection rule (:func:`select_block`)
+        self.select = select
         u = env.unwrapped
         self.n = int(u.n_objects)
         self.scale = float(scale)
@@ -136,6 +147,8 @@ class BlockView:
         self.angle_weight = float(u.angle_weight)
         self.position_tolerance = float(u.position_tolerance)
         self.angle_tolerance = float(u.angle_tolerance)
+        #: ``(N, 2)`` half length and half width of each block's footprint (m)
+        self.half_footprints = 0.5 * np.asarray(u.embodiment.footprints, dtype=np.float64)
         # per block: (uses position, uses angle, symmetric under a half turn)
         self.aspects = [tuple(bool(v) for v in m)
                         for m in zip(*(x.tolist() for x in u.metric_spec.aspect_masks()))]
@@ -190,6 +203,22 @@ class BlockView:
         if p > self.position_tolerance or a > self.angle_tolerance:
             return False
         return self.cup_lift(parts) <= height
+
+    def over_placed(self, parts: dict[str, Any]) -> bool:
+        """The gate of ``no_regrip``: nothing is held and the cup's centre lies over the
+        footprint of a *placed* block (one within both tolerances of its target), where
+        switching the suction on would pick it up again."""
+        if parts["held"] >= 0:
+            return False
+        tool = ManipulatorEmbodiment.forward_kinematics(parts["q"])
+        ach, des = parts["achieved"], parts["desired"]
+        for j, (x, y, c, s) in enumerate(ach):
+            dx, dy = tool[0] - x, tool[1] - y
+            hx, hy = self.half_footprints[j]
+            if abs(c * dx + s * dy) <= hx and abs(-s * dx + c * dy) <= hy:
+                p, a = self.block_errors(ach, des, j)
+                return p <= self.position_tolerance and a <= self.angle_tolerance
+        return False
 
     def observe(self, parts: dict[str, Any], i: int) -> dict[str, NDArray[np.float32]]:
         """The single-block observation for block ``i`` (see the module's table)."""
@@ -270,20 +299,45 @@ class BlockView:
         return np.asarray(-(pos + self.angle_weight * ang))
 
 
+def _target_free(view: BlockView, parts: dict[str, Any], i: int) -> bool:
+    """Block ``i``'s target footprint overlaps no other block's current footprint."""
+    ach, des = parts["achieved"], parts["desired"]
+    sizes = 2.0 * view.half_footprints
+    target = (des[i, 0], des[i, 1], math.atan2(des[i, 3], des[i, 2]))
+    return all(overlap_area(target, sizes[i], (ach[j, 0], ach[j, 1], math.atan2(ach[j, 3], ach[j, 2])),
+                            sizes[j]) <= OVERLAP_AREA_TOLERANCE
+               for j in range(view.n) if j != i)
+
+
 def select_block(view: BlockView, parts: dict[str, Any]) -> int:
-    """The block to work on: the one held, else the furthest from its target among those
-    not done (ties to the lowest index); if every block is done, the furthest overall."""
+    """The block to work on: the one held, else one of those not done; if every block is
+    done, the furthest from its target overall.
+
+    Among the blocks not done, ``view.select`` decides:
+
+    * ``"furthest"``: the furthest from its target (error ``position + angle_weight *
+      angle``; ties to the lowest index).
+    * ``"free_target"``: the furthest among those whose target footprint overlaps no
+      other block where it lies now, else (all targets occupied) the furthest.  A block
+      whose target another block occupies cannot be put down there; moving the
+      occupier first frees it.  Measured on 200 random starts of report-run1 (eval
+      seeds 50000-50199), by moving blocks to their targets one at a time in the
+      rule's order and failing at the first occupied target: "furthest" completes
+      144, "free_target" 185.
+    """
     if parts["held"] >= 0:
         return int(parts["held"])
-    best, best_err, best_any, best_any_err = -1, -1.0, 0, -1.0
+    errors = []
     for i in range(view.n):
         p, a = view.block_errors(parts["achieved"], parts["desired"], i)
-        err = p + view.angle_weight * a
-        if err > best_any_err:
-            best_any, best_any_err = i, err
-        if not view.done(parts, i) and err > best_err:
-            best, best_err = i, err
-    return best if best >= 0 else best_any
+        errors.append(p + view.angle_weight * a)
+    todo = [i for i in range(view.n) if not view.done(parts, i)]
+    if not todo:
+        return int(np.argmax(errors))
+    if view.select == "free_target":
+        free = [i for i in todo if _target_free(view, parts, i)]
+        todo = free or todo
+    return max(todo, key=lambda i: (errors[i], -i))
 
 
 class PerBlockVecEnv(VecEnv):
@@ -338,6 +392,16 @@ class PerBlockVecEnv(VecEnv):
             ``(success_bonus - reach * grip_offset) / (1 - gamma)`` if nothing
             moves it).  On its own it did not make G's continued runs release
             (``agents/hyperparams/sac.yml``).
+        no_regrip: a *grip gate*: the suction is held off while nothing is held and
+            the cup's centre is over a placed block (:meth:`BlockView.over_placed`).
+            Without it a policy whose suction stays on picks a block it has just
+            placed (or that ``auto_release`` let go of) up again: measured on
+            configuration M's model with a 3 cm release rule at evaluation.  The
+            scripted controller is not hindered (it never grips a placed block;
+            after an early release by the rule its own "place" phase would, and
+            the gate stops that).  :class:`PerBlockPolicy` applies the same gate.
+        select: the block-selection rule (:func:`select_block`, one of
+            :data:`SELECT_RULES`); :class:`PerBlockPolicy` must use the same.
     """
 
     def __init__(self, env: Any, scale: float = 6.67, reach: float = 0.5,
@@ -345,7 +409,9 @@ class PerBlockVecEnv(VecEnv):
                  success_bonus: float = 0.0, fine: bool = False, prefix_starts: float = 0.0,
                  prefix_max: int = 400, suction: str = "threshold",
                  success_truncates: bool = False, auto_release: float = 0.0,
-                 lift: float = 0.0) -> None:
+                 lift: float = 0.0, no_regrip: bool = False,
+                 select: str = "furthest") -> None:
+        self.no_regrip = bool(no_regrip)
         self.lift_weight = float(lift)
         if not 0.0 <= float(auto_release) <= 0.2:
             raise ValueError(f"auto_release must be a height in [0, 0.2] m, got {auto_release!r}")
@@ -368,7 +434,7 @@ class PerBlockVecEnv(VecEnv):
         self._prefix_rng = np.random.default_rng(0)
         self._prefix_enabled = True
         self.env = env
-        self.view = BlockView(env, scale, fine)
+        self.view = BlockView(env, scale, fine, select)
         if len(set(self.view.aspects)) != 1:
             raise ValueError("per_block needs every block to use the same metric aspects")
         self.reach_weight = float(reach)
@@ -448,6 +514,9 @@ class PerBlockVecEnv(VecEnv):
             self._action[_SUCTION] = 1.0 if self._suction_rng.random() < 0.5 * (1.0 + a) else -1.0
         if self.auto_release and self._parts is not None and self.view.releases(
                 self._parts, self._block, self.auto_release):
+            self._action = self._action.copy()
+            self._action[_SUCTION] = -1.0
+        if self.no_regrip and self._parts is not None and self.view.over_placed(self._parts):
             self._action = self._action.copy()
             self._action[_SUCTION] = -1.0
 
@@ -562,20 +631,27 @@ class PerBlockPolicy:
     """
 
     def __init__(self, model: Any, env: Any, scale: float = 6.67, fine: bool = False,
-                 auto_release: float = 0.0) -> None:
+                 auto_release: float = 0.0, no_regrip: bool = False,
+                 select: str = "furthest") -> None:
+        if not 0.0 <= float(auto_release) <= 0.2:
+            raise ValueError(f"auto_release must be a height in [0, 0.2] m, got {auto_release!r}")
         self.model = model
-        self.view = BlockView(env, scale, fine)
+        self.view = BlockView(env, scale, fine, select)
         self.action_space = env.action_space
         #: the release rule's height (m, 0: off), as in :class:`PerBlockVecEnv`
         self.auto_release = float(auto_release)
+        #: the grip gate, as in :class:`PerBlockVecEnv`
+        self.no_regrip = bool(no_regrip)
 
     @classmethod
     def from_kwargs(cls, model: Any, env: Any, kwargs: dict[str, Any] | None) -> PerBlockPolicy:
         """The policy for a run's ``per_block_kwargs`` (its ``config.json``): the view's scale,
-        the fine inputs and the release rule; missing keys take their defaults."""
+        the fine inputs, the release rule, the grip gate and the selection rule; missing keys
+        take their defaults."""
         kw = kwargs or {}
         return cls(model, env, float(kw.get("scale", 6.67)), bool(kw.get("fine", False)),
-                   float(kw.get("auto_release", 0.0)))
+                   float(kw.get("auto_release", 0.0)), bool(kw.get("no_regrip", False)),
+                   str(kw.get("select", "furthest")))
 
     def predict(self, obs: dict[str, NDArray[Any]], state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[Any, None]:
@@ -585,7 +661,8 @@ class PerBlockPolicy:
         single = self.view.observe(parts, block)
         action, _ = self.model.predict(single, deterministic=deterministic)
         out = np.asarray(action, dtype=np.float32).reshape(self.action_space.shape)
-        if self.auto_release and self.view.releases(parts, block, self.auto_release):
+        if (self.auto_release and self.view.releases(parts, block, self.auto_release)) or (
+                self.no_regrip and self.view.over_placed(parts)):
             out = out.copy()
             out[_SUCTION] = -1.0
         return out, None

@@ -130,6 +130,26 @@ def test_per_block_training_smoke_and_errors(tmp_path: Path, capsys) -> None:
     assert "config.json" in capsys.readouterr().err
     assert evaluate.main([str(out / "model.zip"), "--threads", "0"]) == 2
     assert "--threads" in capsys.readouterr().err
+    # --per-block-kwargs: the policy-side options overridden for a probe, checked
+    probe = tmp_path / "probe.json"
+    view = '{"auto_release": 0.03, "no_regrip": true, "select": "free_target"}'
+    assert evaluate.main([str(out / "model.zip"), "--episodes", "1", "--env-kwargs",
+                          '{"max_episode_steps": 20}', "--per-block-kwargs", view,
+                          "--out", str(probe)]) == 0
+    assert json.loads(probe.read_text())["per_block_kwargs"] == json.loads(view)
+    from agents.evaluate import load_run_policy
+
+    policy = load_run_policy(out / "model.zip", 1, None, json.loads(view))[-1]
+    assert (policy.auto_release, policy.no_regrip, policy.view.select) == (0.03, True,
+                                                                          "free_target")
+    assert load_run_policy(out / "model.zip", 1)[-1].view.select == "furthest"  # the run's
+    capsys.readouterr()
+    for bad, word in (('{"reach": 1}', "valid: auto_release, no_regrip, select"),
+                      ('{"select": "nearest"}', "furthest, free_target"),
+                      ('{"auto_release": 0.5}', "auto_release"), ("[1]", "object")):
+        assert evaluate.main([str(out / "model.zip"), "--per-block-kwargs", bad]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "--per-block-kwargs" in err[0] and word in err[0], err
     # agents.diagnose: grips, releases, holding over the target, the critic's view of releasing
     from agents import diagnose
 
@@ -520,3 +540,105 @@ def test_auto_release_lets_go_of_a_lowered_block_within_tolerance(tmp_path: Path
         assert train.main([*argv, "per_block_auto_release=0.005", bad]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and word in err[0], err
+
+
+def test_no_regrip_keeps_the_suction_off_over_a_placed_block(tmp_path: Path, capsys) -> None:
+    """The grip gate: a cup pressed onto a block it has just placed, suction on, picks it up
+    again without the gate and not with it; the gate fires exactly over placed blocks with
+    nothing held, in the training view and in PerBlockPolicy; the scripted run is not
+    hindered."""
+    from agents.per_block import BlockView
+
+    press = np.array([0.0, 0.0, -1.0, 0.0, 1.0], np.float32)  # down, suction on
+
+    class Press:
+        def predict(self, obs, deterministic=True):
+            return press, None
+
+    regripped = {}
+    for gate in (False, True):
+        env = gym.make(ENV_ID, granularity="end")
+        vec = PerBlockVecEnv(env, reach=0.5, grip_offset=0.05, no_regrip=gate)
+        vec.seed(0)
+        vec.reset()
+        view, u = BlockView(env), env.unwrapped
+        policy = PerBlockPolicy(Press(), env, no_regrip=gate)
+        ctrl = _scripted(env)
+        placed = None
+        for _ in range(1200):  # the scripted run, up to its first placement
+            _, _, done, infos = vec.step(np.asarray(ctrl.act(u.embodiment))[None])
+            if done[0] and infos[0]["is_success"]:
+                parts = view.parts(u.observe())
+                placed = [i for i in range(3) if view.done(parts, i)]
+                break
+        assert placed is not None and len(placed) == 1
+        held = []
+        for _ in range(40):  # then press down on it with the suction on
+            parts = view.parts(u.observe())
+            gated = view.over_placed(parts)
+            if gated:  # the conditions, checked independently
+                tool = u.embodiment.forward_kinematics(parts["q"])
+                b = parts["achieved"][placed[0]]
+                assert parts["held"] == -1 and np.hypot(tool[0] - b[0], tool[1] - b[1]) < 0.05
+            assert (policy.predict(u.observe())[0][4] == -1.0) == (gate and gated)
+            vec.step_async(press[None])
+            assert vec._action[4] == (-1.0 if gate and gated else 1.0)
+            vec.step_wait()
+            held.append(view.parts(u.observe())["held"])
+        regripped[gate] = placed[0] in held
+    assert regripped == {False: True, True: False}
+    # the scripted controller still completes report-run1 through the gated view
+    env = gym.make(ENV_ID, granularity="end")
+    vec = PerBlockVecEnv(env, reach=0.5, grip_offset=0.05, no_regrip=True, auto_release=0.03)
+    vec.seed(0)
+    vec.reset()
+    ctrl = _scripted(env)
+    for _ in range(1200):
+        action = ctrl.act(env.unwrapped.embodiment)
+        _, _, done, infos = vec.step(np.asarray(action if action is not None
+                                                else np.zeros(5, np.float32))[None])
+        if done[0] and infos[0]["env_is_success"]:
+            break
+    assert infos[0]["env_is_success"]
+    argv = ["--env", ENV_ID, "--algo", "sac", "--timesteps", "10", "--out", str(tmp_path / "x"),
+            "--no-progress", "--hyperparams", "per_block=false", "per_block_no_regrip=true"]
+    assert train.main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "per_block_no_regrip needs per_block=true" in err[0], err
+
+
+def test_free_target_selection_moves_the_occupier_first(tmp_path: Path, capsys) -> None:
+    """select="free_target": a block whose target another block occupies waits for it; the
+    default rule takes the furthest block regardless.  Held and all-done cases as before."""
+    from agents.per_block import BlockView
+
+    env = gym.make(ENV_ID, granularity="end")
+
+    def enc(x, y, th):
+        return [x, y, np.cos(th), np.sin(th)]
+
+    # block 0 is furthest, but its target is where block 1 lies; block 2 has a free target
+    parts = {"held": -1,
+             "achieved": np.array([enc(0.10, 0.10, 0.0), enc(0.40, 0.40, 0.0),
+                                   enc(0.10, 0.40, 0.0)]),
+             "desired": np.array([enc(0.40, 0.40, 0.0), enc(0.25, 0.10, 0.0),
+                                  enc(0.10, 0.30, 0.0)])}
+    furthest, free = BlockView(env), BlockView(env, select="free_target")
+    assert select_block(furthest, parts) == 0
+    assert select_block(free, parts) == 1  # the occupier, the furthest of the free ones
+    parts["achieved"][1] = enc(0.40, 0.35, 0.0)  # block 1 still overlaps block 0's target
+    assert select_block(free, parts) == 1
+    parts["achieved"][1] = enc(0.25, 0.10, 0.0)  # block 1 placed: block 0's target is free
+    assert select_block(free, parts) == 0 and select_block(furthest, parts) == 0
+    parts["held"] = 2
+    assert select_block(free, parts) == 2
+    parts["held"] = -1
+    parts["achieved"] = parts["desired"].copy()  # all done: the furthest overall (all 0)
+    assert select_block(free, parts) == 0
+    with pytest.raises(ValueError, match="free_target"):
+        BlockView(env, select="nearest")
+    argv = ["--env", ENV_ID, "--algo", "sac", "--timesteps", "10", "--out", str(tmp_path / "x"),
+            "--no-progress", "--hyperparams", "per_block=true", "per_block_select=nearest"]
+    assert train.main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "per_block_select must be one of furthest, free_target" in err[0]
