@@ -402,6 +402,11 @@ class PerBlockVecEnv(VecEnv):
             the gate stops that).  :class:`PerBlockPolicy` applies the same gate.
         select: the block-selection rule (:func:`select_block`, one of
             :data:`SELECT_RULES`); :class:`PerBlockPolicy` must use the same.
+        scripted_order: the analytic solver's ``order`` for the recipes the
+            scripted controller follows in prefixes and in
+            :func:`prefill_with_scripted`; ``"search"`` (another order where the
+            default one's moves are blocked) completes 92 of 100 random starts
+            where ``"dependency"`` completes 67 (seeds 50000-50099).
     """
 
     def __init__(self, env: Any, scale: float = 6.67, reach: float = 0.5,
@@ -410,7 +415,14 @@ class PerBlockVecEnv(VecEnv):
                  prefix_max: int = 400, suction: str = "threshold",
                  success_truncates: bool = False, auto_release: float = 0.0,
                  lift: float = 0.0, no_regrip: bool = False,
-                 select: str = "furthest") -> None:
+                 select: str = "furthest", scripted_order: str = "dependency") -> None:
+        from alice_gym.solver import SOLVE_ORDERS
+
+        if scripted_order not in SOLVE_ORDERS:
+            raise ValueError(f"scripted_order must be one of {', '.join(SOLVE_ORDERS)}, got "
+                             f"{scripted_order!r}")
+        #: the analytic solver's order for the scripted controller (prefixes, prefill)
+        self.scripted_order = scripted_order
         self.no_regrip = bool(no_regrip)
         self.lift_weight = float(lift)
         if not 0.0 <= float(auto_release) <= 0.2:
@@ -486,7 +498,7 @@ class PerBlockVecEnv(VecEnv):
         u = self.env.unwrapped
         emb = u.embodiment
         k = int(self._prefix_rng.integers(1, self.prefix_max + 1))
-        controller = emb.controller(emb.commands(u.solve_recipe()))
+        controller = emb.controller(emb.commands(u.solve_recipe(order=self.scripted_order)))
         self.prefix_episodes += 1
         for _ in range(k):
             action = controller.act(emb)
@@ -745,7 +757,7 @@ def prefill_with_scripted(model: Any, vec: PerBlockVecEnv, episodes: int,
         obs = vec.reset()
         steps = 0
         for _ in range(int(episodes)):
-            controller = emb.controller(emb.commands(u.solve_recipe()))
+            controller = emb.controller(emb.commands(u.solve_recipe(order=vec.scripted_order)))
             episode, idle = vec.env_episodes, 0
             while vec.env_episodes == episode:
                 action = controller.act(emb)

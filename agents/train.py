@@ -59,6 +59,7 @@ SPECIAL_KEYS = ("n_timesteps", "policy", "env_kwargs", "her_kwargs", "n_envs", "
                 "per_block_release_noise", "per_block_prefix_starts", "per_block_prefix_max",
                 "per_block_suction", "per_block_success_truncates",
                 "per_block_auto_release", "per_block_lift", "per_block_no_regrip", "per_block_select",
+                "per_block_scripted_order",
                 "scripted_episodes",
                 "bc_steps",
                 "per_block_max_steps", "normalize", "frame_stack")
@@ -475,7 +476,8 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
                         "auto_release": float(hp.pop("per_block_auto_release", 0.0)),
                         "lift": float(hp.pop("per_block_lift", 0.0)),
                         "no_regrip": bool(hp.pop("per_block_no_regrip", False)),
-                        "select": str(hp.pop("per_block_select", "furthest"))}
+                        "select": str(hp.pop("per_block_select", "furthest")),
+                        "scripted_order": str(hp.pop("per_block_scripted_order", "dependency"))}
     release_noise = float(hp.pop("per_block_release_noise", 0.0))
     if release_noise and not per_block:
         raise TrainConfigurationError("per_block_release_noise needs per_block=true",
@@ -493,7 +495,13 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         raise TrainConfigurationError(f"per_block_prefix_max must be at least 1, got "
                                       f"{per_block_kwargs['prefix_max']}", argument="--hyperparams")
     from agents.per_block import SELECT_RULES, SUCTION_MODES
+    from alice_gym.solver import SOLVE_ORDERS
 
+    if per_block_kwargs["scripted_order"] not in SOLVE_ORDERS:
+        raise TrainConfigurationError(f"per_block_scripted_order must be one of "
+                                      f"{', '.join(SOLVE_ORDERS)}, got "
+                                      f"{per_block_kwargs['scripted_order']!r}",
+                                      argument="--hyperparams")
     if per_block_kwargs["select"] not in SELECT_RULES:
         raise TrainConfigurationError(f"per_block_select must be one of {', '.join(SELECT_RULES)}"
                                       f", got {per_block_kwargs['select']!r}",
@@ -509,7 +517,8 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     # options that change the per-block view's behaviour: set without the view, an error
     for key, default in (("prefix_starts", 0.0), ("suction", "threshold"),
                          ("success_truncates", False), ("auto_release", 0.0), ("lift", 0.0),
-                         ("no_regrip", False), ("select", "furthest")):
+                         ("no_regrip", False), ("select", "furthest"),
+                         ("scripted_order", "dependency")):
         if not per_block and per_block_kwargs[key] != default:
             raise TrainConfigurationError(f"per_block_{key} needs per_block=true",
                                           argument="--hyperparams")

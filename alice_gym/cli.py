@@ -27,6 +27,7 @@ import numpy as np
 
 from alice_gym.errors import AliceGymError, InputError, choices_text
 from alice_gym.motion import BLOCKED_POLICIES
+from alice_gym.solver import SOLVE_ORDERS
 from alice_gym.subgoals import GRANULARITIES
 
 __all__ = ["main", "build_parser", "resolve_source", "Source"]
@@ -170,8 +171,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="e.g. relative_displacement+rotation or red=...,green=...,blue=...")
     granularity(p)
     p.add_argument("--on-blocked", choices=BLOCKED_POLICIES, default="stop")
-    p.add_argument("--order", choices=("dependency", "objects"), default="dependency",
-                   help="solving order within a sub-goal (objects = the report's)")
+    p.add_argument("--order", choices=SOLVE_ORDERS, default="dependency",
+                   help="solving order within a sub-goal (objects = the report's; search: "
+                        "another order where the dependency order's moves are blocked)")
     p.add_argument("--out", required=True, metavar="RECIPE.json")
     p.set_defaults(func=_cmd_solve)
 

@@ -9,6 +9,7 @@ import numpy as np
 
 from alice_gym.io import parse_json_object
 from alice_gym.motion import BLOCKED_POLICIES
+from alice_gym.solver import SOLVE_ORDERS
 from alice_gym.subgoals import GRANULARITIES
 
 __all__ = ["register"]
@@ -25,6 +26,7 @@ def _cmd_imitate(args: argparse.Namespace) -> int:
     start = np.asarray(src.start) if args.start else None
     summary = imitate(args.source, args.platform, args.metrics, args.out, start=start,
                       granularity=args.granularity, on_blocked=args.on_blocked,
+                      order=args.order,
                       video=not args.no_video, env_kwargs=env_kwargs,
                       controller=args.controller)
     state = "success" if summary["success"] else "fell short"
@@ -42,6 +44,8 @@ def register(sub: Any) -> None:
     p.add_argument("--start", help="imitator start configuration CSV")
     p.add_argument("--granularity", choices=GRANULARITIES, default=None)
     p.add_argument("--on-blocked", choices=BLOCKED_POLICIES, default="stop")
+    p.add_argument("--order", choices=SOLVE_ORDERS, default="dependency",
+                   help="the solver's order (search: another order where a move is blocked)")
     p.add_argument("--no-video", action="store_true", help="skip rendering the video")
     p.add_argument("--controller", default="scripted", metavar="NAME[:PATH]",
                    help="'scripted' (default) or a generating mechanism, e.g. sb3:MODEL.zip")

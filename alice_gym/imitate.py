@@ -166,6 +166,7 @@ def imitate(
     start: NDArray[np.float64] | None = None,
     granularity: str | None = None,
     on_blocked: str = "stop",
+    order: str = "dependency",
     video: bool = True,
     video_fps: int = 25,
     max_steps: int | None = None,
@@ -178,6 +179,7 @@ def imitate(
     executing the recipe's commands) or a generating mechanism ``NAME[:PATH]``
     (e.g. ``"sb3:runs/robots/model.zip"``, ``"random_search"``), asked for an
     action sequence at every sub-goal (up to three times while it falls short).
+    ``on_blocked`` and ``order`` are the solver's (:func:`alice_gym.solver.solve`).
 
     Returns the summary dictionary (also written to ``summary.json``); its
     ``"success"`` is True when every sub-goal was achieved within tolerance.
@@ -197,7 +199,7 @@ def imitate(
         env.max_episode_steps = max_steps
     try:
         env.reset(seed=0)
-        recipe = env.solve_recipe(on_blocked=on_blocked)
+        recipe = env.solve_recipe(on_blocked=on_blocked, order=order)
         commands = env.embodiment.commands(recipe)
         emb = env.embodiment
         if controller == "scripted":
@@ -268,6 +270,7 @@ def imitate(
             "metrics": env.metric_spec.to_string(),
             "granularity": env.granularity,
             "on_blocked": on_blocked,
+            "order": list(recipe.order),
             "controller": controller,
             "correspondence_class": int(env.correspondence_class),
             "success": success,

@@ -710,9 +710,10 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
             self._human_figure = None
 
     # ---------------------------------------------------------- analytic
-    def solve_recipe(self, on_blocked: str = "stop") -> Any:
-        """The analytic solver's recipe from the episode's start configuration."""
+    def solve_recipe(self, on_blocked: str = "stop", order: str = "dependency") -> Any:
+        """The analytic solver's recipe from the episode's start configuration
+        (``on_blocked`` and ``order`` as in :func:`alice_gym.solver.solve`)."""
         from alice_gym.solver import solve
 
         return solve(self.subgoals, self.metric_spec, self._start, self.workspace, on_blocked=on_blocked,
-                     footprints=self.footprints)
+                     footprints=self.footprints, order=order)

@@ -642,3 +642,31 @@ def test_free_target_selection_moves_the_occupier_first(tmp_path: Path, capsys) 
     assert train.main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "per_block_select must be one of furthest, free_target" in err[0]
+
+
+def test_scripted_order_reaches_the_prefill_and_the_prefixes(tmp_path: Path, capsys) -> None:
+    """scripted_order: the recipes of the demonstrations and of the prefixes are solved with it
+    (default "dependency"); an unknown order is an error naming the choices."""
+    from stable_baselines3 import SAC, HerReplayBuffer
+
+    from agents.per_block import prefill_with_scripted
+
+    env = gym.make(ENV_ID, granularity="end", imitator_start="random")
+    asked: list[str] = []
+    solve_recipe = env.unwrapped.solve_recipe
+    env.unwrapped.solve_recipe = lambda **kw: (asked.append(kw["order"]), solve_recipe(**kw))[1]
+    vec = PerBlockVecEnv(env, scripted_order="search", prefix_starts=1.0, prefix_max=5)
+    vec.seed(5)
+    model = SAC("MultiInputPolicy", vec, buffer_size=3000, learning_starts=10, batch_size=8,
+                policy_kwargs={"net_arch": [8]}, replay_buffer_class=HerReplayBuffer, seed=0)
+    prefill_with_scripted(model, vec, episodes=1)
+    vec.reset()  # a prefix start
+    assert vec.prefix_episodes >= 1 and len(asked) >= 2 and set(asked) == {"search"}
+    assert PerBlockVecEnv(gym.make(ENV_ID)).scripted_order == "dependency"
+    with pytest.raises(ValueError, match="dependency, objects, search"):
+        PerBlockVecEnv(gym.make(ENV_ID), scripted_order="best")
+    argv = ["--env", ENV_ID, "--algo", "sac", "--timesteps", "10", "--out", str(tmp_path / "x"),
+            "--no-progress", "--hyperparams", "per_block=true", "per_block_scripted_order=best"]
+    assert train.main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "per_block_scripted_order must be one of" in err[0], err

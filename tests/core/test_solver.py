@@ -167,3 +167,46 @@ def test_bad_footprints_are_configuration_errors():
         solve(_subgoals(), "relative_displacement", START, footprints=[[0.1, 0.1]])
     with pytest.raises(ConfigurationError, match="positive"):
         solve(_subgoals(), "relative_displacement", START, footprints=-SIZES)
+
+
+def test_search_order_moves_the_occupier_first():
+    """order="search": red's target is where green starts; the dependency order (red first)
+    is blocked, the search moves green away first and then red, unblocked."""
+    model = np.array([
+        [[0.10, 0.25, 0.0], [0.25, 0.25, 0.0], [0.40, 0.10, 0.0]],
+        [[0.25, 0.25, 0.0], [0.25, 0.40, 0.0], [0.40, 0.10, 0.0]],
+    ])
+    start = model[0].copy()
+    plain = solve(_subgoals(model), "relative_displacement", start)
+    found = solve(_subgoals(model), "relative_displacement", start, order="search")
+    assert plain.order == OBJECTS and plain.info["blocked_moves"] >= 1
+    assert found.order == ("green", "red", "blue") and found.info["blocked_moves"] == 0
+    np.testing.assert_allclose(found.achieved[-1, :, :2], model[1, :, :2], atol=1e-9)
+    assert float(np.max(found.residuals)) < 1e-9 < float(np.max(plain.residuals))
+    assert _valid_everywhere(found)
+    with pytest.raises(ConfigurationError, match="'dependency', 'objects' or 'search'"):
+        solve(_subgoals(model), "relative_displacement", start, order="random")
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    st.lists(st.lists(_pose, min_size=3, max_size=3), min_size=2, max_size=3),
+    st.lists(_pose, min_size=3, max_size=3),
+    st.sampled_from(["relative_displacement+rotation", "absolute_displacement",
+                     "red=relative_position,*=relative_displacement"]),
+    st.sampled_from(["stop", "clamp"]),
+)
+def test_search_never_blocks_more_and_changes_nothing_unblocked(model, start, metrics, policy):
+    start = np.array(start)
+    if configuration_problems(start, SIZES, OBJECTS, Workspace()):
+        return
+    sg = _subgoals(np.array(model))
+    plain = solve(sg, metrics, start, on_blocked=policy)
+    found = solve(sg, metrics, start, on_blocked=policy, order="search")
+    assert _valid_everywhere(found)
+    assert found.info["blocked_moves"] <= plain.info["blocked_moves"]
+    if plain.info["blocked_moves"] == 0:
+        assert found.order == plain.order
+        np.testing.assert_array_equal(found.achieved, plain.achieved)
+    if "red=relative_position" in metrics:  # relative-position objects stay last
+        assert found.order[-1] == "red"

@@ -102,3 +102,21 @@ def test_imitate_with_a_generating_mechanism_as_controller(tmp_path):
     code = main(["imitate", "report-run1", "--platform", "robots", "--metrics",
                  "relative_displacement", "--controller", "telepathy", "--out", str(tmp_path / "x")])
     assert code == 2 and not (tmp_path / "x").exists()
+
+
+def test_imitate_order_search_unblocks_a_start(tmp_path):
+    """--order search: from this start green's target is under blue, so the default order
+    (red, green, blue) falls short on the manipulator; the searched order moves blue first."""
+    start = tmp_path / "start.csv"
+    start.write_text("object,x,y,theta\nred,0.11991725,0.18077175,1.13312084\n"
+                     "green,0.29643579,0.18854621,1.79242911\nblue,0.42759457,0.2117012,2.77062134\n")
+    results = {}
+    for order in ("dependency", "search"):
+        out = tmp_path / order
+        code = main(["imitate", "report-run1", "--platform", "manipulator", "--metrics",
+                     "relative_displacement+rotation", "--granularity", "end", "--start", str(start),
+                     "--no-video", "--order", order, "--out", str(out)])
+        summary = json.loads((out / "summary.json").read_text())
+        results[order] = (code, summary["success"], summary["order"])
+    assert results["dependency"] == (1, False, ["red", "green", "blue"])
+    assert results["search"] == (0, True, ["red", "blue", "green"])
