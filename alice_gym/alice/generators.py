@@ -321,19 +321,28 @@ class AnalyticMechanism:
     Args:
         on_blocked: the solver's blocked-move policy (``"stop"``, ``"clamp"``
             or ``"plan"``).
+        order: the solver's order (``"dependency"``, ``"objects"`` or ``"search"``,
+            see :func:`alice_gym.solver.solve`).
     """
 
     name = "analytic"
 
-    def __init__(self, on_blocked: str = "stop") -> None:
+    def __init__(self, on_blocked: str = "stop", order: str = "dependency") -> None:
         from alice_gym.motion import BLOCKED_POLICIES as choices
+        from alice_gym.solver import SOLVE_ORDERS
 
         if on_blocked not in choices:
             raise ConfigurationError(
                 f"unknown policy {on_blocked!r}; expected {choices_text(choices)}",
                 argument="on_blocked",
             )
+        if order not in SOLVE_ORDERS:
+            raise ConfigurationError(
+                f"unknown order {order!r}; expected {choices_text(SOLVE_ORDERS)}",
+                argument="order",
+            )
         self.on_blocked = on_blocked
+        self.order = order
 
     def propose(self, env: Any, situation: Situation) -> NDArray[np.float32]:
         """Record the scripted controller's actions for this sub-goal (restores the snapshot)."""
@@ -355,7 +364,8 @@ class AnalyticMechanism:
                 continue
             try:
                 recipe = solve(local, env.metric_spec, emb.object_poses(), env.workspace,
-                               on_blocked=self.on_blocked, footprints=footprints)  # fmt: skip
+                               on_blocked=self.on_blocked, footprints=footprints,
+                               order=self.order)  # fmt: skip
                 break
             except WorkspaceError:
                 continue

@@ -163,3 +163,27 @@ def test_bad_arguments():
         generators.AnalyticMechanism(on_blocked="fly")
     with pytest.raises(ConfigurationError, match="max_steps"):
         Situation(None, {}, 0, np.zeros((3, 3)), np.random.default_rng(0), 0)
+
+
+def test_analytic_mechanism_order_search_unblocks_a_start():
+    """order="search" reaches the mechanism's solver: from this start green's target is under
+    blue; the default order's actions leave green short, the searched order's place it."""
+    import gymnasium as gym
+
+    start = np.array([[0.11991725, 0.18077175, 1.13312084], [0.29643579, 0.18854621, 1.79242911],
+                      [0.42759457, 0.2117012, 2.77062134]])
+    errors = {}
+    for order in ("dependency", "search"):
+        env = gym.make("Jabberwocky-Manipulator-v0", granularity="end",
+                       imitator_start=start).unwrapped
+        env.reset(seed=0)
+        sit = Situation(observation=env.observe(), snapshot=env.get_state(),
+                        subgoal=env.subgoal_index, targets=env.targets,
+                        rng=np.random.default_rng(0), max_steps=1000)
+        for a in generators.AnalyticMechanism(order=order).propose(env, sit):
+            env.step(a)
+        poses = env.embodiment.object_poses()
+        errors[order] = np.hypot(*(poses[:, :2] - env.targets[:, :2]).T)
+    assert errors["dependency"][1] > 0.02 and np.all(errors["search"] < 0.01), errors
+    with pytest.raises(ConfigurationError, match="'dependency', 'objects' or 'search'"):
+        generators.AnalyticMechanism(order="random")
