@@ -64,8 +64,8 @@ def diagnose_model(path: str | Path, episodes: int = 5, seed: int = 50_000,
                    env_kwargs: dict[str, Any] | None = None,
                    view_kwargs: dict[str, Any] | None = None) -> dict[str, Any]:
     """The per-episode and summed measurements of the module doc for the model at ``path``
-    (``view_kwargs``: the release rule and grip gate, as ``agents.evaluate``'s
-    ``--per-block-kwargs``)."""
+    (``view_kwargs``: the release rule, grip gate and selection rule, as
+    ``agents.evaluate``'s ``--per-block-kwargs``)."""
     from agents.evaluate import load_run_policy
     from agents.per_block import select_block
     from agents.sb3_generator import _config
@@ -125,6 +125,7 @@ def diagnose_model(path: str | Path, episodes: int = 5, seed: int = 50_000,
                "releases": int(sum(len(r["releases"]) for r in rows)),
                "held_in_tolerance_steps": int(sum(r["held_in_tolerance_steps"] for r in rows))}
     return {"model": str(p), "seed": seed, "summary": summary, "per_episode": rows,
+            **({"per_block_kwargs": dict(view_kwargs)} if view_kwargs else {}),
             "format": "alice-gym-diagnose", "version": 1}
 
 

@@ -9,7 +9,8 @@ distractors):
 
 * At the start of each sub-episode one block is *selected* by
   :func:`select_block`: the block the cup holds, else the block furthest from
-  its target among those outside the tolerances.
+  its target among those outside the tolerances (with ``select="free_target"``,
+  among those whose target no other block occupies).
 * The learner sees the tool, the selected block, its target and the other
   blocks (table below); the goal is the selected block's ``x, y, cos theta,
   sin theta`` (positions scaled by ``scale`` about the table centre).
@@ -302,11 +303,17 @@ class BlockView:
 def _target_free(view: BlockView, parts: dict[str, Any], i: int) -> bool:
     """Block ``i``'s target footprint overlaps no other block's current footprint."""
     ach, des = parts["achieved"], parts["desired"]
-    sizes = 2.0 * view.half_footprints
+    half = view.half_footprints
+    radius = np.hypot(half[:, 0], half[:, 1])  # half diagonals: no overlap beyond their sum
+    sizes = 2.0 * half
     target = (des[i, 0], des[i, 1], math.atan2(des[i, 3], des[i, 2]))
-    return all(overlap_area(target, sizes[i], (ach[j, 0], ach[j, 1], math.atan2(ach[j, 3], ach[j, 2])),
-                            sizes[j]) <= OVERLAP_AREA_TOLERANCE
-               for j in range(view.n) if j != i)
+    for j in range(view.n):
+        if j == i or math.hypot(ach[j, 0] - des[i, 0], ach[j, 1] - des[i, 1]) >= radius[i] + radius[j]:
+            continue
+        pose = (ach[j, 0], ach[j, 1], math.atan2(ach[j, 3], ach[j, 2]))
+        if overlap_area(target, sizes[i], pose, sizes[j]) > OVERLAP_AREA_TOLERANCE:
+            return False
+    return True
 
 
 def select_block(view: BlockView, parts: dict[str, Any]) -> int:
@@ -397,9 +404,13 @@ class PerBlockVecEnv(VecEnv):
             Without it a policy whose suction stays on picks a block it has just
             placed (or that ``auto_release`` let go of) up again: measured on
             configuration M's model with a 3 cm release rule at evaluation.  The
-            scripted controller is not hindered (it never grips a placed block;
-            after an early release by the rule its own "place" phase would, and
-            the gate stops that).  :class:`PerBlockPolicy` applies the same gate.
+            scripted controller completes its runs with the gate too (after an
+            early release by the rule its own "place" phase would grip the block
+            again, and the gate stops that); but its recipe may schedule a block
+            that already lies within tolerance (it moves anything more than
+            0.1 mm or 0.1 degrees from its solved pose), and then the gate
+            suppresses that grip while the stored demonstration still says
+            "suction on".  :class:`PerBlockPolicy` applies the same gate.
         select: the block-selection rule (:func:`select_block`, one of
             :data:`SELECT_RULES`); :class:`PerBlockPolicy` must use the same.
         scripted_order: the analytic solver's ``order`` for the recipes the
@@ -661,6 +672,9 @@ class PerBlockPolicy:
         the fine inputs, the release rule, the grip gate and the selection rule; missing keys
         take their defaults."""
         kw = kwargs or {}
+        for key in ("fine", "no_regrip"):
+            if not isinstance(kw.get(key, False), bool):
+                raise ValueError(f"{key} must be true or false, got {kw[key]!r}")
         return cls(model, env, float(kw.get("scale", 6.67)), bool(kw.get("fine", False)),
                    float(kw.get("auto_release", 0.0)), bool(kw.get("no_regrip", False)),
                    str(kw.get("select", "furthest")))

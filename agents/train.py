@@ -141,6 +141,16 @@ def resolve_hyperparams(algo: str, env_id: str, overrides: dict[str, Any],
     return params
 
 
+def _flag(hp: dict[str, Any], key: str) -> bool:
+    """Pop the on/off hyperparameter ``key`` (default off); anything but true/false is an error
+    (so that a quoted ``"false"`` or a ``0.5`` is not silently read as on)."""
+    value = hp.pop(key, False)
+    if not isinstance(value, bool):
+        raise TrainConfigurationError(f"{key} must be true or false, got {value!r}",
+                                      argument="--hyperparams")
+    return value
+
+
 def _schedule(value: Any) -> Any:
     """Zoo-style ``"lin_3e-4"`` -> a linear schedule; numbers pass through."""
     if isinstance(value, str) and value.startswith("lin_"):
@@ -455,27 +465,27 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     her_kwargs = hp.pop("her_kwargs", {"n_sampled_goal": 4, "goal_selection_strategy": "future"})
     n_envs = int(args.n_envs or hp.pop("n_envs", 1))
     hp.pop("n_envs", None)
-    feasible = bool(hp.pop("feasible_starts", False))
-    per_robot = bool(hp.pop("per_robot", False))
+    feasible = _flag(hp, "feasible_starts")
+    per_robot = _flag(hp, "per_robot")
     per_robot_scale = float(hp.pop("per_robot_scale", 1.0))
     if per_robot and env_id != "Jabberwocky-Robots-v0":
         raise TrainConfigurationError("per_robot applies to Jabberwocky-Robots-v0 only",
                                       argument="--hyperparams")
-    per_block = bool(hp.pop("per_block", False))
+    per_block = _flag(hp, "per_block")
     per_block_kwargs = {"scale": float(hp.pop("per_block_scale", 6.67)),
                         "reach": float(hp.pop("per_block_reach", 0.5)),
                         "disturb": float(hp.pop("per_block_disturb", 0.0)),
                         "grip_offset": float(hp.pop("per_block_grip_offset", 0.0)),
                         "success_bonus": float(hp.pop("per_block_success_bonus", 0.0)),
                         "max_steps": int(hp.pop("per_block_max_steps", 150)),
-                        "fine": bool(hp.pop("per_block_fine", False)),
+                        "fine": _flag(hp, "per_block_fine"),
                         "prefix_starts": float(hp.pop("per_block_prefix_starts", 0.0)),
                         "prefix_max": int(hp.pop("per_block_prefix_max", 400)),
                         "suction": str(hp.pop("per_block_suction", "threshold")),
-                        "success_truncates": bool(hp.pop("per_block_success_truncates", False)),
+                        "success_truncates": _flag(hp, "per_block_success_truncates"),
                         "auto_release": float(hp.pop("per_block_auto_release", 0.0)),
                         "lift": float(hp.pop("per_block_lift", 0.0)),
-                        "no_regrip": bool(hp.pop("per_block_no_regrip", False)),
+                        "no_regrip": _flag(hp, "per_block_no_regrip"),
                         "select": str(hp.pop("per_block_select", "furthest")),
                         "scripted_order": str(hp.pop("per_block_scripted_order", "dependency"))}
     release_noise = float(hp.pop("per_block_release_noise", 0.0))

@@ -207,7 +207,10 @@ def imitate(
         else:
             from alice_gym.alice.generators import from_spec
 
-            actor = _MechanismController(env, from_spec(controller))
+            # the analytic mechanism solves with the same options as the scripted recipe
+            solver_kwargs = ({"on_blocked": on_blocked, "order": order}
+                             if controller.partition(":")[0] == "analytic" else {})
+            actor = _MechanismController(env, from_spec(controller, **solver_kwargs))
         dt = float(emb.control_dt)
         times = [0.0]
         poses = [emb.object_poses().copy()]
@@ -270,7 +273,7 @@ def imitate(
             "metrics": env.metric_spec.to_string(),
             "granularity": env.granularity,
             "on_blocked": on_blocked,
-            "order": list(recipe.order),
+            "order": (list(recipe.order) if controller == "scripted" else None),
             "controller": controller,
             "correspondence_class": int(env.correspondence_class),
             "success": success,

@@ -146,7 +146,8 @@ def test_per_block_training_smoke_and_errors(tmp_path: Path, capsys) -> None:
     capsys.readouterr()
     for bad, word in (('{"reach": 1}', "valid: auto_release, no_regrip, select"),
                       ('{"select": "nearest"}', "furthest, free_target"),
-                      ('{"auto_release": 0.5}', "auto_release"), ("[1]", "object")):
+                      ('{"auto_release": 0.5}', "auto_release"), ("[1]", "object"),
+                      ('{"no_regrip": "false"}', "true or false")):
         assert evaluate.main([str(out / "model.zip"), "--per-block-kwargs", bad]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and "--per-block-kwargs" in err[0] and word in err[0], err
@@ -544,9 +545,9 @@ def test_auto_release_lets_go_of_a_lowered_block_within_tolerance(tmp_path: Path
 
 def test_no_regrip_keeps_the_suction_off_over_a_placed_block(tmp_path: Path, capsys) -> None:
     """The grip gate: a cup pressed onto a block it has just placed, suction on, picks it up
-    again without the gate and not with it; the gate fires exactly over placed blocks with
-    nothing held, in the training view and in PerBlockPolicy; the scripted run is not
-    hindered."""
+    again without the gate and not with it; the training view and PerBlockPolicy apply it
+    where BlockView.over_placed says (whose geometry the next test checks); the scripted
+    run still completes."""
     from agents.per_block import BlockView
 
     press = np.array([0.0, 0.0, -1.0, 0.0, 1.0], np.float32)  # down, suction on
@@ -605,6 +606,43 @@ def test_no_regrip_keeps_the_suction_off_over_a_placed_block(tmp_path: Path, cap
     assert train.main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "per_block_no_regrip needs per_block=true" in err[0], err
+    for value in ("0.5", "'false'"):  # an on/off flag takes true or false only
+        assert train.main([*argv[:-2], "per_block=true", f"per_block_no_regrip={value}"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "per_block_no_regrip must be true or false" in err[0], err
+
+
+def test_over_placed_follows_the_blocks_footprint_and_yaw() -> None:
+    """The gate's geometry: the cup's centre inside a placed block's rotated footprint (its
+    length along the block's own x axis), not outside it, not over an unplaced block, and
+    never while something is held."""
+    from agents.per_block import BlockView
+
+    env = gym.make(ENV_ID, granularity="end")
+    env.reset(seed=0)
+    view, emb = BlockView(env), env.unwrapped.embodiment
+    hx, hy = view.half_footprints[0]
+    assert hx > hy  # the test needs an oblong block
+    d = 0.5 * (hx + hy)  # inside along the block's length, outside across it
+
+    def parts_with_cup(x, y, yaw, placed=True, held=-1):
+        block = [0.25, 0.25, np.cos(yaw), np.sin(yaw)]
+        ach = np.array([block, [0.08, 0.42, 1.0, 0.0], [0.42, 0.08, 1.0, 0.0]])
+        des = ach.copy()
+        if not placed:
+            des[0, :2] += 0.1
+        q = emb.inverse_kinematics([x, y, 0.04, 0.0])
+        np.testing.assert_allclose(emb.forward_kinematics(q)[:2], [x, y], atol=1e-9)
+        return {"q": q, "held": held, "achieved": ach, "desired": des}
+
+    for yaw in (0.0, np.pi / 2, 0.7):
+        along = np.array([np.cos(yaw), np.sin(yaw)])
+        across = np.array([-np.sin(yaw), np.cos(yaw)])
+        inside, outside = 0.25 + d * along, 0.25 + d * across
+        assert view.over_placed(parts_with_cup(*inside, yaw))
+        assert not view.over_placed(parts_with_cup(*outside, yaw))
+        assert not view.over_placed(parts_with_cup(*inside, yaw, placed=False))
+        assert not view.over_placed(parts_with_cup(*inside, yaw, held=1))
 
 
 def test_free_target_selection_moves_the_occupier_first(tmp_path: Path, capsys) -> None:
@@ -628,6 +666,16 @@ def test_free_target_selection_moves_the_occupier_first(tmp_path: Path, capsys) 
     assert select_block(free, parts) == 1  # the occupier, the furthest of the free ones
     parts["achieved"][1] = enc(0.40, 0.35, 0.0)  # block 1 still overlaps block 0's target
     assert select_block(free, parts) == 1
+    # rotations count: block 0's target (0.1 x 0.08 m) turned a quarter turn reaches
+    # 5 cm along y; block 1 (0.08 x 0.05 m) beside it, turned or not
+    parts["desired"][0] = enc(0.40, 0.40, np.pi / 2)
+    parts["achieved"][1] = enc(0.40, 0.31, 0.0)  # 2.5 cm half width: 0.335 < 0.35, free
+    assert select_block(free, parts) == 0
+    parts["achieved"][1] = enc(0.40, 0.31, np.pi / 2)  # 4 cm half length: 0.35 reached
+    assert select_block(free, parts) == 0  # touching, not overlapping
+    parts["achieved"][1] = enc(0.40, 0.32, np.pi / 2)  # 0.36 > 0.35: overlaps
+    assert select_block(free, parts) == 1
+    parts["desired"][0] = enc(0.40, 0.40, 0.0)
     parts["achieved"][1] = enc(0.25, 0.10, 0.0)  # block 1 placed: block 0's target is free
     assert select_block(free, parts) == 0 and select_block(furthest, parts) == 0
     parts["held"] = 2

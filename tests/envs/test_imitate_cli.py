@@ -111,12 +111,16 @@ def test_imitate_order_search_unblocks_a_start(tmp_path):
     start.write_text("object,x,y,theta\nred,0.11991725,0.18077175,1.13312084\n"
                      "green,0.29643579,0.18854621,1.79242911\nblue,0.42759457,0.2117012,2.77062134\n")
     results = {}
-    for order in ("dependency", "search"):
-        out = tmp_path / order
+    for order, controller in (("dependency", "scripted"), ("search", "scripted"),
+                              ("dependency", "analytic"), ("search", "analytic")):
+        out = tmp_path / f"{order}-{controller}"
         code = main(["imitate", "report-run1", "--platform", "manipulator", "--metrics",
                      "relative_displacement+rotation", "--granularity", "end", "--start", str(start),
-                     "--no-video", "--order", order, "--out", str(out)])
+                     "--no-video", "--order", order, "--controller", controller, "--out", str(out)])
         summary = json.loads((out / "summary.json").read_text())
-        results[order] = (code, summary["success"], summary["order"])
-    assert results["dependency"] == (1, False, ["red", "green", "blue"])
-    assert results["search"] == (0, True, ["red", "blue", "green"])
+        results[order, controller] = (code, summary["success"], summary["order"])
+    assert results["dependency", "scripted"] == (1, False, ["red", "green", "blue"])
+    assert results["search", "scripted"] == (0, True, ["red", "blue", "green"])
+    # the analytic mechanism as controller solves with the same order (none recorded)
+    assert results["dependency", "analytic"][:2] == (1, False)
+    assert results["search", "analytic"] == (0, True, None)
