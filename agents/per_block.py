@@ -205,6 +205,22 @@ class BlockView:
             return False
         return self.cup_lift(parts) <= height
 
+    def place_action(self, parts: dict[str, Any], i: int, height: float,
+                     action: NDArray[np.float32]) -> NDArray[np.float32] | None:
+        """The place primitive (``auto_place``): while block ``i`` is held within both
+        tolerances of its target, the action that lowers it straight down (no horizontal or
+        wrist motion, suction on) and lets go once the cup face is at most ``height`` m above
+        a resting block's top; None otherwise (the learner's ``action`` stands)."""
+        if height <= 0.0 or parts["held"] != i:
+            return None
+        p, a = self.block_errors(parts["achieved"], parts["desired"], i)
+        if p > self.position_tolerance or a > self.angle_tolerance:
+            return None
+        out = np.zeros_like(action)
+        out[2] = -1.0
+        out[_SUCTION] = 1.0 if self.cup_lift(parts) > height else -1.0
+        return out
+
     def over_placed(self, parts: dict[str, Any]) -> bool:
         """The gate of ``no_regrip``: nothing is held and the cup's centre lies over the
         footprint of a *placed* block (one within both tolerances of its target), where
@@ -382,10 +398,14 @@ class PerBlockVecEnv(VecEnv):
             learner then reaches, grips, carries, turns and lowers; releasing is
             no longer its decision.  :class:`PerBlockPolicy` applies the same
             rule, so evaluation and the ``sb3`` mechanism run the same hybrid.
-        success_truncates: end a sub-episode whose block is placed (and the
-            environment's successful end) as *truncated* rather than
+        success_truncates: end a sub-episode whose block is placed (and every
+            end the environment reports as terminated: its successful end, and
+            a block pushed off the table) as *truncated* rather than
             *terminated*, so that the learner bootstraps from the placed state
-            instead of counting its future as zero.  Needed with a positive
+            instead of counting its future as zero.  (Under the terminating
+            default, with rewards mostly below zero, pushing a block off the
+            table ends the negative rewards and looks worth it; bootstrapped,
+            it is worth what the critic gives the faulted state.)  Needed with a positive
             ``success_bonus``: HER relabels rewards but keeps the stored
             termination flags, so relabelled goals that a resting block already
             meets earn the bonus at every step without ever terminating, the
@@ -413,6 +433,15 @@ class PerBlockVecEnv(VecEnv):
             "suction on".  :class:`PerBlockPolicy` applies the same gate.
         select: the block-selection rule (:func:`select_block`, one of
             :data:`SELECT_RULES`); :class:`PerBlockPolicy` must use the same.
+        auto_place: with a height ``h > 0`` (m), a *place primitive* takes over
+            while the selected block is held within both tolerances of its
+            target: straight down, suction on, and off once the cup face is at
+            most ``h`` above a resting block's top
+            (:meth:`BlockView.place_action`).  The learner reaches, grips,
+            carries and turns the block into tolerance; lowering and releasing
+            are the primitive's.  The replay buffer stores the learner's own
+            action (SB3 stores what it asked for), the transition is what the
+            primitive did.  :class:`PerBlockPolicy` applies the same primitive.
         scripted_order: the analytic solver's ``order`` for the recipes the
             scripted controller follows in prefixes and in
             :func:`prefill_with_scripted`; ``"search"`` (another order where the
@@ -426,7 +455,11 @@ class PerBlockVecEnv(VecEnv):
                  prefix_max: int = 400, suction: str = "threshold",
                  success_truncates: bool = False, auto_release: float = 0.0,
                  lift: float = 0.0, no_regrip: bool = False,
-                 select: str = "furthest", scripted_order: str = "dependency") -> None:
+                 select: str = "furthest", scripted_order: str = "dependency",
+                 auto_place: float = 0.0) -> None:
+        if not 0.0 <= float(auto_place) <= 0.2:
+            raise ValueError(f"auto_place must be a height in [0, 0.2] m, got {auto_place!r}")
+        self.auto_place = float(auto_place)
         from alice_gym.solver import SOLVE_ORDERS
 
         if scripted_order not in SOLVE_ORDERS:
@@ -542,6 +575,11 @@ class PerBlockVecEnv(VecEnv):
         if self.no_regrip and self._parts is not None and self.view.over_placed(self._parts):
             self._action = self._action.copy()
             self._action[_SUCTION] = -1.0
+        if self.auto_place and self._parts is not None:
+            placing = self.view.place_action(self._parts, self._block, self.auto_place,
+                                             self._action)
+            if placing is not None:
+                self._action = placing
 
     def step_wait(self) -> Any:
         """Step the environment; end the sub-episode as described in the module doc."""
@@ -655,9 +693,12 @@ class PerBlockPolicy:
 
     def __init__(self, model: Any, env: Any, scale: float = 6.67, fine: bool = False,
                  auto_release: float = 0.0, no_regrip: bool = False,
-                 select: str = "furthest") -> None:
-        if not 0.0 <= float(auto_release) <= 0.2:
-            raise ValueError(f"auto_release must be a height in [0, 0.2] m, got {auto_release!r}")
+                 select: str = "furthest", auto_place: float = 0.0) -> None:
+        for name, h in (("auto_release", auto_release), ("auto_place", auto_place)):
+            if not 0.0 <= float(h) <= 0.2:
+                raise ValueError(f"{name} must be a height in [0, 0.2] m, got {h!r}")
+        #: the place primitive's release height (m, 0: off), as in :class:`PerBlockVecEnv`
+        self.auto_place = float(auto_place)
         self.model = model
         self.view = BlockView(env, scale, fine, select)
         self.action_space = env.action_space
@@ -669,15 +710,15 @@ class PerBlockPolicy:
     @classmethod
     def from_kwargs(cls, model: Any, env: Any, kwargs: dict[str, Any] | None) -> PerBlockPolicy:
         """The policy for a run's ``per_block_kwargs`` (its ``config.json``): the view's scale,
-        the fine inputs, the release rule, the grip gate and the selection rule; missing keys
-        take their defaults."""
+        the fine inputs, the release rule, the grip gate, the selection rule and the place
+        primitive; missing keys take their defaults."""
         kw = kwargs or {}
         for key in ("fine", "no_regrip"):
             if not isinstance(kw.get(key, False), bool):
                 raise ValueError(f"{key} must be true or false, got {kw[key]!r}")
         return cls(model, env, float(kw.get("scale", 6.67)), bool(kw.get("fine", False)),
                    float(kw.get("auto_release", 0.0)), bool(kw.get("no_regrip", False)),
-                   str(kw.get("select", "furthest")))
+                   str(kw.get("select", "furthest")), float(kw.get("auto_place", 0.0)))
 
     def predict(self, obs: dict[str, NDArray[Any]], state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[Any, None]:
@@ -691,6 +732,10 @@ class PerBlockPolicy:
                 self.no_regrip and self.view.over_placed(parts)):
             out = out.copy()
             out[_SUCTION] = -1.0
+        if self.auto_place:
+            placing = self.view.place_action(parts, block, self.auto_place, out)
+            if placing is not None:
+                out = placing
         return out, None
 
 

@@ -718,3 +718,60 @@ def test_scripted_order_reaches_the_prefill_and_the_prefixes(tmp_path: Path, cap
     assert train.main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "per_block_scripted_order must be one of" in err[0], err
+
+
+def test_auto_place_lowers_and_releases_a_block_held_within_tolerance(tmp_path: Path,
+                                                                      capsys) -> None:
+    """The place primitive: while the selected block is held within both tolerances it
+    replaces the action by straight down with the suction on, and suction off once the cup
+    is at most h above a resting block's top, in the training view and in PerBlockPolicy
+    alike; driven by the scripted controller otherwise, the run still completes."""
+    from agents.per_block import BlockView
+
+    env = gym.make(ENV_ID, granularity="end")
+    vec = PerBlockVecEnv(env, reach=0.5, grip_offset=0.05, auto_place=0.005, no_regrip=True)
+    vec.seed(0)
+    vec.reset()
+    view, u = BlockView(env), env.unwrapped
+    ctrl = _scripted(env)
+
+    class Hold:  # a model that always asks for suction on and no motion
+        def predict(self, obs, deterministic=True):
+            return np.array([0.3, -0.3, 0.5, 0.2, 1.0], np.float32), None
+
+    policy = PerBlockPolicy(Hold(), env, auto_place=0.005, no_regrip=True)
+    placing, released = 0, set()
+    for _ in range(1200):
+        parts = view.parts(u.observe())
+        block = select_block(view, parts)
+        p, a = view.block_errors(parts["achieved"], parts["desired"], block)
+        active = (parts["held"] == block and p <= view.position_tolerance
+                  and a <= view.angle_tolerance)
+        expected = None
+        if active:
+            low = view.cup_lift(parts) <= 0.005
+            expected = np.array([0, 0, -1, 0, -1.0 if low else 1.0], np.float32)
+            np.testing.assert_array_equal(policy.predict(u.observe())[0], expected)
+            placing += 1
+            if low:
+                released.add(block)
+        else:
+            assert view.place_action(parts, block, 0.005, np.zeros(5, np.float32)) is None
+        action = ctrl.act(u.embodiment)
+        if action is None:
+            action = np.zeros(5, np.float32)
+        vec.step_async(np.asarray(action, np.float32)[None])
+        if expected is not None:
+            np.testing.assert_array_equal(vec._action, expected)
+        _, _, done, infos = vec.step_wait()
+        if done[0] and infos[0]["env_is_success"]:
+            break
+    assert infos[0]["env_is_success"] and placing > 0 and released == {0, 1, 2}  # every block
+    assert view.place_action(parts, 0, 0.0, np.zeros(5, np.float32)) is None  # 0: off
+    with pytest.raises(ValueError, match="auto_place"):
+        PerBlockVecEnv(env, auto_place=0.5)
+    argv = ["--env", ENV_ID, "--algo", "sac", "--timesteps", "10", "--out", str(tmp_path / "x"),
+            "--no-progress", "--hyperparams", "per_block=true", "per_block_auto_place=0.5"]
+    assert train.main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "per_block_auto_place must be a height" in err[0], err
