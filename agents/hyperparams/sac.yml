@@ -40,7 +40,19 @@ Jabberwocky-Robots-v0:
   train_freq: 2
   gradient_steps: 1
 
-# Not solved: 0% success.  The best configuration found, below: SAC+HER on the per-block view
+# Best result (2026-12-16): 20% success (20/100 starts, seed 50000; 15/100 from seed 60000), as a
+# hybrid: run M's model (below: this entry trained 600k steps, then continued 350k with prefix starts,
+# success_truncates and a 0.5 cm release rule, 950k steps in all) evaluated with a scripted place
+# primitive, the grip gate and the free-target selection (agents/README.md):
+#   python -m agents.evaluate runs/manip-auto-M/model.zip --episodes 100 --seed 50000 \
+#       --per-block-kwargs '{"auto_place": 0.005, "no_regrip": true, "select": "free_target"}'
+# 1.45 blocks within tolerance per episode, mean final metric 0.264 m.  Of the 100 episodes: 20
+# successes; 67 timeouts (56 with nothing held, 11 holding a block outside tolerance; 18 of them with
+# 0 blocks placed, 29 with 1, 20 with 2); 13 with a block pushed off the table, a fault that ends the
+# episode (9 of them after one placement).  Without the gate 9%, without free_target 19%.  The same
+# probe on G's 600k model: 5% (0.97 blocks); on Q (below, 1M steps): 5% (0.64).  Training with the
+# primitive in the loop, as continuations, collapsed (R, S below).
+# The learned policy alone (without the primitive): 0% success.  The base configuration, below: SAC+HER on the per-block view
 # (agents/per_block.py) with the fine-error inputs (per_block_fine), reach, grip and disturbance
 # shaping, a success bonus of 0.2 for a released block within tolerance, and 100 scripted-controller
 # episodes in the replay buffer first (46,723 of the steps).  Task: report-run1,
@@ -76,6 +88,16 @@ Jabberwocky-Robots-v0:
 #      0/100, 0.86, 0.305 m; 50 fresh starts (seed 50000): 0/50, 0.96, 0.303 m
 #   N  + M's options + per_block_lift 0.2:       300k (900k in all), 0.3-0.9; final 0/100, 0.70, 0.325 m
 # A fresh run with prefix starts (I): 0.0 blocks to 150k, 0.2 at 200k (stopped; G had 0.6 there).
+# Later the same day (all with per_block_prefix_starts 0.5 and success_truncates):
+#   P  fresh, + auto_release 0.03, no_regrip, lift 0.2, select free_target, scripted_order search:
+#      0.0 blocks to 100k, 0.2-0.6 at 150k-350k (stopped at 350k; diagnose: it lowers a held block
+#      to 3.2-4.7 cm at 250k, then carries at 9-17 cm again at 350k, never reaching the 3 cm rule)
+#   Q  G continued 400k (1M in all), options as P without free_target/scripted_order: final 0/100,
+#      0.49 blocks, 0.373 m
+#   R  G continued with auto_place 0.005, no_regrip, free_target, scripted_order search: 0.5 blocks
+#      at the restart, 0.1 at 100k, 0.0 at 150k, 0.1 at 200k (stopped at 200k)
+#   S  M continued 50k (1M in all) with R's options and no new scripted episodes: 0.0-0.2 blocks,
+#      final 0/100, 0.20 blocks, 0.443 m
 # What python -m agents.diagnose measured: none of them ever releases a block it holds within
 # tolerance (0 releases in 5 episodes each, 1100-1150 steps per episode spent holding the block
 # over its target).  The critic prefers holding: on G's 600k model Q(hold) 4.8-5.2 against
