@@ -221,6 +221,24 @@ class BlockView:
         out[_SUCTION] = 1.0 if self.cup_lift(parts) > height else -1.0
         return out
 
+    def apply_rules(self, parts: dict[str, Any], i: int, action: NDArray[np.float32],
+                    auto_release: float, no_regrip: bool,
+                    auto_place: float) -> NDArray[np.float32]:
+        """``action`` for selected block ``i`` after the hybrid's rules, as the training view
+        and :class:`PerBlockPolicy` both apply them: the release rule (``auto_release``,
+        :meth:`releases`) and the grip gate (``no_regrip``, :meth:`over_placed`) switch the
+        suction off; the place primitive (``auto_place``, :meth:`place_action`) replaces the
+        whole action.  The input is never modified."""
+        if (auto_release and self.releases(parts, i, auto_release)) or (
+                no_regrip and self.over_placed(parts)):
+            action = action.copy()
+            action[_SUCTION] = -1.0
+        if auto_place:
+            placing = self.place_action(parts, i, auto_place, action)
+            if placing is not None:
+                action = placing
+        return action
+
     def over_placed(self, parts: dict[str, Any]) -> bool:
         """The gate of ``no_regrip``: nothing is held and the cup's centre lies over the
         footprint of a *placed* block (one within both tolerances of its target), where
@@ -568,18 +586,10 @@ class PerBlockVecEnv(VecEnv):
             a = float(np.clip(self._action[_SUCTION], -1.0, 1.0))
             self._action = self._action.copy()
             self._action[_SUCTION] = 1.0 if self._suction_rng.random() < 0.5 * (1.0 + a) else -1.0
-        if self.auto_release and self._parts is not None and self.view.releases(
-                self._parts, self._block, self.auto_release):
-            self._action = self._action.copy()
-            self._action[_SUCTION] = -1.0
-        if self.no_regrip and self._parts is not None and self.view.over_placed(self._parts):
-            self._action = self._action.copy()
-            self._action[_SUCTION] = -1.0
-        if self.auto_place and self._parts is not None:
-            placing = self.view.place_action(self._parts, self._block, self.auto_place,
-                                             self._action)
-            if placing is not None:
-                self._action = placing
+        if self._parts is not None:
+            self._action = self.view.apply_rules(self._parts, self._block, self._action,
+                                                 self.auto_release, self.no_regrip,
+                                                 self.auto_place)
 
     def step_wait(self) -> Any:
         """Step the environment; end the sub-episode as described in the module doc."""
@@ -728,15 +738,8 @@ class PerBlockPolicy:
         single = self.view.observe(parts, block)
         action, _ = self.model.predict(single, deterministic=deterministic)
         out = np.asarray(action, dtype=np.float32).reshape(self.action_space.shape)
-        if (self.auto_release and self.view.releases(parts, block, self.auto_release)) or (
-                self.no_regrip and self.view.over_placed(parts)):
-            out = out.copy()
-            out[_SUCTION] = -1.0
-        if self.auto_place:
-            placing = self.view.place_action(parts, block, self.auto_place, out)
-            if placing is not None:
-                out = placing
-        return out, None
+        return self.view.apply_rules(parts, block, out, self.auto_release, self.no_regrip,
+                                     self.auto_place), None
 
 
 class SuctionReleaseNoise:
