@@ -150,6 +150,8 @@ class BlockView:
         self.angle_tolerance = float(u.angle_tolerance)
         #: ``(N, 2)`` half length and half width of each block's footprint (m)
         self.half_footprints = 0.5 * np.asarray(u.embodiment.footprints, dtype=np.float64)
+        #: ``(N,)`` half diagonals: two footprints farther apart than the sum cannot overlap
+        self.half_diagonals = np.hypot(self.half_footprints[:, 0], self.half_footprints[:, 1])
         # per block: (uses position, uses angle, symmetric under a half turn)
         self.aspects = [tuple(bool(v) for v in m)
                         for m in zip(*(x.tolist() for x in u.metric_spec.aspect_masks()))]
@@ -337,9 +339,8 @@ class BlockView:
 def _target_free(view: BlockView, parts: dict[str, Any], i: int) -> bool:
     """Block ``i``'s target footprint overlaps no other block's current footprint."""
     ach, des = parts["achieved"], parts["desired"]
-    half = view.half_footprints
-    radius = np.hypot(half[:, 0], half[:, 1])  # half diagonals: no overlap beyond their sum
-    sizes = 2.0 * half
+    radius = view.half_diagonals
+    sizes = 2.0 * view.half_footprints
     target = (des[i, 0], des[i, 1], math.atan2(des[i, 3], des[i, 2]))
     for j in range(view.n):
         if j == i or math.hypot(ach[j, 0] - des[i, 0], ach[j, 1] - des[i, 1]) >= radius[i] + radius[j]:

@@ -272,8 +272,7 @@ def _search_order(subgoals: Subgoals, spec: MetricSpec, start: NDArray[np.float6
     tail = base[len(free):]
     if solved[4] == 0 or len(free) < 2 or len(free) > SEARCH_MAX_OBJECTS:
         return base, solved
-    best_sequence, best, best_key = base, solved, (solved[4], float(np.sum(solved[2])))
-    improved = False
+    best: tuple[tuple[int, float], list[int], _Solved] | None = None
     for perm in itertools.permutations(free):
         sequence = [*perm, *tail]
         if sequence == base:
@@ -281,9 +280,9 @@ def _search_order(subgoals: Subgoals, spec: MetricSpec, start: NDArray[np.float6
         candidate = _solve_sequence(subgoals, spec, start, sizes, workspace, on_blocked,
                                     angle_weight, sequence, use_joint=True)
         key = (candidate[4], float(np.sum(candidate[2])))
-        if candidate[4] < solved[4] and (not improved or key < best_key):
-            best_sequence, best, best_key, improved = sequence, candidate, key, True
-    return best_sequence, best
+        if candidate[4] < solved[4] and (best is None or key < best[0]):
+            best = (key, sequence, candidate)
+    return (base, solved) if best is None else (best[1], best[2])
 
 
 def _solve_sequence(subgoals: Subgoals, spec: MetricSpec, start: NDArray[np.float64],
