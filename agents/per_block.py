@@ -450,6 +450,13 @@ class PerBlockVecEnv(VecEnv):
             0.1 mm or 0.1 degrees from its solved pose), and then the gate
             suppresses that grip while the stored demonstration still says
             "suction on".  :class:`PerBlockPolicy` applies the same gate.
+        fault_penalty: subtracted from the reward of the step on which the
+            environment's episode ends terminated by a fault (a block pushed
+            off the table: ``info["fault"]``); stored as ``info["fault"]`` so
+            HER keeps it.  Under ``success_truncates`` such an end is a
+            truncation and is otherwise worth what the critic gives the faulted
+            state; the penalty makes it a loss (13 of configuration M's 80
+            hybrid failures in 100 starts were blocks pushed off the table).
         select: the block-selection rule (:func:`select_block`, one of
             :data:`SELECT_RULES`); :class:`PerBlockPolicy` must use the same.
         auto_place: with a height ``h > 0`` (m), a *place primitive* takes over
@@ -475,7 +482,10 @@ class PerBlockVecEnv(VecEnv):
                  success_truncates: bool = False, auto_release: float = 0.0,
                  lift: float = 0.0, no_regrip: bool = False,
                  select: str = "furthest", scripted_order: str = "dependency",
-                 auto_place: float = 0.0) -> None:
+                 auto_place: float = 0.0, fault_penalty: float = 0.0) -> None:
+        if not 0.0 <= float(fault_penalty) <= 100.0:
+            raise ValueError(f"fault_penalty must be in [0, 100], got {fault_penalty!r}")
+        self.fault_penalty = float(fault_penalty)
         if not 0.0 <= float(auto_place) <= 0.2:
             raise ValueError(f"auto_place must be a height in [0, 0.2] m, got {auto_place!r}")
         self.auto_place = float(auto_place)
@@ -611,6 +621,9 @@ class PerBlockVecEnv(VecEnv):
         if self.success_bonus and not held and self.view.within(single["achieved_goal"],
                                                                 single["desired_goal"]):
             reward += self.success_bonus
+        fault = bool(terminated) and info.get("fault") is not None
+        if fault:
+            reward -= self.fault_penalty
         self._episode_return += reward
         self._episode_len += 1
         env_done = bool(terminated or truncated) or self._end_requested
@@ -622,7 +635,7 @@ class PerBlockVecEnv(VecEnv):
         if self.success_truncates and sub_terminated:
             sub_terminated, sub_truncated = False, True
         out: dict[str, Any] = {"reach": reach, "disturb": disturb, "lift": lift,
-                               "held": bool(held),
+                               "held": bool(held), "fault": fault,
                                "is_success": bool(block_done),
                                "env_is_success": bool(info.get("is_success", False))}
         done = sub_terminated or sub_truncated
@@ -642,11 +655,13 @@ class PerBlockVecEnv(VecEnv):
                        info: Any) -> NDArray[np.float64]:
         """The goal term for ``(..., 4)`` goals minus the stored shaping terms (vectorised, HER)."""
         r = self.view.goal_reward(achieved_goal, desired_goal)
-        if info is not None and (self.reach_weight or self.disturb_weight or self.lift_weight):
+        if info is not None and (self.reach_weight or self.disturb_weight or self.lift_weight
+                                 or self.fault_penalty):
             infos = np.ravel(info)
             shaping = np.array([self.reach_weight * float(d.get("reach", 0.0))
                                 + self.disturb_weight * float(d.get("disturb", 0.0))
                                 + self.lift_weight * float(d.get("lift", 0.0))
+                                + self.fault_penalty * float(bool(d.get("fault", False)))
                                 for d in infos])
             r = r - shaping.reshape(r.shape)
         if self.success_bonus:

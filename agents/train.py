@@ -59,7 +59,7 @@ SPECIAL_KEYS = ("n_timesteps", "policy", "env_kwargs", "her_kwargs", "n_envs", "
                 "per_block_release_noise", "per_block_prefix_starts", "per_block_prefix_max",
                 "per_block_suction", "per_block_success_truncates",
                 "per_block_auto_release", "per_block_lift", "per_block_no_regrip", "per_block_select",
-                "per_block_scripted_order", "per_block_auto_place",
+                "per_block_scripted_order", "per_block_auto_place", "per_block_fault_penalty",
                 "scripted_episodes",
                 "bc_steps",
                 "per_block_max_steps", "normalize", "frame_stack")
@@ -488,7 +488,8 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
                         "no_regrip": _flag(hp, "per_block_no_regrip"),
                         "select": str(hp.pop("per_block_select", "furthest")),
                         "scripted_order": str(hp.pop("per_block_scripted_order", "dependency")),
-                        "auto_place": float(hp.pop("per_block_auto_place", 0.0))}
+                        "auto_place": float(hp.pop("per_block_auto_place", 0.0)),
+                        "fault_penalty": float(hp.pop("per_block_fault_penalty", 0.0))}
     release_noise = float(hp.pop("per_block_release_noise", 0.0))
     if release_noise and not per_block:
         raise TrainConfigurationError("per_block_release_noise needs per_block=true",
@@ -526,11 +527,15 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         if not 0.0 <= per_block_kwargs[key] <= 0.2:
             raise TrainConfigurationError(f"per_block_{key} must be a height in [0, 0.2] m, got "
                                           f"{per_block_kwargs[key]}", argument="--hyperparams")
+    if not 0.0 <= per_block_kwargs["fault_penalty"] <= 100.0:
+        raise TrainConfigurationError(f"per_block_fault_penalty must be in [0, 100], got "
+                                      f"{per_block_kwargs['fault_penalty']}", argument="--hyperparams")
     # options that change the per-block view's behaviour: set without the view, an error
     for key, default in (("prefix_starts", 0.0), ("suction", "threshold"),
                          ("success_truncates", False), ("auto_release", 0.0), ("lift", 0.0),
                          ("no_regrip", False), ("select", "furthest"),
-                         ("scripted_order", "dependency"), ("auto_place", 0.0)):
+                         ("scripted_order", "dependency"), ("auto_place", 0.0),
+                         ("fault_penalty", 0.0)):
         if not per_block and per_block_kwargs[key] != default:
             raise TrainConfigurationError(f"per_block_{key} needs per_block=true",
                                           argument="--hyperparams")

@@ -775,3 +775,49 @@ def test_auto_place_lowers_and_releases_a_block_held_within_tolerance(tmp_path: 
     assert train.main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "per_block_auto_place must be a height" in err[0], err
+
+
+@pytest.mark.parametrize("truncates", [False, True])
+def test_fault_penalty_charges_a_block_pushed_off_the_table(truncates: bool) -> None:
+    """fault_penalty: the step whose environment episode ends with a block off the table costs
+    the penalty more than the same step without it, compute_reward charges it again from the
+    stored info (HER), and ordinary steps are not charged."""
+    rewards = {}
+    for penalty in (0.0, 5.0):
+        env = gym.make(ENV_ID, granularity="end")
+        vec = PerBlockVecEnv(env, reach=0.5, disturb=1.0, grip_offset=0.05,
+                             success_truncates=truncates, fault_penalty=penalty)
+        vec.seed(0)
+        obs = vec.reset()
+        _, r0, done0, infos0 = vec.step(np.zeros((1, 5), np.float32))
+        assert not done0[0] and infos0[0]["fault"] is False
+        emb = env.unwrapped.embodiment
+        adr = int(emb.model.joint("block_red").qposadr[0])
+        emb.data.qpos[adr] = -0.2  # red off the table's left edge
+        _, r, done, infos = vec.step(np.zeros((1, 5), np.float32))
+        assert done[0] and infos[0]["fault"] is True
+        assert infos[0]["TimeLimit.truncated"] is truncates
+        term = infos[0]["terminal_observation"]
+        again = vec.compute_reward(term["achieved_goal"][None], term["desired_goal"][None],
+                                   [infos[0]])
+        assert again[0] == pytest.approx(float(r[0]), abs=1e-5)
+        ordinary = vec.compute_reward(obs["achieved_goal"], obs["desired_goal"], [infos0[0]])
+        assert ordinary[0] > float(r[0]) + penalty - 1.0
+        rewards[penalty] = float(r[0])
+    assert rewards[5.0] == pytest.approx(rewards[0.0] - 5.0, abs=1e-5)
+    with pytest.raises(ValueError, match="fault_penalty"):
+        PerBlockVecEnv(gym.make(ENV_ID), fault_penalty=-1.0)
+
+
+@pytest.mark.parametrize("value, message", [("-2", "per_block_fault_penalty must be in [0, 100]"),
+                                            ("1", "per_block_fault_penalty needs per_block=true")])
+def test_fault_penalty_bad_values_fail_in_one_line(tmp_path: Path, capsys, value: str,
+                                                   message: str) -> None:
+    """agents.train checks per_block_fault_penalty before it builds anything."""
+    view = ["per_block=true" if value == "-2" else "per_block=false"]
+    argv = ["--env", ENV_ID, "--algo", "sac", "--timesteps", "10", "--out", str(tmp_path / "x"),
+            "--no-progress", "--hyperparams", *view, f"per_block_fault_penalty={value}"]
+    assert train.main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0], err
+    assert not (tmp_path / "x").exists()
