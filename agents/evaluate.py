@@ -3,7 +3,7 @@
 ::
 
     python -m agents.evaluate runs/NAME/best_model.zip --episodes 100 --seed 50000 \\
-        [--env-kwargs '{"granularity": "fine"}'] [--out runs/NAME/eval-50000.json]
+        [--env-kwargs '{"granularity": "fine"}'] [--stochastic] [--out runs/NAME/eval-50000.json]
 
 The environment id, its constructor arguments and the policy's view
 (``per_robot`` / ``per_block``) come from the ``config.json`` that
@@ -12,6 +12,10 @@ arguments (e.g. another granularity).  Prints (and with ``--out`` writes
 atomically) a JSON object: ``success_rate``, ``mean_final_metric``,
 ``mean_episode_length``, ``feasible_fraction``, ``success_rate_feasible``,
 ``mean_objects_within_tolerance``, plus the episodes, seed, model and wall time.
+The policy acts deterministically (its mean action, as in training's
+evaluations); ``--stochastic`` samples its actions instead (SB3's
+``deterministic=False``, torch seeded with ``--seed``), which can free a
+policy stuck where its mean action is zero.
 
 Loading a model zip unpickles code (stable-baselines3 uses cloudpickle): name
 only files you trust.  Exit status 2 with one line on a bad argument.
@@ -100,17 +104,20 @@ def load_run_policy(path: str | Path, episodes: int,
 
 def evaluate_model(path: str | Path, episodes: int = 100, seed: int = 50_000,
                    env_kwargs: dict[str, Any] | None = None,
-                   view_kwargs: dict[str, Any] | None = None) -> dict[str, Any]:
-    """Deterministic episodes of the model at ``path`` on starts from ``seed, seed + 1, ...``
-    (``view_kwargs``: see :func:`load_run_policy`)."""
+                   view_kwargs: dict[str, Any] | None = None,
+                   deterministic: bool = True) -> dict[str, Any]:
+    """Episodes of the model at ``path`` on starts from ``seed, seed + 1, ...``
+    (``view_kwargs``: see :func:`load_run_policy`; ``deterministic=False`` samples the
+    policy's actions, see :func:`agents.train.evaluate`)."""
     from agents.train import evaluate
 
     p = Path(path)
     _, env_id, kwargs, env, _, policy = load_run_policy(p, episodes, env_kwargs, view_kwargs)
     t0 = time.perf_counter()
-    result = evaluate(policy, env, episodes, seed)
+    result = evaluate(policy, env, episodes, seed, deterministic)
     env.close()
-    return {**result, "episodes": episodes, "seed": seed, "model": str(p), "env": env_id,
+    return {**result, "episodes": episodes, "seed": seed, "deterministic": bool(deterministic),
+            "model": str(p), "env": env_id,
             "env_kwargs": kwargs, **({"per_block_kwargs": view_kwargs} if view_kwargs else {}),
             "wall_time": round(time.perf_counter() - t0, 1),
             "format": "alice-gym-eval", "version": 1}
@@ -159,12 +166,20 @@ def run_model_command(args: argparse.Namespace, run: Any) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The command-line interface."""
-    return model_parser("python -m agents.evaluate", __doc__.splitlines()[0], 100)
+    p = model_parser("python -m agents.evaluate", __doc__.splitlines()[0], 100)
+    p.add_argument("--stochastic", action="store_true",
+                   help="sample the policy's actions instead of taking its mean action")
+    return p
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point: 0 on success, 2 on a bad argument."""
-    return run_model_command(build_parser().parse_args(argv), evaluate_model)
+    args = build_parser().parse_args(argv)
+
+    def run(*a: Any) -> dict[str, Any]:
+        return evaluate_model(*a, deterministic=not args.stochastic)
+
+    return run_model_command(args, run)
 
 
 if __name__ == "__main__":

@@ -230,8 +230,16 @@ def make_env(env_id: str, env_kwargs: dict[str, Any], feasible_starts: bool = Fa
 
 
 # --------------------------------------------------------------------------- evaluation
-def evaluate(model: Any, env: gym.Env[Any, Any], episodes: int, seed: int) -> dict[str, float]:
-    """Deterministic episodes on starts drawn from ``seed, seed + 1, ...``."""
+def evaluate(model: Any, env: gym.Env[Any, Any], episodes: int, seed: int,
+             deterministic: bool = True) -> dict[str, float]:
+    """Episodes on starts drawn from ``seed, seed + 1, ...``: the policy's deterministic
+    action, or with ``deterministic=False`` a sample from its action distribution (SB3's
+    ``predict(deterministic=False)``; torch's generator is seeded with ``seed`` first, so a
+    stochastic evaluation repeats too)."""
+    if not deterministic:
+        import torch
+
+        torch.manual_seed(seed)
     successes, finals, lengths, feasible, feasible_successes = [], [], [], 0, 0
     placed: list[int] = []
     u: Any = env.unwrapped
@@ -240,7 +248,7 @@ def evaluate(model: Any, env: gym.Env[Any, Any], episodes: int, seed: int) -> di
         ok_start = start_is_feasible(env)
         done, length = False, 0
         while not done:
-            action, _ = model.predict(obs, deterministic=True)
+            action, _ = model.predict(obs, deterministic=deterministic)
             obs, _, terminated, truncated, info = env.step(action)
             length += 1
             done = terminated or truncated

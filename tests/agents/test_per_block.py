@@ -123,6 +123,16 @@ def test_per_block_training_smoke_and_errors(tmp_path: Path, capsys) -> None:
     result = json.loads(report.read_text())
     assert result["episodes"] == 1 and result["env_kwargs"]["max_episode_steps"] == 20
     assert result["mean_episode_length"] <= 20 and 0.0 <= result["success_rate"] <= 1.0
+    assert result["deterministic"] is True
+    # --stochastic samples the actions, seeded: the same command gives the same result
+    sampled = []
+    for k in range(2):
+        path = tmp_path / f"stochastic{k}.json"
+        assert evaluate.main([str(out / "model.zip"), "--episodes", "1", "--seed", "7",
+                              "--env-kwargs", '{"max_episode_steps": 20}', "--stochastic",
+                              "--out", str(path)]) == 0
+        sampled.append({k: v for k, v in json.loads(path.read_text()).items() if k != "wall_time"})
+    assert sampled[0] == sampled[1] and sampled[0]["deterministic"] is False
     (tmp_path / "lonely").mkdir()
     (tmp_path / "lonely" / "m.zip").write_bytes((out / "model.zip").read_bytes())
     capsys.readouterr()

@@ -12,6 +12,8 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
+import gymnasium as gym  # noqa: E402
+
 from agents import train  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -104,3 +106,29 @@ def test_malformed_yaml_exits_2_naming_the_file(tmp_path: Path) -> None:
     assert res.returncode == 2
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and "sac.yml" in lines[0] and "malformed YAML" in lines[0]
+
+
+def test_evaluate_passes_the_deterministic_flag_and_seeds_sampling() -> None:
+    """train.evaluate asks the policy for its mean action by default and for a sample with
+    deterministic=False, after seeding torch with the evaluation seed."""
+    import torch
+
+    env = gym.make("Jabberwocky-Robots-v0", max_episode_steps=3)
+    asked: list[bool] = []
+    draws: list[float] = []
+
+    class Recorder:
+        def predict(self, obs, deterministic=True):
+            asked.append(deterministic)
+            draws.append(float(torch.rand(1)))
+            return env.action_space.sample() * 0.0, None
+
+    train.evaluate(Recorder(), env, 1, 5)
+    assert asked == [True] * 3
+    asked.clear()
+    draws.clear()
+    train.evaluate(Recorder(), env, 1, 5, deterministic=False)
+    first = list(draws)
+    draws.clear()
+    train.evaluate(Recorder(), env, 1, 5, deterministic=False)
+    assert asked == [False] * 6 and draws == first
