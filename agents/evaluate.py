@@ -41,7 +41,7 @@ __all__ = ["evaluate_model", "load_run_policy", "model_parser", "run_model_comma
 
 
 #: the per-block view's options that act at evaluation (``--per-block-kwargs``)
-POLICY_VIEW_KEYS = ("auto_release", "no_regrip", "select", "auto_place")
+POLICY_VIEW_KEYS = ("auto_release", "no_regrip", "select", "auto_place", "auto_grip")
 
 
 def load_run_policy(path: str | Path, episodes: int,

@@ -85,7 +85,7 @@ from gymnasium import spaces
 from numpy.typing import NDArray
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
-from alice_gym.embodiments.manipulator import ManipulatorEmbodiment
+from alice_gym.embodiments.manipulator import CARTESIAN_STEP, ManipulatorEmbodiment
 from alice_gym.workspace import OVERLAP_AREA_TOLERANCE, overlap_area
 
 __all__ = ["PerBlockVecEnv", "PerBlockPolicy", "BlockView", "select_block", "block_spaces",
@@ -99,6 +99,7 @@ SELECT_RULES = ("furthest", "free_target")
 _SUCTION = 4  # the manipulator action's suction component
 _CENTER = 0.25
 _BLOCK_TOP = 0.03  # the blocks' height: the cup face touches a resting block's top at z = 0.03 m
+_GRIP_CLEARANCE = 0.001  # the grip primitive lowers the cup face to this far above the top (m)
 _FINE_FEATURES = 5
 _FINE_POSITION_GAIN = 30.0  # 1/m: tanh(30 * 1 cm) = 0.29, tanh(30 * 5 cm) = 0.91
 _FINE_ANGLE_GAIN = 6.0  # 1/rad: tanh(6 * 5 degrees) = 0.48
@@ -223,18 +224,46 @@ class BlockView:
         out[_SUCTION] = 1.0 if self.cup_lift(parts) > height else -1.0
         return out
 
+    def over_block(self, parts: dict[str, Any], j: int) -> bool:
+        """The cup's centre lies over block ``j``'s (rotated) footprint."""
+        tool = ManipulatorEmbodiment.forward_kinematics(parts["q"])
+        x, y, c, s = parts["achieved"][j]
+        dx, dy = tool[0] - x, tool[1] - y
+        hx, hy = self.half_footprints[j]
+        return bool(abs(c * dx + s * dy) <= hx and abs(-s * dx + c * dy) <= hy)
+
+    def grip_action(self, parts: dict[str, Any], i: int,
+                    action: NDArray[np.float32]) -> NDArray[np.float32] | None:
+        """The grip primitive (``auto_grip``): while nothing is held, block ``i`` is not
+        placed and the cup's centre lies over its top face, the action that lowers the cup
+        straight down (at most one step's travel, to 1 mm above the top face) with the
+        suction on, so that the cup attaches on arrival; None otherwise (the learner's
+        ``action`` stands)."""
+        if parts["held"] >= 0 or self.done(parts, i) or not self.over_block(parts, i):
+            return None
+        out = np.zeros_like(action)
+        out[2] = float(np.clip((_GRIP_CLEARANCE - self.cup_lift(parts)) / CARTESIAN_STEP[2],
+                               -1.0, 1.0))
+        out[_SUCTION] = 1.0
+        return out
+
     def apply_rules(self, parts: dict[str, Any], i: int, action: NDArray[np.float32],
                     auto_release: float, no_regrip: bool,
-                    auto_place: float) -> NDArray[np.float32]:
+                    auto_place: float, auto_grip: bool = False) -> NDArray[np.float32]:
         """``action`` for selected block ``i`` after the hybrid's rules, as the training view
         and :class:`PerBlockPolicy` both apply them: the release rule (``auto_release``,
         :meth:`releases`) and the grip gate (``no_regrip``, :meth:`over_placed`) switch the
-        suction off; the place primitive (``auto_place``, :meth:`place_action`) replaces the
-        whole action.  The input is never modified."""
+        suction off; the grip primitive (``auto_grip``, :meth:`grip_action`) and the place
+        primitive (``auto_place``, :meth:`place_action`) replace the whole action.  The
+        input is never modified."""
         if (auto_release and self.releases(parts, i, auto_release)) or (
                 no_regrip and self.over_placed(parts)):
             action = action.copy()
             action[_SUCTION] = -1.0
+        if auto_grip:
+            gripping = self.grip_action(parts, i, action)
+            if gripping is not None:
+                return gripping
         if auto_place:
             placing = self.place_action(parts, i, auto_place, action)
             if placing is not None:
@@ -247,12 +276,9 @@ class BlockView:
         switching the suction on would pick it up again."""
         if parts["held"] >= 0:
             return False
-        tool = ManipulatorEmbodiment.forward_kinematics(parts["q"])
         ach, des = parts["achieved"], parts["desired"]
-        for j, (x, y, c, s) in enumerate(ach):
-            dx, dy = tool[0] - x, tool[1] - y
-            hx, hy = self.half_footprints[j]
-            if abs(c * dx + s * dy) <= hx and abs(-s * dx + c * dy) <= hy:
+        for j in range(self.n):
+            if self.over_block(parts, j):
                 p, a = self.block_errors(ach, des, j)
                 return p <= self.position_tolerance and a <= self.angle_tolerance
         return False
@@ -468,6 +494,17 @@ class PerBlockVecEnv(VecEnv):
             are the primitive's.  The replay buffer stores the learner's own
             action (SB3 stores what it asked for), the transition is what the
             primitive did.  :class:`PerBlockPolicy` applies the same primitive.
+        auto_grip: a *grip primitive*: while nothing is held and the cup's centre
+            lies over the selected block's top face, the action becomes "down to
+            1 mm above the face, suction on" (:meth:`BlockView.grip_action`), so
+            the cup attaches on arrival.  The learner brings the cup over the
+            block; lowering and switching on are the primitive's.  Measured on
+            configuration M's model (trained without it) with the place
+            primitive, the gate and ``free_target`` at evaluation, the learned
+            policy's own failures were mostly stalls with nothing held: a mean
+            action of zero with the cup hovering 1-2 cm above the block, or
+            wandering at the lift's top.  :class:`PerBlockPolicy` applies the
+            same primitive.
         scripted_order: the analytic solver's ``order`` for the recipes the
             scripted controller follows in prefixes and in
             :func:`prefill_with_scripted`; ``"search"`` (another order where the
@@ -482,7 +519,9 @@ class PerBlockVecEnv(VecEnv):
                  success_truncates: bool = False, auto_release: float = 0.0,
                  lift: float = 0.0, no_regrip: bool = False,
                  select: str = "furthest", scripted_order: str = "dependency",
-                 auto_place: float = 0.0, fault_penalty: float = 0.0) -> None:
+                 auto_place: float = 0.0, fault_penalty: float = 0.0,
+                 auto_grip: bool = False) -> None:
+        self.auto_grip = bool(auto_grip)
         if not 0.0 <= float(fault_penalty) <= 100.0:
             raise ValueError(f"fault_penalty must be in [0, 100], got {fault_penalty!r}")
         self.fault_penalty = float(fault_penalty)
@@ -600,7 +639,7 @@ class PerBlockVecEnv(VecEnv):
         if self._parts is not None:
             self._action = self.view.apply_rules(self._parts, self._block, self._action,
                                                  self.auto_release, self.no_regrip,
-                                                 self.auto_place)
+                                                 self.auto_place, self.auto_grip)
 
     def step_wait(self) -> Any:
         """Step the environment; end the sub-episode as described in the module doc."""
@@ -719,7 +758,10 @@ class PerBlockPolicy:
 
     def __init__(self, model: Any, env: Any, scale: float = 6.67, fine: bool = False,
                  auto_release: float = 0.0, no_regrip: bool = False,
-                 select: str = "furthest", auto_place: float = 0.0) -> None:
+                 select: str = "furthest", auto_place: float = 0.0,
+                 auto_grip: bool = False) -> None:
+        #: the grip primitive, as in :class:`PerBlockVecEnv`
+        self.auto_grip = bool(auto_grip)
         for name, h in (("auto_release", auto_release), ("auto_place", auto_place)):
             if not 0.0 <= float(h) <= 0.2:
                 raise ValueError(f"{name} must be a height in [0, 0.2] m, got {h!r}")
@@ -739,12 +781,13 @@ class PerBlockPolicy:
         the fine inputs, the release rule, the grip gate, the selection rule and the place
         primitive; missing keys take their defaults."""
         kw = kwargs or {}
-        for key in ("fine", "no_regrip"):
+        for key in ("fine", "no_regrip", "auto_grip"):
             if not isinstance(kw.get(key, False), bool):
                 raise ValueError(f"{key} must be true or false, got {kw[key]!r}")
         return cls(model, env, float(kw.get("scale", 6.67)), bool(kw.get("fine", False)),
                    float(kw.get("auto_release", 0.0)), bool(kw.get("no_regrip", False)),
-                   str(kw.get("select", "furthest")), float(kw.get("auto_place", 0.0)))
+                   str(kw.get("select", "furthest")), float(kw.get("auto_place", 0.0)),
+                   bool(kw.get("auto_grip", False)))
 
     def predict(self, obs: dict[str, NDArray[Any]], state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[Any, None]:
@@ -755,7 +798,7 @@ class PerBlockPolicy:
         action, _ = self.model.predict(single, deterministic=deterministic)
         out = np.asarray(action, dtype=np.float32).reshape(self.action_space.shape)
         return self.view.apply_rules(parts, block, out, self.auto_release, self.no_regrip,
-                                     self.auto_place), None
+                                     self.auto_place, self.auto_grip), None
 
 
 class SuctionReleaseNoise:

@@ -60,6 +60,7 @@ SPECIAL_KEYS = ("n_timesteps", "policy", "env_kwargs", "her_kwargs", "n_envs", "
                 "per_block_suction", "per_block_success_truncates",
                 "per_block_auto_release", "per_block_lift", "per_block_no_regrip", "per_block_select",
                 "per_block_scripted_order", "per_block_auto_place", "per_block_fault_penalty",
+                "per_block_auto_grip",
                 "scripted_episodes",
                 "bc_steps",
                 "per_block_max_steps", "normalize", "frame_stack")
@@ -497,7 +498,8 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
                         "select": str(hp.pop("per_block_select", "furthest")),
                         "scripted_order": str(hp.pop("per_block_scripted_order", "dependency")),
                         "auto_place": float(hp.pop("per_block_auto_place", 0.0)),
-                        "fault_penalty": float(hp.pop("per_block_fault_penalty", 0.0))}
+                        "fault_penalty": float(hp.pop("per_block_fault_penalty", 0.0)),
+                        "auto_grip": _flag(hp, "per_block_auto_grip")}
     release_noise = float(hp.pop("per_block_release_noise", 0.0))
     if release_noise and not per_block:
         raise TrainConfigurationError("per_block_release_noise needs per_block=true",
@@ -543,7 +545,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
                          ("success_truncates", False), ("auto_release", 0.0), ("lift", 0.0),
                          ("no_regrip", False), ("select", "furthest"),
                          ("scripted_order", "dependency"), ("auto_place", 0.0),
-                         ("fault_penalty", 0.0)):
+                         ("fault_penalty", 0.0), ("auto_grip", False)):
         if not per_block and per_block_kwargs[key] != default:
             raise TrainConfigurationError(f"per_block_{key} needs per_block=true",
                                           argument="--hyperparams")

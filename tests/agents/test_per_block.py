@@ -831,3 +831,58 @@ def test_fault_penalty_bad_values_fail_in_one_line(tmp_path: Path, capsys, value
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and message in err[0], err
     assert not (tmp_path / "x").exists()
+
+
+def test_auto_grip_lowers_the_cup_onto_the_block_beneath_it(tmp_path: Path, capsys) -> None:
+    """The grip primitive: a model that only brings the cup over the selected block, high up
+    and with the suction off, grips it once auto_grip is on (never without); the primitive's
+    action is "down to 1 mm above the face, suction on", the same in the training view and in
+    PerBlockPolicy, and it leaves a placed block alone."""
+    from agents.per_block import BlockView
+
+    class Hover:  # over the block (from the single-block view's cup-to-block dx, dy), high
+        def predict(self, obs, deterministic=True):
+            o = obs["observation"]
+            return np.array([np.clip(5 * o[16], -1, 1), np.clip(5 * o[17], -1, 1), 1.0, 0.0,
+                             -1.0], np.float32), None
+
+    gripped = {}
+    for flag in (False, True):
+        env = gym.make(ENV_ID, granularity="end")
+        vec = PerBlockVecEnv(env, auto_grip=flag)
+        vec.seed(3)
+        vec.reset()
+        u = env.unwrapped
+        view = BlockView(env)
+        policy = PerBlockPolicy(Hover(), env, auto_grip=flag)
+        gripped[flag], active = -1, 0
+        for _ in range(150):
+            obs = u.observe()
+            parts = view.parts(obs)
+            block = select_block(view, parts)
+            if parts["held"] >= 0:
+                gripped[flag] = parts["held"]
+                break
+            action = policy.predict(obs)[0]
+            primitive = view.grip_action(parts, block, np.zeros(5, np.float32))
+            if flag and primitive is not None:
+                active += 1
+                lift = view.cup_lift(parts)
+                expected = np.array([0, 0, np.clip((0.001 - lift) / 0.01, -1, 1), 0, 1],
+                                    np.float32)
+                np.testing.assert_allclose(action, expected, atol=1e-6)
+            vec.step_async(Hover().predict(vec.view.observe(parts, block))[0][None])
+            np.testing.assert_array_equal(vec._action, action)
+            vec.step_wait()
+        if flag:
+            assert active > 0
+    assert gripped[False] == -1 and gripped[True] >= 0
+    # not over a placed block: with its target where it lies, the block is done
+    parts = view.parts(u.observe())
+    placed = dict(parts, held=-1, desired=parts["achieved"].copy())
+    assert view.grip_action(placed, 0, np.zeros(5, np.float32)) is None
+    argv = ["--env", ENV_ID, "--algo", "sac", "--timesteps", "10", "--out", str(tmp_path / "x"),
+            "--no-progress", "--hyperparams", "per_block=true", "per_block_auto_grip=0.5"]
+    assert train.main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "per_block_auto_grip must be true or false" in err[0], err
