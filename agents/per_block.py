@@ -100,6 +100,7 @@ _SUCTION = 4  # the manipulator action's suction component
 _CENTER = 0.25
 _BLOCK_TOP = 0.03  # the blocks' height: the cup face touches a resting block's top at z = 0.03 m
 _GRIP_CLEARANCE = 0.001  # the grip primitive lowers the cup face to this far above the top (m)
+_GRIP_STILL = 0.3  # ... once the asked horizontal and yaw motion is at most this (a share of a step)
 _FINE_FEATURES = 5
 _FINE_POSITION_GAIN = 30.0  # 1/m: tanh(30 * 1 cm) = 0.29, tanh(30 * 5 cm) = 0.91
 _FINE_ANGLE_GAIN = 6.0  # 1/rad: tanh(6 * 5 degrees) = 0.48
@@ -235,13 +236,18 @@ class BlockView:
     def grip_action(self, parts: dict[str, Any], i: int,
                     action: NDArray[np.float32]) -> NDArray[np.float32] | None:
         """The grip primitive (``auto_grip``): while nothing is held, block ``i`` is not
-        placed and the cup's centre lies over its top face, the action that lowers the cup
-        straight down (at most one step's travel, to 1 mm above the top face) with the
-        suction on, so that the cup attaches on arrival; None otherwise (the learner's
-        ``action`` stands)."""
+        placed, the cup's centre lies over its top face and ``action`` asks for (almost) no
+        horizontal or wrist motion (each component at most 0.3 of a step), the same action
+        with the height set to go down (at most one step's travel, to 1 mm above the top
+        face) and the suction on, so that the cup attaches on arrival; None otherwise (the
+        learner's ``action`` stands).  Stopping over the block is the learner's choice of
+        where to grip; passing over it on the way elsewhere does not trigger a grip (nor does
+        the scripted controller's approach, whose own descent this then only speeds up)."""
         if parts["held"] >= 0 or self.done(parts, i) or not self.over_block(parts, i):
             return None
-        out = np.zeros_like(action)
+        if max(abs(float(action[0])), abs(float(action[1])), abs(float(action[3]))) > _GRIP_STILL:
+            return None
+        out = np.array(action, dtype=np.float32, copy=True)
         out[2] = float(np.clip((_GRIP_CLEARANCE - self.cup_lift(parts)) / CARTESIAN_STEP[2],
                                -1.0, 1.0))
         out[_SUCTION] = 1.0
@@ -468,14 +474,10 @@ class PerBlockVecEnv(VecEnv):
             the cup's centre is over a placed block (:meth:`BlockView.over_placed`).
             Without it a policy whose suction stays on picks a block it has just
             placed (or that ``auto_release`` let go of) up again: measured on
-            configuration M's model with a 3 cm release rule at evaluation.  The
-            scripted controller completes its runs with the gate too (after an
-            early release by the rule its own "place" phase would grip the block
-            again, and the gate stops that); but its recipe may schedule a block
-            that already lies within tolerance (it moves anything more than
-            0.1 mm or 0.1 degrees from its solved pose), and then the gate
-            suppresses that grip while the stored demonstration still says
-            "suction on".  :class:`PerBlockPolicy` applies the same gate.
+            configuration M's model with a 3 cm release rule at evaluation.
+            The scripted prefill is not subject to it (nor to the other rules:
+            :func:`prefill_with_scripted`).  :class:`PerBlockPolicy` applies the
+            same gate.
         fault_penalty: subtracted from the reward of the step on which the
             environment's episode ends terminated by a fault (a block pushed
             off the table: ``info["fault"]``); stored as ``info["fault"]`` so
@@ -494,11 +496,16 @@ class PerBlockVecEnv(VecEnv):
             are the primitive's.  The replay buffer stores the learner's own
             action (SB3 stores what it asked for), the transition is what the
             primitive did.  :class:`PerBlockPolicy` applies the same primitive.
-        auto_grip: a *grip primitive*: while nothing is held and the cup's centre
-            lies over the selected block's top face, the action becomes "down to
-            1 mm above the face, suction on" (:meth:`BlockView.grip_action`), so
-            the cup attaches on arrival.  The learner brings the cup over the
-            block; lowering and switching on are the primitive's.  Measured on
+        auto_grip: a *grip primitive*: while nothing is held, the cup's centre
+            lies over the selected block's top face and the learner asks for
+            (almost) no horizontal or wrist motion, the action's height becomes
+            "down to 1 mm above the face" and its suction "on"
+            (:meth:`BlockView.grip_action`), so the cup attaches on arrival.
+            The learner brings the cup over the block and stops there; lowering
+            and switching on are the primitive's.  (Without the stillness
+            condition the primitive fired wherever the cup crossed a block's
+            edge: the scripted controller's approach then gripped blocks off
+            centre and placed 8 of 20 random starts instead of 19.)  Measured on
             configuration M's model (trained without it) with the place
             primitive, the gate and ``free_target`` at evaluation, the learned
             policy's own failures were mostly stalls with nothing held: a mean
@@ -557,6 +564,8 @@ class PerBlockVecEnv(VecEnv):
         self.prefix_episodes = 0
         self._prefix_rng = np.random.default_rng(0)
         self._prefix_enabled = True
+        #: whether step_async applies the hybrid's rules (off for the scripted prefill)
+        self._rules_enabled = True
         self.env = env
         self.view = BlockView(env, scale, fine, select)
         if len(set(self.view.aspects)) != 1:
@@ -636,7 +645,7 @@ class PerBlockVecEnv(VecEnv):
             a = float(np.clip(self._action[_SUCTION], -1.0, 1.0))
             self._action = self._action.copy()
             self._action[_SUCTION] = 1.0 if self._suction_rng.random() < 0.5 * (1.0 + a) else -1.0
-        if self._parts is not None:
+        if self._parts is not None and self._rules_enabled:
             self._action = self.view.apply_rules(self._parts, self._block, self._action,
                                                  self.auto_release, self.no_regrip,
                                                  self.auto_place, self.auto_grip)
@@ -861,7 +870,13 @@ def prefill_with_scripted(model: Any, vec: PerBlockVecEnv, episodes: int,
     manipulator's scripted controller (the analytic generating mechanism),
     seen through the single-block view exactly as the learner's own steps are
     (same observations, rewards, sub-episode ends), and stored with SB3's own
-    ``_store_transition`` (HER relabels them like any episode).  Demonstrations
+    ``_store_transition`` (HER relabels them like any episode).  The controller
+    is a complete policy: the hybrid's rules (``auto_release``, ``no_regrip``,
+    ``auto_place``, ``auto_grip``), which stand in for parts of the learner,
+    do not alter its actions, so each stored action is the one executed.  (The
+    grip primitive would otherwise grip during the controller's approach, which
+    then switches the suction off again: 8 of 20 random starts completed
+    instead of 19.)  Demonstrations
     in the replay buffer against the exploration problem of pick-and-place
     (Nair et al. 2018, "Overcoming exploration in reinforcement learning with
     demonstrations"), without their behaviour-cloning loss.  An episode whose
@@ -874,6 +889,7 @@ def prefill_with_scripted(model: Any, vec: PerBlockVecEnv, episodes: int,
     emb = u.embodiment
     zero = np.zeros(vec.action_space.shape, dtype=np.float32)
     enabled, vec._prefix_enabled = vec._prefix_enabled, False  # demonstrations from true starts
+    rules, vec._rules_enabled = vec._rules_enabled, False  # the controller's own actions
     try:
         obs = vec.reset()
         steps = 0
@@ -897,6 +913,7 @@ def prefill_with_scripted(model: Any, vec: PerBlockVecEnv, episodes: int,
                 steps += 1
     finally:
         vec._prefix_enabled = enabled
+        vec._rules_enabled = rules
     return steps
 
 

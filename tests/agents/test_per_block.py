@@ -264,6 +264,39 @@ def test_prefill_with_scripted_fills_the_her_buffer_with_whole_episodes() -> Non
     model.learn(20)  # learning continues from the filled buffer
 
 
+def test_prefill_stores_the_controllers_own_actions_without_the_hybrids_rules() -> None:
+    """With every hybrid rule on, the scripted prefill still executes (and stores) exactly
+    the controller's actions, and the rules are back on for the learner afterwards."""
+    from stable_baselines3 import SAC, HerReplayBuffer
+
+    from agents.per_block import prefill_with_scripted
+
+    kwargs = {"auto_place": 0.005, "no_regrip": True, "auto_grip": True}
+    env = gym.make(ENV_ID, granularity="end", imitator_start="random")
+    vec = PerBlockVecEnv(env, grip_offset=0.05, **kwargs)
+    executed: list[np.ndarray] = []
+    step = env.unwrapped.step
+
+    def recording_step(action):
+        executed.append(np.asarray(action, np.float32).copy())
+        return step(action)
+
+    env.unwrapped.step = recording_step
+    vec.seed(50000)
+    model = SAC("MultiInputPolicy", vec, buffer_size=5000, learning_starts=10, batch_size=16,
+                policy_kwargs={"net_arch": [16, 16]}, replay_buffer_class=HerReplayBuffer,
+                seed=0)
+    steps = prefill_with_scripted(model, vec, episodes=1)
+    stored = model.replay_buffer.actions[:steps, 0]
+    np.testing.assert_array_equal(np.stack(executed[-steps:]), stored)
+    assert vec._rules_enabled
+    vec.step_async(np.ones((1, 5), np.float32))  # the rules apply to the learner again
+    parts = vec._parts
+    expected = vec.view.apply_rules(parts, vec._block, np.ones(5, np.float32), 0.0, True,
+                                    0.005, True)
+    np.testing.assert_array_equal(vec._action, expected)
+
+
 def test_scripted_episodes_need_the_per_block_view(tmp_path: Path, capsys) -> None:
     argv = ["--env", ENV_ID, "--algo", "sac", "--timesteps", "10", "--out", str(tmp_path / "x"),
             "--no-progress", "--hyperparams", "per_block=false", "scripted_episodes=2"]
@@ -834,10 +867,11 @@ def test_fault_penalty_bad_values_fail_in_one_line(tmp_path: Path, capsys, value
 
 
 def test_auto_grip_lowers_the_cup_onto_the_block_beneath_it(tmp_path: Path, capsys) -> None:
-    """The grip primitive: a model that only brings the cup over the selected block, high up
-    and with the suction off, grips it once auto_grip is on (never without); the primitive's
-    action is "down to 1 mm above the face, suction on", the same in the training view and in
-    PerBlockPolicy, and it leaves a placed block alone."""
+    """The grip primitive: a model that only brings the cup over the selected block and stops
+    there, high up and with the suction off, grips it once auto_grip is on (never without);
+    the primitive sets the action's height to "down to 1 mm above the face" and the suction
+    on, the same in the training view and in PerBlockPolicy; it waits while the model asks
+    for horizontal motion, and it leaves a placed block alone."""
     from agents.per_block import BlockView
 
     class Hover:  # over the block (from the single-block view's cup-to-block dx, dy), high
@@ -864,14 +898,18 @@ def test_auto_grip_lowers_the_cup_onto_the_block_beneath_it(tmp_path: Path, caps
                 gripped[flag] = parts["held"]
                 break
             action = policy.predict(obs)[0]
-            primitive = view.grip_action(parts, block, np.zeros(5, np.float32))
+            asked = Hover().predict(view.observe(parts, block))[0]
+            primitive = view.grip_action(parts, block, asked)
             if flag and primitive is not None:
                 active += 1
                 lift = view.cup_lift(parts)
-                expected = np.array([0, 0, np.clip((0.001 - lift) / 0.01, -1, 1), 0, 1],
-                                    np.float32)
+                expected = asked.copy()
+                expected[2], expected[4] = np.clip((0.001 - lift) / 0.01, -1, 1), 1.0
                 np.testing.assert_allclose(action, expected, atol=1e-6)
-            vec.step_async(Hover().predict(vec.view.observe(parts, block))[0][None])
+                moving = asked.copy()
+                moving[0] = 0.5  # passing over the block: no grip
+                assert view.grip_action(parts, block, moving) is None
+            vec.step_async(asked[None])
             np.testing.assert_array_equal(vec._action, action)
             vec.step_wait()
         if flag:
