@@ -100,7 +100,6 @@ _SUCTION = 4  # the manipulator action's suction component
 _CENTER = 0.25
 _BLOCK_TOP = 0.03  # the blocks' height: the cup face touches a resting block's top at z = 0.03 m
 _GRIP_CLEARANCE = 0.001  # the grip primitive lowers the cup face to this far above the top (m)
-_GRIP_STILL = 0.3  # ... once the asked horizontal and yaw motion is at most this (a share of a step)
 _FINE_FEATURES = 5
 _FINE_POSITION_GAIN = 30.0  # 1/m: tanh(30 * 1 cm) = 0.29, tanh(30 * 5 cm) = 0.91
 _FINE_ANGLE_GAIN = 6.0  # 1/rad: tanh(6 * 5 degrees) = 0.48
@@ -236,18 +235,13 @@ class BlockView:
     def grip_action(self, parts: dict[str, Any], i: int,
                     action: NDArray[np.float32]) -> NDArray[np.float32] | None:
         """The grip primitive (``auto_grip``): while nothing is held, block ``i`` is not
-        placed, the cup's centre lies over its top face and ``action`` asks for (almost) no
-        horizontal or wrist motion (each component at most 0.3 of a step), the same action
-        with the height set to go down (at most one step's travel, to 1 mm above the top
-        face) and the suction on, so that the cup attaches on arrival; None otherwise (the
-        learner's ``action`` stands).  Stopping over the block is the learner's choice of
-        where to grip; passing over it on the way elsewhere does not trigger a grip (nor does
-        the scripted controller's approach, whose own descent this then only speeds up)."""
+        placed and the cup's centre lies over its top face, the action that lowers the cup
+        straight down (no horizontal or wrist motion; at most one step's travel, to 1 mm
+        above the top face) with the suction on, so that the cup attaches on arrival; None
+        otherwise (the learner's ``action`` stands)."""
         if parts["held"] >= 0 or self.done(parts, i) or not self.over_block(parts, i):
             return None
-        if max(abs(float(action[0])), abs(float(action[1])), abs(float(action[3]))) > _GRIP_STILL:
-            return None
-        out = np.array(action, dtype=np.float32, copy=True)
+        out = np.zeros_like(action)
         out[2] = float(np.clip((_GRIP_CLEARANCE - self.cup_lift(parts)) / CARTESIAN_STEP[2],
                                -1.0, 1.0))
         out[_SUCTION] = 1.0
@@ -496,16 +490,12 @@ class PerBlockVecEnv(VecEnv):
             are the primitive's.  The replay buffer stores the learner's own
             action (SB3 stores what it asked for), the transition is what the
             primitive did.  :class:`PerBlockPolicy` applies the same primitive.
-        auto_grip: a *grip primitive*: while nothing is held, the cup's centre
-            lies over the selected block's top face and the learner asks for
-            (almost) no horizontal or wrist motion, the action's height becomes
-            "down to 1 mm above the face" and its suction "on"
+        auto_grip: a *grip primitive*: while nothing is held and the cup's centre
+            lies over the selected block's top face, the action becomes "straight
+            down to 1 mm above the face, suction on"
             (:meth:`BlockView.grip_action`), so the cup attaches on arrival.
-            The learner brings the cup over the block and stops there; lowering
-            and switching on are the primitive's.  (Without the stillness
-            condition the primitive fired wherever the cup crossed a block's
-            edge: the scripted controller's approach then gripped blocks off
-            centre and placed 8 of 20 random starts instead of 19.)  Measured on
+            The learner brings the cup over the block; lowering and switching on
+            are the primitive's.  Measured on
             configuration M's model (trained without it) with the place
             primitive, the gate and ``free_target`` at evaluation, the learned
             policy's own failures were mostly stalls with nothing held: a mean

@@ -867,11 +867,10 @@ def test_fault_penalty_bad_values_fail_in_one_line(tmp_path: Path, capsys, value
 
 
 def test_auto_grip_lowers_the_cup_onto_the_block_beneath_it(tmp_path: Path, capsys) -> None:
-    """The grip primitive: a model that only brings the cup over the selected block and stops
-    there, high up and with the suction off, grips it once auto_grip is on (never without);
-    the primitive sets the action's height to "down to 1 mm above the face" and the suction
-    on, the same in the training view and in PerBlockPolicy; it waits while the model asks
-    for horizontal motion, and it leaves a placed block alone."""
+    """The grip primitive: a model that only brings the cup over the selected block, high up
+    and with the suction off, grips it once auto_grip is on (never without); the primitive's
+    action is "straight down to 1 mm above the face, suction on", the same in the training
+    view and in PerBlockPolicy, and it leaves a placed block alone."""
     from agents.per_block import BlockView
 
     class Hover:  # over the block (from the single-block view's cup-to-block dx, dy), high
@@ -903,12 +902,9 @@ def test_auto_grip_lowers_the_cup_onto_the_block_beneath_it(tmp_path: Path, caps
             if flag and primitive is not None:
                 active += 1
                 lift = view.cup_lift(parts)
-                expected = asked.copy()
-                expected[2], expected[4] = np.clip((0.001 - lift) / 0.01, -1, 1), 1.0
+                expected = np.array([0, 0, np.clip((0.001 - lift) / 0.01, -1, 1), 0, 1],
+                                    np.float32)
                 np.testing.assert_allclose(action, expected, atol=1e-6)
-                moving = asked.copy()
-                moving[0] = 0.5  # passing over the block: no grip
-                assert view.grip_action(parts, block, moving) is None
             vec.step_async(asked[None])
             np.testing.assert_array_equal(vec._action, action)
             vec.step_wait()
