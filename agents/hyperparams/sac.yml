@@ -40,7 +40,20 @@ Jabberwocky-Robots-v0:
   train_freq: 2
   gradient_steps: 1
 
-# Best result (2026-12-16): 20% success (20/100 starts, seed 50000; 15/100 from seed 60000), as a
+# 2026-12-16, later: the same model M with a scripted grip primitive as well (per_block_auto_grip:
+# straight down onto the selected block while the cup is over it, suction on):
+#   python -m agents.evaluate runs/manip-auto-M/model.zip --episodes 100 --seed 50000 \
+#       --per-block-kwargs '{"auto_place": 0.005, "no_regrip": true, "select": "free_target",
+#                            "auto_grip": true}'
+# 39/100 (seed 50000; 1.86 blocks, 0.196 m), 40/100 (seed 60000; 1.80, 0.201 m); sampling the
+# policy's actions (--stochastic): 42/100 and 49/100.  Without the grip primitive, --stochastic:
+# 26/100 (seed 50000).  A variant of the primitive that waited until the policy asked for at most
+# 0.3 of a step's horizontal and wrist motion: 25/100 (seed 50000).  What remains (a per-step
+# trace of the first 24 episodes, seed 50000): blocks held at the top of the lift outside
+# tolerance for the rest of the episode (5; M never trained on the off-centre grips the primitive
+# makes), the cup wandering far from the next block (4), a block near the left edge pushed off the
+# table early on (3).
+# Earlier result: 20% success (20/100 starts, seed 50000; 15/100 from seed 60000), as a
 # hybrid: run M's model (below: this entry trained 600k steps, then continued 350k with prefix starts,
 # success_truncates and a 0.5 cm release rule, 950k steps in all) evaluated with a scripted place
 # primitive, the grip gate and the free-target selection (agents/README.md):
