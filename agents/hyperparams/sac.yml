@@ -40,6 +40,29 @@ Jabberwocky-Robots-v0:
   train_freq: 2
   gradient_steps: 1
 
+# Best single-command result (2026-12-16, run V): this entry's configuration trained fresh with
+# the hybrid's rules in the loop from the start (scripted prefill untouched by them):
+#   python -m agents.train --env Jabberwocky-Manipulator-v0 --algo sac --her --seed 0 \
+#       --timesteps 600000 --out runs/manip-grip-V --eval-freq 50000 --eval-episodes 10 \
+#       --hyperparams per_block_prefix_starts=0.5 per_block_success_truncates=true \
+#       per_block_auto_place=0.005 per_block_no_regrip=true per_block_select=free_target \
+#       per_block_scripted_order=search per_block_fault_penalty=5 per_block_auto_grip=true
+# The learner reaches over the selected block, carries it and turns it into tolerance; gripping,
+# lowering and releasing are scripted primitives, the gate and the block order are rules.
+# In-training evaluation (10 starts, eval seed 10000), success / blocks within tolerance:
+#   0 / 0.1 at 100k, 0 / 0.4 at 150k, 10% / 0.5 at 200k, 0 / 0.4 at 250k, 20% / 1.1 at 300k,
+#   20% / 1.0 at 350k, 40% / 1.8 at 400k, 50% / 2.1 at 450k and 500k, 60% / 2.1 at 550k
+# Its snapshots over 100 fresh starts (python -m agents.evaluate MODEL --episodes 100 --seed 50000
+# [--stochastic]), deterministic / sampled actions:
+#   200k 19% / -, 300k 17% / 25%, 400k 29% / 41%, 450k 31% / 38%, 500k 39% / 40%,
+#   550k (runs/manip-grip-V/best_model.zip) 56% / 71% (2.06 / 2.49 blocks, 0.135 / 0.100 m);
+#   the 550k model from seed 60000: 45% / 63% (1.82 / 2.26 blocks, 0.163 / 0.144 m).
+# Steps count everything the environment did: 52k scripted prefill, the scripted prefixes.
+# Not in this entry's keys below: with them, every run of the entry (the tests' smoke runs too)
+# would begin episodes with scripted prefixes; pass them with --hyperparams as above.
+# The same options without the grip primitive and the fault penalty (run T, fresh): 0.0-0.4 blocks
+# to 400k (10% once, at 300k); its 300k model over 100 starts: 1% (4% with auto_grip added at
+# evaluation).  Stopped at 400k to give V the second core.
 # 2026-12-16, later: the same model M with a scripted grip primitive as well (per_block_auto_grip:
 # straight down onto the selected block while the cup is over it, suction on):
 #   python -m agents.evaluate runs/manip-auto-M/model.zip --episodes 100 --seed 50000 \
