@@ -51,12 +51,16 @@ Jabberwocky-Robots-v0:
 # lowering and releasing are scripted primitives, the gate and the block order are rules.
 # In-training evaluation (10 starts, eval seed 10000), success / blocks within tolerance:
 #   0 / 0.1 at 100k, 0 / 0.4 at 150k, 10% / 0.5 at 200k, 0 / 0.4 at 250k, 20% / 1.1 at 300k,
-#   20% / 1.0 at 350k, 40% / 1.8 at 400k, 50% / 2.1 at 450k and 500k, 60% / 2.1 at 550k
+#   20% / 1.0 at 350k, 40% / 1.8 at 400k, 50% / 2.1 at 450k and 500k, 60% / 2.1 at 550k, 60% / 2.3 at 600k;
+#   final evaluation (100 starts, seed 10000) of the 600k model: 49%, 2.05 blocks, 0.136 m.
+#   5708 s wall time (about 116 steps/s with the second core mostly free)
 # Its snapshots over 100 fresh starts (python -m agents.evaluate MODEL --episodes 100 --seed 50000
 # [--stochastic]), deterministic / sampled actions:
 #   200k 19% / -, 300k 17% / 25%, 400k 29% / 41%, 450k 31% / 38%, 500k 39% / 40%,
 #   550k (runs/manip-grip-V/best_model.zip) 56% / 71% (2.06 / 2.49 blocks, 0.135 / 0.100 m);
-#   the 550k model from seed 60000: 45% / 63% (1.82 / 2.26 blocks, 0.163 / 0.144 m).
+#   the 550k model from seed 60000: 45% / 63% (1.82 / 2.26 blocks, 0.163 / 0.144 m);
+#   600k (runs/manip-grip-V/model.zip, the final one): 50% / 61% (2.05 / 2.28 blocks,
+#   0.113 / 0.108 m); from seed 60000: 50% (1.95 blocks, 0.132 m).
 # Steps count everything the environment did: 52k scripted prefill, the scripted prefixes.
 # Not in this entry's keys below: with them, every run of the entry (the tests' smoke runs too)
 # would begin episodes with scripted prefixes; pass them with --hyperparams as above.
