@@ -224,9 +224,12 @@ class BlockView:
         out[_SUCTION] = 1.0 if self.cup_lift(parts) > height else -1.0
         return out
 
-    def over_block(self, parts: dict[str, Any], j: int) -> bool:
-        """The cup's centre lies over block ``j``'s (rotated) footprint."""
-        tool = ManipulatorEmbodiment.forward_kinematics(parts["q"])
+    def over_block(self, parts: dict[str, Any], j: int,
+                   tool: NDArray[np.float64] | None = None) -> bool:
+        """The cup's centre lies over block ``j``'s (rotated) footprint (``tool``: the tool
+        pose of ``parts``, if the caller has it already)."""
+        if tool is None:
+            tool = ManipulatorEmbodiment.forward_kinematics(parts["q"])
         x, y, c, s = parts["achieved"][j]
         dx, dy = tool[0] - x, tool[1] - y
         hx, hy = self.half_footprints[j]
@@ -277,8 +280,9 @@ class BlockView:
         if parts["held"] >= 0:
             return False
         ach, des = parts["achieved"], parts["desired"]
+        tool = ManipulatorEmbodiment.forward_kinematics(parts["q"])
         for j in range(self.n):
-            if self.over_block(parts, j):
+            if self.over_block(parts, j, tool):
                 p, a = self.block_errors(ach, des, j)
                 return p <= self.position_tolerance and a <= self.angle_tolerance
         return False
