@@ -468,7 +468,8 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         if value < 1:
             raise TrainConfigurationError(f"must be an integer >= 1, got {value}", argument=flag)
 
-    hp = resolve_hyperparams(algo, env_id, parse_overrides(args.hyperparams), args.hyperparams_dir)
+    overrides = parse_overrides(args.hyperparams)
+    hp = resolve_hyperparams(algo, env_id, overrides, args.hyperparams_dir)
     timesteps = int(args.timesteps if args.timesteps is not None else hp.get("n_timesteps", 100_000))
     env_kwargs = {**hp.pop("env_kwargs", {}), **cli_env_kwargs}
     her_kwargs = hp.pop("her_kwargs", {"n_sampled_goal": 4, "goal_selection_strategy": "future"})
@@ -540,13 +541,16 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     if not 0.0 <= per_block_kwargs["fault_penalty"] <= 100.0:
         raise TrainConfigurationError(f"per_block_fault_penalty must be in [0, 100], got "
                                       f"{per_block_kwargs['fault_penalty']}", argument="--hyperparams")
-    # options that change the per-block view's behaviour: set without the view, an error
+    # options that change the per-block view's behaviour: given on the command line without
+    # the view, an error; from the YAML entry (whose view the command line turned off) they
+    # lapse with it
     for key, default in (("prefix_starts", 0.0), ("suction", "threshold"),
                          ("success_truncates", False), ("auto_release", 0.0), ("lift", 0.0),
                          ("no_regrip", False), ("select", "furthest"),
                          ("scripted_order", "dependency"), ("auto_place", 0.0),
                          ("fault_penalty", 0.0), ("auto_grip", False)):
-        if not per_block and per_block_kwargs[key] != default:
+        if (not per_block and per_block_kwargs[key] != default
+                and f"per_block_{key}" in overrides):
             raise TrainConfigurationError(f"per_block_{key} needs per_block=true",
                                           argument="--hyperparams")
     scripted_episodes = int(hp.pop("scripted_episodes", 0))

@@ -40,8 +40,8 @@ Jabberwocky-Robots-v0:
   train_freq: 2
   gradient_steps: 1
 
-# Best single-command result (2026-12-16, run V): this entry's configuration trained fresh with
-# the hybrid's rules in the loop from the start (scripted prefill untouched by them):
+# Best result (2026-12-16, run V), this entry: the base configuration (G, below) trained fresh
+# with the hybrid's rules in the loop from the start (scripted prefill untouched by them):
 #   python -m agents.train --env Jabberwocky-Manipulator-v0 --algo sac --her --seed 0 \
 #       --timesteps 600000 --out runs/manip-grip-V --eval-freq 50000 --eval-episodes 10 \
 #       --hyperparams per_block_prefix_starts=0.5 per_block_success_truncates=true \
@@ -62,8 +62,8 @@ Jabberwocky-Robots-v0:
 #   600k (runs/manip-grip-V/model.zip, the final one): 50% / 61% (2.05 / 2.28 blocks,
 #   0.113 / 0.108 m); from seed 60000: 50% (1.95 blocks, 0.132 m).
 # Steps count everything the environment did: 52k scripted prefill, the scripted prefixes.
-# Not in this entry's keys below: with them, every run of the entry (the tests' smoke runs too)
-# would begin episodes with scripted prefixes; pass them with --hyperparams as above.
+# These options are the entry's keys below (so the command above is the entry's default run with
+# --timesteps 600000); with per_block=false they lapse with the view.
 # The same options without the grip primitive and the fault penalty (run T, fresh): 0.0-0.4 blocks
 # to 400k (10% once, at 300k); its 300k model over 100 starts: 1% (4% with auto_grip added at
 # evaluation).  Stopped at 400k to give V the second core.
@@ -81,7 +81,7 @@ Jabberwocky-Robots-v0:
 # makes), the cup wandering far from the next block (4), a block near the left edge pushed off the
 # table early on (3).
 # Earlier result: 20% success (20/100 starts, seed 50000; 15/100 from seed 60000), as a
-# hybrid: run M's model (below: this entry trained 600k steps, then continued 350k with prefix starts,
+# hybrid: run M's model (below: configuration G trained 600k steps, then continued 350k with prefix starts,
 # success_truncates and a 0.5 cm release rule, 950k steps in all) evaluated with a scripted place
 # primitive, the grip gate and the free-target selection (agents/README.md):
 #   python -m agents.evaluate runs/manip-auto-M/model.zip --episodes 100 --seed 50000 \
@@ -92,7 +92,8 @@ Jabberwocky-Robots-v0:
 # episode (9 of them after one placement).  Without the gate 9%, without free_target 19%.  The same
 # probe on G's 600k model: 5% (0.97 blocks); on Q (below, 1M steps): 5% (0.64).  Training with the
 # primitive in the loop, as continuations, collapsed (R, S below).
-# The learned policy alone (without the primitive): 0% success.  The base configuration, below: SAC+HER on the per-block view
+# The learned policy alone (without the primitive): 0% success.  The base configuration G (this entry without
+# run V's options): SAC+HER on the per-block view
 # (agents/per_block.py) with the fine-error inputs (per_block_fine), reach, grip and disturbance
 # shaping, a success bonus of 0.2 for a released block within tolerance, and 100 scripted-controller
 # episodes in the replay buffer first (46,723 of the steps).  Task: report-run1,
@@ -169,7 +170,7 @@ Jabberwocky-Robots-v0:
 #   forgot the skill (0 blocks, final metric 0.47-0.50 m at 40k-200k).  (Confounded by the same
 #   entropy-coefficient reset.)
 Jabberwocky-Manipulator-v0:
-  n_timesteps: 1000000
+  n_timesteps: 600000  # run V's figures are at 600k
   env_kwargs: {granularity: end, imitator_start: random}
   per_block: true
   per_block_reach: 0.5
@@ -177,6 +178,15 @@ Jabberwocky-Manipulator-v0:
   per_block_grip_offset: 0.05
   per_block_fine: true
   per_block_success_bonus: 0.2
+  # run V's hybrid (figures above): prefix starts, success truncation, rules and primitives
+  per_block_prefix_starts: 0.5
+  per_block_success_truncates: true
+  per_block_auto_place: 0.005
+  per_block_auto_grip: true
+  per_block_no_regrip: true
+  per_block_select: free_target
+  per_block_scripted_order: search
+  per_block_fault_penalty: 5
   scripted_episodes: 100
   gamma: 0.98
   train_freq: 2

@@ -103,6 +103,8 @@ def test_per_block_training_smoke_and_errors(tmp_path: Path, capsys) -> None:
                                         "max_episode_steps": 60}),
             "--eval-freq", "60", "--eval-episodes", "1", "--final-eval-episodes", "1",
             "--no-progress", "--hyperparams", "per_block=true", "scripted_episodes=0",
+            "per_block_prefix_starts=0",  # the evaluation rows at exactly 60 and 120 steps
+            "per_block_select=furthest", "per_block_no_regrip=false",  # overridden below
             "per_block_disturb=1.0", "per_block_fine=true",
             "per_block_grip_offset=0.05", "per_block_max_steps=30", "learning_starts=100",
             "batch_size=16", "buffer_size=2000", "policy_kwargs={net_arch: [16, 16]}"]
@@ -920,3 +922,24 @@ def test_auto_grip_lowers_the_cup_onto_the_block_beneath_it(tmp_path: Path, caps
     assert train.main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "per_block_auto_grip must be true or false" in err[0], err
+
+
+def test_the_entrys_per_block_options_lapse_with_the_view(tmp_path: Path, capsys) -> None:
+    """The YAML entry sets the hybrid's per-block options; per_block=false on the command line
+    turns the view off and those options with it (no error), while the same option given on
+    the command line without the view is an error."""
+    entry = train.resolve_hyperparams("sac", ENV_ID, {})
+    assert entry["per_block_auto_grip"] is True and entry["per_block_prefix_starts"] > 0
+    out = tmp_path / "plain"
+    argv = ["--env", ENV_ID, "--algo", "sac", "--timesteps", "20", "--out", str(out),
+            "--eval-freq", "20", "--eval-episodes", "1", "--final-eval-episodes", "1",
+            "--env-kwargs", '{"max_episode_steps": 10}', "--no-progress", "--hyperparams",
+            "per_block=false", "scripted_episodes=0", "learning_starts=10", "batch_size=8",
+            "buffer_size=500", "policy_kwargs={net_arch: [8]}"]
+    assert train.main(argv) == 0
+    config = json.loads((out / "config.json").read_text())
+    assert config["per_block"] is False and config["per_block_kwargs"] is None
+    capsys.readouterr()
+    assert train.main([*argv, "per_block_auto_grip=true"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "per_block_auto_grip needs per_block=true" in err[0], err
