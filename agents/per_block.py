@@ -366,6 +366,14 @@ class BlockView:
         return np.asarray(-(pos + self.angle_weight * ang))
 
 
+def _rule_height(name: str, value: float) -> float:
+    """A rule's height (m) in ``[0, 0.2]`` (0: the rule is off), checked for both the
+    training view and :class:`PerBlockPolicy`."""
+    if not 0.0 <= float(value) <= 0.2:
+        raise ValueError(f"{name} must be a height in [0, 0.2] m, got {value!r}")
+    return float(value)
+
+
 def _target_free(view: BlockView, parts: dict[str, Any], i: int) -> bool:
     """Block ``i``'s target footprint overlaps no other block's current footprint."""
     ach, des = parts["achieved"], parts["desired"]
@@ -526,9 +534,7 @@ class PerBlockVecEnv(VecEnv):
         if not 0.0 <= float(fault_penalty) <= 100.0:
             raise ValueError(f"fault_penalty must be in [0, 100], got {fault_penalty!r}")
         self.fault_penalty = float(fault_penalty)
-        if not 0.0 <= float(auto_place) <= 0.2:
-            raise ValueError(f"auto_place must be a height in [0, 0.2] m, got {auto_place!r}")
-        self.auto_place = float(auto_place)
+        self.auto_place = _rule_height("auto_place", auto_place)
         from alice_gym.solver import SOLVE_ORDERS
 
         if scripted_order not in SOLVE_ORDERS:
@@ -538,9 +544,7 @@ class PerBlockVecEnv(VecEnv):
         self.scripted_order = scripted_order
         self.no_regrip = bool(no_regrip)
         self.lift_weight = float(lift)
-        if not 0.0 <= float(auto_release) <= 0.2:
-            raise ValueError(f"auto_release must be a height in [0, 0.2] m, got {auto_release!r}")
-        self.auto_release = float(auto_release)
+        self.auto_release = _rule_height("auto_release", auto_release)
         self.success_truncates = bool(success_truncates)
         if suction not in SUCTION_MODES:
             raise ValueError(f"suction must be one of {', '.join(SUCTION_MODES)}, got {suction!r}")
@@ -765,16 +769,13 @@ class PerBlockPolicy:
                  auto_grip: bool = False) -> None:
         #: the grip primitive, as in :class:`PerBlockVecEnv`
         self.auto_grip = bool(auto_grip)
-        for name, h in (("auto_release", auto_release), ("auto_place", auto_place)):
-            if not 0.0 <= float(h) <= 0.2:
-                raise ValueError(f"{name} must be a height in [0, 0.2] m, got {h!r}")
+        #: the release rule's height (m, 0: off), as in :class:`PerBlockVecEnv`
+        self.auto_release = _rule_height("auto_release", auto_release)
         #: the place primitive's release height (m, 0: off), as in :class:`PerBlockVecEnv`
-        self.auto_place = float(auto_place)
+        self.auto_place = _rule_height("auto_place", auto_place)
         self.model = model
         self.view = BlockView(env, scale, fine, select)
         self.action_space = env.action_space
-        #: the release rule's height (m, 0: off), as in :class:`PerBlockVecEnv`
-        self.auto_release = float(auto_release)
         #: the grip gate, as in :class:`PerBlockVecEnv`
         self.no_regrip = bool(no_regrip)
 
