@@ -38,6 +38,7 @@ if TYPE_CHECKING:
     from alice_gym.types import Subgoals
 
 __all__ = [
+    "figure_suffixes",
     "object_color",
     "plot_demonstration",
     "plot_subgoals",
@@ -254,8 +255,19 @@ def plot_tool_path(
     return ax
 
 
+def figure_suffixes() -> tuple[str, ...]:
+    """The file suffixes (``".png"``, ``".pdf"``, ...) matplotlib can write a figure to.
+
+    Pass them as ``suffixes=`` to :func:`alice_gym.io.check_output_path` to
+    check a figure's ``--out`` before any work is done.
+    """
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    return tuple(sorted("." + s for s in FigureCanvasBase.get_supported_filetypes()))
+
+
 def save_figure(fig: Figure, path: str | PathLike[str], *, dpi: int = 150) -> None:
-    """Save a figure atomically (PNG by suffix) and close it."""
+    """Save a figure atomically (format by suffix, see :func:`figure_suffixes`) and close it."""
     import io
 
     buffer = io.BytesIO()
