@@ -12,7 +12,11 @@ def wrap_angle(angle: ArrayLike) -> NDArray[np.float64]:
     """Wrap angles (radians) to the half-open interval (-pi, pi].
 
     ``-pi`` maps to ``+pi`` so that the representation is unique; values
-    already inside the interval are returned unchanged, bit for bit.
+    already inside the interval are returned unchanged, bit for bit.  Wrapping
+    is exact to about ``|angle| * 2e-16`` rad, so the entry points (readers,
+    :func:`alice_gym.types.check_poses_array`) accept only
+    ``|angle| <= alice_gym.numeric.MAX_ANGLE`` (10^4 rad): 10^300 rad has no
+    meaningful wrapped value.
     Works element-wise on arrays; returns a float64 array (0-d for scalars).
     """
     a = np.asarray(angle, dtype=np.float64)

@@ -26,6 +26,14 @@ in metres and radians by default, so that :meth:`Demonstration.save` followed by
 Start-configuration CSV: header ``object,x,y,theta``, one row per object, the
 same optional ``# units:`` comment.
 
+Numbers are plain ASCII decimals (:func:`alice_gym.numeric.parse_number`: sign,
+digits, point, exponent; no ``1_0``, no non-ASCII digits, no ``inf``/``nan``).
+Valid ranges (:mod:`alice_gym.numeric`, :mod:`alice_gym.workspace`): coordinates
+within +-1000 m, angles within +-10^4 rad, times within +-10^9 s with frames at
+least 1 microsecond apart, tables and footprints up to 2 m.  A file is read once
+(so a pipe such as ``/dev/stdin`` works) and at most :data:`MAX_FILE_BYTES`
+(256 MB) of it; a longer file or stream is an error naming it.
+
 Every malformed input raises :class:`~alice_gym.errors.DemonstrationError` (or
 :class:`~alice_gym.errors.WorkspaceError` for poses off the table or overlapping
 footprints) naming the file, the 1-based line and what was expected.
@@ -47,10 +55,22 @@ from numpy.typing import ArrayLike, NDArray
 
 from alice_gym.errors import DemonstrationError, InputError, WorkspaceError, choices_text
 from alice_gym.io import atomic_write_text
+from alice_gym.numeric import (
+    MAX_ANGLE,
+    MAX_COORDINATE,
+    MAX_TIME,
+    MIN_TIME_STEP,
+    TIME_STEP_SLACK,
+    fmt,
+    parse_number,
+    quote,
+)
 from alice_gym.types import check_poses_array
 from alice_gym.workspace import (
     EDGE_TOLERANCE,
+    MAX_TABLE_SIZE,
     Workspace,
+    check_table_size,
     configuration_problems,
     default_footprint,
 )
@@ -68,6 +88,7 @@ __all__ = [
     "ANGLE_UNITS",
     "CSV_HEADER",
     "START_HEADER",
+    "MAX_FILE_BYTES",
 ]
 
 #: Length units accepted in ``# units:`` comments and ``units=`` arguments (metres per unit).
@@ -77,6 +98,10 @@ ANGLE_UNITS: dict[str, float] = {"rad": 1.0, "deg": math.pi / 180.0}
 CSV_HEADER = ("time", "object", "x", "y", "theta")
 START_HEADER = ("object", "x", "y", "theta")
 _COMMENT_KEYS = ("units", "footprints", "workspace")
+#: The longest object name.
+MAX_NAME_LENGTH = 100
+#: The most bytes read from one demonstration or start file (or stream).
+MAX_FILE_BYTES = 256 * 1024 * 1024
 
 PathArg = str | PathLike[str]
 
@@ -100,6 +125,9 @@ def parse_units(
     Raises:
         DemonstrationError: an unknown or repeated unit, naming the valid ones.
     """
+    if not isinstance(text, str):
+        raise DemonstrationError(f"units must be a string such as 'cm deg', got {text!r:.40}",
+                                 path=path, line=line, argument=argument)
     length: str | None = None
     angle: str | None = None
     tokens = text.replace(",", " ").split()
@@ -117,7 +145,7 @@ def parse_units(
             angle = t
         else:
             raise DemonstrationError(
-                f"unknown or repeated unit {token!r} in {text!r}; valid length units are "
+                f"unknown or repeated unit {quote(token)} in {quote(text)}; valid length units are "
                 f"{choices_text(LENGTH_UNITS)}, valid angle units {choices_text(ANGLE_UNITS)}",
                 path=path, line=line, argument=argument,
             )
@@ -127,19 +155,28 @@ def parse_units(
 
 
 def _num(text: str, what: str, path: PathArg | None, line: int | None) -> float:
-    """A finite float from a CSV field, or a DemonstrationError naming file and line."""
-    s = text.strip()
-    try:
-        if "_" in s:
-            raise ValueError(s)
-        value = float(s)
-    except ValueError:
-        raise DemonstrationError(f"{what}: expected a number, got {text.strip()!r}",
-                                 path=path, line=line) from None
-    if not math.isfinite(value):
-        raise DemonstrationError(f"{what}: expected a finite number, got {text.strip()!r}",
-                                 path=path, line=line)
+    """A finite float from a text field (:func:`~alice_gym.numeric.parse_number`), or a
+    DemonstrationError naming file and line."""
+    return parse_number(text, what, path=path, line=line, error=DemonstrationError)
+
+
+def _ranged(text: str, what: str, scale: float, limit: float, unit: str,
+            path: PathArg | None, line: int | None) -> float:
+    """``_num(text) * scale``, checked to lie within ``+-limit`` (SI ``unit``)."""
+    value = _num(text, what, path, line) * scale
+    if not abs(value) <= limit:
+        raise DemonstrationError(
+            f"{what} = {fmt(value)} {unit} is out of range: must lie within "
+            f"+-{fmt(limit)} {unit}", path=path, line=line)
     return value
+
+
+def _pose_fields(fields: Sequence[str], lscale: float, ascale: float, path: PathArg | None,
+                 line: int) -> tuple[float, float, float]:
+    """``(x, y, theta)`` in metres and radians from three text fields, range-checked."""
+    return (_ranged(fields[0], "x", lscale, MAX_COORDINATE, "m", path, line),
+            _ranged(fields[1], "y", lscale, MAX_COORDINATE, "m", path, line),
+            _ranged(fields[2], "theta", ascale, MAX_ANGLE, "rad", path, line))
 
 
 def _parse_size(
@@ -147,15 +184,19 @@ def _parse_size(
 ) -> tuple[float, float]:
     """Parse ``"0.10x0.08"`` into two positive floats (metres)."""
     parts = text.strip().lower().split("x")
+    shown = quote(text)
     if len(parts) != 2:
         raise DemonstrationError(
-            f"malformed {what} {text.strip()!r}: expected LENGTHxWIDTH in metres, e.g. 0.10x0.08",
+            f"malformed {what} {shown}: expected LENGTHxWIDTH in metres, e.g. 0.10x0.08",
             path=path, line=line,
         )
-    a = _num(parts[0], f"malformed {what} {text.strip()!r}", path, line)
-    b = _num(parts[1], f"malformed {what} {text.strip()!r}", path, line)
+    a = _num(parts[0], f"malformed {what} {shown}", path, line)
+    b = _num(parts[1], f"malformed {what} {shown}", path, line)
     if a <= 0 or b <= 0:
-        raise DemonstrationError(f"{what} {text.strip()!r} must be positive", path=path, line=line)
+        raise DemonstrationError(f"{what} {shown} must be positive", path=path, line=line)
+    if a > MAX_TABLE_SIZE or b > MAX_TABLE_SIZE:
+        raise DemonstrationError(f"{what} {shown} is out of range: each size must be at most "
+                                 f"{fmt(MAX_TABLE_SIZE)} m", path=path, line=line)
     return a, b
 
 
@@ -173,17 +214,18 @@ def _parse_footprints(
     for item in items:
         if "=" not in item:
             raise DemonstrationError(
-                f"malformed footprint {item.strip()!r}: expected NAME=LENGTHxWIDTH (metres)",
+                f"malformed footprint {quote(item)}: expected NAME=LENGTHxWIDTH (metres)",
                 path=path, line=line,
             )
         name, size = item.split("=", 1)
         name = name.strip()
         if not name:
-            raise DemonstrationError(f"malformed footprint {item.strip()!r}: empty object name",
+            raise DemonstrationError(f"malformed footprint {quote(item)}: empty object name",
                                      path=path, line=line)
         if name in out:
-            raise DemonstrationError(f"footprint of {name!r} given twice", path=path, line=line)
-        out[name] = _parse_size(size, f"footprint of {name!r}", path, line)
+            raise DemonstrationError(f"footprint of {quote(name)} given twice", path=path,
+                                     line=line)
+        out[name] = _parse_size(size, f"footprint of {quote(name)}", path, line)
     return out
 
 
@@ -238,32 +280,16 @@ class Demonstration:
                                      {"argument": "objects"}))
         for name in objects:
             if not isinstance(name, str) or not name.strip() or name != name.strip() \
-                    or "," in name:
+                    or "," in name or not name.isprintable() or len(name) > MAX_NAME_LENGTH:
                 raise DemonstrationError(
-                    f"object names must be non-empty strings without commas or surrounding "
-                    f"spaces, got {name!r}", **(where or {"argument": "objects"}))
+                    f"object names must be non-empty printable strings of at most "
+                    f"{MAX_NAME_LENGTH} characters, without commas or surrounding spaces, got "
+                    f"{name!r:.60}", **(where or {"argument": "objects"}))
         if len(set(objects)) != len(objects):
             dupes = sorted({n for n in objects if objects.count(n) > 1})
             raise DemonstrationError(f"duplicate object names {dupes}",
                                      **(where or {"argument": "objects"}))
-        times = np.array(self.times, dtype=np.float64)
-        if times.ndim != 1:
-            raise DemonstrationError(f"must have shape (T,), got {times.shape}",
-                                     **(where or {"argument": "times"}))
-        if times.shape[0] < 2:
-            raise DemonstrationError(f"needs at least 2 frames, got {times.shape[0]}",
-                                     **(where or {"argument": "times"}))
-        if not np.all(np.isfinite(times)):
-            raise DemonstrationError("times contain NaN or infinity",
-                                     **(where or {"argument": "times"}))
-        steps = np.diff(times)
-        if np.any(steps <= 0):
-            k = int(np.argmax(steps <= 0)) + 1
-            err = DemonstrationError(
-                f"times must be strictly increasing: frame {k + 1} at {float(times[k])!r} s "
-                f"follows {float(times[k - 1])!r} s", **(where or {"argument": "times"}))
-            err.frame = k  # type: ignore[attr-defined]
-            raise err
+        times = _check_times(self.times, where)
         poses = check_poses_array(self.poses, len(objects), argument=src or "poses")
         if poses.shape[0] != times.shape[0]:
             raise DemonstrationError(
@@ -278,9 +304,10 @@ class Demonstration:
             raise DemonstrationError(
                 f"footprints must have shape ({len(objects)}, 2), got {fp.shape}",
                 **(where or {"argument": "footprints"}))
-        if not np.all(np.isfinite(fp)) or np.any(fp <= 0):
-            raise DemonstrationError("footprints must be positive finite (length, width) in m",
-                                     **(where or {"argument": "footprints"}))
+        if not np.all(np.isfinite(fp)) or np.any(fp <= 0) or np.any(fp > MAX_TABLE_SIZE):
+            raise DemonstrationError(
+                f"footprints must be positive finite (length, width) of at most "
+                f"{fmt(MAX_TABLE_SIZE)} m", **(where or {"argument": "footprints"}))
         if not isinstance(self.workspace, Workspace):
             raise DemonstrationError(f"workspace must be a Workspace, got {self.workspace!r:.60}",
                                      **(where or {"argument": "workspace"}))
@@ -368,7 +395,7 @@ class Demonstration:
         """A short summary (the arrays can be large)."""
         src = f", source={self.source!r}" if self.source else ""
         return (f"Demonstration(objects={self.objects}, n_frames={self.n_frames}, "
-                f"duration={self.duration:.3f} s{src})")
+                f"duration={fmt(self.duration)} s{src})")
 
     # ---------------------------------------------------------------- files
 
@@ -394,7 +421,9 @@ class Demonstration:
         files only; ``station_map``, ``length_unit`` and ``rate_hz`` to LIBERTY
         files only: giving one for the other kind of file is an error.
         """
-        kind = _sniff(path)
+        _check_path(path)
+        lines = _read_lines(path)  # once: a pipe cannot be read twice
+        kind = _sniff(lines, path)
         if kind == "csv":
             extra = {"station_map": station_map, "length_unit": length_unit, "rate_hz": rate_hz}
             for name, value in extra.items():
@@ -402,19 +431,64 @@ class Demonstration:
                     raise DemonstrationError(
                         f"{name} applies to Polhemus LIBERTY files, but this is a "
                         "demonstration CSV", path=path)
-            return read_csv(path, units=units, workspace=workspace, footprints=footprints)
+            return parse_csv_text(lines, str(path), units=units, workspace=workspace,
+                                  footprints=footprints)
         if units is not None:
             raise DemonstrationError(
                 "units applies to demonstration CSV files; for Polhemus LIBERTY files "
                 "give length_unit", path=path)
-        from alice_gym.polhemus import read_liberty
+        from alice_gym.polhemus import parse_liberty_text
 
-        return read_liberty(path, station_map, length_unit=length_unit, rate_hz=rate_hz,
-                            footprints=footprints, workspace=workspace)
+        return parse_liberty_text(lines, str(path), station_map, length_unit=length_unit,
+                                  rate_hz=rate_hz, footprints=footprints, workspace=workspace)
 
     def save(self, path: PathArg, *, units: str = "m rad") -> None:
         """Write the demonstration CSV atomically (exact round trip in ``m rad``)."""
         write_csv(self, path, units=units)
+
+
+def _check_times(value: object, where: dict[str, Any]) -> NDArray[np.float64]:
+    """Validated ``(T,)`` frame times: finite, within +-MAX_TIME, strictly increasing by at
+    least MIN_TIME_STEP.  Errors carry ``frame`` (the 0-based index at fault) when known."""
+    try:
+        times = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise DemonstrationError(f"times must be numeric, got {value!r:.60}",
+                                 **(where or {"argument": "times"})) from exc
+    if times.ndim != 1:
+        raise DemonstrationError(f"must have shape (T,), got {times.shape}",
+                                 **(where or {"argument": "times"}))
+    if times.shape[0] < 2:
+        raise DemonstrationError(f"needs at least 2 frames, got {times.shape[0]}",
+                                 **(where or {"argument": "times"}))
+    if not np.all(np.isfinite(times)):
+        raise DemonstrationError("times contain NaN or infinity",
+                                 **(where or {"argument": "times"}))
+    if np.any(np.abs(times) > MAX_TIME):
+        k = int(np.argmax(np.abs(times) > MAX_TIME))
+        err0 = DemonstrationError(
+            f"time {fmt(times[k])} s (frame {k + 1}) is out of range: times must lie "
+            f"within +-{fmt(MAX_TIME)} s", **(where or {"argument": "times"}))
+        err0.frame = k  # type: ignore[attr-defined]
+        raise err0
+    steps = np.diff(times)
+    if np.any(steps <= 0):
+        k = int(np.argmax(steps <= 0)) + 1
+        err = DemonstrationError(
+            f"times must be strictly increasing: frame {k + 1} at {float(times[k])!r} s "
+            f"follows {float(times[k - 1])!r} s", **(where or {"argument": "times"}))
+        err.frame = k  # type: ignore[attr-defined]
+        raise err
+    too_short = steps < MIN_TIME_STEP * (1.0 - TIME_STEP_SLACK)
+    if np.any(too_short):
+        k = int(np.argmax(too_short)) + 1
+        err = DemonstrationError(
+            f"frame {k + 1} at {float(times[k])!r} s follows {float(times[k - 1])!r} s by "
+            f"{fmt(steps[k - 1])} s: frames must be at least {fmt(MIN_TIME_STEP)} s apart "
+            f"(rates up to {fmt(1 / MIN_TIME_STEP)} Hz)", **(where or {"argument": "times"}))
+        err.frame = k  # type: ignore[attr-defined]
+        raise err
+    return times
 
 
 def _check_on_table(
@@ -444,9 +518,10 @@ def _check_on_table(
         n_bad = int(np.count_nonzero(bad))
         x, y = poses[k, i, :2]
         msg = (
-            f"{objects[i]!r} at frame {k + 1} (time {float(times[k])!r} s) at ({x:.4f}, {y:.4f}) m "
-            f"lies (partly) outside the {workspace.width:g} m x {workspace.height:g} m table "
-            f"(footprint {footprints[i, 0]:g} x {footprints[i, 1]:g} m; {n_bad} such pose(s))"
+            f"{objects[i]!r} at frame {k + 1} (time {float(times[k])!r} s) at ({fmt(x)}, {fmt(y)}) "
+            f"m lies (partly) outside the {fmt(workspace.width)} m x {fmt(workspace.height)} m "
+            f"table (footprint {fmt(footprints[i, 0])} x {fmt(footprints[i, 1])} m; {n_bad} "
+            "such pose(s))"
         )
         err = (WorkspaceError(msg, path=source) if source
                else WorkspaceError(msg, argument="poses"))
@@ -458,17 +533,52 @@ def _check_on_table(
 # --------------------------------------------------------------------------- reading
 
 
+def _check_path(path: object) -> None:
+    """Reject a path that is not a non-empty string or path (an ``int`` would open a file
+    descriptor)."""
+    if isinstance(path, bool) or not isinstance(path, (str, PathLike)):
+        raise DemonstrationError(f"expected a file path, got {type(path).__name__} "
+                                 f"{path!r:.40}", argument="path")
+    if not str(path):
+        raise DemonstrationError("empty path: expected a file name", argument="path")
+
+
+def _read_capped(handle: Any, limit: int) -> bytearray:
+    """Up to ``limit + 1`` bytes of ``handle``, read in chunks (memory stays bounded)."""
+    data = bytearray()
+    while len(data) <= limit:
+        chunk = handle.read(min(1 << 20, limit + 1 - len(data)))
+        if not chunk:
+            break
+        data += chunk
+    return data
+
+
 def _read_lines(path: PathArg) -> list[str]:
-    """The file's lines, or a DemonstrationError for a missing, unreadable or empty file."""
-    p = Path(path)
+    """The file's lines, read once (pipes work) and at most :data:`MAX_FILE_BYTES` of it.
+
+    Raises:
+        DemonstrationError: a missing, unreadable, over-long, binary (NUL bytes),
+            non-UTF-8 or empty file, naming it.
+    """
+    _check_path(path)
+    limit = MAX_FILE_BYTES
     try:
-        data = p.read_bytes()
+        with open(path, "rb") as handle:
+            data = _read_capped(handle, limit)
     except FileNotFoundError:
         raise DemonstrationError("no such file", path=path) from None
     except IsADirectoryError:
         raise DemonstrationError("is a directory, expected a file", path=path) from None
     except OSError as exc:
-        raise DemonstrationError(f"cannot read: {exc.strerror}", path=path) from None
+        raise DemonstrationError(f"cannot read: {exc.strerror or exc}", path=path) from None
+    if len(data) > limit:
+        raise DemonstrationError(
+            f"longer than {limit} bytes ({limit // (1024 * 1024)} MB), the most a "
+            "demonstration or start file may hold", path=path)
+    nul = data.find(b"\0")
+    if nul >= 0:
+        raise DemonstrationError(f"binary data, not text (NUL byte at offset {nul})", path=path)
     try:
         text = data.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
@@ -479,9 +589,8 @@ def _read_lines(path: PathArg) -> list[str]:
     return lines
 
 
-def _sniff(path: PathArg) -> str:
-    """``"csv"`` or ``"liberty"`` from the first data line (or the suffix)."""
-    lines = _read_lines(path)
+def _sniff(lines: Sequence[str], path: PathArg) -> str:
+    """``"csv"`` or ``"liberty"`` from the first data line of ``lines`` (or the suffix)."""
     suffix = Path(path).suffix.lower()
     for line in lines:
         s = line.strip()
@@ -490,7 +599,7 @@ def _sniff(path: PathArg) -> str:
         if "," in s:
             return "csv"
         first = s.split()[0]
-        if first.isdigit():
+        if first.isascii() and first.isdigit():
             return "liberty"
         break
     if suffix == ".csv":
@@ -529,7 +638,7 @@ def _comment(line: str, lineno: int, comments: _Comments, path: PathArg | None,
                                  f"are {choices_text(allowed)}", path=path, line=lineno)
     close = difflib.get_close_matches(key_norm, _COMMENT_KEYS, n=1, cutoff=0.75)
     if close and " " not in key_norm.strip():
-        raise DemonstrationError(f"unknown comment key {key.strip()!r}; did you mean "
+        raise DemonstrationError(f"unknown comment key {quote(key)}; did you mean "
                                  f"'# {close[0]}:'?", path=path, line=lineno)
 
 
@@ -547,7 +656,7 @@ def _split_header(lines: list[str], path: PathArg | None, expected: tuple[str, .
         fields = tuple(f.strip() for f in s.split(","))
         if fields != expected:
             raise DemonstrationError(
-                f"wrong header {s!r}: expected exactly {','.join(expected)!r}",
+                f"wrong header {quote(s)}: expected exactly {','.join(expected)!r}",
                 path=path, line=idx + 1)
         return comments, idx
     raise DemonstrationError(f"no header line: expected {','.join(expected)!r}", path=path)
@@ -571,7 +680,9 @@ def parse_csv_text(
         footprints: overrides (per object) the file's ``# footprints:`` comment.
     """
     path = source
-    lines = text.splitlines() if isinstance(text, str) else list(text)
+    lines = _text_lines(text)
+    fp_arg = check_footprints_arg(footprints)
+    check_workspace_arg(workspace)
     if not any(line.strip() for line in lines):
         raise DemonstrationError("empty file", path=path)
     comments, header_idx = _split_header(lines, path, CSV_HEADER, _COMMENT_KEYS)
@@ -581,13 +692,10 @@ def parse_csv_text(
     if "footprints" in comments.values:
         value, fp_line = comments.values["footprints"]
         fp_map = _parse_footprints(value, path, fp_line)
-    if footprints is not None:
-        fp_map.update({k: (float(v[0]), float(v[1])) for k, v in footprints.items()})
     ws = workspace
     if ws is None and "workspace" in comments.values:
         value, ln = comments.values["workspace"]
-        w, h = _parse_size(value, "workspace", path, ln)
-        ws = Workspace(w, h)
+        ws = _parse_workspace(value, path, ln)
     ws = ws or Workspace()
 
     objects: list[str] = []
@@ -619,13 +727,11 @@ def parse_csv_text(
         line_of.append([cur[o][3] for o in objects])
 
     for lineno, fields in _data_rows(lines, header_idx, CSV_HEADER, path):
-        t = _num(fields[0], "time", path, lineno)
+        t = _ranged(fields[0], "time", 1.0, MAX_TIME, "s", path, lineno)
         name = fields[1].strip()
         if not name:
             raise DemonstrationError("empty object name", path=path, line=lineno)
-        x = _num(fields[2], "x", path, lineno) * lscale
-        y = _num(fields[3], "y", path, lineno) * lscale
-        th = _num(fields[4], "theta", path, lineno) * ascale
+        x, y, th = _pose_fields(fields[2:5], lscale, ascale, path, lineno)
         if cur_time is None or t != cur_time:
             if cur_time is not None and t < cur_time:
                 raise DemonstrationError(
@@ -654,6 +760,7 @@ def parse_csv_text(
     if unknown:
         raise DemonstrationError(f"footprints given for unknown object(s) {unknown}; objects "
                                  f"are {choices_text(objects)}", path=path, line=fp_line)
+    fp_map.update(check_names_known(fp_arg, objects, "footprints"))
     fps = np.array([fp_map.get(o, default_footprint(o)) for o in objects], dtype=np.float64)
     poses = np.array(rows, dtype=np.float64).reshape(len(frame_times), len(objects), 3)
     lines_arr = np.array(line_of, dtype=np.int64)
@@ -666,6 +773,89 @@ def parse_csv_text(
             raise
         obj = getattr(exc, "object_index", 0)
         raise type(exc)(exc.reason, path=path, line=int(lines_arr[frame, obj])) from None
+
+
+def _text_lines(text: object) -> list[str]:
+    """The lines of ``text`` (a string or a sequence of strings)."""
+    if isinstance(text, str):
+        return text.splitlines()
+    if isinstance(text, Sequence) and all(isinstance(line, str) for line in text):
+        return list(text)
+    raise DemonstrationError(f"expected the file's text or a list of its lines, got "
+                             f"{type(text).__name__}", argument="text")
+
+
+def _parse_workspace(value: str, path: PathArg | None, line: int) -> Workspace:
+    """The ``# workspace: WIDTHxHEIGHT`` comment as a :class:`Workspace`, range-checked."""
+    parts = value.strip().lower().split("x")
+    if len(parts) != 2:
+        raise DemonstrationError(
+            f"malformed workspace {quote(value)}: expected WIDTHxHEIGHT in metres, e.g. 0.5x0.5",
+            path=path, line=line)
+    sizes = [_num(part, f"malformed workspace {quote(value)}", path, line) for part in parts]
+    for name, size in zip(("width", "height"), sizes):
+        problem = check_table_size(size, name)
+        if problem is not None:
+            raise WorkspaceError(problem, path=path, line=line)
+    return Workspace(sizes[0], sizes[1])
+
+
+def check_workspace_arg(workspace: object, argument: str = "workspace") -> None:
+    """Raise :class:`DemonstrationError` unless ``workspace`` is ``None`` or a Workspace."""
+    if workspace is not None and not isinstance(workspace, Workspace):
+        raise DemonstrationError(f"must be an alice_gym.workspace.Workspace or None, got "
+                                 f"{type(workspace).__name__} {workspace!r:.40}",
+                                 argument=argument)
+
+
+def check_footprints_arg(footprints: object, argument: str = "footprints"
+                         ) -> dict[str, tuple[float, float]]:
+    """Validate a ``{name: (length, width)}`` footprints argument (metres).
+
+    Returns:
+        A plain dict of float pairs (empty for ``None``).
+
+    Raises:
+        DemonstrationError: not a mapping, a key that is not a string, or a value
+            that is not two positive finite numbers of at most 2 m, naming the entry.
+    """
+    if footprints is None:
+        return {}
+    if not isinstance(footprints, Mapping):
+        raise DemonstrationError(f"must be a mapping {{name: (length, width)}} in metres, got "
+                                 f"{type(footprints).__name__} {footprints!r:.40}",
+                                 argument=argument)
+    out: dict[str, tuple[float, float]] = {}
+    for name, size in footprints.items():
+        if not isinstance(name, str):
+            raise DemonstrationError(f"keys must be object names, got {name!r:.40}",
+                                     argument=argument)
+        try:
+            arr = np.asarray(size, dtype=np.float64)
+        except (TypeError, ValueError):
+            arr = np.zeros(0)
+        if isinstance(size, (str, bytes)) or arr.shape != (2,) or \
+                not np.all(np.isfinite(arr)) or np.any(arr <= 0) or np.any(arr > MAX_TABLE_SIZE):
+            raise DemonstrationError(
+                f"footprint of {quote(name)} must be (length, width): two positive numbers of "
+                f"metres, at most {fmt(MAX_TABLE_SIZE)} m, got {size!r:.40}", argument=argument)
+        out[name] = (float(arr[0]), float(arr[1]))
+    return out
+
+
+def check_names_known(mapping: Mapping[str, Any], objects: Sequence[str],
+                      argument: str) -> Mapping[str, Any]:
+    """Raise :class:`DemonstrationError` naming the first key of ``mapping`` that is not an
+    object (with a close match, if any); returns ``mapping``."""
+    for name in mapping:
+        if name not in objects:
+            close = difflib.get_close_matches(name, list(objects), n=1, cutoff=0.6)
+            if not close:
+                close = [o for o in objects if o.lower() == str(name).lower()]
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise DemonstrationError(f"unknown object {quote(name)}{hint}; objects are "
+                                     f"{choices_text(objects)}", argument=argument)
+    return mapping
 
 
 def _unit_scales(units: str | None, comments: Any, path: PathArg | None) -> tuple[float, float]:
@@ -732,8 +922,10 @@ def format_csv(demo: Demonstration, *, units: str = "m rad", decimals: int | Non
     Args:
         units: output units, e.g. ``"cm deg"``; ``"m rad"`` (the default) with
             ``decimals=None`` round-trips exactly.
-        decimals: fixed number of decimals for x, y, theta (``None``: ``repr``).
+        decimals: fixed number of decimals for x, y, theta, 0 to 17 (``None``: ``repr``).
     """
+    check_demonstration_arg(demo, "demo")
+    check_decimals(decimals)
     lscale, ascale, canonical = parse_units(units, argument="units")
     out = [f"# units: {canonical}"]
     out.append("# footprints: " + ",".join(
@@ -748,6 +940,22 @@ def format_csv(demo: Demonstration, *, units: str = "m rad", decimals: int | Non
             out.append(f"{t},{name},{_float_text(xy[k, i, 0], decimals)},"
                        f"{_float_text(xy[k, i, 1], decimals)},{_float_text(th[k, i], decimals)}")
     return "\n".join(out) + "\n"
+
+
+def check_demonstration_arg(demo: object, argument: str) -> None:
+    """Raise :class:`DemonstrationError` naming ``argument`` unless ``demo`` is a Demonstration."""
+    if not isinstance(demo, Demonstration):
+        raise DemonstrationError(f"must be an alice_gym.Demonstration, got "
+                                 f"{type(demo).__name__} {demo!r:.40}", argument=argument)
+
+
+def check_decimals(decimals: object, argument: str = "decimals", allow_none: bool = True) -> None:
+    """Raise :class:`DemonstrationError` unless ``decimals`` is an int in 0..17 (or None)."""
+    if decimals is None and allow_none:
+        return
+    if isinstance(decimals, bool) or not isinstance(decimals, int) or not 0 <= decimals <= 17:
+        raise DemonstrationError(f"must be an integer number of decimals in 0..17, got "
+                                 f"{decimals!r:.40}", argument=argument)
 
 
 def write_csv(demo: Demonstration, path: PathArg, *, units: str = "m rad",
@@ -781,6 +989,8 @@ def read_start_csv(
     Returns:
         ``(objects, poses)`` with poses ``(N, 3)`` in metres and radians.
     """
+    order_arg = _names_arg(objects, "objects")
+    check_workspace_arg(workspace)
     lines = _read_lines(path)
     comments, header_idx = _split_header(lines, path, START_HEADER, ("units",))
     lscale, ascale = _unit_scales(units, comments, path)
@@ -790,46 +1000,65 @@ def read_start_csv(
         if not name:
             raise DemonstrationError("empty object name", path=path, line=lineno)
         if name in found:
-            raise DemonstrationError(f"object {name!r} given twice (lines {found[name][1]} and "
-                                     f"{lineno})", path=path, line=lineno)
-        pose = [_num(fields[1], "x", path, lineno) * lscale,
-                _num(fields[2], "y", path, lineno) * lscale,
-                _num(fields[3], "theta", path, lineno) * ascale]
-        found[name] = (pose, lineno)
+            raise DemonstrationError(f"object {quote(name)} given twice (lines "
+                                     f"{found[name][1]} and {lineno})", path=path, line=lineno)
+        found[name] = (list(_pose_fields(fields[1:4], lscale, ascale, path, lineno)), lineno)
     if not found:
         raise DemonstrationError("no rows after the header", path=path, line=header_idx + 1)
-    if objects is not None:
-        order = tuple(objects)
+    if order_arg is not None:
+        order = order_arg
         missing = [o for o in order if o not in found]
         extra = [o for o in found if o not in order]
         if missing:
             raise DemonstrationError(f"no row for object(s) {choices_text(missing)}", path=path)
         if extra:
             raise DemonstrationError(
-                f"unknown object {extra[0]!r}; expected {choices_text(order)}", path=path,
+                f"unknown object {quote(extra[0])}; expected {choices_text(order)}", path=path,
                 line=found[extra[0]][1])
     else:
         order = tuple(found)
     poses = check_poses_array([found[o][0] for o in order], len(order), ndim=2,
                               argument=str(path))
     if workspace is not None:
-        if footprints is None:
-            fps = np.array([default_footprint(o) for o in order], dtype=np.float64)
-        elif isinstance(footprints, Mapping):
-            fps = np.array([footprints.get(o, default_footprint(o)) for o in order],
-                           dtype=np.float64)
-        else:
-            fps = np.asarray(footprints, dtype=np.float64)
+        fps = _start_footprints(footprints, order)
         problems = configuration_problems(poses, fps, order, workspace)
         if problems:
             raise WorkspaceError("start configuration: " + "; ".join(problems), path=path)
     return order, poses
 
 
+def _names_arg(objects: object, argument: str) -> tuple[str, ...] | None:
+    """``objects`` as a tuple of names (or None), or a DemonstrationError naming ``argument``."""
+    if objects is None:
+        return None
+    if isinstance(objects, str) or not isinstance(objects, Sequence) or \
+            not all(isinstance(o, str) for o in objects):
+        raise DemonstrationError(f"must be a sequence of object names, got {objects!r:.60}",
+                                 argument=argument)
+    return tuple(objects)
+
+
+def _start_footprints(footprints: object, order: tuple[str, ...]) -> NDArray[np.float64]:
+    """The ``(N, 2)`` footprints of a start file's objects from the ``footprints`` argument."""
+    if footprints is None or isinstance(footprints, Mapping):
+        fp_map = check_names_known(check_footprints_arg(footprints), order, "footprints")
+        return np.array([fp_map.get(o, default_footprint(o)) for o in order], dtype=np.float64)
+    try:
+        fps = np.asarray(footprints, dtype=np.float64)
+    except (TypeError, ValueError):
+        fps = np.zeros(0)
+    if fps.shape != (len(order), 2) or not np.all(np.isfinite(fps)) or np.any(fps <= 0) \
+            or np.any(fps > MAX_TABLE_SIZE):
+        raise DemonstrationError(
+            f"must be a mapping by name or ({len(order)}, 2) positive lengths of at most "
+            f"{fmt(MAX_TABLE_SIZE)} m, got {footprints!r:.40}", argument="footprints")
+    return fps
+
+
 def write_start_csv(path: PathArg, objects: Sequence[str], poses: ArrayLike, *,
                     units: str = "m rad") -> None:
     """Write a start-configuration CSV atomically (``repr`` floats: exact in ``m rad``)."""
-    names = tuple(objects)
+    names = _names_arg(objects, "objects") or ()
     arr = check_poses_array(poses, len(names), ndim=2, argument="poses")
     lscale, ascale, canonical = parse_units(units, argument="units")
     out = [f"# units: {canonical}", ",".join(START_HEADER)]

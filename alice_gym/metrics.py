@@ -28,7 +28,7 @@ import difflib
 import math
 import operator
 import re
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -37,6 +37,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from alice_gym.angles import angle_diff, circular_mean, wrap_angle
 from alice_gym.errors import MetricSpecError, choices_text
+from alice_gym.numeric import MAX_ANGLE, fmt, parse_number
 
 __all__ = [
     "DISPLACEMENT_METRICS",
@@ -89,6 +90,9 @@ _DEFAULT_KEY = "*"
 _COINCIDENT_RTOL = 1e-9
 # Displacements shorter than this (metres) have no direction in the polar combination.
 _ZERO_LENGTH = 1e-12
+#: The smallest and largest term weight.
+MIN_WEIGHT = 1e-100
+MAX_WEIGHT = 1e100
 
 FloatArray = NDArray[np.float64]
 
@@ -539,9 +543,11 @@ class Term:
 
     Attributes:
         name: one of :data:`METRIC_NAMES`.
-        weight: relative weight, finite and ``> 0`` (weights are normalised per kind).
-        feature_angle: the feature orientation in radians; only for
-            ``parallel_orientation`` (must be 0 for every other metric).
+        weight: relative weight in ``[MIN_WEIGHT, MAX_WEIGHT]`` (1e-100 to 1e100, so that
+            sums and products of weights stay finite; weights are normalised per kind).
+        feature_angle: the feature orientation in radians, within
+            ``+-alice_gym.numeric.MAX_ANGLE``; only for ``parallel_orientation`` (must be 0
+            for every other metric).
     """
 
     name: str
@@ -561,9 +567,16 @@ class Term:
         if not (math.isfinite(w) and w > 0.0):
             raise MetricSpecError(f"weight of {self.name} must be finite and > 0, got {w!r}",
                                   argument="metrics")
+        if not MIN_WEIGHT <= w <= MAX_WEIGHT:
+            raise MetricSpecError(f"weight of {self.name} {fmt(w)} is out of range: must lie "
+                                  f"in [{fmt(MIN_WEIGHT)}, {fmt(MAX_WEIGHT)}]",
+                                  argument="metrics")
         if not math.isfinite(fa):
             raise MetricSpecError(f"feature angle of {self.name} must be finite, got {fa!r}",
                                   argument="metrics")
+        if abs(fa) > MAX_ANGLE:
+            raise MetricSpecError(f"feature angle of {self.name} {fmt(fa)} rad is out of range: "
+                                  f"must lie within +-{fmt(MAX_ANGLE)} rad", argument="metrics")
         if fa != 0.0 and self.name != "parallel_orientation":
             raise MetricSpecError(
                 f"only 'parallel_orientation' takes a feature angle, not {self.name!r}",
@@ -1023,13 +1036,9 @@ def _check_objects(objects: Sequence[str]) -> None:
 
 
 def _parse_float(text: str, what: str) -> float:
-    try:
-        value = float(text)
-    except ValueError as exc:
-        raise MetricSpecError(f"{what} {text!r} is not a number", argument="metrics") from exc
-    if not math.isfinite(value):
-        raise MetricSpecError(f"{what} {text!r} is not finite", argument="metrics")
-    return value
+    """A spec number, by the project's one grammar (:func:`alice_gym.numeric.parse_number`:
+    ASCII sign, digits, point, exponent; no ``1_0``, no non-ASCII digits, no inf/nan)."""
+    return parse_number(text, what, argument="metrics", error=MetricSpecError)
 
 
 def _parse_term(text: str) -> Term:
@@ -1114,6 +1123,9 @@ def parse_metrics(
             default, a bad weight or feature angle, a metric listed twice for one
             object, or ``relative_position`` with fewer than 2 objects.
     """
+    if isinstance(objects, str) or not isinstance(objects, Iterable):
+        raise MetricSpecError(f"must be a sequence of object names, got {objects!r:.40}",
+                              argument="objects")
     objects = tuple(objects)
     _check_objects(objects)
     if combination not in COMBINATIONS:

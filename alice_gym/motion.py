@@ -102,6 +102,10 @@ class Obstacles:
     """
 
     def __init__(self, poses: ArrayLike, sizes: ArrayLike, workspace: Workspace) -> None:
+        if not isinstance(workspace, Workspace):
+            raise ConfigurationError(f"must be an alice_gym.workspace.Workspace, got "
+                                     f"{type(workspace).__name__} {workspace!r:.40}",
+                                     argument="workspace")
         self.workspace = workspace
         p = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
         f = np.asarray(sizes, dtype=np.float64).reshape(-1, 2)
@@ -205,6 +209,8 @@ def segment_free(
     """Is every pose along the straight segment free?"""
     if obs.hull_clear(_hull_samples(start, end), size):
         return True
+    if not obs.free(end, size)[0]:  # e.g. a far target: no need to sample the way there
+        return False
     return bool(_sample_segment(start, end, size, obs)[1].all())
 
 
@@ -241,6 +247,32 @@ class Move:
     blocked: bool
 
 
+def _clip_to_table(
+    start: NDArray[np.float64], target: NDArray[np.float64], size: NDArray[np.float64],
+    workspace: Workspace,
+) -> NDArray[np.float64]:
+    """``target``, or the pose on the segment beyond which the block lies wholly off the table.
+
+    Keeps the number of swept samples bounded by the table's size, whatever the
+    target's distance; the pose returned is itself off the table (not free).
+    """
+    r = 0.5 * float(np.hypot(size[0], size[1])) + 1e-3
+    lo = np.array([-r, -r])
+    hi = np.array([workspace.width + r, workspace.height + r])
+    if np.all(target[:2] >= lo) and np.all(target[:2] <= hi):
+        return target
+    d = target[:2] - start[:2]
+    s_max = 1.0
+    for axis in range(2):
+        if d[axis] > 0 and target[axis] > hi[axis]:
+            s_max = min(s_max, (hi[axis] - start[axis]) / d[axis])
+        elif d[axis] < 0 and target[axis] < lo[axis]:
+            s_max = min(s_max, (lo[axis] - start[axis]) / d[axis])
+    if s_max >= 1.0:
+        return target
+    return segment_poses(start, target, [max(s_max, 0.0)])[0]
+
+
 def _straight(
     start: NDArray[np.float64],
     target: NDArray[np.float64],
@@ -250,9 +282,11 @@ def _straight(
 ) -> Move:
     if obs.hull_clear(_hull_samples(start, target), size):
         return Move(target.copy(), np.stack([start, target]), False)
-    s, ok = _sample_segment(start, target, size, obs)
-    if ok.all():
+    end = _clip_to_table(start, target, size, obs.workspace)
+    s, ok = _sample_segment(start, end, size, obs)
+    if ok.all() and end is target:
         return Move(target.copy(), np.stack([start, target]), False)
+    target = end  # poses beyond ``end`` lie off the table: the search stops there
     if policy == "stop":
         first_bad = int(np.argmin(ok))  # ok[0] is True: the start is free
         s_free = _bisect(start, target, size, obs, float(s[first_bad - 1]), float(s[first_bad]))
@@ -430,18 +464,36 @@ def move_object(
     Returns:
         A :class:`Move` whose way-points are all free.
     """
-    if policy not in BLOCKED_POLICIES:
+    if not isinstance(policy, str) or policy not in BLOCKED_POLICIES:
         raise ConfigurationError(
-            f"unknown policy {policy!r}; valid: {choices_text(BLOCKED_POLICIES)}",
+            f"unknown policy {policy!r:.40}; valid: {choices_text(BLOCKED_POLICIES)}",
             argument="on_blocked",
         )
-    a = np.asarray(start, dtype=np.float64).copy()
-    b = np.asarray(target, dtype=np.float64).copy()
+    if not isinstance(obstacles, Obstacles):
+        raise ConfigurationError(f"must be an Obstacles, got {type(obstacles).__name__}",
+                                 argument="obstacles")
+    a = _vector(start, 3, "start")
+    b = _vector(target, 3, "target")
+    sz = _vector(size, 2, "size")
+    if np.any(sz <= 0):
+        raise ConfigurationError(f"must be a positive (length, width), got {sz.tolist()}",
+                                 argument="size")
     a[2] = float(wrap_angle(a[2]))
     b[2] = float(wrap_angle(b[2]))
-    sz = np.asarray(size, dtype=np.float64)
     if np.allclose(a, b, atol=1e-12):
         return Move(b, np.stack([a, b]), False)
     if policy == "plan":
         return _plan(a, b, sz, obstacles)
     return _straight(a, b, sz, obstacles, policy)
+
+
+def _vector(value: ArrayLike, n: int, argument: str) -> NDArray[np.float64]:
+    """A finite float64 copy of shape ``(n,)``, or a ConfigurationError naming ``argument``."""
+    try:
+        arr = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        arr = np.zeros(0)
+    if arr.shape != (n,) or not np.all(np.isfinite(arr)):
+        raise ConfigurationError(f"must be {n} finite numbers, got {value!r:.40}",
+                                 argument=argument)
+    return arr

@@ -21,7 +21,11 @@ reduced to the station number):
   (``station frame x y z azimuth elevation roll``); then the lines of one frame
   share the counter, counters increase, and frame times are
   ``(counter - first counter) / rate_hz`` (dropped frames leave gaps);
-* lines starting with ``#`` and blank lines are ignored.
+* lines starting with ``#`` and blank lines are ignored;
+* numbers are plain ASCII decimals and the station and counter plain ASCII
+  digits (:mod:`alice_gym.numeric`); ``rate_hz`` lies in ``[MIN_RATE_HZ,
+  MAX_RATE_HZ]`` (0.001 Hz to 1 MHz), and positions and angles in the ranges of
+  :mod:`alice_gym.numeric`.
 
 Table-plane projection: ``(x, y)`` become the object's table position (the
 source must sit at the table's lower-left corner with its x and y axes along
@@ -41,9 +45,21 @@ from pathlib import Path
 
 import numpy as np
 
-from alice_gym.demonstration import Demonstration, _num, _read_lines
+from alice_gym.demonstration import (
+    Demonstration,
+    _num,
+    _ranged,
+    _read_lines,
+    _text_lines,
+    check_decimals,
+    check_demonstration_arg,
+    check_footprints_arg,
+    check_names_known,
+    check_workspace_arg,
+)
 from alice_gym.errors import DemonstrationError, InputError, choices_text
 from alice_gym.io import atomic_write_text
+from alice_gym.numeric import MAX_ANGLE, MAX_COORDINATE, fmt, parse_count, parse_number, quote
 from alice_gym.workspace import Workspace, default_footprint
 
 __all__ = [
@@ -53,6 +69,8 @@ __all__ = [
     "DEFAULT_STATION_MAP",
     "LIBERTY_LENGTH_UNITS",
     "DEFAULT_RATE_HZ",
+    "MIN_RATE_HZ",
+    "MAX_RATE_HZ",
 ]
 
 #: Station number -> object name when none is given.
@@ -61,6 +79,9 @@ DEFAULT_STATION_MAP: dict[int, str] = {1: "red", 2: "green", 3: "blue"}
 LIBERTY_LENGTH_UNITS: dict[str, float] = {"cm": 0.01, "in": 0.0254}
 #: The LIBERTY 240/8's update rate per sensor.
 DEFAULT_RATE_HZ = 240.0
+#: The slowest and fastest sample rates accepted (Hz): frames at least 1 microsecond apart.
+MIN_RATE_HZ = 1e-3
+MAX_RATE_HZ = 1e6
 _MAGIC = "polhemus-liberty:"
 
 PathArg = str | PathLike[str]
@@ -68,44 +89,74 @@ PathArg = str | PathLike[str]
 
 def _length_scale(unit: str, *, path: PathArg | None = None, line: int | None = None,
                   argument: str | None = None) -> float:
+    if not isinstance(unit, str):
+        raise DemonstrationError(f"length unit must be a string, one of "
+                                 f"{choices_text(LIBERTY_LENGTH_UNITS)}, got {unit!r:.40}",
+                                 path=path, line=line, argument=argument)
     try:
         return LIBERTY_LENGTH_UNITS[unit.strip().lower()]
     except KeyError:
         raise DemonstrationError(
-            f"unknown length unit {unit!r}; valid units are {choices_text(LIBERTY_LENGTH_UNITS)}",
+            f"unknown length unit {quote(unit)}; valid units are "
+            f"{choices_text(LIBERTY_LENGTH_UNITS)}",
             path=path, line=line, argument=argument) from None
 
 
 def _check_rate(rate: float, **where: object) -> float:
-    if not (isinstance(rate, (int, float)) and math.isfinite(rate) and rate > 0):
-        raise DemonstrationError(f"rate_hz must be a positive number, got {rate!r}",
+    """``rate`` as a float in ``[MIN_RATE_HZ, MAX_RATE_HZ]``, or a DemonstrationError."""
+    if isinstance(rate, bool) or not isinstance(rate, (int, float, np.integer, np.floating)):
+        raise DemonstrationError(f"rate_hz must be a number of Hz, got {rate!r:.40}",
+                                 **where)  # type: ignore[arg-type]
+    if not (math.isfinite(rate) and MIN_RATE_HZ <= rate <= MAX_RATE_HZ):
+        raise DemonstrationError(f"rate_hz must be a positive number of Hz in "
+                                 f"[{fmt(MIN_RATE_HZ)}, {fmt(MAX_RATE_HZ)}], got {fmt(rate)}",
                                  **where)  # type: ignore[arg-type]
     return float(rate)
 
 
 def _station(text: str, path: PathArg | None, line: int) -> int:
-    s = text.strip()
-    if not s.isdigit() or int(s) <= 0:
-        raise DemonstrationError(f"expected a positive integer station number, got {s!r}",
-                                 path=path, line=line)
-    return int(s)
+    n = parse_count(text, "a positive integer station number", path=path, line=line,
+                    error=DemonstrationError)
+    if n <= 0:
+        raise DemonstrationError(f"expected a positive integer station number, got "
+                                 f"{quote(text)}", path=path, line=line)
+    return n
 
 
-def parse_liberty_text(
-    lines: list[str],
-    source: str | None = None,
-    station_map: Mapping[int, str] | None = None,
-    *,
-    length_unit: str | None = None,
-    rate_hz: float | None = None,
-    footprints: Mapping[str, tuple[float, float]] | None = None,
-    workspace: Workspace | None = None,
-) -> Demonstration:
-    """Parse LIBERTY ASCII lines (see the module docstring); ``source`` names them in errors."""
-    path = source
+def _check_station_map(station_map: object) -> dict[int, str] | None:
+    """Validate a ``{station: object name}`` argument; returns a plain dict (or None)."""
+    if station_map is None:
+        return None
+    if not isinstance(station_map, Mapping) or not station_map:
+        raise DemonstrationError(f"must be a non-empty mapping {{station number: object name}}, "
+                                 f"got {station_map!r:.40}", argument="station_map")
+    out: dict[int, str] = {}
+    for key, name in station_map.items():
+        if isinstance(key, bool) or not isinstance(key, (int, np.integer)) or key <= 0:
+            raise DemonstrationError(f"station numbers must be positive integers, got "
+                                     f"{key!r:.40}", argument="station_map")
+        if not isinstance(name, str) or not name.strip() or name != name.strip():
+            raise DemonstrationError(f"station {int(key)} must map to an object name (a "
+                                     f"non-empty trimmed string), got {name!r:.40}",
+                                     argument="station_map")
+        out[int(key)] = name
+    if len(set(out.values())) != len(out):
+        raise DemonstrationError("station_map maps two stations to the same object",
+                                 argument="station_map")
+    return out
+
+
+_Record = tuple[int, int | None, float, float, float, int]
+
+
+def _liberty_records(
+    lines: list[str], path: PathArg | None
+) -> tuple[list[_Record], tuple[str, int] | None, tuple[str, int] | None]:
+    """The samples ``(station, counter, x, y, azimuth, line)`` (file units, degrees) and the
+    ``# polhemus-liberty:`` settings ``(text, line)`` of length unit and rate."""
     file_unit: tuple[str, int] | None = None
     file_rate: tuple[str, int] | None = None
-    records: list[tuple[int, int | None, float, float, float, int]] = []
+    records: list[_Record] = []
     n_fields: int | None = None
     for idx, raw in enumerate(lines):
         s = raw.strip()
@@ -117,8 +168,8 @@ def parse_liberty_text(
             if body.lower().startswith(_MAGIC):
                 for item in body[len(_MAGIC):].split():
                     if "=" not in item:
-                        raise DemonstrationError(f"malformed setting {item!r}: expected KEY=VALUE",
-                                                 path=path, line=lineno)
+                        raise DemonstrationError(f"malformed setting {quote(item)}: expected "
+                                                 "KEY=VALUE", path=path, line=lineno)
                     key, value = item.split("=", 1)
                     if key == "length_unit":
                         file_unit = (value, lineno)
@@ -126,7 +177,7 @@ def parse_liberty_text(
                         file_rate = (value, lineno)
                     else:
                         raise DemonstrationError(
-                            f"unknown setting {key!r}; valid settings are "
+                            f"unknown setting {quote(key)}; valid settings are "
                             f"{choices_text(['length_unit', 'rate_hz'])}", path=path, line=lineno)
             continue
         fields = s.split()
@@ -143,20 +194,37 @@ def parse_liberty_text(
         station = _station(fields[0], path, lineno)
         counter: int | None = None
         if n_fields == 8:
-            c = fields[1].strip()
-            if not c.isdigit():
-                raise DemonstrationError(f"expected an integer frame counter, got {c!r}",
-                                         path=path, line=lineno)
-            counter = int(c)
+            counter = parse_count(fields[1], "an integer frame counter", path=path,
+                                  line=lineno, error=DemonstrationError)
         vals = fields[-6:]
         x = _num(vals[0], "x", path, lineno)
         y = _num(vals[1], "y", path, lineno)
         for name, v in zip(("z", "elevation", "roll"), (vals[2], vals[4], vals[5])):
             _num(v, name, path, lineno)
-        az = _num(vals[3], "azimuth", path, lineno)
+        az = _ranged(vals[3], "azimuth", 1.0, math.degrees(MAX_ANGLE), "deg", path, lineno)
         records.append((station, counter, x, y, az, lineno))
     if not records:
         raise DemonstrationError("no samples (only comments or blank lines)", path=path)
+    return records, file_unit, file_rate
+
+
+def parse_liberty_text(
+    lines: list[str],
+    source: str | None = None,
+    station_map: Mapping[int, str] | None = None,
+    *,
+    length_unit: str | None = None,
+    rate_hz: float | None = None,
+    footprints: Mapping[str, tuple[float, float]] | None = None,
+    workspace: Workspace | None = None,
+) -> Demonstration:
+    """Parse LIBERTY ASCII lines (see the module docstring); ``source`` names them in errors."""
+    path = source
+    lines = _text_lines(lines)
+    checked_map = _check_station_map(station_map)
+    fp_arg = check_footprints_arg(footprints)
+    check_workspace_arg(workspace)
+    records, file_unit, file_rate = _liberty_records(lines, path)
 
     if length_unit is not None:
         lscale = _length_scale(length_unit, argument="length_unit")
@@ -167,11 +235,9 @@ def parse_liberty_text(
     if rate_hz is not None:
         rate = _check_rate(rate_hz, argument="rate_hz")
     elif file_rate is not None:
-        try:
-            rate = _check_rate(float(file_rate[0]), path=path, line=file_rate[1])
-        except ValueError:
-            raise DemonstrationError(f"rate_hz must be a number, got {file_rate[0]!r}",
-                                     path=path, line=file_rate[1]) from None
+        file_hz = parse_number(file_rate[0], "rate_hz", path=path, line=file_rate[1],
+                               error=DemonstrationError)
+        rate = _check_rate(file_hz, path=path, line=file_rate[1])
     else:
         rate = DEFAULT_RATE_HZ
 
@@ -181,7 +247,7 @@ def parse_liberty_text(
         if station in order or (counter is not None and counter != records[0][1]):
             break
         order.append(station)
-    if station_map is None:
+    if checked_map is None:
         smap = {s: DEFAULT_STATION_MAP[s] for s in order if s in DEFAULT_STATION_MAP}
         unknown = [s for s in order if s not in DEFAULT_STATION_MAP]
         if unknown:
@@ -191,10 +257,7 @@ def parse_liberty_text(
                 f"{choices_text(str(k) for k in DEFAULT_STATION_MAP)}); pass station_map",
                 path=path, line=line)
     else:
-        smap = {int(k): str(v) for k, v in station_map.items()}
-        if len(set(smap.values())) != len(smap):
-            raise DemonstrationError("station_map maps two stations to the same object",
-                                     argument="station_map")
+        smap = checked_map
         for record in records:
             station, lineno = record[0], record[5]
             if station not in smap:
@@ -239,7 +302,8 @@ def parse_liberty_text(
                     f"line {first_line}), got station {station}: a sample is missing or out "
                     f"of order (station order {' '.join(str(s) for s in order)})",
                     path=path, line=lineno)
-            row.append((x * lscale, y * lscale, math.radians(az)))
+            row.append((_coordinate(x * lscale, "x", path, lineno),
+                        _coordinate(y * lscale, "y", path, lineno), math.radians(az)))
             lns.append(lineno)
         pos += n
         frames.append(row)
@@ -253,7 +317,7 @@ def parse_liberty_text(
     else:
         times = np.arange(len(frames), dtype=np.float64) / rate
     objects = tuple(smap[s] for s in order)
-    fp_map = dict(footprints or {})
+    fp_map = dict(check_names_known(fp_arg, objects, "footprints"))
     fps = np.array([fp_map.get(o, default_footprint(o)) for o in objects], dtype=np.float64)
     poses = np.array(frames, dtype=np.float64)
     lines_arr = np.array(frame_lines, dtype=np.int64)
@@ -266,6 +330,14 @@ def parse_liberty_text(
             raise
         raise type(exc)(exc.reason, path=path,
                         line=int(lines_arr[frame, getattr(exc, "object_index", 0)])) from None
+
+
+def _coordinate(value: float, what: str, path: PathArg | None, line: int) -> float:
+    """``value`` (metres), checked to lie within +-MAX_COORDINATE."""
+    if not abs(value) <= MAX_COORDINATE:
+        raise DemonstrationError(f"{what} = {fmt(value)} m is out of range: must lie within "
+                                 f"+-{fmt(MAX_COORDINATE)} m", path=path, line=line)
+    return value
 
 
 def read_liberty(
@@ -309,11 +381,17 @@ def write_liberty(
 
     The demonstration's frames must lie on the ``rate_hz`` grid: consecutive
     (``times[k] = times[0] + k / rate_hz``) without a frame counter, or any
-    subset of the grid with one.  Values are rounded to ``decimals``.
+    subset of the grid with one.  Values are rounded to ``decimals`` (0 to 17).
     """
+    check_demonstration_arg(demo, "demo")
+    check_decimals(decimals, allow_none=False)
     scale = _length_scale(length_unit, argument="length_unit")
     rate = _check_rate(rate_hz, argument="rate_hz")
-    smap = dict(DEFAULT_STATION_MAP) if station_map is None else dict(station_map)
+    if isinstance(z, bool) or not isinstance(z, (int, float)) or not abs(z) <= MAX_COORDINATE:
+        raise DemonstrationError(f"must be a height in metres within +-{fmt(MAX_COORDINATE)} m, "
+                                 f"got {z!r:.40}", argument="z")
+    smap = dict(DEFAULT_STATION_MAP) if station_map is None else _check_station_map(station_map)
+    assert smap is not None
     by_name = {name: int(st) for st, name in smap.items()}
     missing = [o for o in demo.objects if o not in by_name]
     if missing:

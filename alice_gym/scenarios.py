@@ -209,12 +209,21 @@ def _clean_trajectory(name: str) -> tuple[tuple[str, ...], NDArray[np.float64],
     return objects, times, poses
 
 
+def _check_seed(seed: object) -> None:
+    """Raise :class:`InputError` unless ``seed`` is None or a non-negative integer."""
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer))
+                             or seed < 0):
+        raise InputError(f"must be a non-negative integer or None, got {seed!r:.40}",
+                         argument="seed")
+
+
 def scenario_csv_text(name: str, seed: int | None = DEFAULT_SEED) -> str:
     """The demonstration CSV text of scenario ``name`` (cm and deg, 4 decimals).
 
     ``seed=None`` gives the noise-free trajectory.
     """
     objects, times, poses = _clean_trajectory(name)
+    _check_seed(seed)
     if seed is not None:
         rng = np.random.default_rng(seed)
         poses = poses.copy()
@@ -316,7 +325,7 @@ def load(name: str) -> Scenario:
     try:
         ws = Workspace.from_dict(doc["workspace"])
     except (KeyError, TypeError, ValueError) as exc:
-        raise InputError(f"bad workspace {doc['workspace']!r}: {exc}", path=where) from None
+        raise InputError(f"bad workspace {doc['workspace']!r:.60}: {exc}", path=where) from None
     csv_name = str(doc["demonstration"])
     csv_res = base / csv_name
     csv_where = f"alice_gym/data/scenarios/{csv_name}"

@@ -51,7 +51,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from alice_gym.angles import angle_diff
-from alice_gym.errors import ConfigurationError, choices_text
+from alice_gym.errors import ConfigurationError, MetricSpecError, choices_text
 from alice_gym.metrics import (
     DEFAULT_ANGLE_WEIGHT,
     EffectContext,
@@ -61,15 +61,28 @@ from alice_gym.metrics import (
 )
 from alice_gym.metrics import _wrap1 as _wrap_scalar
 from alice_gym.motion import BLOCKED_POLICIES, Move, Obstacles, move_object
+from alice_gym.numeric import fmt
 from alice_gym.recipe import Recipe
 from alice_gym.types import Subgoals, check_poses_array
-from alice_gym.workspace import Workspace, default_footprint, validate_configuration
+from alice_gym.workspace import (
+    MAX_TABLE_SIZE,
+    Workspace,
+    default_footprint,
+    validate_configuration,
+)
 
 __all__ = ["solve", "solve_order", "ideal_targets", "ideal_targets_in", "target_function",
            "joint_similarity", "BLOCKED_POLICIES", "SOLVE_ORDERS", "SEARCH_MAX_OBJECTS"]
 
 
 SOLVE_ORDERS = ("dependency", "objects", "search")
+
+
+def _check_spec(spec: object) -> None:
+    """Raise :class:`MetricSpecError` unless ``spec`` is a parsed :class:`MetricSpec`."""
+    if not isinstance(spec, MetricSpec):
+        raise MetricSpecError(f"must be a MetricSpec (from parse_metrics), got "
+                              f"{type(spec).__name__} {spec!r:.40}", argument="spec")
 
 
 def solve_order(spec: MetricSpec, mode: str = "dependency") -> list[int]:
@@ -79,9 +92,10 @@ def solve_order(spec: MetricSpec, mode: str = "dependency") -> list[int]:
     whatever the metrics), ``"dependency"`` puts ``relative_position`` objects last;
     ``"search"`` starts from the dependency order (:func:`solve` may then pick another).
     """
-    if mode not in SOLVE_ORDERS:
+    _check_spec(spec)
+    if not isinstance(mode, str) or mode not in SOLVE_ORDERS:
         raise ConfigurationError(
-            f"unknown solving order {mode!r}; valid: {choices_text(SOLVE_ORDERS)}",
+            f"unknown solving order {mode!r:.40}; valid: {choices_text(SOLVE_ORDERS)}",
             argument="order",
         )
     n = len(spec.objects)
@@ -126,6 +140,7 @@ def ideal_targets(
     Same order and dependency rules as :func:`solve`, with each
     ``relative_position`` object building on the targets solved before it.
     """
+    _check_spec(spec)
     # validated (and angle-wrapped) once; the per-object contexts reuse the arrays
     return ideal_targets_in(spec, EffectContext(model_before=model_before,
                                                 model_after=model_after,
@@ -134,6 +149,10 @@ def ideal_targets(
 
 def ideal_targets_in(spec: MetricSpec, base_ctx: EffectContext) -> NDArray[np.float64]:
     """:func:`ideal_targets` for an already validated context (e.g. one reused per sub-goal)."""
+    _check_spec(spec)
+    if not isinstance(base_ctx, EffectContext):
+        raise MetricSpecError(f"must be an EffectContext, got {type(base_ctx).__name__}",
+                              argument="base_ctx")
     working = np.array(base_ctx.imitator_before)
     targets = working.copy()
     joint = joint_similarity(spec, base_ctx.model_before, working)
@@ -211,6 +230,7 @@ def target_function(
     :func:`ideal_targets_in` on the prepared context.  The model's poses are
     validated here, the imitator's at each call.
     """
+    _check_spec(spec)
     ctx = EffectContext(model_before=model_before, model_after=model_after,
                         imitator_before=model_before)  # fmt: skip
     plan = _affine_plan(spec, ctx)
@@ -330,6 +350,60 @@ def _solve_sequence(subgoals: Subgoals, spec: MetricSpec, start: NDArray[np.floa
         previous = working
     return targets, achieved, residuals, paths, blocked_count
 
+def _check_solve_args(subgoals: object, workspace: object, on_blocked: object, order: object,
+                      angle_weight: object) -> None:
+    """The project's error for a wrong-type or unknown argument of :func:`solve`."""
+    if not isinstance(subgoals, Subgoals):
+        raise ConfigurationError(f"must be alice_gym.types.Subgoals (from extract_subgoals), "
+                                 f"got {type(subgoals).__name__} {subgoals!r:.40}",
+                                 argument="subgoals")
+    if workspace is not None and not isinstance(workspace, Workspace):
+        raise ConfigurationError(f"must be an alice_gym.workspace.Workspace or None, got "
+                                 f"{type(workspace).__name__} {workspace!r:.40}",
+                                 argument="workspace")
+    if not isinstance(on_blocked, str) or on_blocked not in BLOCKED_POLICIES:
+        raise ConfigurationError(
+            f"unknown blocked-move policy {on_blocked!r:.40}; valid: "
+            f"{choices_text(BLOCKED_POLICIES)}", argument="on_blocked")
+    if not isinstance(order, str) or order not in SOLVE_ORDERS:
+        raise ConfigurationError(
+            f"unknown solving order {order!r:.40}; valid: {choices_text(SOLVE_ORDERS)}",
+            argument="order")
+    if isinstance(angle_weight, bool) or \
+            not isinstance(angle_weight, (int, float, np.integer, np.floating)) or \
+            not (math.isfinite(angle_weight) and 0 <= angle_weight <= MAX_ANGLE_WEIGHT):
+        raise ConfigurationError(f"must be a number of metres per radian in [0, "
+                                 f"{fmt(MAX_ANGLE_WEIGHT)}], got {angle_weight!r:.40}",
+                                 argument="angle_weight")
+
+
+def _solve_footprints(footprints: ArrayLike | None, subgoals: Subgoals) -> NDArray[np.float64]:
+    """The ``(N, 2)`` block sizes :func:`solve` uses, validated."""
+    objects = subgoals.objects
+    n = len(objects)
+    if footprints is None:
+        footprints = (
+            subgoals.footprints
+            if subgoals.footprints is not None
+            else [default_footprint(o) for o in objects]
+        )
+    try:
+        sizes = np.asarray(footprints, dtype=np.float64).reshape(n, 2)
+    except (TypeError, ValueError) as exc:
+        raise ConfigurationError(f"must be ({n}, 2) lengths in metres, got {footprints!r:.40}",
+                                 argument="footprints") from exc
+    if not (np.all(np.isfinite(sizes)) and np.all(sizes > 0)
+            and np.all(sizes <= MAX_TABLE_SIZE)):
+        raise ConfigurationError(f"must be positive finite (length, width) in metres, at most "
+                                 f"{fmt(MAX_TABLE_SIZE)} m", argument="footprints")
+    return sizes
+
+
+#: The largest ``angle_weight`` (metres per radian) :func:`solve` accepts: beyond it the
+#: position error no longer counts in a residual.
+MAX_ANGLE_WEIGHT = 1e6
+
+
 def solve(
     subgoals: Subgoals,
     metrics: str | MetricSpec | Mapping[str, str],
@@ -383,35 +457,19 @@ def solve(
         A :class:`~alice_gym.recipe.Recipe` with ``K = len(subgoals)`` sub-goals.
 
     Raises:
-        ConfigurationError: unknown ``on_blocked`` or ``order``, bad ``footprints``.
+        ConfigurationError: a wrong-type ``subgoals`` or ``workspace``, unknown
+            ``on_blocked`` or ``order``, bad ``footprints`` or ``angle_weight``.
         MetricSpecError: a bad metric spec.
         WorkspaceError: the start configuration is off the table or overlapping.
     """
-    if on_blocked not in BLOCKED_POLICIES:
-        raise ConfigurationError(
-            f"unknown blocked-move policy {on_blocked!r}; valid: {choices_text(BLOCKED_POLICIES)}",
-            argument="on_blocked",
-        )
+    _check_solve_args(subgoals, workspace, on_blocked, order, angle_weight)
     objects = tuple(subgoals.objects)
     n = len(objects)
     spec = parse_metrics(metrics, objects, combination=combination, symmetric=symmetric)
     start = check_poses_array(imitator_start, n, ndim=2, argument="imitator_start")
     if workspace is None:
         workspace = subgoals.workspace or Workspace()
-    if footprints is None:
-        footprints = (
-            subgoals.footprints
-            if subgoals.footprints is not None
-            else [default_footprint(o) for o in objects]
-        )
-    try:
-        sizes = np.asarray(footprints, dtype=np.float64).reshape(n, 2)
-    except (TypeError, ValueError) as exc:
-        raise ConfigurationError(f"must be ({n}, 2) lengths in metres: {exc}",
-                                 argument="footprints") from exc
-    if not (np.all(np.isfinite(sizes)) and np.all(sizes > 0)):
-        raise ConfigurationError("must be positive finite (length, width) in metres",
-                                 argument="footprints")
+    sizes = _solve_footprints(footprints, subgoals)
     validate_configuration(
         start, sizes, objects, workspace, what="imitator start", argument="imitator_start"
     )

@@ -140,6 +140,7 @@ def _window_fits(
     Returns ``(value at t_i, slope, sqrt(sum (t - mean t)^2))``; ``y`` is ``(T, C)``.
     """
     n_t = t.shape[0]
+    half = min(int(half), n_t)
     tc = t - t[0]
     yc = y - y[0]
     zero = np.zeros(1)
@@ -184,10 +185,13 @@ def motion_profile(
     unwrapped, rad) and the 1-sigma noise of the fitted ``speed_noise`` /
     ``angular_noise`` at every frame.
     """
+    _check_demo(demo)
+    _check_windows(smoothing_window, 0.0)
     t = np.asarray(demo.times, dtype=np.float64)
     n_t, n_obj = demo.n_frames, demo.n_objects
     dt = float(np.median(np.diff(t)))
-    half = max(1, int(round(smoothing_window / dt / 2.0)))
+    # at most the whole demonstration (a huge window over tiny steps must not overflow)
+    half = max(1, int(round(min(float(n_t), smoothing_window / dt / 2.0))))
     theta = np.unwrap(demo.poses[..., 2], axis=0)
     cols = np.concatenate([demo.poses[..., 0], demo.poses[..., 1], theta], axis=1)
     value, slope, spread = _window_fits(t, cols, half)
@@ -331,6 +335,8 @@ def _merge(
         frames = [f for f, _ in g]
         if keep_ends and 0 in frames:
             out.append(0)
+            if n_frames - 1 in frames:  # a demonstration shorter than merge_window
+                out.append(n_frames - 1)
         elif keep_ends and n_frames - 1 in frames:
             out.append(n_frames - 1)
         else:
@@ -339,16 +345,24 @@ def _merge(
     return np.array(sorted(set(out)), dtype=np.int64)
 
 
+def _check_demo(demo: object) -> None:
+    """Raise :class:`InputError` (argument ``demo``) unless ``demo`` is a Demonstration."""
+    if not isinstance(demo, Demonstration):
+        raise InputError(f"must be an alice_gym.Demonstration (e.g. from Demonstration.load), "
+                         f"got {type(demo).__name__} {demo!r:.40}", argument="demo")
+
+
 def _check_windows(smoothing_window: float, merge_window: float) -> None:
     for name, value in (("smoothing_window", smoothing_window), ("merge_window", merge_window)):
-        if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+        if isinstance(value, bool) or not (isinstance(value, (int, float)) and
+                                           math.isfinite(value) and value >= 0):
             raise InputError(f"must be a non-negative number of seconds, got {value!r}",
                              argument=name)
 
 
 def _check_rate_threshold(name: str, value: float | None) -> None:
-    if value is not None and not (isinstance(value, (int, float)) and math.isfinite(value)
-                                  and value > 0):
+    if value is not None and (isinstance(value, bool) or not (
+            isinstance(value, (int, float)) and math.isfinite(value) and value > 0)):
         raise InputError(f"must be a positive number, got {value!r}", argument=name)
 
 
@@ -369,6 +383,7 @@ def critical_points_per_object(
     the arguments.  The first and last frames are not added here; for
     ``"end"`` every list is empty.
     """
+    _check_demo(demo)
     name, direction, rotation = resolve_granularity(granularity, direction_threshold,
                                                     rotation_threshold)
     _check_windows(smoothing_window, merge_window)
@@ -455,11 +470,14 @@ def extract_subgoals(
         :class:`~alice_gym.types.Subgoals` with the demonstration's poses at the
         critical frames, always including the first and last frame.
     """
+    _check_demo(demo)
     name, direction, rotation = resolve_granularity(granularity, direction_threshold,
                                                     rotation_threshold)
     _check_windows(smoothing_window, merge_window)
     _check_rate_threshold("speed_threshold", speed_threshold)
     _check_rate_threshold("angular_speed_threshold", angular_speed_threshold)
+    if not isinstance(denoise, (bool, np.bool_)):
+        raise InputError(f"must be True or False, got {denoise!r:.40}", argument="denoise")
     events: list[tuple[int, int]] = []
     prof = motion_profile(demo, smoothing_window)
     moving: list[list[tuple[int, int]]] = []

@@ -79,7 +79,13 @@ def correspondence_class(aspects: Iterable[str], granularity: str) -> int:
         MetricSpecError: for an unknown aspect or granularity (``"custom"``
             included), listing the valid choices.
     """
-    items = [aspects] if isinstance(aspects, str) else list(aspects)
+    if isinstance(aspects, str):
+        items = [aspects]
+    elif isinstance(aspects, Iterable):
+        items = list(aspects)
+    else:
+        raise MetricSpecError(f"must be aspect names from {choices_text(ASPECTS)}, got "
+                              f"{aspects!r:.40}", argument="aspects")
     for a in items:
         if a not in ASPECTS:
             raise MetricSpecError(

@@ -3,10 +3,13 @@
 Arrays follow the project's conventions: poses ``(T, N, 3)`` for trajectories
 and ``(N, 3)`` for one configuration, ``(x, y, theta)`` in metres and radians
 with theta wrapped to (-pi, pi], objects in the order of ``objects``.
+Coordinates and angles must lie in the ranges of :mod:`alice_gym.numeric`
+(``|x|, |y| <= 1000 m``, ``|theta| <= 10^4 rad``).
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -14,6 +17,7 @@ from numpy.typing import NDArray
 
 from alice_gym.angles import wrap_angle
 from alice_gym.errors import DemonstrationError
+from alice_gym.numeric import pose_range_problem
 from alice_gym.workspace import Workspace
 
 __all__ = ["Subgoals", "Scenario", "check_poses_array"]
@@ -32,6 +36,10 @@ def check_poses_array(
 
     Returns:
         A new float64 array with angles wrapped to (-pi, pi].
+
+    Raises:
+        DemonstrationError: a non-numeric, wrongly shaped or non-finite array, or a
+            coordinate or angle outside the valid range (:mod:`alice_gym.numeric`).
     """
     try:
         arr = np.array(poses, dtype=np.float64)
@@ -46,6 +54,9 @@ def check_poses_array(
         )
     if not np.all(np.isfinite(arr)):
         raise DemonstrationError("contains NaN or infinity", argument=argument)
+    problem = pose_range_problem(arr)
+    if problem is not None:
+        raise DemonstrationError(problem, argument=argument)
     arr[..., 2] = wrap_angle(arr[..., 2])
     return arr
 
@@ -87,14 +98,27 @@ class Subgoals:
                     argument="subgoals.footprints",
                 )
             object.__setattr__(self, "footprints", fp)
-        frames = np.asarray(self.frames, dtype=np.int64)
+        if isinstance(self.objects, str) or not isinstance(self.objects, Sequence) or \
+                not all(isinstance(o, str) for o in self.objects):
+            raise DemonstrationError(f"objects must be a sequence of names, got "
+                                     f"{self.objects!r:.60}", argument="subgoals.objects")
+        try:
+            frames = np.asarray(self.frames, dtype=np.int64)
+            times = np.asarray(self.times, dtype=np.float64)
+        except (TypeError, ValueError, OverflowError) as exc:
+            raise DemonstrationError("frames and times must be numeric",
+                                     argument="subgoals") from exc
         poses = check_poses_array(self.poses, len(self.objects), argument="subgoals.poses")
-        times = np.asarray(self.times, dtype=np.float64)
+        if not np.all(np.isfinite(times)):
+            raise DemonstrationError("times contain NaN or infinity", argument="subgoals.times")
         if frames.ndim != 1 or len(frames) != poses.shape[0] or times.shape != frames.shape:
             raise DemonstrationError(
                 f"frames {frames.shape}, times {times.shape} and poses {poses.shape} disagree",
                 argument="subgoals",
             )
+        if frames.size and (frames[0] < 0 or np.any(np.diff(frames) <= 0)):
+            raise DemonstrationError("frames must be non-negative and strictly increasing",
+                                     argument="subgoals.frames")
         object.__setattr__(self, "objects", tuple(self.objects))
         object.__setattr__(self, "frames", frames)
         object.__setattr__(self, "times", times)

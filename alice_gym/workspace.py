@@ -6,12 +6,19 @@ upwards (report 9.1: a 50 cm x 50 cm grid).  A pose is ``(x, y, theta)`` with
 ``theta`` in radians, counter-clockwise from the +x axis, and a footprint is
 ``(length, width)``: ``length`` along the block's own x axis.
 
+Valid sizes: a table's width and height lie in ``[MIN_TABLE_SIZE,
+MAX_TABLE_SIZE]`` (1 cm to 2 m, four times the report's 0.5 m table: the
+simulated tables are 0.5 m, and plots, sweeps and planning grids scale with the
+table, so a 100 m table would make them crawl); a footprint's length and width
+lie in ``(0, MAX_TABLE_SIZE]``.
+
 Footprint geometry uses shapely (a maintained GEOS binding) rather than
 hand-written polygon code.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -21,6 +28,7 @@ from numpy.typing import ArrayLike, NDArray
 from shapely.geometry import Polygon, box
 
 from alice_gym.errors import WorkspaceError
+from alice_gym.numeric import fmt
 
 __all__ = [
     "Workspace",
@@ -32,6 +40,9 @@ __all__ = [
     "configuration_problems",
     "validate_configuration",
     "OVERLAP_AREA_TOLERANCE",
+    "MIN_TABLE_SIZE",
+    "MAX_TABLE_SIZE",
+    "check_table_size",
 ]
 
 #: The report's block sizes (9.1), length x width in metres.
@@ -49,6 +60,21 @@ OVERLAP_AREA_TOLERANCE = 1e-8
 #: A footprint may stick out of the table by at most this much (m) before it
 #: counts as outside (absorbs floating-point error at the edges).
 EDGE_TOLERANCE = 1e-6
+#: Smallest table width or height (m).
+MIN_TABLE_SIZE = 0.01
+#: Largest table width or height (m), and largest footprint length or width.
+MAX_TABLE_SIZE = 2.0
+
+
+def check_table_size(value: object, name: str) -> str | None:
+    """Why ``value`` is not a valid table width or height in metres, or None if it is."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        return f"must be a number of metres, got {type(value).__name__} {value!r:.40}"
+    v = float(value)
+    if not (math.isfinite(v) and MIN_TABLE_SIZE <= v <= MAX_TABLE_SIZE):
+        return (f"table {name} {fmt(v)} m is out of range: must lie in "
+                f"[{fmt(MIN_TABLE_SIZE)}, {fmt(MAX_TABLE_SIZE)}] m")
+    return None
 
 
 def default_footprint(name: str) -> tuple[float, float]:
@@ -61,8 +87,11 @@ class Workspace:
     """A rectangular table ``[0, width] x [0, height]`` in metres.
 
     Args:
-        width: extent along x in metres (> 0).
-        height: extent along y in metres (> 0).
+        width: extent along x in metres, in ``[MIN_TABLE_SIZE, MAX_TABLE_SIZE]``.
+        height: extent along y in metres, likewise.
+
+    Raises:
+        WorkspaceError: a size that is not a number or is out of range.
     """
 
     width: float = 0.5
@@ -70,11 +99,9 @@ class Workspace:
 
     def __post_init__(self) -> None:
         for name in ("width", "height"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
-                raise WorkspaceError(
-                    f"must be a positive finite number of metres, got {value!r}", argument=name
-                )
+            problem = check_table_size(getattr(self, name), name)
+            if problem is not None:
+                raise WorkspaceError(problem, argument=name)
         object.__setattr__(self, "width", float(self.width))
         object.__setattr__(self, "height", float(self.height))
 
@@ -115,8 +142,15 @@ class Workspace:
 
     @classmethod
     def from_dict(cls, data: dict[str, float]) -> Workspace:
-        """Inverse of :meth:`to_dict`."""
-        return cls(width=float(data["width"]), height=float(data["height"]))
+        """Inverse of :meth:`to_dict`.
+
+        Raises:
+            WorkspaceError: not a mapping with exactly ``width`` and ``height`` numbers.
+        """
+        if not isinstance(data, dict) or set(data) != {"width", "height"}:
+            raise WorkspaceError(f"expected {{'width': W, 'height': H}} in metres, got "
+                                 f"{data!r:.60}", argument="workspace")
+        return cls(width=data["width"], height=data["height"])
 
 
 def footprint_corners(pose: ArrayLike, size: ArrayLike) -> NDArray[np.float64]:
@@ -168,15 +202,15 @@ def configuration_problems(
     for i, name in enumerate(objects):
         if not workspace.contains_footprint(p[i], f[i]):
             problems.append(
-                f"{name!r} at ({p[i, 0]:.4f}, {p[i, 1]:.4f}) m lies (partly) outside the "
-                f"{workspace.width:g} m x {workspace.height:g} m table"
+                f"{name!r} at ({fmt(p[i, 0])}, {fmt(p[i, 1])}) m lies (partly) outside the "
+                f"{fmt(workspace.width)} m x {fmt(workspace.height)} m table"
             )
     for i in range(len(objects)):
         for j in range(i + 1, len(objects)):
             area = float(shapely.area(shapely.intersection(polys[i], polys[j])))
             if area > OVERLAP_AREA_TOLERANCE:
                 problems.append(
-                    f"{objects[i]!r} and {objects[j]!r} overlap ({area * 1e4:.2f} cm^2)"
+                    f"{objects[i]!r} and {objects[j]!r} overlap ({fmt(area * 1e4)} cm^2)"
                 )
     return problems
 

@@ -113,7 +113,7 @@ GOOD = " 1 12 38 0 0 0 0\n 2 12 10 0 0 0 0\n 1 12 37 0 0 0 0\n 2 12 10 0 0 0 0\n
         (GOOD, {"length_unit": "furlong"}, None, r"unknown length unit 'furlong'.*'cm' or 'in'"),
         ("# polhemus-liberty: length_unit=ft\n" + GOOD, {}, 1, r"'cm' or 'in'"),
         ("# polhemus-liberty: speed=3\n" + GOOD, {}, 1, "unknown setting 'speed'"),
-        ("# polhemus-liberty: rate_hz=fast\n" + GOOD, {}, 1, "rate_hz must be a number"),
+        ("# polhemus-liberty: rate_hz=fast\n" + GOOD, {}, 1, "rate_hz: expected a number, got 'fast'"),
         (GOOD, {"rate_hz": -5.0}, None, "positive"),
         (" 1 7 12 38 0 0 0 0\n 2 7 12 10 0 0 0 0\n 1 6 12 37 0 0 0 0\n 2 6 12 10 0 0 0 0\n",
          {}, 3, "frame counter 6 does not increase"),
