@@ -7,6 +7,10 @@
 * :func:`check_output_path` validates an output path (a file or a folder)
   before any work is done, so that a bad ``--out`` costs one line and exit
   status 2 instead of a traceback after the run.
+* :func:`read_bounded_bytes`, :func:`load_json_file` and friends read our own
+  files within a size and nesting bound, turning every failure (missing,
+  a directory, too large, not UTF-8, invalid or too deeply nested JSON) into
+  the format's own error naming the file.
 * :func:`staged_output_dir` collects a command's output files in a hidden
   sibling folder and moves them into place only when the command succeeds, so
   that an error exit leaves no output at all.
@@ -15,14 +19,26 @@
 from __future__ import annotations
 
 import contextlib
+import io
+import json
+import math
 import os
 import shutil
 import stat
+import struct
 import tempfile
-from collections.abc import Callable, Collection, Iterator
+import zipfile
+import zlib
+from collections.abc import Callable, Collection, Iterator, Mapping
 from os import PathLike
 from pathlib import Path
-from typing import IO, Any, Literal
+from typing import IO, TYPE_CHECKING, Any, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+if TYPE_CHECKING:
+    from alice_gym.errors import InputError
 
 __all__ = [
     "atomic_write_text",
@@ -31,6 +47,12 @@ __all__ = [
     "check_output_path",
     "staged_output_dir",
     "parse_json_object",
+    "read_bounded_bytes",
+    "parse_json_text",
+    "parse_json_bytes",
+    "load_json_file",
+    "read_npz",
+    "MAX_JSON_DEPTH",
 ]
 
 
@@ -123,7 +145,8 @@ def _probe_writable(directory: Path, argument: str, shown: str) -> None:
     except OSError as exc:
         reason = exc.strerror or type(exc).__name__
         raise ConfigurationError(
-            f"cannot write to {shown!r}: {directory} is not writable ({reason})", argument=argument
+            f"cannot write to {shown!r}: cannot create files in {str(directory)!r} ({reason})",
+            argument=argument,
         ) from exc
     os.rmdir(scratch)
 
@@ -156,9 +179,7 @@ def check_output_path(
     if path is None or str(path).strip() == "":
         raise ConfigurationError("is an empty path; give a file or folder name", argument=argument)
     shown = str(path)
-    target = Path(path)
-    if kind == "file":
-        target = _resolve_target(target)
+    target = _resolve_target(Path(path))  # a symlink is checked as what it names
     try:
         mode: int | None = os.stat(target).st_mode
     except FileNotFoundError:
@@ -220,8 +241,8 @@ def staged_output_dir(path: str | PathLike[str], *, argument: str = "--out") -> 
     leaves no output.  ``path`` is checked with :func:`check_output_path`
     first.
     """
-    target = check_output_path(path, argument=argument, kind="dir")
-    parent = target.parent if str(target.parent) else Path(".")
+    target = _resolve_target(check_output_path(path, argument=argument, kind="dir"))
+    parent = target.parent if str(target.parent) else Path(".")  # beside the real folder
     parent.mkdir(parents=True, exist_ok=True)
     scratch = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".staging", dir=parent))
     try:
@@ -257,3 +278,294 @@ def parse_json_object(text: str | None, argument: str) -> dict[str, Any]:
     if not isinstance(value, dict):
         raise ConfigurationError("must be a JSON object", argument=argument)
     return value
+
+
+# --------------------------------------------------------------- bounded readers
+
+#: The deepest nesting of JSON arrays and objects that :func:`parse_json_text`
+#: accepts.  Our own files nest at most 7 deep (a library's free-form
+#: ``key_config`` may add a few levels); a deeper document is rejected before it
+#: is parsed, so that it cannot exhaust the interpreter's stack.
+MAX_JSON_DEPTH = 64
+
+_JSON_MARKS = np.zeros(256, dtype=bool)
+_JSON_MARKS[[34, 91, 93, 123, 125]] = True  # " [ ] { }
+_ZIP_MAGICS = (b"PK\x03\x04", b"PK\x05\x06")
+_NPY_MAGIC = b"\x93NUMPY"
+_CHUNK = 1 << 20  # read() allocates its whole request first: keep it small
+# everything a corrupt zip archive or .npy header can raise from zipfile and numpy
+_NPZ_FAILURES = (
+    zipfile.BadZipFile, zipfile.LargeZipFile, zlib.error, struct.error, OSError, EOFError,
+    ValueError, KeyError, IndexError, TypeError, OverflowError, NotImplementedError,
+    RuntimeError, SyntaxError, UnicodeDecodeError,
+)  # fmt: skip
+
+
+def _size_text(n: int) -> str:
+    for unit, size in (("TiB", 1 << 40), ("GiB", 1 << 30), ("MiB", 1 << 20), ("KiB", 1 << 10)):
+        if n >= size:
+            return f"{n / size:.4g} {unit}"
+    return f"{n} bytes"
+
+
+def read_bounded_bytes(
+    path: str | PathLike[str], *, max_bytes: int, error: type[InputError], what: str = "file"
+) -> bytes:
+    """Read at most ``max_bytes`` bytes of the file at ``path``.
+
+    Works for regular files and for streams such as ``/dev/stdin`` (read once).
+
+    Raises:
+        error: (``path=path``) if the file does not exist, is a directory, cannot
+            be read, or holds more than ``max_bytes`` bytes (an unbounded stream
+            such as ``/dev/zero`` is stopped after ``max_bytes + 1`` bytes).
+    """
+    shown = os.fspath(path)
+    if shown == "":
+        raise error(f"empty path: give the name of a {what}", path="")
+    try:
+        if os.path.isdir(path):
+            raise error(f"is a directory; expected a {what}", path=path)
+        with open(path, "rb") as handle:
+            parts: list[bytes] = []
+            total = 0
+            while total <= max_bytes:
+                chunk = handle.read(min(_CHUNK, max_bytes + 1 - total))
+                if not chunk:
+                    break
+                parts.append(chunk)
+                total += len(chunk)
+    except FileNotFoundError:
+        raise error("no such file", path=path) from None
+    except IsADirectoryError:
+        raise error(f"is a directory; expected a {what}", path=path) from None
+    except OSError as exc:
+        raise error(f"cannot read: {exc.strerror or type(exc).__name__}", path=path) from None
+    if total > max_bytes:
+        raise error(
+            f"is larger than the {_size_text(max_bytes)} limit of a {what}", path=path
+        )
+    return b"".join(parts)
+
+
+def _json_depth(text: str) -> int:
+    """The deepest nesting of ``[``/``{`` outside strings (linear time, vectorised).
+
+    Escapes are removed first (``\\\\`` pairs, then ``\\"``), so that every
+    remaining quote opens or closes a string.
+    """
+    if "\\" in text:
+        text = text.replace("\\\\", "").replace('\\"', "")
+    raw = np.frombuffer(text.encode("utf-8", "replace"), dtype=np.uint8)
+    marks = raw[_JSON_MARKS[raw]]
+    quotes = marks == 34
+    inside = np.logical_xor.accumulate(quotes) ^ quotes  # after an odd number of quotes
+    brackets = marks[~quotes & ~inside]
+    if brackets.size == 0:
+        return 0
+    steps = np.where((brackets == 91) | (brackets == 123), 1, -1)
+    return int(np.cumsum(steps, dtype=np.int64).max())
+
+
+def _reject_constant(name: str) -> Any:
+    raise ValueError(f"{name} is not a JSON number (non-finite values are not allowed)")
+
+
+def parse_json_text(
+    text: str,
+    *,
+    error: type[InputError],
+    path: str | PathLike[str],
+    what: str = "JSON file",
+    max_depth: int = MAX_JSON_DEPTH,
+) -> Any:
+    """Parse one of our JSON documents, with every failure as ``error`` naming ``path``.
+
+    Unlike :func:`json.loads`, ``NaN`` and ``Infinity`` are rejected (our files
+    are written with ``allow_nan=False``) and nesting deeper than ``max_depth``
+    is an error (not a :class:`RecursionError`).
+
+    Raises:
+        error: (``path=path``, with the line where known) for an empty
+            document, invalid JSON, non-finite constants, an integer too long
+            to convert, or nesting deeper than ``max_depth``.
+    """
+    if not text.strip():
+        raise error(f"is empty; expected a {what}", path=path)
+    depth = _json_depth(text)
+    if depth > max_depth:
+        raise error(
+            f"invalid {what}: nested {depth} deep, more than the limit of {max_depth}", path=path
+        )
+    try:
+        return json.loads(text, parse_constant=_reject_constant)
+    except json.JSONDecodeError as exc:
+        raise error(f"invalid JSON: {exc.msg}", path=path, line=exc.lineno) from None
+    except RecursionError:
+        raise error(f"invalid {what}: nested too deeply", path=path) from None
+    except ValueError as exc:  # parse_constant, or an integer beyond sys.get_int_max_str_digits
+        raise error(f"invalid JSON: {str(exc):.200}", path=path) from None
+
+
+def parse_json_bytes(
+    data: bytes,
+    *,
+    error: type[InputError],
+    path: str | PathLike[str],
+    what: str = "JSON file",
+    max_depth: int = MAX_JSON_DEPTH,
+) -> Any:
+    """Decode UTF-8 ``data`` and parse it with :func:`parse_json_text`.
+
+    A zip archive (such as an ``.npz`` file) or a ``.npy`` array file is named
+    as what it is rather than reported as invalid JSON.
+    """
+    if data.startswith(_ZIP_MAGICS):
+        raise error(f"is a zip archive (an .npz file?), not a {what}", path=path)
+    if data.startswith(_NPY_MAGIC):
+        raise error(f"is a numpy .npy array file, not a {what}", path=path)
+    try:
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise error(
+            f"is not UTF-8 text (byte {exc.start} is 0x{data[exc.start]:02x}); expected a {what}",
+            path=path,
+        ) from None
+    return parse_json_text(text, error=error, path=path, what=what, max_depth=max_depth)
+
+
+def load_json_file(
+    path: str | PathLike[str],
+    *,
+    error: type[InputError],
+    max_bytes: int,
+    what: str = "JSON file",
+    max_depth: int = MAX_JSON_DEPTH,
+) -> Any:
+    """Read (at most ``max_bytes``) and parse the JSON file at ``path``.
+
+    See :func:`read_bounded_bytes` and :func:`parse_json_bytes`; every failure
+    is ``error`` naming ``path``.
+    """
+    data = read_bounded_bytes(path, max_bytes=max_bytes, error=error, what=what)
+    return parse_json_bytes(data, error=error, path=path, what=what, max_depth=max_depth)
+
+
+def _npz_kind(data: bytes, what: str) -> str | None:
+    """Why ``data`` is not a zip archive, or ``None`` if it looks like one."""
+    if not data:
+        return f"is empty; expected an {what}"
+    if data.startswith(_ZIP_MAGICS):
+        return None
+    if data.startswith(_NPY_MAGIC):
+        return f"is a single numpy .npy array (renamed?), not an {what} (a zip archive of arrays)"
+    if data.lstrip()[:1] in (b"{", b"["):
+        return f"is a JSON document (a .json file renamed?), not an {what}"
+    return f"is not an {what} (not a zip archive)"
+
+
+def _read_npy_member(
+    archive: zipfile.ZipFile, info: zipfile.ZipInfo, kinds: str, budget: int
+) -> tuple[NDArray[Any], str | None]:
+    """One ``.npy`` member: its header is checked against ``kinds`` and ``budget`` first."""
+    name = info.filename
+    with archive.open(info) as handle:
+        try:
+            version = np.lib.format.read_magic(handle)
+            if version not in ((1, 0), (2, 0)):
+                return np.empty(0), f"member {name!r}: unsupported .npy format version {version}"
+            read_header = (np.lib.format.read_array_header_1_0 if version == (1, 0)
+                           else np.lib.format.read_array_header_2_0)  # fmt: skip
+            shape, fortran, dtype = read_header(handle)
+        except zipfile.BadZipFile:
+            raise
+        except Exception as exc:  # numpy parses the header text: any failure is a bad header
+            return np.empty(0), f"member {name!r}: unreadable .npy header ({str(exc):.120})"
+        if dtype.hasobject or dtype.kind not in kinds or dtype.itemsize == 0:
+            return np.empty(0), f"member {name!r}: dtype {dtype.str!r} is not allowed here"
+        if any(int(n) < 0 for n in shape):
+            return np.empty(0), f"member {name!r}: negative shape {tuple(shape)} in its header"
+        count = math.prod(int(n) for n in shape)
+        nbytes = count * dtype.itemsize
+        if nbytes > budget:
+            return np.empty(0), (
+                f"member {name!r} declares shape {tuple(shape)} {dtype} "
+                f"({_size_text(nbytes)}), more than the {_size_text(budget)} left of the limit"
+            )
+        header = handle.tell()
+        if info.file_size != header + nbytes:
+            return np.empty(0), (
+                f"member {name!r} holds {info.file_size} bytes, but its header declares "
+                f"{header + nbytes} (shape {tuple(shape)} {dtype})"
+            )
+        data = handle.read(nbytes)
+        if len(data) != nbytes:
+            return np.empty(0), f"member {name!r} is truncated"
+    array = np.frombuffer(data, dtype=dtype).reshape(shape, order="F" if fortran else "C")
+    return array, None
+
+
+def read_npz(
+    path: str | PathLike[str],
+    *,
+    kinds: Mapping[str, str],
+    max_bytes: int,
+    error: type[InputError],
+    what: str = ".npz file",
+) -> dict[str, NDArray[Any]]:
+    """Read a numpy ``.npz`` archive within a size bound, never unpickling anything.
+
+    The archive must hold exactly the arrays named in ``kinds`` (each stored as
+    ``NAME.npy``), each of a dtype whose kind is one of the letters
+    ``kinds[NAME]`` (e.g. ``"f"`` or ``"U"``; object dtypes are never allowed).
+    Before any array data is read, the file's size, the members' declared
+    uncompressed sizes and every ``.npy`` header (shape and dtype) are checked
+    against ``max_bytes`` (the most bytes of the file and, separately, of all
+    arrays together), so a header that claims a huge shape or a zip bomb costs
+    nothing.
+
+    Raises:
+        error: (``path=path``) for a missing, unreadable, empty or oversized
+            file, a file that is not a zip archive (a renamed ``.npy`` or JSON
+            file is named as such), other or repeated members, a disallowed
+            dtype, a header that disagrees with the member's size, or a
+            corrupt or truncated archive.
+    """
+    data = read_bounded_bytes(path, max_bytes=max_bytes, error=error, what=what)
+    reason = _npz_kind(data, what)
+    if reason is not None:
+        raise error(reason, path=path)
+    try:
+        with zipfile.ZipFile(io.BytesIO(data)) as archive:
+            infos = archive.infolist()
+            names = [i.filename for i in infos]
+            wanted = {f"{n}.npy": n for n in kinds}
+            if sorted(names) != sorted(wanted):
+                raise error(
+                    f"holds arrays {sorted(n.removesuffix('.npy') for n in names)}, "
+                    f"expected {sorted(kinds)}",
+                    path=path,
+                )
+            declared = sum(i.file_size for i in infos)
+            if declared > max_bytes:
+                raise error(
+                    f"declares {_size_text(declared)} of uncompressed arrays, more than the "
+                    f"{_size_text(max_bytes)} limit",
+                    path=path,
+                )
+            out: dict[str, NDArray[Any]] = {}
+            budget = max_bytes
+            for info in infos:
+                key = wanted[info.filename]
+                array, problem = _read_npy_member(archive, info, kinds[key], budget)
+                if problem is not None:
+                    raise error(problem, path=path)
+                budget -= array.nbytes
+                out[key] = array
+            return out
+    except error:
+        raise
+    except _NPZ_FAILURES as exc:
+        raise error(
+            f"corrupt or truncated {what} ({type(exc).__name__}: {str(exc):.200})", path=path
+        ) from None

@@ -49,14 +49,20 @@ KEY_PARTS = ("model_effect", "model_pose", "imitator_pose", "proprioception")
 ANGLE_ENCODINGS = ("sincos", "wrapped")
 KEY_BUILDER_FORMAT = "alice-gym/key-builder"
 _VERSION = 1
+#: Effect frames that :meth:`alice_gym.alice.loop.EffectKey.to_dict` adds to a
+#: builder's description as ``effect_frame`` (``alice.loop.EFFECT_FRAMES`` less
+#: ``"auto"``, which is resolved before it is saved).
+KEY_CONFIG_EFFECT_FRAMES = ("world", "imitator")
 
 KeyFn = Callable[..., NDArray[np.float64]]
 
 
 def _positive(value: Any, name: str) -> float:
+    if isinstance(value, bool):
+        raise ConfigurationError(f"must be a number, got {value!r}", argument=name)
     try:
         v = float(value)
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, OverflowError) as exc:
         raise ConfigurationError(f"must be a number, got {value!r:.60}", argument=name) from exc
     if not math.isfinite(v) or v <= 0:
         raise ConfigurationError(f"must be finite and > 0, got {value!r}", argument=name)
@@ -100,6 +106,11 @@ class KeyBuilder:
     ) -> None:
         if isinstance(parts, str):
             parts = (parts,)
+        if not isinstance(parts, Sequence) or not all(isinstance(p, str) for p in parts):
+            raise ConfigurationError(
+                f"must be a sequence of part names of {choices_text(KEY_PARTS)}, got {parts!r:.60}",
+                argument="parts",
+            )
         parts = tuple(parts)
         if not parts:
             raise ConfigurationError(
@@ -117,6 +128,10 @@ class KeyBuilder:
                 f"unknown angle encoding {angle_encoding!r}; expected "
                 f"{choices_text(ANGLE_ENCODINGS)}",
                 argument="angle_encoding",
+            )
+        if weights is not None and not isinstance(weights, Mapping):
+            raise ConfigurationError(
+                f"must be a mapping of part name to weight, got {weights!r:.60}", argument="weights"
             )
         w: dict[str, float] = {}
         for name, val in (weights or {}).items():
@@ -148,6 +163,21 @@ class KeyBuilder:
         for p in self.parts:
             total += proprioception_dim if p == "proprioception" else n_objects * per_pose
         return total
+
+    def accepts_key_dim(self, key_dim: int) -> bool:
+        """Whether :meth:`key_dim` gives ``key_dim`` for some ``n_objects >= 1``.
+
+        With a ``proprioception`` part any proprioception dimension ``>= 0`` is
+        allowed; used to check a saved library's ``key_dim`` against its
+        ``key_config``.
+        """
+        pose_parts = sum(1 for p in self.parts if p != "proprioception")
+        block = pose_parts * (2 + self._angle_width())
+        if block == 0:  # proprioception only
+            return key_dim >= 1
+        if "proprioception" in self.parts:
+            return key_dim >= block
+        return key_dim >= block and key_dim % block == 0
 
     def component_names(self, objects: Sequence[str], proprioception_dim: int = 0) -> list[str]:
         """Human-readable names of the key components, e.g. ``"model_effect.red.dx"``."""
@@ -301,7 +331,8 @@ class KeyBuilder:
                 f"format {data.get('format')!r}, expected {KEY_BUILDER_FORMAT!r}",
                 argument="key_config",
             )
-        if data.get("version", _VERSION) != _VERSION:
+        version = data.get("version", _VERSION)
+        if version != _VERSION or isinstance(version, bool):
             raise ConfigurationError(
                 f"unsupported version {data.get('version')!r}, expected {_VERSION}",
                 argument="key_config",
@@ -316,3 +347,25 @@ class KeyBuilder:
             )
         kwargs = {k: data[k] for k in known - {"format", "version", "parts"} if k in data}
         return cls(data.get("parts", ("model_effect",)), **kwargs)
+
+    @classmethod
+    def from_key_config(cls, data: Mapping[str, Any]) -> KeyBuilder:
+        """Rebuild a builder from a library's ``key_config``.
+
+        That is :meth:`to_dict` output, optionally with the ``effect_frame``
+        that :meth:`alice_gym.alice.loop.EffectKey.to_dict` adds (one of
+        :data:`KEY_CONFIG_EFFECT_FRAMES`).
+
+        Raises:
+            ConfigurationError: (argument ``"key_config"``) for anything
+                :meth:`from_dict` rejects or an unknown ``effect_frame``.
+        """
+        if not isinstance(data, Mapping):
+            raise ConfigurationError("must be a mapping", argument="key_config")
+        if "effect_frame" in data and data["effect_frame"] not in KEY_CONFIG_EFFECT_FRAMES:
+            raise ConfigurationError(
+                f"unknown effect_frame {data['effect_frame']!r:.60}; expected "
+                f"{choices_text(KEY_CONFIG_EFFECT_FRAMES)}",
+                argument="key_config",
+            )
+        return cls.from_dict({k: v for k, v in data.items() if k != "effect_frame"})

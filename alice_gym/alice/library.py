@@ -34,14 +34,17 @@ Libraries are saved as JSON (``.json``) or numpy ``.npz`` files, never pickle,
 with a ``format`` and ``version`` field, by an atomic write.  The round trip is
 exact: keys and actions come back bit for bit (JSON numbers are written with
 Python's shortest round-tripping ``repr``; float32 actions keep their dtype).
+Loading is bounded and strict: files larger than :data:`MAX_LIBRARY_BYTES` (or
+npz archives whose members or ``.npy`` headers declare more), JSON nested more
+than :data:`alice_gym.io.MAX_JSON_DEPTH` deep, and any inconsistent field
+(counters, provenance, array shapes, the key dimension against a key-builder
+``key_config``) are a :class:`~alice_gym.errors.LibraryFileError` naming the file.
 """
 
 from __future__ import annotations
 
-import io
 import json
 import math
-import zipfile
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from os import PathLike
@@ -52,8 +55,15 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
+from alice_gym.alice.keys import KEY_BUILDER_FORMAT, KeyBuilder
 from alice_gym.errors import ConfigurationError, LibraryFileError, choices_text
-from alice_gym.io import atomic_write, atomic_write_text
+from alice_gym.io import (
+    atomic_write,
+    atomic_write_text,
+    load_json_file,
+    parse_json_text,
+    read_npz,
+)
 
 __all__ = [
     "ActionSequence",
@@ -65,6 +75,8 @@ __all__ = [
     "SELECTION_CRITERIA",
     "RETENTION_RULES",
     "RECENT_VALUES",
+    "MAX_LIBRARY_BYTES",
+    "MAX_KEY_DIM",
 ]
 
 LIBRARY_FORMAT = "alice-gym/library"
@@ -78,8 +90,15 @@ SELECTION_CRITERIA = ("shortest", "best_recent", "most_used", "random")
 RETENTION_RULES = ("shortest", "best")
 #: How many recent metric values each sequence remembers.
 RECENT_VALUES = 5
+#: The default bound of :meth:`CorrespondenceLibrary.load`: the most bytes of a
+#: JSON file, of an npz file and of the uncompressed arrays an npz file declares.
+MAX_LIBRARY_BYTES = 1 << 30
+#: The largest key dimension ``D`` (``key_dim``) a library accepts.
+MAX_KEY_DIM = 2**31 - 1
 
 _SUFFIXES = (".json", ".npz")
+#: The arrays of a library npz file and the dtype kinds each may have.
+_NPZ_KINDS = {"meta": "U", "keys": "f", "actions_float32": "f", "actions_float64": "f"}
 _ACTION_DTYPES = {"float32": np.float32, "float64": np.float64}
 # Relative slack by which KD-tree distances may differ from the library's own
 # formula (both are sums of the same non-negative terms in another order, so
@@ -133,6 +152,10 @@ class ActionSequence:
             self.created_step = _check_int(self.created_step, "created_step")
         self.uses = _check_int(self.uses, "uses", minimum=0)
         self.successes = _check_int(self.successes, "successes", minimum=0)
+        if self.successes > self.uses:
+            raise ConfigurationError(
+                f"{self.successes} exceeds uses {self.uses}", argument="successes"
+            )
         values = [_check_value(v, "recent_values") for v in self.recent_values]
         self.recent_values = values[-RECENT_VALUES:]
 
@@ -192,18 +215,22 @@ class Entry:
 # ------------------------------------------------------------------ validation
 
 
-def _check_int(value: Any, name: str, *, minimum: int | None = None) -> int:
+def _check_int(
+    value: Any, name: str, *, minimum: int | None = None, maximum: int | None = None
+) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
         raise ConfigurationError(f"must be an integer, got {value!r:.60}", argument=name)
     if minimum is not None and value < minimum:
-        raise ConfigurationError(f"must be >= {minimum}, got {value}", argument=name)
+        raise ConfigurationError(f"must be >= {minimum}, got {value!r:.30}", argument=name)
+    if maximum is not None and value > maximum:
+        raise ConfigurationError(f"must be <= {maximum}, got {value!r:.30}", argument=name)
     return int(value)
 
 
 def _check_value(value: Any, name: str) -> float:
     try:
         v = float(value)
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, OverflowError) as exc:
         raise ConfigurationError(f"must be a number, got {value!r:.60}", argument=name) from exc
     if not math.isfinite(v):
         raise ConfigurationError(f"must be finite, got {v}", argument=name)
@@ -273,7 +300,7 @@ class CorrespondenceLibrary:
     ) -> None:
         try:
             thr = float(threshold)
-        except (TypeError, ValueError) as exc:
+        except (TypeError, ValueError, OverflowError) as exc:
             raise ConfigurationError(
                 f"must be a number, got {threshold!r:.60}", argument="threshold"
             ) from exc
@@ -286,7 +313,7 @@ class CorrespondenceLibrary:
                 f"unknown metric {metric!r}; expected {choices_text(METRICS)}", argument="metric"
             )
         if key_dim is not None:
-            key_dim = _check_int(key_dim, "key_dim", minimum=1)
+            key_dim = _check_int(key_dim, "key_dim", minimum=1, maximum=MAX_KEY_DIM)
         self._threshold = thr
         self._metric = metric
         self._p = METRICS[metric]
@@ -304,10 +331,10 @@ class CorrespondenceLibrary:
                 raise ConfigurationError("must be a dict or None", argument="key_config")
             try:
                 key_config = json.loads(json.dumps(key_config, allow_nan=False))
-            except (TypeError, ValueError) as exc:
+            except (TypeError, ValueError, RecursionError) as exc:
                 raise ConfigurationError(
                     f"must be JSON-serialisable: {exc}", argument="key_config"
-                ) from exc
+                ) from None
         self.key_config: dict[str, Any] | None = key_config
         self._action_dim: int | None = None
         self._entries: list[Entry] = []
@@ -916,13 +943,25 @@ class CorrespondenceLibrary:
         return out
 
     @classmethod
-    def load(cls, path: str | PathLike[str]) -> CorrespondenceLibrary:
+    def load(
+        cls, path: str | PathLike[str], *, max_bytes: int = MAX_LIBRARY_BYTES
+    ) -> CorrespondenceLibrary:
         """Load a library saved by :meth:`save` (JSON or npz, by suffix).
 
+        The file is bounded before it is parsed: a JSON file of more than
+        ``max_bytes`` bytes (default :data:`MAX_LIBRARY_BYTES`, 1 GiB) or nested
+        more than :data:`alice_gym.io.MAX_JSON_DEPTH` deep is refused, and an
+        npz archive is refused if the file, or the uncompressed size its zip
+        members and ``.npy`` headers declare, exceeds ``max_bytes``; nothing is
+        ever unpickled.
+
         Raises:
-            LibraryFileError: naming the file, if it does not exist or is
-                corrupt, truncated, of another format or version, or has
-                missing or inconsistent fields.
+            LibraryFileError: naming the file, if it does not exist, is a
+                directory, is too large, is corrupt, truncated, of another
+                format (a ``.npy`` array or a JSON file renamed ``.npz``, an npz
+                archive renamed ``.json``) or version, or has missing,
+                non-finite or inconsistent fields (counters, array shapes, key
+                dimension against ``key_config``).
         """
         target = Path(path)
         suffix = target.suffix.lower()
@@ -933,54 +972,38 @@ class CorrespondenceLibrary:
             )
         try:
             if suffix == ".json":
-                with open(target, encoding="utf-8") as handle:
-                    doc = json.load(handle)
+                doc = load_json_file(
+                    target, error=LibraryFileError, max_bytes=max_bytes, what="library JSON file"
+                )
                 return cls._from_document(doc, None)
-            data = target.read_bytes()
-            with np.load(io.BytesIO(data), allow_pickle=False) as npz:
-                names = set(npz.files)
-                expected = {"meta", "keys", "actions_float32", "actions_float64"}
-                if names != expected:
-                    raise _Corrupt(f"npz arrays {sorted(names)}, expected {sorted(expected)}")
-                arrays = {name: npz[name] for name in expected}
+            arrays = read_npz(
+                target, kinds=_NPZ_KINDS, max_bytes=max_bytes, error=LibraryFileError,
+                what="library .npz file",
+            )  # fmt: skip
             meta_arr = arrays["meta"]
             if meta_arr.shape != () or meta_arr.dtype.kind != "U":
                 raise _Corrupt("'meta' must be a 0-d string array")
-            doc = json.loads(str(meta_arr))
+            doc = parse_json_text(
+                str(meta_arr), error=LibraryFileError, path=target, what="library 'meta' document"
+            )
             return cls._from_document(doc, arrays)
-        except FileNotFoundError as exc:
-            raise LibraryFileError("no such file", path=target) from exc
+        except LibraryFileError:
+            raise
         except _Corrupt as exc:
-            raise LibraryFileError(str(exc), path=target) from exc
-        except json.JSONDecodeError as exc:
-            raise LibraryFileError(f"invalid JSON: {exc}", path=target) from exc
+            raise LibraryFileError(str(exc), path=target) from None
         except ConfigurationError as exc:
-            raise LibraryFileError(f"invalid field: {exc}", path=target) from exc
-        except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError, TypeError) as exc:
+            raise LibraryFileError(f"invalid field: {exc}", path=target) from None
+        except (ValueError, TypeError, KeyError, IndexError, OverflowError) as exc:
+            # a safety net: every check above should have named the field already
             raise LibraryFileError(
-                f"corrupt or truncated library file ({type(exc).__name__}: {exc})", path=target
-            ) from exc
+                f"inconsistent library file ({type(exc).__name__}: {str(exc):.200})", path=target
+            ) from None
 
     @classmethod
     def _from_document(
         cls, doc: Any, arrays: dict[str, NDArray[Any]] | None
     ) -> CorrespondenceLibrary:
-        if not isinstance(doc, dict):
-            raise _Corrupt("top level must be a JSON object")
-        if doc.get("format") != LIBRARY_FORMAT:
-            raise _Corrupt(f"format {doc.get('format')!r}, expected {LIBRARY_FORMAT!r}")
-        version = doc.get("version")
-        if version != LIBRARY_VERSION or isinstance(version, bool):
-            raise _Corrupt(f"unsupported version {version!r}, expected {LIBRARY_VERSION}")
-        fields = (
-            "threshold", "metric", "key_dim", "action_dim", "max_sequences",
-            "selection", "retention", "key_config", "entries",
-        )  # fmt: skip
-        missing = [f for f in fields if f not in doc]
-        if missing:
-            raise _Corrupt(f"missing field(s) {', '.join(map(repr, missing))}")
-        if isinstance(doc["threshold"], bool) or not isinstance(doc["threshold"], (int, float)):
-            raise _Corrupt("'threshold' must be a number")
+        _check_header(doc)
         lib = cls(
             doc["threshold"],
             metric=doc["metric"],
@@ -993,57 +1016,72 @@ class CorrespondenceLibrary:
         action_dim = doc["action_dim"]
         if action_dim is not None:
             action_dim = _check_int(action_dim, "action_dim", minimum=1)
+        _check_key_config(lib.key_config, lib.key_dim)
         entries = doc["entries"]
         if not isinstance(entries, list):
             raise _Corrupt("'entries' must be a list")
         if entries and (lib.key_dim is None or action_dim is None):
             raise _Corrupt("'key_dim' and 'action_dim' must be set when there are entries")
-        keys: NDArray[np.float64] | None = None
-        offsets = {"float32": 0, "float64": 0}
         if arrays is not None:
-            keys = arrays["keys"]
-            if keys.dtype != np.float64 or keys.shape != (len(entries), lib.key_dim or 0):
-                raise _Corrupt(
-                    f"'keys' array has shape {keys.shape} and dtype {keys.dtype}, expected "
-                    f"({len(entries)}, {lib.key_dim or 0}) float64"
-                )
-            for name, dtype in _ACTION_DTYPES.items():
-                arr = arrays[f"actions_{name}"]
-                if arr.dtype != dtype or arr.ndim != 2 or arr.shape[1] != (action_dim or 0):
-                    raise _Corrupt(
-                        f"'actions_{name}' array has shape {arr.shape} and dtype {arr.dtype}, "
-                        f"expected (*, {action_dim or 0}) {name}"
-                    )
+            _check_npz_shapes(arrays, len(entries), lib.key_dim or 0, action_dim or 0)
+        offsets = {"float32": 0, "float64": 0}
         for position, raw in enumerate(entries):
-            where = f"entry {position}"
-            if not isinstance(raw, dict):
-                raise _Corrupt(f"{where} must be an object")
-            need = ("id", "sequences") if arrays is not None else ("id", "key", "sequences")
-            gone = [f for f in need if f not in raw]
-            if gone:
-                raise _Corrupt(f"{where}: missing field(s) {', '.join(map(repr, gone))}")
-            if raw["id"] != position or isinstance(raw["id"], bool):
-                raise _Corrupt(f"{where}: id {raw['id']!r}, expected {position}")
-            key = keys[position] if keys is not None else _json_floats(raw["key"], f"{where} key")
-            if not isinstance(raw["sequences"], list) or not raw["sequences"]:
-                raise _Corrupt(f"{where}: 'sequences' must be a non-empty list")
-            seqs = []
-            for j, sraw in enumerate(raw["sequences"]):
-                seqs.append(_sequence_from(sraw, f"{where} sequence {j}", arrays, offsets))
-            if len(seqs) > lib.max_sequences:
-                raise _Corrupt(f"{where}: {len(seqs)} sequences exceed max_sequences")
-            entry = lib.create(key, seqs[0], seqs[0].source, exposure=seqs[0].created)
-            entry.sequences[:] = seqs
+            lib._load_entry(raw, position, arrays, offsets, action_dim or 0)
         if arrays is not None:
             for name in _ACTION_DTYPES:
                 if offsets[name] != arrays[f"actions_{name}"].shape[0]:
                     raise _Corrupt(f"'actions_{name}' has rows no sequence refers to")
         if action_dim is not None:
-            if lib._action_dim is not None and lib._action_dim != action_dim:
-                raise _Corrupt("'action_dim' does not match the stored actions")
             lib._action_dim = action_dim
         lib.rebuild_index()
         return lib
+
+    def _load_entry(
+        self,
+        raw: Any,
+        position: int,
+        arrays: dict[str, NDArray[Any]] | None,
+        offsets: dict[str, int],
+        action_dim: int,
+    ) -> None:
+        """Check one saved entry and append it (``_from_document``)."""
+        where = f"entry {position}"
+        if not isinstance(raw, dict):
+            raise _Corrupt(f"{where} must be an object")
+        need = ("id", "sequences") if arrays is not None else ("id", "key", "sequences")
+        gone = [f for f in need if f not in raw]
+        if gone:
+            raise _Corrupt(f"{where}: missing field(s) {', '.join(map(repr, gone))}")
+        if raw["id"] != position or isinstance(raw["id"], bool):
+            raise _Corrupt(f"{where}: id {raw['id']!r:.60}, expected {position}")
+        if arrays is not None:
+            key = arrays["keys"][position]
+        else:
+            key = _json_floats(raw["key"], f"{where} key")
+        if not isinstance(raw["sequences"], list) or not raw["sequences"]:
+            raise _Corrupt(f"{where}: 'sequences' must be a non-empty list")
+        if len(raw["sequences"]) > self.max_sequences:
+            raise _Corrupt(
+                f"{where}: {len(raw['sequences'])} sequences exceed max_sequences "
+                f"{self.max_sequences}"
+            )
+        seqs: list[ActionSequence] = []
+        for j, sraw in enumerate(raw["sequences"]):
+            seq = _sequence_from(sraw, f"{where} sequence {j}", arrays, offsets)
+            if seq.actions.shape[1] != action_dim:
+                raise _Corrupt(
+                    f"{where} sequence {j}: actions have width {seq.actions.shape[1]}, "
+                    f"'action_dim' is {action_dim}"
+                )
+            same = next((i for i, s in enumerate(seqs) if s.same_actions(seq)), None)
+            if same is not None:
+                raise _Corrupt(f"{where}: sequences {same} and {j} hold the same actions")
+            seqs.append(seq)
+        try:
+            entry = self.create(key, seqs[0], seqs[0].source, exposure=seqs[0].created)
+        except ConfigurationError as exc:
+            raise _Corrupt(f"{where}: {exc}") from None
+        entry.sequences[:] = seqs
 
 
 class _EntriesView(Sequence[Entry]):
@@ -1082,12 +1120,95 @@ class _Corrupt(Exception):
     """Internal: a library document is inconsistent (turned into LibraryFileError)."""
 
 
+#: Header fields of a library document (JSON file or npz ``meta``), all required.
+_FIELDS = (
+    "threshold", "metric", "key_dim", "action_dim", "max_sequences",
+    "selection", "retention", "key_config", "entries",
+)  # fmt: skip
+#: Fields of a saved sequence (JSON files add ``actions``).
+_SEQ_FIELDS = (
+    "source", "created", "created_step", "uses", "successes", "recent_values", "dtype",
+    "length",
+)  # fmt: skip
+_MAX_COUNT = 2**63 - 1  # counters and time stamps fit an int64
+
+
+def _check_header(doc: Any) -> None:
+    """The document's format, version and the presence and type of its fields."""
+    if not isinstance(doc, dict):
+        raise _Corrupt("top level must be a JSON object")
+    if doc.get("format") != LIBRARY_FORMAT:
+        raise _Corrupt(f"format {doc.get('format')!r:.80}, expected {LIBRARY_FORMAT!r}")
+    version = doc.get("version")
+    if version != LIBRARY_VERSION or isinstance(version, bool):
+        raise _Corrupt(f"unsupported version {version!r:.80}, expected {LIBRARY_VERSION}")
+    missing = [f for f in _FIELDS if f not in doc]
+    if missing:
+        raise _Corrupt(f"missing field(s) {', '.join(map(repr, missing))}")
+    if isinstance(doc["threshold"], bool) or not isinstance(doc["threshold"], (int, float)):
+        raise _Corrupt("'threshold' must be a number")
+    for name in ("metric", "selection", "retention"):
+        if not isinstance(doc[name], str):
+            raise _Corrupt(f"'{name}' must be a string, got {doc[name]!r:.60}")
+    if doc["key_config"] is not None and not isinstance(doc["key_config"], dict):
+        raise _Corrupt("'key_config' must be an object or null")
+
+
+def _check_key_config(config: dict[str, Any] | None, key_dim: int | None) -> None:
+    """A key-builder ``key_config`` must be valid and able to form keys of ``key_dim``."""
+    if not config or config.get("format") != KEY_BUILDER_FORMAT:
+        return  # free-form: nothing to check against
+    try:
+        builder = KeyBuilder.from_key_config(config)
+    except ConfigurationError as exc:
+        raise _Corrupt(f"'key_config': {exc}") from None
+    if key_dim is not None and not builder.accepts_key_dim(key_dim):
+        raise _Corrupt(
+            f"'key_dim' {key_dim} cannot be formed by 'key_config' (parts "
+            f"{list(builder.parts)}, angle encoding {builder.angle_encoding!r})"
+        )
+
+
+def _check_npz_shapes(
+    arrays: dict[str, NDArray[Any]], n_entries: int, key_dim: int, action_dim: int
+) -> None:
+    """The npz ``keys`` and ``actions_*`` arrays' dtypes and shapes against the meta."""
+    keys = arrays["keys"]
+    if keys.dtype != np.float64 or keys.shape != (n_entries, key_dim):
+        raise _Corrupt(
+            f"'keys' array has shape {keys.shape} and dtype {keys.dtype}, expected "
+            f"({n_entries}, {key_dim}) float64"
+        )
+    for name, dtype in _ACTION_DTYPES.items():
+        arr = arrays[f"actions_{name}"]
+        if arr.dtype != dtype or arr.ndim != 2 or arr.shape[1] != action_dim:
+            raise _Corrupt(
+                f"'actions_{name}' array has shape {arr.shape} and dtype {arr.dtype}, "
+                f"expected (*, {action_dim}) {name}"
+            )
+
+
+def _count(value: Any, where: str, name: str, *, minimum: int = 0) -> int:
+    """A saved counter or time stamp: an integer in ``[minimum, 2**63)``."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise _Corrupt(f"{where}: {name!r} must be an integer, got {value!r:.60}")
+    if not minimum <= value <= _MAX_COUNT:
+        raise _Corrupt(f"{where}: {name!r} must be in [{minimum}, 2**63), got {value!r:.30}")
+    return int(value)
+
+
 def _json_floats(value: Any, where: str) -> NDArray[np.float64]:
     if not isinstance(value, list) or not all(
         isinstance(v, (int, float)) and not isinstance(v, bool) for v in value
     ):
         raise _Corrupt(f"{where} must be a list of numbers")
-    return np.array(value, dtype=np.float64)
+    try:
+        out = np.array(value, dtype=np.float64)
+    except OverflowError:  # an integer beyond the float range
+        raise _Corrupt(f"{where}: a number is out of the float64 range") from None
+    if not np.all(np.isfinite(out)):  # e.g. 1e999
+        raise _Corrupt(f"{where}: numbers must be finite")
+    return out
 
 
 def _sequence_from(
@@ -1098,29 +1219,18 @@ def _sequence_from(
 ) -> ActionSequence:
     if not isinstance(raw, dict):
         raise _Corrupt(f"{where} must be an object")
-    need: Sequence[str] = (
-        "source", "created", "created_step", "uses", "successes", "recent_values", "dtype",
-        "length",
-    )  # fmt: skip
-    if arrays is None:
-        need = (*need, "actions")
+    need = _SEQ_FIELDS if arrays is not None else (*_SEQ_FIELDS, "actions")
     gone = [f for f in need if f not in raw]
     if gone:
         raise _Corrupt(f"{where}: missing field(s) {', '.join(map(repr, gone))}")
     dtype_name = raw["dtype"]
-    if dtype_name not in _ACTION_DTYPES:
-        raise _Corrupt(f"{where}: dtype {dtype_name!r}, expected {choices_text(_ACTION_DTYPES)}")
-    length = _check_int(raw["length"], "length", minimum=1)
+    if not isinstance(dtype_name, str) or dtype_name not in _ACTION_DTYPES:
+        raise _Corrupt(
+            f"{where}: dtype {dtype_name!r:.60}, expected {choices_text(_ACTION_DTYPES)}"
+        )
+    length = _count(raw["length"], where, "length", minimum=1)
     if arrays is None:
-        rows = raw["actions"]
-        if not isinstance(rows, list) or not all(isinstance(r, list) for r in rows):
-            raise _Corrupt(f"{where}: 'actions' must be a list of lists")
-        flat = [_json_floats(r, f"{where} actions") for r in rows]
-        if len({r.shape for r in flat}) > 1:
-            raise _Corrupt(f"{where}: ragged 'actions'")
-        actions = np.array(flat, dtype=np.float64).astype(_ACTION_DTYPES[dtype_name])
-        if np.any(actions.astype(np.float64) != np.array(flat, dtype=np.float64)):
-            raise _Corrupt(f"{where}: 'actions' not representable as {dtype_name}")
+        actions = _json_actions(raw["actions"], where, dtype_name)
     else:
         arr = arrays[f"actions_{dtype_name}"]
         start = offsets[dtype_name]
@@ -1130,16 +1240,42 @@ def _sequence_from(
         offsets[dtype_name] = start + length
     if actions.shape[0] != length:
         raise _Corrupt(f"{where}: {actions.shape[0]} actions, 'length' says {length}")
-    if not isinstance(raw["recent_values"], list):
-        raise _Corrupt(f"{where}: 'recent_values' must be a list")
-    if not isinstance(raw["source"], str):
-        raise _Corrupt(f"{where}: 'source' must be a string")
-    return ActionSequence(
-        actions=actions,
-        source=raw["source"],
-        created=raw["created"],
-        created_step=raw["created_step"],
-        uses=raw["uses"],
-        successes=raw["successes"],
-        recent_values=list(raw["recent_values"]),
-    )
+    if not isinstance(raw["source"], str) or not raw["source"]:
+        raise _Corrupt(f"{where}: 'source' must be a non-empty string")
+    created = _count(raw["created"], where, "created")
+    step = raw["created_step"]
+    step = None if step is None else _count(step, where, "created_step")
+    uses = _count(raw["uses"], where, "uses")
+    successes = _count(raw["successes"], where, "successes")
+    if successes > uses:
+        raise _Corrupt(f"{where}: 'successes' {successes} exceeds 'uses' {uses}")
+    values = raw["recent_values"]
+    if not isinstance(values, list) or len(values) > RECENT_VALUES:
+        raise _Corrupt(f"{where}: 'recent_values' must be a list of at most {RECENT_VALUES}")
+    recent = _json_floats(values, f"{where} recent_values")
+    if not np.all(np.isfinite(recent)):
+        raise _Corrupt(f"{where}: 'recent_values' must be finite")
+    try:
+        return ActionSequence(
+            actions=actions, source=raw["source"], created=created, created_step=step,
+            uses=uses, successes=successes, recent_values=[float(v) for v in values],
+        )  # fmt: skip
+    except ConfigurationError as exc:
+        raise _Corrupt(f"{where}: {exc}") from None
+
+
+def _json_actions(rows: Any, where: str, dtype_name: str) -> NDArray[np.floating[Any]]:
+    """A JSON sequence's ``actions``: a rectangular list of rows, exact in ``dtype_name``."""
+    if not isinstance(rows, list) or not all(isinstance(r, list) for r in rows):
+        raise _Corrupt(f"{where}: 'actions' must be a list of lists")
+    flat = [_json_floats(r, f"{where} actions") for r in rows]
+    if len({r.shape for r in flat}) > 1:
+        raise _Corrupt(f"{where}: ragged 'actions'")
+    wide = np.array(flat, dtype=np.float64)
+    if not np.all(np.isfinite(wide)):
+        raise _Corrupt(f"{where}: 'actions' must be finite")
+    with np.errstate(over="ignore", invalid="ignore"):
+        actions = wide.astype(_ACTION_DTYPES[dtype_name])
+        if np.any(actions.astype(np.float64) != wide):
+            raise _Corrupt(f"{where}: 'actions' not representable as {dtype_name}")
+    return actions

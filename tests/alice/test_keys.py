@@ -178,3 +178,41 @@ def test_prepared_effect_key_checks_the_imitator_poses():
     k1 = world(None)
     k1[0] = 99.0  # each call returns a fresh array
     assert world(None)[0] == 1.0
+
+
+def test_accepts_key_dim_matches_key_dim_for_some_object_count() -> None:
+    for parts in (("model_effect",), ("model_effect", "model_pose"), ("proprioception",),
+                  ("imitator_pose", "proprioception")):  # fmt: skip
+        for encoding in ("sincos", "wrapped"):
+            kb = KeyBuilder(parts, angle_encoding=encoding)
+            formed = {kb.key_dim(n, p) for n in range(1, 41) for p in range(0, 41)}
+            for d in range(1, 41):
+                assert kb.accepts_key_dim(d) == (d in formed), (parts, encoding, d)
+
+
+def test_from_key_config_accepts_the_loops_effect_frame_and_checks_it() -> None:
+    from alice_gym.alice.keys import KEY_CONFIG_EFFECT_FRAMES
+    from alice_gym.alice.loop import EFFECT_FRAMES, EffectKey
+
+    assert KEY_CONFIG_EFFECT_FRAMES == tuple(f for f in EFFECT_FRAMES if f != "auto")
+    kb = KeyBuilder(("model_effect", "imitator_pose"), angle_scale=0.3)
+    for frame in KEY_CONFIG_EFFECT_FRAMES:
+        config = EffectKey(kb, frame).to_dict()
+        assert KeyBuilder.from_key_config(config).to_dict() == kb.to_dict()
+    with pytest.raises(ConfigurationError, match="unknown effect_frame 'auto'"):
+        KeyBuilder.from_key_config({**kb.to_dict(), "effect_frame": "auto"})
+    with pytest.raises(ConfigurationError, match="unknown field"):
+        KeyBuilder.from_key_config({**kb.to_dict(), "colour": "red"})
+
+
+@pytest.mark.parametrize(
+    "field, value, argument",
+    [("weights", [1.0], "weights"), ("weights", "model_effect", "weights"),
+     ("parts", 5, "parts"), ("parts", [["model_effect"]], "parts"),
+     ("angle_scale", True, "angle_scale"), ("length_scale", 10**400, "length_scale"),
+     ("version", True, "key_config")],
+)  # fmt: skip
+def test_from_dict_rejects_wrong_types_with_the_projects_error(field, value, argument) -> None:
+    with pytest.raises(ConfigurationError) as info:
+        KeyBuilder.from_dict({**KeyBuilder().to_dict(), field: value})
+    assert info.value.argument == argument
