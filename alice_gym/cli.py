@@ -10,8 +10,13 @@ Sub-commands::
 
 ``DEMO`` is a demonstration file (long CSV or Polhemus LIBERTY ASCII);
 ``DEMO_OR_SCENARIO`` may also name a bundled scenario (``alice-gym scenarios``
-lists them).  Bad input prints one line on stderr and exits with status 2,
-writing no output file.
+lists them).  Bad input -- a bad file, value or usage -- prints one line,
+``alice-gym: error: ...``, on stderr and exits with status 2, writing no output
+file.  Every ``--out`` is checked before any work (an existing directory where
+a file is expected or the reverse, a parent that is a file, an empty path, an
+unwritable location, a figure suffix matplotlib cannot write); a symlink is
+written through, a FIFO or device is never replaced, and an output folder is
+filled only when the command succeeds.
 """
 
 from __future__ import annotations
@@ -21,16 +26,17 @@ import json
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal, NoReturn
 
 import numpy as np
 
-from alice_gym.errors import AliceGymError, InputError, choices_text
+from alice_gym.errors import AliceGymError, ConfigurationError, InputError, choices_text
 from alice_gym.motion import BLOCKED_POLICIES
 from alice_gym.solver import SOLVE_ORDERS
 from alice_gym.subgoals import GRANULARITIES
 
-__all__ = ["main", "build_parser", "resolve_source", "Source"]
+__all__ = ["main", "build_parser", "resolve_source", "Source", "check_out", "check_path_argument",
+           "error_message"]
 
 _Handler = Callable[[argparse.Namespace], int]
 
@@ -48,16 +54,48 @@ class Source:
         self.granularity = granularity
 
 
-def resolve_source(spec: str, start: str | None = None) -> Source:
+def check_path_argument(value: str | None, argument: str, what: str) -> None:
+    """Reject an empty (or blank) path, naming ``argument``; ``what`` says what is expected.
+
+    ``Path("")`` is the current folder, so an empty argument would otherwise
+    be read as a directory and reported as one.
+    """
+    if value is not None and not value.strip():
+        raise ConfigurationError(f"is an empty path; give {what}", argument=argument)
+
+
+def check_out(path: str | None, *, kind: Literal["file", "dir"] = "file",
+              suffixes: Sequence[str] | None = None, argument: str = "--out") -> Path:
+    """Check an output path before any work (:func:`alice_gym.io.check_output_path`).
+
+    Also rejects a dangling symlink where a folder is expected (it could be
+    neither created nor written into).
+    """
+    from alice_gym.io import check_output_path
+
+    checked = check_output_path(path, argument=argument, kind=kind, suffixes=suffixes)
+    if kind == "dir" and checked.is_symlink() and not checked.exists():
+        raise ConfigurationError(f"{str(path)!r} is a dangling symlink; expected a directory",
+                                 argument=argument)
+    return checked
+
+
+def resolve_source(spec: str, start: str | None = None, *,
+                   argument: str = "DEMO_OR_SCENARIO") -> Source:
     """Turn ``DEMO_OR_SCENARIO`` (and an optional ``--start`` CSV) into a :class:`Source`.
 
     A bundled scenario name wins over a file of the same name.  Without
     ``--start``, a scenario uses its own imitator start and a plain
     demonstration starts the imitator at the demonstration's first frame.
+    ``argument`` names the positional argument in errors (an empty ``spec``
+    or ``start`` is an error naming ``argument`` or ``--start``).
     """
     from alice_gym import scenarios
     from alice_gym.demonstration import Demonstration, read_start_csv
 
+    check_path_argument(spec, argument, "a demonstration file or a bundled scenario "
+                        f"({choices_text(scenarios.names())})")
+    check_path_argument(start, "--start", "a start configuration CSV (object,x,y,theta)")
     if spec in scenarios.names():
         sc = scenarios.load(spec)
         demo = sc.demonstration
@@ -94,7 +132,7 @@ def _extract(args: argparse.Namespace, demo: Any, default: str | None = None) ->
 
 
 def _cmd_subgoals(args: argparse.Namespace) -> int:
-    src = resolve_source(args.demo)
+    src = resolve_source(args.demo, argument="DEMO")
     sg = _extract(args, src.demonstration, src.granularity)
     if args.json:
         print(json.dumps({"granularity": sg.granularity, "frames": [int(f) for f in sg.frames],
@@ -109,11 +147,12 @@ def _cmd_subgoals(args: argparse.Namespace) -> int:
 def _cmd_solve(args: argparse.Namespace) -> int:
     from alice_gym.solver import solve
 
+    out = check_out(args.out, kind="file")
     src = resolve_source(args.demo, args.start)
     sg = _extract(args, src.demonstration, src.granularity)
     recipe = solve(sg, args.metrics, src.start, src.workspace, on_blocked=args.on_blocked,
                    footprints=src.demonstration.footprints, order=args.order)
-    recipe.to_json(args.out)
+    recipe.to_json(out)
     worst = float(np.max(recipe.residuals)) if recipe.residuals.size else 0.0
     print(f"wrote {args.out}: {len(recipe)} sub-goals, {len(recipe.objects)} objects, "
           f"max residual {worst:.4g}, blocked moves {recipe.info.get('blocked_moves', 0)}")
@@ -121,15 +160,19 @@ def _cmd_solve(args: argparse.Namespace) -> int:
 
 
 def _cmd_plot(args: argparse.Namespace) -> int:
-    from alice_gym.reproduce import write_core_figures
+    from alice_gym.io import staged_output_dir
+    from alice_gym.reproduce import check_core_figures, write_core_figures
 
+    out = check_out(args.out, kind="dir")
     src = resolve_source(args.demo, args.start)
-    metrics = tuple(args.metrics) if args.metrics else src.metrics
-    written = write_core_figures(src, Path(args.out), metrics=metrics,
-                                 granularity=args.granularity or src.granularity or "fine",
-                                 on_blocked=args.on_blocked)
+    metrics = tuple(args.metrics) if args.metrics is not None else src.metrics
+    check_core_figures(src, metrics, argument="--metrics")  # every spec before any figure
+    with staged_output_dir(out) as scratch:  # an error exit leaves no figure behind
+        written = write_core_figures(src, scratch, metrics=metrics,
+                                     granularity=args.granularity or src.granularity or "fine",
+                                     on_blocked=args.on_blocked)
     for path in written:
-        print(path)
+        print(out / path.relative_to(scratch))
     return 0
 
 
@@ -142,9 +185,18 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
     return 0
 
 
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose usage errors are one line, ``alice-gym: error: ...``, exit 2."""
+
+    def error(self, message: str) -> NoReturn:
+        """Print the usage error on one line (with a pointer to ``--help``) and exit 2."""
+        text = " ".join(message.split())
+        self.exit(2, f"alice-gym: error: {text} (see '{self.prog} --help')\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (exposed for documentation and tests)."""
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="alice-gym",
         description="JABBERWOCKY / ALICE: imitate the effects of a demonstration across embodiments.",
     )
@@ -204,17 +256,53 @@ def _register_extensions(sub: Any) -> None:
             importlib.import_module(module).register(sub)
 
 
+#: API parameter names that errors may carry -> the option of the command line that sets them
+_OPTIONS = {
+    "direction_threshold": "--direction-threshold", "rotation_threshold": "--rotation-threshold",
+    "granularity": "--granularity", "metrics": "--metrics", "on_blocked": "--on-blocked",
+    "order": "--order", "imitator_start": "--start", "start": "--start",
+    "env_kwargs": "--env-kwargs", "generator": "--generator", "exposures": "--exposures",
+    "seed": "--seed", "max_steps_per_subgoal": "--max-steps", "max_steps": "--max-steps",
+    "threshold": "--threshold", "platform": "--platform", "controller": "--controller",
+}
+
+
+def error_message(exc: AliceGymError, args: argparse.Namespace | None = None) -> str:
+    """The one-line message of ``exc``, naming the command-line option where it is one.
+
+    An error raised by the API names a parameter (``direction_threshold``);
+    when the sub-command in ``args`` has the option that sets it, the message
+    names the option (``--direction-threshold``) instead.
+    """
+    text = str(exc)
+    if isinstance(exc, InputError) and exc.path is None and exc.argument in _OPTIONS:
+        option = _OPTIONS[exc.argument]
+        if args is not None and hasattr(args, option.lstrip("-").replace("-", "_")):
+            text = f"argument {option!r}: {exc.reason}"
+    return " ".join(text.split())
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``alice-gym`` console script; returns the exit status."""
+    """Entry point of the ``alice-gym`` console script; returns the exit status.
+
+    Bad input of any kind (usage, values, files, ``--out``) prints one line,
+    ``alice-gym: error: ...``, on stderr and returns 2.
+    """
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help (0) or a usage error (2, already printed)
+        return exc.code if isinstance(exc.code, int) else 2
     handler: _Handler = args.func
     try:
         return handler(args)
     except AliceGymError as exc:
-        message = " ".join(str(exc).split())
-        print(f"alice-gym: error: {message}", file=sys.stderr)
-        return 2
+        message = error_message(exc, args)
+    except OSError as exc:  # the system refused a read or write (disk full, I/O error)
+        where = f"{exc.filename}: " if exc.filename else ""
+        message = " ".join(f"{where}{exc.strerror or exc}".split())
+    print(f"alice-gym: error: {message}", file=sys.stderr)
+    return 2
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from alice_gym.errors import ConfigurationError
 from alice_gym.io import parse_json_object
 from alice_gym.motion import BLOCKED_POLICIES
 from alice_gym.solver import SOLVE_ORDERS
@@ -17,18 +18,35 @@ __all__ = ["register"]
 PLATFORM_NAMES = ("manipulator", "robots")
 
 
-def _cmd_imitate(args: argparse.Namespace) -> int:
-    from alice_gym.cli import resolve_source
-    from alice_gym.imitate import imitate
+#: environment keyword arguments that an option of ``alice-gym imitate`` sets
+OPTION_ENV_KWARGS = {"scenario": "SCENARIO", "metrics": "--metrics", "granularity": "--granularity",
+                     "imitator_start": "--start", "render_mode": "--no-video"}
 
-    src = resolve_source(args.source, args.start)  # validates the source and --start early
+
+def _cmd_imitate(args: argparse.Namespace) -> int:
+    from alice_gym.cli import check_out, check_path_argument, resolve_source
+    from alice_gym.imitate import check_env_kwargs, imitate
+
+    out = check_out(args.out, kind="dir")  # before any work
+    # validates the source and --start early
+    src = resolve_source(args.source, args.start, argument="SCENARIO")
     env_kwargs = parse_json_object(args.env_kwargs, "--env-kwargs")
-    start = np.asarray(src.start) if args.start else None
-    summary = imitate(args.source, args.platform, args.metrics, args.out, start=start,
-                      granularity=args.granularity, on_blocked=args.on_blocked,
-                      order=args.order,
-                      video=not args.no_video, env_kwargs=env_kwargs,
-                      controller=args.controller)
+    check_env_kwargs(env_kwargs, argument="--env-kwargs", owners=OPTION_ENV_KWARGS)
+    name, sep, path = args.controller.partition(":")
+    if sep:
+        check_path_argument(path, "--controller", f"a file after '{name}:'")
+    start = np.asarray(src.start) if args.start is not None else None
+    try:
+        summary = imitate(args.source, args.platform, args.metrics, out, start=start,
+                          granularity=args.granularity, on_blocked=args.on_blocked,
+                          order=args.order,
+                          video=not args.no_video, env_kwargs=env_kwargs,
+                          controller=args.controller)
+    except ConfigurationError as exc:
+        if exc.argument not in ("generator", "path") or exc.path is not None:
+            raise
+        # the generating mechanism (and its PATH) is named by --controller here
+        raise ConfigurationError(exc.reason, argument="--controller") from exc
     state = "success" if summary["success"] else "fell short"
     print(f"{args.platform}: {state}: {summary['subgoals_achieved']}/{summary['n_subgoals']} "
           f"sub-goals in {summary['steps']} steps; wrote {args.out}")
@@ -50,6 +68,8 @@ def register(sub: Any) -> None:
     p.add_argument("--controller", default="scripted", metavar="NAME[:PATH]",
                    help="'scripted' (default) or a generating mechanism, e.g. sb3:MODEL.zip")
     p.add_argument("--env-kwargs", default=None, metavar="JSON",
-                   help='extra environment arguments, e.g. \'{"control": "joint"}\'')
+                   help='extra environment arguments, e.g. \'{"control": "joint"}\'; a key '
+                        "that an option sets (scenario, metrics, granularity, imitator_start, "
+                        "render_mode) is an error")
     p.add_argument("--out", required=True, metavar="DIR")
     p.set_defaults(func=_cmd_imitate)

@@ -34,7 +34,8 @@ from numpy.typing import NDArray
 from alice_gym.envs.registration import ENV_IDS
 from alice_gym.io import atomic_write_text
 
-__all__ = ["imitate", "imitate_all", "PLATFORMS", "make_env", "resample"]
+__all__ = ["imitate", "imitate_all", "PLATFORMS", "make_env", "resample", "check_env_kwargs",
+           "OWN_ENV_KWARGS"]
 
 #: platform name -> environment entry point
 PLATFORMS = {
@@ -157,6 +158,176 @@ def _write_video(frames: list[NDArray[np.uint8]], out: Path, fps: int) -> Path |
         return path
 
 
+#: environment keyword arguments that :func:`imitate` sets from its own parameters
+#: (the key -> the parameter): in ``env_kwargs`` they would be a second, conflicting value
+OWN_ENV_KWARGS = {"scenario": "source", "metrics": "metrics", "granularity": "granularity",
+                  "imitator_start": "start", "render_mode": "video"}
+
+
+def check_env_kwargs(env_kwargs: dict[str, Any] | None, *, argument: str = "env_kwargs",
+                     owners: dict[str, str] | None = None) -> dict[str, Any]:
+    """Reject ``env_kwargs`` keys that another parameter (or option) already sets.
+
+    ``owners`` maps each such key to the parameter or option that sets it
+    (default :data:`OWN_ENV_KWARGS`).  A key there is an error even when the
+    owning parameter is left at its default, so that each setting has one
+    place: the value is never chosen silently between two.
+
+    Returns:
+        A copy of ``env_kwargs`` (``{}`` for None).
+
+    Raises:
+        ConfigurationError: naming ``argument``, the key and its owner.
+    """
+    from alice_gym.errors import ConfigurationError
+
+    owners = OWN_ENV_KWARGS if owners is None else owners
+    kwargs = dict(env_kwargs or {})
+    for key in kwargs:
+        if key in owners:
+            raise ConfigurationError(
+                f"key {key!r} is set by {owners[key]}; give it there, not here", argument=argument
+            )
+    return kwargs
+
+
+def _mechanism(controller: str, on_blocked: str, order: str) -> Any:
+    """The generating mechanism ``NAME[:PATH]`` of ``controller`` (None for ``"scripted"``)."""
+    if controller == "scripted":
+        return None
+    from alice_gym.alice.generators import from_spec
+
+    # the analytic mechanism solves with the same options as the scripted recipe
+    solver_kwargs = ({"on_blocked": on_blocked, "order": order}
+                     if controller.partition(":")[0] == "analytic" else {})
+    return from_spec(controller, **solver_kwargs)
+
+
+def _actor(env: Any, commands: Any, mechanism: Any) -> Any:
+    """The scripted controller of ``commands``, or ``mechanism`` driving ``env``."""
+    if mechanism is None:
+        return env.embodiment.controller(commands)
+    return _MechanismController(env, mechanism)
+
+
+def _execute(env: Any, actor: Any, *, video: bool, video_fps: int) -> dict[str, Any]:
+    """Run ``actor`` on ``env`` to the end; the captured times, poses, frames, steps and fault."""
+    emb = env.embodiment
+    dt = float(emb.control_dt)
+    times = [0.0]
+    poses = [emb.object_poses().copy()]
+    frames: list[NDArray[np.uint8]] = []
+    frame_every = max(1, round(1.0 / (video_fps * dt)))
+    if video:
+        frames.append(env.render())
+    terminated = truncated = False
+    fault = None
+    steps = settle = 0
+    while steps < env.max_episode_steps:
+        action = actor.act(emb)
+        if action is None:
+            # commands done: hold still a little so that the body can settle
+            # (a sub-goal counts only once the imitator is at rest)
+            if terminated or truncated or settle >= SETTLE_STEPS:
+                break
+            settle += 1
+            action = np.zeros(env.action_space.shape, dtype=np.float32)
+        if not (terminated or truncated):
+            _, _, terminated, truncated, info = env.step(action)
+            fault = info.get("fault")
+            if truncated and fault is None:
+                truncated = False  # the time limit does not stop the scripted commands
+        else:  # all sub-goals achieved: finish the commands (return home) on the body
+            emb.step(np.clip(action, env.action_space.low, env.action_space.high))
+        steps += 1
+        times.append(steps * dt)
+        poses.append(emb.object_poses().copy())
+        if video and steps % frame_every == 0:
+            frames.append(env.render())
+        if fault is not None:
+            break
+    return {"times": np.asarray(times), "poses": np.asarray(poses), "frames": frames,
+            "steps": steps, "dt": dt, "fault": fault}
+
+
+def _summary(env: Any, recipe: Any, run: dict[str, Any], **header: Any) -> dict[str, Any]:
+    """The summary dictionary of an executed imitation (``header``: source, platform, ...)."""
+    achievements = {a["k"]: a for a in env.achievements}
+    final_poses = env._safe_poses()
+    chain = env.target_chain
+    n_sub = len(env.subgoals)
+    per_subgoal = []
+    for k in range(n_sub):
+        rec = achievements.get(k)
+        per_subgoal.append({
+            "subgoal": k,
+            "frame": int(env.subgoals.frames[k]),
+            "achieved": rec is not None,
+            "step": None if rec is None else int(rec["step"]),
+            # the metric value when the sub-goal was achieved, else at the end
+            "residuals": {o: float(v) for o, v in zip(env.objects, (
+                rec["values"] if rec is not None else env.metric_spec.values(
+                    final_poses, chain[k], angle_weight=env.angle_weight)))},
+        })
+    scripted = header["controller"] == "scripted"
+    return {
+        "format": "alice-gym/imitation-summary",
+        "version": 1,
+        "source": header["source"],
+        "platform": header["platform"],
+        "metrics": env.metric_spec.to_string(),
+        "granularity": env.granularity,
+        "on_blocked": header["on_blocked"],
+        "order": (list(recipe.order) if scripted else None),
+        "controller": header["controller"],
+        "correspondence_class": int(env.correspondence_class),
+        "success": bool(len(achievements) == n_sub and run["fault"] is None),
+        "subgoals_achieved": len(achievements),
+        "n_subgoals": n_sub,
+        "steps": run["steps"],
+        "simulated_seconds": run["steps"] * run["dt"],
+        "fault": run["fault"],
+        "final_error_to_recipe": {
+            o: float(np.hypot(*(final_poses[i, :2] - recipe.achieved[-1, i, :2])))
+            for i, o in enumerate(env.objects)
+        },
+        "per_subgoal": per_subgoal,
+    }
+
+
+def _write_outputs(out: Path, env: Any, recipe: Any, commands: Any, run: dict[str, Any],
+                   summary: dict[str, Any], *, video: bool, video_fps: int) -> None:
+    """Write commands.json, imitation.csv, the two figures, the video and summary.json."""
+    import matplotlib.pyplot as plt
+
+    from alice_gym import viz
+
+    platform = summary["platform"]
+    emb = env.embodiment
+    atomic_write_text(out / "commands.json", json.dumps(commands, indent=1) + "\n")
+    t_arr, p_arr = resample(run["times"], run["poses"], CAPTURE_RATE_HZ)
+    footprints = np.asarray(getattr(emb, "imitation_footprints", env.footprints))
+    capture, clipped = _capture(env.objects, t_arr, p_arr, footprints, env.workspace)
+    summary["capture_clipped_to_table"] = clipped
+    capture.save(out / "imitation.csv")
+    style = "robots" if platform == "robots" else "blocks"
+    spec = viz.compact_spec(env.metric_spec.to_string())
+    fig, ax = plt.subplots(figsize=(4.2, 4.2))
+    viz.plot_recipe(recipe, ax, workspace=env.workspace, footprints=env.footprints, style=style,
+                    title=f"{platform}: commands\n{spec}")
+    if platform == "manipulator":
+        from alice_gym.embodiments.manipulator import tool_path_xy
+
+        viz.plot_tool_path(tool_path_xy(commands), ax, markers=tool_path_xy(commands))
+    viz.save_figure(fig, out / "commands.png")
+    fig, ax = plt.subplots(figsize=(4.2, 4.2))
+    viz.plot_demonstration(capture, ax, title=f"{platform}: imitative behaviour\n{spec}")
+    viz.save_figure(fig, out / "behaviour.png")
+    video_path = _write_video(run["frames"], out, video_fps) if video else None
+    summary["video"] = None if video_path is None else video_path.name
+    atomic_write_text(out / "summary.json", json.dumps(summary, indent=1) + "\n")
+
+
 def imitate(
     source: str | Path,
     platform: str,
@@ -180,20 +351,31 @@ def imitate(
     (e.g. ``"sb3:runs/robots/model.zip"``, ``"random_search"``), asked for an
     action sequence at every sub-goal (up to three times while it falls short).
     ``on_blocked`` and ``order`` are the solver's (:func:`alice_gym.solver.solve`).
+    ``env_kwargs`` are further arguments of the environment; a key that a
+    parameter here sets (:data:`OWN_ENV_KWARGS`, and ``max_episode_steps``
+    when ``max_steps`` is given) is a
+    :class:`~alice_gym.errors.ConfigurationError`.
+
+    ``out`` is checked before the environment is built
+    (:func:`alice_gym.io.check_output_path`), and filled only when everything
+    has been written (:func:`alice_gym.io.staged_output_dir`): an error leaves
+    no output.
 
     Returns the summary dictionary (also written to ``summary.json``); its
     ``"success"`` is True when every sub-goal was achieved within tolerance.
     """
-    import matplotlib.pyplot as plt
+    from alice_gym.io import check_output_path, staged_output_dir
 
-    from alice_gym import viz
-
-    out = Path(out)
-    kwargs: dict[str, Any] = dict(env_kwargs or {})
+    out = check_output_path(out, argument="out", kind="dir")
+    owners = dict(OWN_ENV_KWARGS)
+    if max_steps is not None:
+        owners["max_episode_steps"] = "max_steps"
+    kwargs = check_env_kwargs(env_kwargs, owners=owners)
     kwargs.update(scenario=source, metrics=metrics, granularity=granularity,
                   render_mode="rgb_array" if video else None)
     if start is not None:
         kwargs["imitator_start"] = start
+    mechanism = _mechanism(controller, on_blocked, order)  # a bad name fails before the env
     env = make_env(platform, **kwargs)
     if max_steps is not None:
         env.max_episode_steps = max_steps
@@ -201,117 +383,13 @@ def imitate(
         env.reset(seed=0)
         recipe = env.solve_recipe(on_blocked=on_blocked, order=order)
         commands = env.embodiment.commands(recipe)
-        emb = env.embodiment
-        if controller == "scripted":
-            actor: Any = emb.controller(commands)
-        else:
-            from alice_gym.alice.generators import from_spec
-
-            # the analytic mechanism solves with the same options as the scripted recipe
-            solver_kwargs = ({"on_blocked": on_blocked, "order": order}
-                             if controller.partition(":")[0] == "analytic" else {})
-            actor = _MechanismController(env, from_spec(controller, **solver_kwargs))
-        dt = float(emb.control_dt)
-        times = [0.0]
-        poses = [emb.object_poses().copy()]
-        frames: list[NDArray[np.uint8]] = []
-        frame_every = max(1, round(1.0 / (video_fps * dt)))
-        if video:
-            frames.append(env.render())
-        terminated = truncated = False
-        info: dict[str, Any] = {}
-        fault = None
-        steps = 0
-        limit = env.max_episode_steps
-        settle = 0
-        while steps < limit:
-            action = actor.act(emb)
-            if action is None:
-                # commands done: hold still a little so that the body can settle
-                # (a sub-goal counts only once the imitator is at rest)
-                if terminated or truncated or settle >= SETTLE_STEPS:
-                    break
-                settle += 1
-                action = np.zeros(env.action_space.shape, dtype=np.float32)
-            if not (terminated or truncated):
-                _, _, terminated, truncated, info = env.step(action)
-                fault = info.get("fault")
-                if truncated and fault is None:
-                    truncated = False  # the time limit does not stop the scripted commands
-            else:  # all sub-goals achieved: finish the commands (return home) on the body
-                emb.step(np.clip(action, env.action_space.low, env.action_space.high))
-            steps += 1
-            times.append(steps * dt)
-            poses.append(emb.object_poses().copy())
-            if video and steps % frame_every == 0:
-                frames.append(env.render())
-            if fault is not None:
-                break
-        achievements = {a["k"]: a for a in env.achievements}
-        final_poses = env._safe_poses()
-        chain = env.target_chain
-        n_sub = len(env.subgoals)
-        per_subgoal = []
-        for k in range(n_sub):
-            rec = achievements.get(k)
-            per_subgoal.append({
-                "subgoal": k,
-                "frame": int(env.subgoals.frames[k]),
-                "achieved": rec is not None,
-                "step": None if rec is None else int(rec["step"]),
-                # the metric value when the sub-goal was achieved, else at the end
-                "residuals": {o: float(v) for o, v in zip(env.objects, (
-                    rec["values"] if rec is not None else env.metric_spec.values(
-                        final_poses, chain[k], angle_weight=env.angle_weight)))},
-            })
-        success = bool(len(achievements) == n_sub and fault is None)
-        summary = {
-            "format": "alice-gym/imitation-summary",
-            "version": 1,
-            "source": str(source),
-            "platform": platform,
-            "metrics": env.metric_spec.to_string(),
-            "granularity": env.granularity,
-            "on_blocked": on_blocked,
-            "order": (list(recipe.order) if controller == "scripted" else None),
-            "controller": controller,
-            "correspondence_class": int(env.correspondence_class),
-            "success": success,
-            "subgoals_achieved": len(achievements),
-            "n_subgoals": n_sub,
-            "steps": steps,
-            "simulated_seconds": steps * dt,
-            "fault": fault,
-            "final_error_to_recipe": {
-                o: float(np.hypot(*(final_poses[i, :2] - recipe.achieved[-1, i, :2])))
-                for i, o in enumerate(env.objects)
-            },
-            "per_subgoal": per_subgoal,
-        }
-        out.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(out / "commands.json", json.dumps(commands, indent=1) + "\n")
-        t_arr, p_arr = resample(np.asarray(times), np.asarray(poses), CAPTURE_RATE_HZ)
-        footprints = np.asarray(getattr(emb, "imitation_footprints", env.footprints))
-        capture, clipped = _capture(env.objects, t_arr, p_arr, footprints, env.workspace)
-        summary["capture_clipped_to_table"] = clipped
-        capture.save(out / "imitation.csv")
-        style = "robots" if platform == "robots" else "blocks"
-        fig, ax = plt.subplots(figsize=(4.2, 4.2))
-        viz.plot_recipe(recipe, ax, workspace=env.workspace, footprints=env.footprints, style=style,
-                        title=f"{platform}: commands\n{viz.compact_spec(env.metric_spec.to_string())}")
-        if platform == "manipulator":
-            from alice_gym.embodiments.manipulator import tool_path_xy
-
-            viz.plot_tool_path(tool_path_xy(commands), ax, markers=tool_path_xy(commands))
-        viz.save_figure(fig, out / "commands.png")
-        fig, ax = plt.subplots(figsize=(4.2, 4.2))
-        viz.plot_demonstration(
-            capture, ax,
-            title=f"{platform}: imitative behaviour\n{viz.compact_spec(env.metric_spec.to_string())}")
-        viz.save_figure(fig, out / "behaviour.png")
-        video_path = _write_video(frames, out, video_fps) if video else None
-        summary["video"] = None if video_path is None else video_path.name
-        atomic_write_text(out / "summary.json", json.dumps(summary, indent=1) + "\n")
+        actor = _actor(env, commands, mechanism)
+        run = _execute(env, actor, video=video, video_fps=video_fps)
+        summary = _summary(env, recipe, run, source=str(source), platform=platform,
+                           on_blocked=on_blocked, controller=controller)
+        with staged_output_dir(out, argument="out") as scratch:
+            _write_outputs(scratch, env, recipe, commands, run, summary, video=video,
+                           video_fps=video_fps)
         return summary
     finally:
         env.close()

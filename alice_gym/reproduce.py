@@ -9,6 +9,7 @@ the recipe JSON.
 
 from __future__ import annotations
 
+import hashlib
 import re
 from collections.abc import Sequence
 from pathlib import Path
@@ -20,12 +21,44 @@ from alice_gym import viz
 from alice_gym.solver import solve
 from alice_gym.subgoals import extract_subgoals
 
-__all__ = ["write_core_figures", "slug"]
+__all__ = ["write_core_figures", "check_core_figures", "slug"]
 
 
 def slug(text: str) -> str:
-    """A file-name-safe version of a metric spec."""
-    return re.sub(r"[^A-Za-z0-9]+", "-", text).strip("-").lower()[:100] or "metric"
+    """A file-name-safe version of a metric spec (at most 100 characters).
+
+    A longer one is cut to 91 characters and ends in 8 hex digits of a hash of
+    the whole spec, so that two long specs that differ only at the end do not
+    write the same files.
+    """
+    name = re.sub(r"[^A-Za-z0-9]+", "-", text).strip("-").lower() or "metric"
+    if len(name) > 100:
+        digest = hashlib.sha256(text.encode("utf-8", "surrogatepass")).hexdigest()[:8]
+        name = f"{name[:91].rstrip('-')}-{digest}"
+    return name
+
+
+def check_core_figures(source: Any, metrics: Sequence[str], *, argument: str = "metrics") -> None:
+    """Check every metric spec for :func:`write_core_figures` before any figure is drawn.
+
+    Raises:
+        MetricSpecError: for a spec that does not parse for the source's objects.
+        ConfigurationError: naming ``argument`` when two specs would write the
+            same files (their :func:`slug` is equal), so one would silently
+            replace the other.
+    """
+    from alice_gym.errors import ConfigurationError
+    from alice_gym.metrics import parse_metrics
+
+    seen: dict[str, tuple[str, str]] = {}
+    for spec in metrics:
+        meaning = parse_metrics(spec, source.demonstration.objects).to_string()
+        name = slug(spec)
+        if name in seen and seen[name][1] != meaning:
+            raise ConfigurationError(
+                f"specs {seen[name][0]!r} and {spec!r} would both write recipe-{name}.json; "
+                "give them in separate runs", argument=argument)
+        seen.setdefault(name, (spec, meaning))
 
 
 def write_core_figures(
@@ -50,7 +83,11 @@ def write_core_figures(
 
     Returns:
         The paths written, in order.
+
+    Every spec is checked (:func:`check_core_figures`) before anything is
+    written.
     """
+    check_core_figures(source, metrics)
     out.mkdir(parents=True, exist_ok=True)
     demo = source.demonstration
     subgoals = extract_subgoals(demo, granularity=granularity)
@@ -69,7 +106,10 @@ def write_core_figures(
     viz.save_figure(fig, path)
     written.append(path)
 
+    unique: dict[str, str] = {}  # a repeated spec (or the same spec spelt differently) once
     for spec in metrics:
+        unique.setdefault(slug(spec), spec)
+    for spec in unique.values():
         recipe = solve(subgoals, spec, source.start, source.workspace, on_blocked=on_blocked,
                        footprints=demo.footprints)
         name = slug(spec)

@@ -46,7 +46,9 @@ __all__ = [
     "plot_recipe",
     "plot_tool_path",
     "save_figure",
+    "check_figure_path",
     "new_axes",
+    "grid_step",
     "compact_spec",
 ]
 
@@ -67,15 +69,38 @@ def object_color(name: str, index: int = 0) -> str:
     return _NAMED.get(name, _CYCLE[index % len(_CYCLE)])
 
 
+#: the most grid intervals along one side of the table (the report's 0.5 m table has 10)
+MAX_GRID_INTERVALS = 12
+
+
+def grid_step(extent: float, max_intervals: int = MAX_GRID_INTERVALS) -> float:
+    """The grid spacing in metres for a table side of ``extent`` metres.
+
+    5 cm (the report's grid) while that gives at most ``max_intervals``
+    intervals, else the next coarser 1-2-2.5-5 step, so that a large table
+    gets a dozen ticks rather than thousands (a 100 m table used to take a
+    minute per figure).
+    """
+    step = 0.05
+    ladder = (1.0, 2.0, 2.5, 5.0)
+    if not math.isfinite(extent) or extent <= 0:
+        return step
+    while extent / step > max_intervals + 1e-9:
+        decade = 10.0 ** math.floor(math.log10(step) + 1e-9)
+        step = next((m * decade for m in ladder if m * decade > step * (1 + 1e-9)), 10 * decade)
+    return step
+
+
 def new_axes(workspace: Workspace, title: str = "", ax: Axes | None = None) -> Axes:
-    """Axes showing the table as a 5 cm grid in centimetres, equal aspect."""
+    """Axes showing the table as a grid in centimetres (5 cm, coarser on large tables)."""
     if ax is None:
         _, ax = plt.subplots(figsize=(4.2, 4.2))
-    ax.set_xlim(-0.01, workspace.width + 0.01)
-    ax.set_ylim(-0.01, workspace.height + 0.01)
+    margin = 0.02 * max(workspace.width, workspace.height, 0.5)
+    ax.set_xlim(-margin, workspace.width + margin)
+    ax.set_ylim(-margin, workspace.height + margin)
     ax.set_aspect("equal")
-    ax.set_xticks(np.arange(0.0, workspace.width + 1e-9, 0.05))
-    ax.set_yticks(np.arange(0.0, workspace.height + 1e-9, 0.05))
+    ax.set_xticks(np.arange(0.0, workspace.width + 1e-9, grid_step(workspace.width)))
+    ax.set_yticks(np.arange(0.0, workspace.height + 1e-9, grid_step(workspace.height)))
     ax.set_xticklabels([f"{v * 100:.0f}" for v in ax.get_xticks()], fontsize=6)
     ax.set_yticklabels([f"{v * 100:.0f}" for v in ax.get_yticks()], fontsize=6)
     ax.grid(True, linewidth=0.3, color="0.85")
@@ -266,12 +291,40 @@ def figure_suffixes() -> tuple[str, ...]:
     return tuple(sorted("." + s for s in FigureCanvasBase.get_supported_filetypes()))
 
 
+def check_figure_path(path: str | PathLike[str], *, argument: str = "path") -> str:
+    """The matplotlib format of a figure file by its suffix (``"png"``).
+
+    Raises:
+        ConfigurationError: naming ``argument``, for a suffix matplotlib cannot
+            write (the message lists :func:`figure_suffixes`).
+    """
+    from pathlib import Path
+
+    from alice_gym.errors import ConfigurationError, choices_text
+
+    suffix = Path(path).suffix.lower()
+    valid = figure_suffixes()
+    if suffix not in valid:
+        raise ConfigurationError(f"{str(path)!r} has suffix {suffix or '(none)'!r}; valid: "
+                                 f"{choices_text(valid)}", argument=argument)
+    return suffix[1:]
+
+
 def save_figure(fig: Figure, path: str | PathLike[str], *, dpi: int = 150) -> None:
-    """Save a figure atomically (format by suffix, see :func:`figure_suffixes`) and close it."""
+    """Save a figure atomically (format by suffix, see :func:`figure_suffixes`) and close it.
+
+    A suffix matplotlib cannot write raises
+    :class:`~alice_gym.errors.ConfigurationError` (and still closes the figure).
+    """
     import io
 
+    try:
+        fmt = check_figure_path(path)
+    except Exception:
+        plt.close(fig)
+        raise
     buffer = io.BytesIO()
-    fig.savefig(buffer, dpi=dpi, bbox_inches="tight", format=str(path).rsplit(".", 1)[-1])
+    fig.savefig(buffer, dpi=dpi, bbox_inches="tight", format=fmt)
     plt.close(fig)
     from alice_gym.io import atomic_write_bytes
 

@@ -16,7 +16,8 @@ import os
 from pathlib import Path
 
 from alice_gym import scenarios
-from alice_gym.io import atomic_write_text
+from alice_gym.errors import AliceGymError
+from alice_gym.io import atomic_write_text, check_output_path
 
 DEFAULT_OUT = Path(__file__).resolve().parent.parent / "alice_gym" / "data" / "scenarios"
 
@@ -42,6 +43,10 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         parser.error(f"unknown scenario {unknown[0]!r}; valid names are "
                      f"{', '.join(scenarios.names())}")
+    try:
+        check_output_path(args.out, argument="--out", kind="dir")
+    except AliceGymError as exc:
+        parser.error(" ".join(str(exc).split()))
     seed = None if args.no_noise else args.seed
     for name in args.names or scenarios.names():
         for filename, text in scenarios.scenario_files(name, seed).items():

@@ -24,18 +24,13 @@ from tqdm import tqdm
 
 from alice_gym import scenarios
 from alice_gym.cli import Source
+from alice_gym.errors import AliceGymError, ConfigurationError, choices_text
+from alice_gym.io import atomic_write_text, check_output_path, staged_output_dir
 from alice_gym.reproduce import slug, write_core_figures
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--out", type=Path, default=Path("out"))
-    parser.add_argument("--runs", default="report-run1,report-run2")
-    parser.add_argument("--platforms", default="manipulator,robots",
-                        help="comma-separated simulated platforms, or 'none'")
-    parser.add_argument("--no-video", action="store_true")
-    args = parser.parse_args(argv)
-
+def _reproduce(args: argparse.Namespace, out: Path) -> None:
+    """Write every figure (and video) and the index README.md into ``out``."""
     runs = [r for r in args.runs.split(",") if r]
     platforms = [] if args.platforms == "none" else [p for p in args.platforms.split(",") if p]
     index = ["# alice-gym: the report's experiments reproduced", ""]
@@ -43,7 +38,7 @@ def main(argv: list[str] | None = None) -> int:
     for run in tqdm(runs, desc="runs"):
         sc = scenarios.load(run)
         src = Source(run, sc.demonstration, sc.imitator_start, sc.workspace, sc.metrics, sc.granularity)
-        folder = args.out / run
+        folder = out / run
         write_core_figures(src, folder / "analytic", metrics=sc.metrics, granularity=sc.granularity)
         index += [f"## {run}", "", sc.description, "",
                   f"![demonstration]({run}/analytic/demonstration.png)",
@@ -61,11 +56,31 @@ def main(argv: list[str] | None = None) -> int:
             else:
                 index += imitate_all(run, sc, platforms, folder, video=not args.no_video)
     index.append(f"_generated in {time.perf_counter() - t0:.1f} s_")
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "README.md").write_text("\n".join(index) + "\n", encoding="utf-8")
-    print(f"wrote {args.out / 'README.md'}")
-    return 0
+    atomic_write_text(out / "README.md", "\n".join(index) + "\n")
 
+
+def main(argv: list[str] | None = None) -> int:
+    """Reproduce the experiments; bad input prints one line and returns 2, writing nothing."""
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--out", default="out")
+    parser.add_argument("--runs", default="report-run1,report-run2")
+    parser.add_argument("--platforms", default="manipulator,robots",
+                        help="comma-separated simulated platforms, or 'none'")
+    parser.add_argument("--no-video", action="store_true")
+    args = parser.parse_args(argv)
+    try:
+        check_output_path(args.out, argument="--out", kind="dir")
+        for run in (r for r in args.runs.split(",") if r):
+            if run not in scenarios.names():
+                raise ConfigurationError(f"unknown run {run!r}; valid: "
+                                         f"{choices_text(scenarios.names())}", argument="--runs")
+        with staged_output_dir(args.out) as scratch:  # an error leaves no partial output
+            _reproduce(args, scratch)
+    except AliceGymError as exc:
+        print(f"{parser.prog}: error: {' '.join(str(exc).split())}", file=sys.stderr)
+        return 2
+    print(f"wrote {Path(args.out) / 'README.md'}")
+    return 0
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -11,6 +11,11 @@
 ``config.json`` into ``DIR``; ``plot`` draws library size and mean metric
 against exposures for several run folders side by side, with the mean and the
 spread over seeds for folders whose configurations differ only in the seed.
+
+Every ``--out`` and numeric option is checked before the run starts (a run
+may take hours); ``run`` writes its three files together or not at all, and a
+``path`` in ``--generator-kwargs`` next to ``--generator NAME:PATH`` is an
+error rather than a silent choice between the two.
 """
 
 from __future__ import annotations
@@ -25,19 +30,63 @@ from alice_gym.subgoals import GRANULARITIES
 __all__ = ["register"]
 
 
-def _cmd_run(args: argparse.Namespace) -> int:
-    from alice_gym.alice import generators
-    from alice_gym.alice.loop import run
+def _check_run_values(args: argparse.Namespace) -> None:
+    """The numeric options of ``alice run``, before any work (one line each, exit 2)."""
+    import math
+
     from alice_gym.errors import ConfigurationError
-    from alice_gym.imitate import make_env
-    from alice_gym.io import atomic_write_text, parse_json_object
 
     if args.exposures < 1:
         raise ConfigurationError(f"must be >= 1, got {args.exposures}", argument="--exposures")
     if args.seed < 0:
         raise ConfigurationError(f"must be >= 0, got {args.seed}", argument="--seed")
+    if args.max_steps < 1:
+        raise ConfigurationError(f"must be >= 1, got {args.max_steps}", argument="--max-steps")
+    if not (math.isfinite(args.threshold) and args.threshold >= 0):
+        raise ConfigurationError(
+            f"must be finite and >= 0 (0: a perfect match only), got {args.threshold!r}",
+            argument="--threshold",
+        )
+
+
+def _generator_kwargs(args: argparse.Namespace) -> dict[str, Any]:
+    """``--generator-kwargs`` as a dict; a ``path`` there conflicts with ``--generator NAME:PATH``."""
+    from alice_gym.cli import check_path_argument
+    from alice_gym.errors import ConfigurationError
+    from alice_gym.io import parse_json_object
+
     gen_kwargs = parse_json_object(args.generator_kwargs, "--generator-kwargs")
-    mechanism = generators.from_spec(args.generator, **gen_kwargs)  # validates the name early
+    name, sep, path = args.generator.partition(":")
+    if sep:
+        check_path_argument(path, "--generator", f"a file after '{name}:'")
+    if sep and "path" in gen_kwargs:
+        raise ConfigurationError(
+            f"key 'path' is set by --generator {args.generator!r}; give it in one place",
+            argument="--generator-kwargs",
+        )
+    return gen_kwargs
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from alice_gym.alice import generators
+    from alice_gym.alice.loop import run
+    from alice_gym.cli import check_out, resolve_source
+    from alice_gym.errors import ConfigurationError
+    from alice_gym.imitate import make_env
+    from alice_gym.io import atomic_write_text, staged_output_dir
+
+    out = check_out(args.out, kind="dir")  # before any work: a run may take hours
+    _check_run_values(args)
+    resolve_source(args.scenario, argument="SCENARIO")  # validates the scenario or file early
+    gen_kwargs = _generator_kwargs(args)
+    try:
+        mechanism = generators.from_spec(args.generator, **gen_kwargs)  # validates it early
+    except ConfigurationError as exc:
+        if exc.argument != "path" or exc.path is not None:
+            raise
+        # PATH came from --generator NAME:PATH or from --generator-kwargs '{"path": ...}'
+        where = "--generator" if ":" in args.generator else "--generator-kwargs"
+        raise ConfigurationError(exc.reason, argument=where) from exc
     env = make_env(args.platform, scenario=args.scenario, metrics=args.metrics,
                    granularity=args.granularity)  # fmt: skip
     try:
@@ -46,14 +95,14 @@ def _cmd_run(args: argparse.Namespace) -> int:
                      max_steps_per_subgoal=args.max_steps, progress=not args.quiet)  # fmt: skip
     finally:
         env.close()
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     config = dict(record.config)
     config["generator_kwargs"] = gen_kwargs
-    record.to_csv(out / "record.csv")
     assert record.library is not None
-    record.library.save(out / "library.json")
-    atomic_write_text(out / "config.json", json.dumps(config, indent=1, sort_keys=True) + "\n")
+    with staged_output_dir(out) as scratch:  # all three files or none
+        record.to_csv(scratch / "record.csv")
+        record.library.save(scratch / "library.json")
+        atomic_write_text(scratch / "config.json",
+                          json.dumps(config, indent=1, sort_keys=True) + "\n")
     last = record.rows[-1]
     print(f"{args.generator}: {len(record)} exposures, {last['library_size']} entries, "
           f"mean metric {last['mean_metric']:.4g}, {last['subgoals_achieved']} sub-goals "
@@ -63,9 +112,16 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 def _cmd_plot(args: argparse.Namespace) -> int:
     from alice_gym.alice.plots import load_run, plot_growth
+    from alice_gym.cli import check_out, check_path_argument
+    from alice_gym.viz import figure_suffixes
 
+    for d in args.dirs:
+        check_path_argument(d, "DIR", "a run folder of 'alice-gym alice run'")
+    if args.out is not None:  # before reading the runs
+        check_out(args.out, kind="file", suffixes=figure_suffixes())
     runs = [load_run(d) for d in args.dirs]
-    out = Path(args.out) if args.out else Path(args.dirs[0]) / "growth.png"
+    out = Path(args.out) if args.out is not None else Path(args.dirs[0]) / "growth.png"
+    check_out(str(out), kind="file", suffixes=figure_suffixes())
     groups = plot_growth(runs, out)
     print(f"wrote {out}: {len(runs)} runs in {len(groups)} groups")
     return 0
@@ -102,5 +158,6 @@ def register(sub: Any) -> None:
     q = alice.add_parser("plot", help="library growth curves of one or more run folders")
     q.add_argument("dirs", nargs="+", metavar="DIR")
     q.add_argument("--out", default=None, metavar="PNG",
-                   help="figure file (default: DIR/growth.png of the first DIR)")
+                   help="figure file, any suffix matplotlib writes (.png, .pdf, .svg, ...; "
+                        "default: DIR/growth.png of the first DIR)")
     q.set_defaults(func=_cmd_plot)

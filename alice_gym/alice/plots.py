@@ -20,6 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from alice_gym.errors import InputError
+from alice_gym.io import load_json_file
 
 __all__ = ["Run", "load_run", "group_runs", "plot_growth", "run_label"]
 
@@ -35,6 +36,10 @@ class Run:
     columns: dict[str, NDArray[np.float64]]
 
 
+#: The largest run ``config.json`` read (a run's configuration is a few kB).
+_MAX_CONFIG_BYTES = 16 * 2**20
+
+
 def load_run(directory: str | PathLike[str]) -> Run:
     """Read ``record.csv`` and ``config.json`` from a run folder.
 
@@ -46,10 +51,8 @@ def load_run(directory: str | PathLike[str]) -> Run:
     for f in (rec, cfg):
         if not f.is_file():
             raise InputError("missing: not a run folder of 'alice-gym alice run'", path=f)
-    try:
-        config = json.loads(cfg.read_text())
-    except (ValueError, UnicodeDecodeError) as exc:
-        raise InputError(f"not valid JSON: {exc}", path=cfg) from exc
+    config = load_json_file(cfg, error=InputError, max_bytes=_MAX_CONFIG_BYTES,
+                            what="run config.json")
     if not isinstance(config, dict):
         raise InputError("must hold a JSON object", path=cfg)
     try:
@@ -99,10 +102,11 @@ def plot_growth(runs: Sequence[Run], out: str | PathLike[str]) -> list[list[Run]
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from alice_gym.viz import save_figure
+    from alice_gym.viz import check_figure_path, save_figure
 
     if not runs:
         raise InputError("no runs to plot", argument="DIR")
+    check_figure_path(out, argument="out")  # before drawing
     groups = group_runs(runs)
     fig, (ax_size, ax_metric) = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
     for g in groups:

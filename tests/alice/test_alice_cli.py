@@ -46,7 +46,7 @@ def test_run_and_plot(tmp_path, capsys):
         (["--metrics", "no_such_metric"], "no_such_metric"),
         (["--generator-kwargs", "{bad"], "--generator-kwargs"),
         (["--generator-kwargs", '{"bogus": 1}'], "bad arguments"),
-        (["--max-steps", "0"], "max_steps"),
+        (["--max-steps", "0"], "--max-steps"),
     ],
 )
 def test_bad_run_input_exits_2(tmp_path, capsys, change, message):
