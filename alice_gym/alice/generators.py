@@ -71,9 +71,15 @@ class Situation:
             minimise its metric, from the imitator's poses at its start).
         rng: the random generator to draw from (seeded by the loop).
         max_steps: the longest sequence the mechanism may propose (``>= 1``).
-        env_steps: physics steps taken by internal rollouts that bypass
-            ``env.step`` (:func:`rollout_poses` counts here); the loop adds them
-            to its step count.
+        env_steps: environment steps (actions) taken by internal rollouts
+            that bypass ``env.step`` (:func:`rollout_poses` counts here); the
+            loop adds them to its step count.
+        sim_steps: low-level control steps those rollouts took (equal to
+            ``env_steps`` at the low level; a command takes many).
+        warm_start: on a library hit, the entry's best stored ``(L, A)``
+            sequence (evaluated from this snapshot), as a starting point:
+            ``random_search`` searches around it, ``random`` perturbs it, and a
+            mechanism that cannot use it ignores it.  None on a miss.
     """
 
     observation: Any
@@ -83,6 +89,8 @@ class Situation:
     rng: np.random.Generator
     max_steps: int
     env_steps: int = 0
+    sim_steps: int = 0
+    warm_start: NDArray[np.float32] | None = None
 
     def __post_init__(self) -> None:
         if isinstance(self.max_steps, bool) or not isinstance(self.max_steps, (int, np.integer)):
@@ -96,6 +104,14 @@ class Situation:
         if not isinstance(self.rng, np.random.Generator):
             raise ConfigurationError("must be a numpy.random.Generator", argument="rng")
         self.targets = np.asarray(self.targets, dtype=np.float64)
+        if self.warm_start is not None:
+            warm = np.asarray(self.warm_start, dtype=np.float32)
+            if warm.ndim != 2 or warm.shape[0] < 1 or not np.isfinite(warm).all():
+                raise ConfigurationError(
+                    f"must be a finite (L, A) array with L >= 1, got shape {warm.shape}",
+                    argument="warm_start",
+                )
+            self.warm_start = warm[: self.max_steps]
 
 
 @runtime_checkable
@@ -112,7 +128,8 @@ class GeneratingMechanism(Protocol):
         """An ``(L, A)`` float32 action sequence, ``1 <= L <= situation.max_steps``.
 
         Every action lies in ``env.action_space``; the environment is left in
-        ``situation.snapshot``'s state.
+        ``situation.snapshot``'s state.  ``situation.warm_start`` (a stored
+        sequence on a library hit, else None) may seed the proposal.
         """
         ...
 
@@ -155,20 +172,29 @@ def rollout_poses(
     Returns:
         ``(poses (L, N, 3), fault)``: the object poses after each action, and
         whether the embodiment reported a fault at the end.  Counts the steps
-        in ``situation.env_steps``.
+        in ``situation.env_steps`` (and the low-level control steps in
+        ``situation.sim_steps``).  At command level (``env.command_layer``)
+        each action is executed as one command.
     """
     seq = actions if clipped else _as_sequence(env, actions)
     env.set_state(situation.snapshot)
     emb = env.embodiment
+    layer = getattr(env, "command_layer", None)
     shape = (seq.shape[0], *np.shape(situation.targets))
     fault = False
+    sim = int(seq.shape[0])
     try:  # (Embodiment.rollout returns a new array)
-        out = np.asarray(emb.rollout(seq), dtype=np.float64).reshape(shape)
-        fault = emb.fault() is not None or not bool(np.isfinite(out).all())
+        if layer is not None:  # command level: each action is one command
+            poses, sim, fault = layer.rollout(seq)
+            out = np.asarray(poses, dtype=np.float64).reshape(shape)
+        else:
+            out = np.asarray(emb.rollout(seq), dtype=np.float64).reshape(shape)
+        fault = fault or emb.fault() is not None or not bool(np.isfinite(out).all())
     except Exception:  # physics blew up: a hopeless candidate, never an error
         out = np.empty(shape, dtype=np.float64)
         fault = True
     situation.env_steps += int(seq.shape[0])
+    situation.sim_steps += sim
     if restore:
         env.set_state(situation.snapshot)
     return out, fault
@@ -188,27 +214,46 @@ def sequence_costs(env: Any, situation: Situation, poses: NDArray[np.float64]) -
 class RandomMechanism:
     """Uniformly random valid actions of a uniformly random length (report 5.3's weakest case).
 
+    With a warm start (a stored sequence on a library hit), the proposal is
+    that sequence perturbed instead: Gaussian noise of ``perturb_std`` times
+    the action range on every action, clipped to the action space.
+
     Args:
         min_length: the shortest sequence (default 1); the longest is the
             situation's ``max_steps``.
+        perturb_std: noise of a warm start's perturbation, as a fraction of
+            the action range.
     """
 
     name = "random"
 
-    def __init__(self, min_length: int = 1) -> None:
+    def __init__(self, min_length: int = 1, perturb_std: float = 0.1) -> None:
         if isinstance(min_length, bool) or not isinstance(min_length, int) or min_length < 1:
             raise ConfigurationError(
                 f"must be an integer >= 1, got {min_length!r}", argument="min_length"
             )
+        _check_fraction(perturb_std, "perturb_std")
         self.min_length = min_length
+        self.perturb_std = float(perturb_std)
 
     def propose(self, env: Any, situation: Situation) -> NDArray[np.float32]:
-        """Draw ``L ~ U{min_length..max_steps}`` actions uniformly from the action space."""
+        """Draw ``L ~ U{min_length..max_steps}`` actions uniformly from the action space,
+        or perturb ``situation.warm_start``."""
         low, high = _bounds(env)
+        warm = situation.warm_start
+        if warm is not None:
+            noise = situation.rng.normal(0.0, self.perturb_std, size=warm.shape) * (high - low)
+            return _as_sequence(env, warm + noise)
         lo = min(self.min_length, situation.max_steps)
         length = int(situation.rng.integers(lo, situation.max_steps + 1))
         actions = situation.rng.uniform(low, high, size=(length, low.shape[0]))
         return _as_sequence(env, actions)
+
+
+def _check_fraction(value: Any, argument: str, hi: float = math.inf) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
+            0.0 <= float(value) <= hi):
+        raise ConfigurationError(f"must be a number in [0, {hi}], got {value!r}", argument=argument)
 
 
 class RandomSearchMechanism:
@@ -223,6 +268,12 @@ class RandomSearchMechanism:
     proposal is the best candidate truncated there.  With ``iterations=1``
     this is random shooting.
 
+    Warm start: given ``situation.warm_start`` (a stored sequence on a library
+    hit), the search is over *offsets* added to that sequence instead (same
+    knots, mean zero, initial spread ``warm_std``), and the warm sequence
+    itself is the first candidate, so the proposal is never worse than it
+    from this snapshot.
+
     Args:
         knots: constant pieces per sequence.
         population: candidates per iteration.
@@ -231,6 +282,7 @@ class RandomSearchMechanism:
         init_std: initial standard deviation as a fraction of the action range.
         min_std: floor of the standard deviation (same units).
         smoothing: weight of the previous mean and std when refitting.
+        warm_std: initial standard deviation around a warm start (same units).
     """
 
     name = "random_search"
@@ -244,6 +296,7 @@ class RandomSearchMechanism:
         init_std: float = 0.5,
         min_std: float = 0.05,
         smoothing: float = 0.1,
+        warm_std: float = 0.1,
     ) -> None:
         for arg, value in (("knots", knots), ("population", population),
                            ("iterations", iterations), ("elites", elites)):  # fmt: skip
@@ -253,13 +306,9 @@ class RandomSearchMechanism:
             raise ConfigurationError(
                 f"must be <= population ({population}), got {elites}", argument="elites"
             )
-        for arg, fvalue, lo, hi in (("init_std", init_std, 0.0, math.inf),
-                                    ("min_std", min_std, 0.0, math.inf),
-                                    ("smoothing", smoothing, 0.0, 1.0)):  # fmt: skip
-            if not isinstance(fvalue, (int, float)) or not lo <= float(fvalue) <= hi:
-                raise ConfigurationError(
-                    f"must be a number in [{lo}, {hi}], got {fvalue!r}", argument=arg
-                )
+        for arg, fvalue, hi in (("init_std", init_std, math.inf), ("min_std", min_std, math.inf),
+                                ("smoothing", smoothing, 1.0), ("warm_std", warm_std, math.inf)):
+            _check_fraction(fvalue, arg, hi)
         self.knots = knots
         self.population = population
         self.iterations = iterations
@@ -267,10 +316,11 @@ class RandomSearchMechanism:
         self.init_std = float(init_std)
         self.min_std = float(min_std)
         self.smoothing = float(smoothing)
+        self.warm_std = float(warm_std)
 
-    def _expand(self, params: NDArray[np.float64], max_steps: int) -> NDArray[np.float64]:
-        hold = math.ceil(max_steps / self.knots)
-        return np.repeat(params, hold, axis=0)[:max_steps]
+    def _expand(self, params: NDArray[np.float64], length: int) -> NDArray[np.float64]:
+        hold = math.ceil(length / params.shape[0])
+        return np.repeat(params, hold, axis=0)[:length]
 
     def propose(self, env: Any, situation: Situation) -> NDArray[np.float32]:
         """The best rollout's prefix up to its lowest-cost step (restores the snapshot)."""
@@ -278,17 +328,29 @@ class RandomSearchMechanism:
         lo = low.astype(np.float64)
         hi = high.astype(np.float64)
         span = hi - lo
-        knots = min(self.knots, situation.max_steps)
         rng = situation.rng
-        mean = np.broadcast_to((lo + hi) / 2, (knots, lo.shape[0])).copy()
-        std = np.broadcast_to(self.init_std * span, mean.shape).copy()
+        warm = situation.warm_start
+        if warm is None:
+            length = situation.max_steps
+            base = np.zeros((length, lo.shape[0]))
+            mean = np.broadcast_to((lo + hi) / 2, (min(self.knots, length), lo.shape[0])).copy()
+            std = np.broadcast_to(self.init_std * span, mean.shape).copy()
+        else:  # search offsets around the stored sequence
+            base = np.asarray(warm, dtype=np.float64)
+            length = base.shape[0]
+            mean = np.zeros((min(self.knots, length), lo.shape[0]))
+            std = np.broadcast_to(self.warm_std * span, mean.shape).copy()
         best_cost = math.inf
         best: NDArray[np.float64] | None = None
-        for _ in range(self.iterations):
-            cand = np.clip(rng.normal(mean, std, size=(self.population, *mean.shape)), lo, hi)
+        for it in range(self.iterations):
+            cand = rng.normal(mean, std, size=(self.population, *mean.shape))
+            if warm is None:
+                np.clip(cand, lo, hi, out=cand)
+            elif it == 0:
+                cand[0] = 0.0  # the warm start itself
             costs = np.empty(self.population)
             for j in range(self.population):
-                seq = self._expand(cand[j], situation.max_steps)
+                seq = np.clip(base + self._expand(cand[j], length), lo, hi)
                 poses, fault = rollout_poses(env, situation, seq, restore=False)
                 c = sequence_costs(env, situation, poses)
                 t = int(np.argmin(c))
@@ -313,10 +375,13 @@ class AnalyticMechanism:
     sub-goals ``k - 1`` and ``k`` (just ``0`` for ``k = 0``) from the
     imitator's current poses (with the demonstration's footprints, or the
     imitator's own ``embodiment.imitation_footprints`` where the current
-    poses overlap by the former; one still action if neither is valid), the embodiment turns that recipe into commands,
-    and its controller is executed with ``env.step`` from the snapshot until it
-    finishes (or ``max_steps`` actions); the actions are recorded and the
-    snapshot restored.
+    poses overlap by the former; one still action if neither is valid), the
+    embodiment turns that recipe into commands, and its controller is executed
+    with ``env.step`` from the snapshot until it finishes (or ``max_steps``
+    actions); the actions are recorded and the snapshot restored.  At command
+    level (``control="commands"``) the recipe becomes the command layer's own
+    commands (:meth:`~alice_gym.envs.command_control.CommandLayer.recipe_actions`),
+    one per step.
 
     Args:
         on_blocked: the solver's blocked-move policy (``"stop"``, ``"clamp"``
@@ -371,10 +436,16 @@ class AnalyticMechanism:
                 continue
         if recipe is None:  # no valid plan from here: stay still
             return _as_sequence(env, np.clip(np.zeros_like(low), low, high))
-        controller = emb.controller(emb.commands(recipe))
+        layer = getattr(env, "command_layer", None)
+        if layer is not None:  # command level: the recipe as the body's own commands
+            source = layer.recipe_actions(recipe)
+            next_action: Callable[[], Any] = lambda: next(source, None)  # noqa: E731
+        else:
+            controller = emb.controller(emb.commands(recipe))
+            next_action = lambda: controller.act(emb)  # noqa: E731
         try:
             while len(actions) < situation.max_steps:
-                a = controller.act(emb)
+                a = next_action()
                 if a is None:
                     break
                 a = np.clip(np.asarray(a, dtype=np.float32), low, high)

@@ -77,7 +77,7 @@ __all__ = ["run", "Record", "EffectKey", "RECORD_COLUMNS", "EFFECT_FRAMES", "SEL
 RECORD_COLUMNS = (
     "exposure", "library_size", "created", "modified", "history_updates", "hits",
     "mean_metric", "final_metric", "actions", "generator_calls", "wall_time",
-    "success", "subgoals_achieved", "env_steps",
+    "success", "subgoals_achieved", "env_steps", "sim_steps",
 )  # fmt: skip
 #: Frames the effect part of the key can be expressed in.
 EFFECT_FRAMES = ("auto", "world", "imitator")
@@ -95,7 +95,9 @@ class Record:
     """The per-exposure record of :func:`run`.
 
     Attributes:
-        rows: one dict per exposure with the keys of :data:`RECORD_COLUMNS`.
+        rows: one dict per exposure with the keys of :data:`RECORD_COLUMNS`,
+            plus ``subgoal_metrics``: the summed metric at the end of each
+            sub-goal, in order (kept in memory, not written by :meth:`to_csv`).
         library: the correspondence library at the end.
         config: the run's configuration (JSON-serialisable).
     """
@@ -337,10 +339,13 @@ class _StepCounter:
     def __init__(self, env: Any) -> None:
         self._env = env
         self.count = 0
+        self.sim_steps = 0
 
     def step(self, action: Any) -> Any:
         self.count += 1
-        return self._env.step(action)
+        out = self._env.step(action)
+        self.sim_steps += int(out[4].get("sim_steps", 1))
+        return out
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self._env, name)
@@ -368,6 +373,19 @@ def _resolve_env(env: Any) -> Any:
     return base
 
 
+def _check_library_keys(library: CorrespondenceLibrary, keys: EffectKey) -> None:
+    """A continued library must have been keyed the way this run keys (else no key can match)."""
+    stored = getattr(library, "key_config", None)
+    if stored and stored != keys.to_dict():
+        diff = sorted(k for k in set(stored) | set(keys.to_dict())
+                      if stored.get(k) != keys.to_dict().get(k))
+        raise ConfigurationError(
+            f"the library was keyed differently from this run (key_config differs in "
+            f"{choices_text(diff)}); build it with the same platform, metrics and key builder",
+            argument="library",
+        )
+
+
 def _float(x: float) -> float:
     return float(x) if math.isfinite(x) else float("nan")
 
@@ -390,7 +408,7 @@ def run(
     mine: str = "all",
     selection: str = "metric",
     max_sequences: int = 5,
-    max_steps_per_subgoal: int = 40,
+    max_steps_per_subgoal: int | None = None,
     progress: bool = True,
 ) -> Record:
     """Expose the imitator to the demonstration ``exposures`` times (the ALICE loop).
@@ -427,7 +445,10 @@ def run(
             the snapshot and take the best) or a library criterion
             (``"shortest"``, ``"best_recent"``, ``"most_used"``, ``"random"``).
         max_sequences: the most sequences a new library's entry keeps.
-        max_steps_per_subgoal: the longest sequence a mechanism may propose.
+        max_steps_per_subgoal: the longest sequence a mechanism may propose
+            (default: the environment's ``default_sequence_length``, sized per
+            platform and control level so that ``analytic`` can finish every
+            sub-goal).
         progress: show a tqdm progress bar.
 
     Returns:
@@ -435,6 +456,8 @@ def run(
     """
     base = _resolve_env(env)
     exposures = _positive_int(exposures, "exposures")
+    if max_steps_per_subgoal is None:
+        max_steps_per_subgoal = int(getattr(base, "default_sequence_length", 40))
     max_steps = _positive_int(max_steps_per_subgoal, "max_steps_per_subgoal")
     seed = _positive_int(seed, "seed", minimum=0)
     if selection not in SELECTIONS:
@@ -464,7 +487,9 @@ def run(
     n = int(base.n_objects)
     uses_proprio = "proprioception" in builder.parts
     proprio_dim = int(np.size(base.embodiment.proprioception())) if uses_proprio else 0
-    if library is None:
+    if library is not None:
+        _check_library_keys(library, keys)
+    else:
         library = CorrespondenceLibrary(threshold, max_sequences=max_sequences,
                                         selection="best_recent", retention="best",
                                         key_config=keys.to_dict())  # fmt: skip
@@ -486,7 +511,8 @@ def run(
     config = {
         "format": "alice-gym/alice-run", "version": 1,
         "scenario": getattr(base, "scenario_name", None),
-        "platform": emb.name, "metrics": spec.to_string(), "granularity": base.granularity,
+        "platform": emb.name, "control": getattr(base, "control", "low"),
+        "metrics": spec.to_string(), "granularity": base.granularity,
         "generator": getattr(gen, "name", type(gen).__name__), "exposures": exposures,
         "history": bool(history), "seed": seed, "random_starts": bool(random_starts),
         "threshold": library.threshold, "effect_frame": effect_frame,
@@ -529,8 +555,8 @@ def run(
     start_poses = None
     for exposure in range(exposures):
         t0 = time.perf_counter()
-        counted.count = 0
-        env_steps = 0
+        counted.count = counted.sim_steps = 0
+        env_steps = sim_steps = 0
         created = modified = hits = gen_calls = actions_done = achieved = 0
         values: list[float] = []
         first_step = hist.total
@@ -575,7 +601,9 @@ def run(
                 seq_obj = cands[i_best]
                 chosen = seq_obj.actions
                 best_score, best_ok = scores[i_best]
-                if not best_ok:  # the entry may be improvable: ask the mechanism too
+                if not best_ok:  # the entry may be improvable: ask the mechanism too,
+                    # from the best stored sequence as a starting point
+                    sit.warm_start = np.asarray(chosen, dtype=np.float32)[:max_steps]
                     proposal = gen.propose(counted, sit)
                     gen_calls += 1
                     p_score, _ = evaluate(sit, proposal)
@@ -597,6 +625,7 @@ def run(
                 if contexts is not None:
                     contexts[done] = proprio
                 info = base.step(a)[4]
+                sim_steps += int(info.get("sim_steps", 1))
                 traj[done + 1] = emb.object_poses()
                 done += 1
                 if "fault" in info:
@@ -620,6 +649,7 @@ def run(
             if seq_obj is not None and math.isfinite(value):
                 library.record_use(entry, seq_obj, value, ok)
             env_steps += sit.env_steps
+            sim_steps += sit.sim_steps
         history_updates = 0
         if history and len(hist) > 0:
             history_updates = history_mechanism.mine(hist, library, key_fn, exposure=exposure,
@@ -640,6 +670,8 @@ def run(
             "success": bool(achieved == n_sub and not faulted),
             "subgoals_achieved": achieved,
             "env_steps": env_steps,
+            "sim_steps": sim_steps + counted.sim_steps,
+            "subgoal_metrics": [_float(v) for v in values],
         }
         record.rows.append(row)
         if bar is not None:
