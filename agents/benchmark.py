@@ -28,6 +28,15 @@ skipped for that platform and listed in ``results.md``.
 
 ``sb3:PATH`` loads a stable-baselines3 zip, which unpickles code: name only
 model files you trust.
+
+Bad input prints one line ``error: ...`` and exits with status 2 before any task
+runs: a bad ``--out``, an empty or repeated list item (``--generators ',,'``), a
+count below 1 (``--seeds``, ``--exposures``, ``--max-steps-per-subgoal``,
+``--workers``), options that do not go together (``--quick`` with the options
+it sets, ``--address`` without ``--backend ray``, ``--workers`` with
+``--backend serial``), a grid with no task, or an ``sb3:`` model that cannot be
+loaded or does not fit a platform it is paired with.  The output folder is
+filled only when the benchmark succeeds.
 """
 
 from __future__ import annotations
@@ -46,8 +55,9 @@ from typing import Any
 
 import numpy as np
 
+from agents import CliParser
 from alice_gym.errors import AliceGymError, ConfigurationError, choices_text
-from alice_gym.io import atomic_write_text
+from alice_gym.io import atomic_write_text, staged_output_dir
 from alice_gym.viz import save_figure
 
 PLATFORMS = {"robots": "Jabberwocky-Robots-v0", "manipulator": "Jabberwocky-Manipulator-v0"}
@@ -92,20 +102,58 @@ class Task:
 
 # --------------------------------------------------------------------------- one task
 def make_generator(spec: str) -> Any:
-    """``analytic`` / ``random`` / ``random_search`` / ``sb3:PATH`` -> a generating mechanism."""
+    """``analytic`` / ``random`` / ``random_search`` / ``sb3:PATH`` -> a generating mechanism.
+
+    Raises:
+        BenchmarkConfigurationError: naming ``--generators``, for an unknown name, a
+            missing path or a model zip that cannot be loaded (corrupt, not a zip).
+    """
     import agents  # noqa: F401  (registers "sb3")
     from alice_gym.alice import generators
 
     name, sep, arg = spec.partition(":")
     if name == "sb3":
-        if not sep or not arg:
+        if not sep or not arg.strip():
             raise BenchmarkConfigurationError("sb3 needs a model path: sb3:PATH",
                                               argument="--generators")
-        return generators.get("sb3", path=arg)
+        try:
+            return generators.get("sb3", path=arg)
+        except AliceGymError as exc:
+            raise BenchmarkConfigurationError(f"{spec!r}: {exc}", argument="--generators") from exc
     if sep:
         raise BenchmarkConfigurationError(f"only sb3 takes an argument, got {spec!r}",
                                           argument="--generators")
-    return generators.get(name)
+    try:
+        return generators.get(name)
+    except AliceGymError as exc:
+        reason = exc.reason if isinstance(exc, ConfigurationError) else str(exc)
+        raise BenchmarkConfigurationError(reason, argument="--generators") from exc
+
+
+def check_generators(tasks: list[Task]) -> None:
+    """Build every task's generating mechanism once, in this process, before any task runs;
+    a learned one is also checked against each platform it is paired with (its spaces)."""
+    import gymnasium as gym
+
+    import alice_gym  # noqa: F401  (registers the environment ids)
+
+    platforms: dict[str, set[str]] = {}
+    for t in tasks:
+        platforms.setdefault(t.generator, set()).add(t.platform)
+    for spec, names in sorted(platforms.items()):
+        mechanism = make_generator(spec)
+        check = getattr(mechanism, "check", None)
+        if check is None:
+            continue
+        for platform in sorted(names):
+            env = gym.make(PLATFORMS[platform])
+            try:
+                check(env)
+            except AliceGymError as exc:
+                raise BenchmarkConfigurationError(f"{spec!r} on {platform}: {exc}",
+                                                  argument="--generators") from exc
+            finally:
+                env.close()
 
 
 def run_task(task: Task) -> list[dict[str, Any]]:
@@ -230,8 +278,7 @@ def run_benchmark(tasks: list[Task], backend: str = "local", workers: int | None
     if backend not in BACKENDS:
         raise BenchmarkConfigurationError(f"unknown backend {backend!r}; valid: "
                                           f"{choices_text(BACKENDS)}", argument="--backend")
-    for t in {t.generator for t in tasks}:  # fail early, in this process, on a bad generator
-        make_generator(t)
+    check_generators(tasks)  # fail early, in this process, on a bad generator
     if backend == "serial" or not tasks:
         results = run_serial(tasks)
     elif backend == "local":
@@ -345,62 +392,120 @@ def write_outputs(rows: list[dict[str, Any]], notes: list[str], out: Path, heade
 
 
 # --------------------------------------------------------------------------- CLI
-def _split(text: str, sep: str) -> list[str]:
-    return [s.strip() for s in text.split(sep) if s.strip()]
+def _split(text: str, sep: str, flag: str) -> list[str]:
+    """The non-empty items of ``text``; an empty list or a repeated item is an error."""
+    items = [s.strip() for s in text.split(sep) if s.strip()]
+    if not items:
+        raise BenchmarkConfigurationError(f"names nothing ({text!r}); give a {sep!r}-separated "
+                                          "list", argument=flag)
+    repeated = sorted({i for i in items if items.count(i) > 1})
+    if repeated:
+        raise BenchmarkConfigurationError(f"lists {', '.join(map(repr, repeated))} more than once",
+                                          argument=flag)
+    return items
+
+
+#: the most processes ``--workers``, seeds ``--seeds`` and exposures ``--exposures`` accept
+MAX_WORKERS = 1024
+MAX_SEEDS = 10_000
+MAX_EXPOSURES = 100_000
+
+#: the defaults of the options that ``--quick`` sets
+FULL = {"platforms": "robots,manipulator", "generators": "analytic,random,random_search",
+        "seeds": 5, "exposures": 10}
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The command-line interface."""
-    p = argparse.ArgumentParser(prog="python -m agents.benchmark",
-                                description=__doc__.splitlines()[0])
-    p.add_argument("--platforms", default="robots,manipulator")
-    p.add_argument("--generators", default="analytic,random,random_search",
-                   help="comma-separated; sb3:PATH loads a model zip (trusted files only)")
+    p = CliParser(prog="python -m agents.benchmark", description=__doc__.splitlines()[0])
+    p.add_argument("--platforms", default=None,
+                   help=f"comma-separated, of {', '.join(PLATFORMS)} (default: {FULL['platforms']})")
+    p.add_argument("--generators", default=None,
+                   help="comma-separated; sb3:PATH loads a model zip (trusted files only) "
+                        f"(default: {FULL['generators']})")
     p.add_argument("--metrics", default=None,
                    help="semicolon-separated metric specs (default: one per platform)")
-    p.add_argument("--seeds", type=int, default=5)
-    p.add_argument("--exposures", type=int, default=10)
+    p.add_argument("--seeds", type=int, default=None,
+                   help=f"in [1, {MAX_SEEDS}] (default {FULL['seeds']})")
+    p.add_argument("--exposures", type=int, default=None,
+                   help=f"in [1, {MAX_EXPOSURES}] (default {FULL['exposures']})")
     p.add_argument("--granularity", default=None, choices=("fine", "coarse", "end"))
-    p.add_argument("--max-steps-per-subgoal", type=int, default=40)
+    p.add_argument("--max-steps-per-subgoal", type=int, default=40, help="at least 1")
     p.add_argument("--random-starts", action="store_true",
                    help="a new random imitator start each exposure (else the scenario's)")
-    p.add_argument("--out", type=Path, required=True)
-    p.add_argument("--backend", default="local")
+    p.add_argument("--out", required=True, help="the output folder")
+    p.add_argument("--backend", default="local", help=f"{', '.join(BACKENDS)}")
     p.add_argument("--address", default=None, help="Ray cluster address (--backend ray)")
-    p.add_argument("--workers", type=int, default=None, help="local processes (default: cores)")
+    p.add_argument("--workers", type=int, default=None,
+                   help=f"processes, in [1, {MAX_WORKERS}] (default: cores)")
     p.add_argument("--quick", action="store_true",
-                   help="a small grid (about a minute): " + json.dumps(QUICK))
+                   help="a small grid (about a minute), instead of the four options: "
+                        + json.dumps(QUICK))
     return p
+
+
+
+
+def check_args(args: argparse.Namespace) -> Path:
+    """Validate the command line before any work (``--out`` first); fills in the defaults
+    of the options ``--quick`` sets, and returns the output folder."""
+    from agents import check_int, check_out
+
+    out = check_out(args.out, kind="dir")
+    given = [f"--{k}" for k in QUICK if getattr(args, k) is not None]
+    if args.quick and given:
+        raise BenchmarkConfigurationError(f"sets {', '.join(given)}; give --quick or "
+                                          f"{'them' if len(given) > 1 else 'it'}",
+                                          argument="--quick")
+    for key in QUICK:
+        if getattr(args, key) is None:
+            setattr(args, key, (QUICK if args.quick else FULL)[key])
+    check_int(args.seeds, "--seeds", 1, MAX_SEEDS)
+    check_int(args.exposures, "--exposures", 1, MAX_EXPOSURES)
+    check_int(args.max_steps_per_subgoal, "--max-steps-per-subgoal", 1)
+    if args.backend not in BACKENDS:
+        raise BenchmarkConfigurationError(f"unknown backend {args.backend!r}; valid: "
+                                          f"{choices_text(BACKENDS)}", argument="--backend")
+    if args.workers is not None:
+        check_int(args.workers, "--workers", 1, MAX_WORKERS)
+        if args.backend == "serial":
+            raise BenchmarkConfigurationError("the serial backend runs one task at a time",
+                                              argument="--workers")
+    if args.address is not None and args.backend != "ray":
+        raise BenchmarkConfigurationError("needs --backend ray", argument="--address")
+    return out
+
+
+def benchmark_command(args: argparse.Namespace,
+                      runner: Callable[..., list[dict[str, Any]]] | None = None) -> int:
+    """Run the parsed command line: the grid, then its outputs (all or nothing)."""
+    out = check_args(args)
+    tasks, notes = build_tasks(_split(args.platforms, ",", "--platforms"),
+                               _split(args.generators, ",", "--generators"),
+                               None if args.metrics is None else _split(args.metrics, ";", "--metrics"),
+                               args.seeds, args.exposures, args.granularity,
+                               args.max_steps_per_subgoal, args.random_starts)
+    if not tasks:
+        raise BenchmarkConfigurationError(f"nothing to run: {'; '.join(notes)}", argument="--metrics")
+    t0 = time.perf_counter()
+    rows = (runner or run_benchmark)(tasks, backend=args.backend, workers=args.workers,
+                                     address=args.address)
+    elapsed = time.perf_counter() - t0
+    header = (f"{len(tasks)} tasks ({args.seeds} seeds x {args.exposures} exposures), backend "
+              f"{args.backend}, {elapsed:.1f} s in total; success rate = fraction of exposures "
+              "imitating every sub-goal; final metric = the last exposure's summed metric.")
+    with staged_output_dir(out) as staging:
+        write_outputs(rows, notes, staging, header)
+    print(markdown_table(summarise(rows), notes, header))
+    return 0
 
 
 def main(argv: list[str] | None = None,
          runner: Callable[..., list[dict[str, Any]]] | None = None) -> int:
-    """Entry point: 0 on success, 2 on a bad configuration."""
-    args = build_parser().parse_args(argv)
-    if args.quick:
-        args.platforms, args.generators = QUICK["platforms"], QUICK["generators"]
-        args.seeds, args.exposures = QUICK["seeds"], QUICK["exposures"]
-    try:
-        if args.seeds < 1 or args.exposures < 1:
-            raise BenchmarkConfigurationError("--seeds and --exposures must be >= 1",
-                                              argument="--seeds")
-        tasks, notes = build_tasks(_split(args.platforms, ","), _split(args.generators, ","),
-                                   _split(args.metrics, ";") if args.metrics else None,
-                                   args.seeds, args.exposures, args.granularity,
-                                   args.max_steps_per_subgoal, args.random_starts)
-        t0 = time.perf_counter()
-        rows = (runner or run_benchmark)(tasks, backend=args.backend, workers=args.workers,
-                                         address=args.address)
-        elapsed = time.perf_counter() - t0
-    except AliceGymError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    header = (f"{len(tasks)} tasks ({args.seeds} seeds x {args.exposures} exposures), backend "
-              f"{args.backend}, {elapsed:.1f} s in total; success rate = fraction of exposures "
-              "imitating every sub-goal; final metric = the last exposure's summed metric.")
-    write_outputs(rows, notes, args.out, header)
-    print(markdown_table(summarise(rows), notes, header))
-    return 0
+    """Entry point: 0 on success, 2 (after one line on stderr) on a bad configuration."""
+    from agents import cli_main
+
+    return cli_main(build_parser(), argv, lambda args: benchmark_command(args, runner))
 
 
 if __name__ == "__main__":

@@ -42,6 +42,7 @@ from alice_gym.errors import ConfigurationError
 
 __all__ = ["diagnose_model", "main"]
 
+
 def _actor_critic(model: Any, single: dict[str, Any], action: Any) -> tuple[float, float, float,
                                                                              float] | None:
     """Suction pre-squash mean and std, and min-critic Q with the suction at +1 and -1."""
@@ -71,6 +72,8 @@ def diagnose_model(path: str | Path, episodes: int = 5, seed: int = 50_000,
     from agents.sb3_generator import _config
 
     p = Path(path)
+    if not p.is_file():
+        raise ConfigurationError(f"no model file at {str(p)!r}", argument="path")
     if not _config(p).get("per_block"):
         raise ConfigurationError(f"{str(p)!r} is not a per-block manipulator model (no config.json "
                                  "with per_block: true beside it)", argument="path")
@@ -137,10 +140,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point: 0 on success, 2 on a bad argument."""
+    """Entry point: 0 on success, 2 (after one line on stderr) on a bad argument."""
+    from agents import cli_main
     from agents.evaluate import run_model_command
 
-    return run_model_command(build_parser().parse_args(argv), diagnose_model)
+    return cli_main(build_parser(), argv, lambda args: run_model_command(args, diagnose_model))
 
 
 if __name__ == "__main__":

@@ -34,14 +34,18 @@ from typing import Any
 import gymnasium as gym
 
 import alice_gym  # noqa: F401  (registers the environment ids)
+from agents import SEED_MAX, CliParser
 from alice_gym.errors import AliceGymError, ConfigurationError
 from alice_gym.io import atomic_write_text, parse_json_object
 
-__all__ = ["evaluate_model", "load_run_policy", "model_parser", "run_model_command", "main"]
+__all__ = ["evaluate_model", "load_run_policy", "model_parser", "check_model_args",
+           "run_model_command", "main"]
 
 
 #: the per-block view's options that act at evaluation (``--per-block-kwargs``)
 POLICY_VIEW_KEYS = ("auto_release", "no_regrip", "select", "auto_place", "auto_grip")
+#: the most torch threads ``--threads`` accepts
+MAX_THREADS = 256
 
 
 def load_run_policy(path: str | Path, episodes: int,
@@ -60,10 +64,12 @@ def load_run_policy(path: str | Path, episodes: int,
     :data:`POLICY_VIEW_KEYS`) for a probe: how would this model do with
     another rule.
     """
-    from agents.sb3_generator import _config, load_model
+    from agents.sb3_generator import _config, load_model, model_policy
     from agents.train import check_env_id
 
     p = Path(path)
+    if not p.is_file():
+        raise ConfigurationError(f"no model file at {str(p)!r}", argument="path")
     config = _config(p)
     if not config.get("env"):
         raise ConfigurationError(f"no config.json with an 'env' beside {str(p)!r} (written by "
@@ -78,27 +84,35 @@ def load_run_policy(path: str | Path, episodes: int,
     if view_kwargs and not config.get("per_block"):
         raise ConfigurationError(f"{str(p)!r} is not a per-block model (its config.json has no "
                                  "per_block: true)", argument="--per-block-kwargs")
-    env_id = check_env_id(str(config["env"]))
-    kwargs = {**dict(config.get("env_kwargs") or {}), **dict(env_kwargs or {})}
+    try:
+        env_id = check_env_id(str(config["env"]))
+    except ConfigurationError as exc:
+        raise ConfigurationError(exc.reason, path=p.parent / "config.json") from exc
+    run_kwargs = config.get("env_kwargs") or {}
+    if not isinstance(run_kwargs, dict):
+        raise ConfigurationError(f"env_kwargs must be an object, got {run_kwargs!r:.60}",
+                                 path=p.parent / "config.json")
+    kwargs = {**run_kwargs, **dict(env_kwargs or {})}
+    model = load_model(p, config.get("algo"))  # before the environment: nothing to close
     try:
         env = gym.make(env_id, **kwargs)
-    except TypeError as exc:
-        raise ConfigurationError(str(exc).splitlines()[0], argument="--env-kwargs") from exc
-    model = load_model(p, config.get("algo"))
-    policy: Any = model
-    if config.get("per_robot"):
-        from agents.per_robot import PerRobotPolicy
-
-        policy = PerRobotPolicy(model, int(env.unwrapped.n_objects),
-                                float(config.get("per_robot_scale", 1.0)))
-    elif config.get("per_block"):
-        from agents.per_block import PerBlockPolicy
-
-        try:
-            policy = PerBlockPolicy.from_kwargs(
-                model, env, {**dict(config.get("per_block_kwargs") or {}), **view_kwargs})
-        except (TypeError, ValueError) as exc:
-            raise ConfigurationError(str(exc), argument="--per-block-kwargs") from exc
+    except (TypeError, ValueError) as exc:  # the project's own errors pass through as they are
+        if isinstance(exc, AliceGymError):
+            raise
+        raise ConfigurationError(" ".join(str(exc).split()), argument="--env-kwargs") from exc
+    try:
+        policy = model_policy(model, p, env.unwrapped, config)  # the run's own view first
+        if view_kwargs:
+            probe = {**config, "per_block_kwargs": {**dict(config.get("per_block_kwargs") or {}),
+                                                    **view_kwargs}}
+            try:
+                policy = model_policy(model, p, env.unwrapped, probe)
+            except ConfigurationError as exc:
+                raise ConfigurationError(exc.reason.removeprefix("bad per_block_kwargs: "),
+                                         argument="--per-block-kwargs") from exc
+    except BaseException:
+        env.close()
+        raise
     return config, env_id, kwargs, env, model, policy
 
 
@@ -125,41 +139,60 @@ def evaluate_model(path: str | Path, episodes: int = 100, seed: int = 50_000,
 
 def model_parser(prog: str, description: str, episodes: int) -> argparse.ArgumentParser:
     """The command line shared by ``agents.evaluate`` and ``agents.diagnose``."""
-    p = argparse.ArgumentParser(prog=prog, description=description)
-    p.add_argument("model", type=Path, help="a model zip written by agents.train")
-    p.add_argument("--episodes", type=int, default=episodes)
-    p.add_argument("--seed", type=int, default=50_000, help="first start's seed")
+    p = CliParser(prog=prog, description=description)
+    p.add_argument("model", help="a model zip written by agents.train")
+    p.add_argument("--episodes", type=int, default=episodes, help="at least 1")
+    p.add_argument("--seed", type=int, default=50_000,
+                   help=f"first start's seed, in [0, {SEED_MAX}]")
     p.add_argument("--env-kwargs", default="{}", help="JSON object overriding the run's kwargs")
     p.add_argument("--per-block-kwargs", default="{}",
                    help="JSON object overriding a per-block model's release rule, grip gate "
                         "and block selection "
                         f"(keys: {', '.join(POLICY_VIEW_KEYS)})")
-    p.add_argument("--out", type=Path, default=None, help="also write the JSON here")
+    p.add_argument("--out", default=None, help="also write the JSON here (a file)")
     p.add_argument("--threads", type=int, default=1,
-                   help="torch threads (default 1: several evaluations share the cores)")
+                   help=f"torch threads, in [1, {MAX_THREADS}] (default 1: several evaluations "
+                        "share the cores)")
     return p
 
 
+def check_model_args(args: argparse.Namespace) -> Path | None:
+    """Check the options of :func:`model_parser` before any work; the ``--out`` path (or None)."""
+    from agents import check_int, check_out
+
+    out = None if args.out is None else check_out(args.out, kind="file")
+    if not str(args.model).strip():
+        raise ConfigurationError("is an empty path; give a model zip written by agents.train",
+                                 argument="model")
+    check_int(args.episodes, "--episodes", 1)
+    check_int(args.seed, "--seed", 0, SEED_MAX)
+    check_int(args.threads, "--threads", 1, MAX_THREADS)
+    return out
+
+
 def run_model_command(args: argparse.Namespace, run: Any) -> int:
-    """Call ``run(model, episodes, seed, env_kwargs, view_kwargs)`` with the parsed ``args`` and print (with
-    ``--out`` also write, atomically) its JSON result: 0, or 2 with one line on a bad argument."""
-    if args.threads < 1:
-        print(f"error: --threads: must be an integer >= 1, got {args.threads}", file=sys.stderr)
-        return 2
+    """Call ``run(model, episodes, seed, env_kwargs, view_kwargs)`` with the parsed ``args`` and
+    print (with ``--out`` also write, atomically) its JSON result.
+
+    Returns 0; raises :class:`~alice_gym.errors.AliceGymError` on a bad argument
+    (checked, ``--out`` first, before anything is loaded).
+    """
+    out = check_model_args(args)
+    env_kwargs = parse_json_object(args.env_kwargs, "--env-kwargs")
+    view_kwargs = parse_json_object(args.per_block_kwargs, "--per-block-kwargs")
     import torch
 
     torch.set_num_threads(args.threads)
     try:
-        result = run(args.model, args.episodes, args.seed,
-                     parse_json_object(args.env_kwargs, "--env-kwargs"),
-                     parse_json_object(args.per_block_kwargs, "--per-block-kwargs"))
-    except AliceGymError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        result = run(args.model, args.episodes, args.seed, env_kwargs, view_kwargs)
+    except ConfigurationError as exc:
+        if exc.path is None and exc.argument == "path":  # the API's name of the positional
+            raise ConfigurationError(exc.reason, argument="model") from exc
+        raise
     text = json.dumps({k: (None if isinstance(v, float) and math.isnan(v) else v)
                        for k, v in result.items()}, indent=2, sort_keys=True)
-    if args.out is not None:
-        atomic_write_text(args.out, text + "\n")
+    if out is not None:
+        atomic_write_text(out, text + "\n")
     print(text)
     return 0
 
@@ -173,13 +206,21 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point: 0 on success, 2 on a bad argument."""
-    args = build_parser().parse_args(argv)
+    """Entry point: 0 on success, 2 (after one line on stderr) on a bad argument."""
+    from agents import cli_main
 
-    def run(*a: Any) -> dict[str, Any]:
-        return evaluate_model(*a, deterministic=not args.stochastic)
+    def command(args: argparse.Namespace) -> int:
+        """Evaluate, deterministically unless ``--stochastic``."""
 
-    return run_model_command(args, run)
+        def run(path: str, episodes: int, seed: int, env_kwargs: dict[str, Any],
+                view_kwargs: dict[str, Any]) -> dict[str, Any]:
+            """:func:`evaluate_model` with the command's ``--stochastic``."""
+            return evaluate_model(path, episodes, seed, env_kwargs, view_kwargs,
+                                  deterministic=not args.stochastic)
+
+        return run_model_command(args, run)
+
+    return cli_main(build_parser(), argv, command)
 
 
 if __name__ == "__main__":

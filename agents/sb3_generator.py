@@ -13,6 +13,8 @@ own): load only model files you trust, such as those you trained yourself.
 from __future__ import annotations
 
 import json
+import math
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -21,21 +23,45 @@ from numpy.typing import NDArray
 
 from alice_gym.errors import ConfigurationError, choices_text
 
-__all__ = ["SB3Generator", "register_sb3", "load_model"]
+__all__ = ["SB3Generator", "register_sb3", "load_model", "model_policy", "config_number"]
 
 _ALGOS = ("sac", "td3", "ppo", "a2c", "ddpg", "dqn")
 
 
 def _config(path: Path) -> dict[str, Any]:
-    """The ``config.json`` that agents.train wrote beside the zip (``{}`` if none)."""
+    """The ``config.json`` that agents.train wrote beside the zip (``{}`` if there is none).
+
+    Raises:
+        ConfigurationError: naming the file, when it exists but cannot be read
+            or is not a JSON object (a corrupt file is not silently ignored: it
+            says how the policy sees the environment).
+    """
     config = path.parent / "config.json"
-    if not config.exists():
+    if not config.is_file():
         return {}
     try:
-        data = json.loads(config.read_text())
-    except (OSError, json.JSONDecodeError):
-        return {}
-    return data if isinstance(data, dict) else {}
+        data = json.loads(config.read_bytes())
+    except OSError as exc:
+        raise ConfigurationError(f"cannot read it: {exc.strerror or exc}", path=config) from exc
+    except (ValueError, RecursionError) as exc:  # JSONDecodeError, UnicodeDecodeError
+        reason = getattr(exc, "msg", None) or type(exc).__name__
+        raise ConfigurationError(f"not valid JSON ({reason}); expected the config.json "
+                                 "written by agents.train", path=config) from exc
+    if not isinstance(data, dict):
+        raise ConfigurationError("expected a JSON object (the config.json written by "
+                                 "agents.train)", path=config)
+    return data
+
+
+def config_number(config: dict[str, Any], key: str, default: float, path: Path) -> float:
+    """``config[key]`` (default ``default``) as a finite positive number, else a
+    ConfigurationError naming the ``config.json`` beside ``path``."""
+    value = config.get(key, default)
+    if (isinstance(value, bool) or not isinstance(value, (int, float))
+            or not math.isfinite(value) or value <= 0):
+        raise ConfigurationError(f"{key} must be a finite number > 0, got {value!r}",
+                                 path=path.parent / "config.json")
+    return float(value)
 
 
 def _algo_from_config(path: Path) -> str | None:
@@ -50,7 +76,9 @@ def load_model(path: str | Path, algo: str | None = None) -> Any:
     ``config.json`` beside the zip (as :mod:`agents.train` writes it).
 
     Raises:
-        ConfigurationError: a missing file, an unknown or undeterminable algorithm.
+        ConfigurationError: a missing file, an unknown or undeterminable algorithm,
+            a corrupt ``config.json`` beside it, a file that is not a zip, or a zip
+            that stable-baselines3 cannot load as that algorithm's model.
     """
     p = Path(path)
     if not p.is_file():
@@ -65,6 +93,9 @@ def load_model(path: str | Path, algo: str | None = None) -> Any:
     if name not in _ALGOS:
         raise ConfigurationError(f"unknown algorithm {name!r}; valid: {choices_text(_ALGOS)}",
                                  argument="algo")
+    if not zipfile.is_zipfile(p):
+        raise ConfigurationError("not a zip file; expected a model zip written by agents.train "
+                                 "(stable-baselines3)", path=p)
     import stable_baselines3 as sb3
 
     cls = getattr(sb3, name.upper())
@@ -72,7 +103,72 @@ def load_model(path: str | Path, algo: str | None = None) -> Any:
     if name in ("sac", "td3", "ddpg", "dqn"):
         # only the policy is used: no (HER) replay buffer, which would need the training env
         custom = {"replay_buffer_class": None, "replay_buffer_kwargs": {}, "buffer_size": 1}
-    return cls.load(str(p), device="cpu", custom_objects=custom)
+    try:
+        return cls.load(str(p), device="cpu", custom_objects=custom)
+    except Exception as exc:  # anything a corrupt or foreign zip makes SB3 or torch raise
+        reason = " ".join(str(exc).split()) or type(exc).__name__
+        raise ConfigurationError(f"cannot load it as a {name} model ({type(exc).__name__}: "
+                                 f"{reason[:160]})", path=p) from exc
+
+
+def _require_view(model: Any, path: Path, view_space: Any, what: str, n: int) -> None:
+    """The model's observation must be the per-robot / per-block view's for ``n`` objects."""
+    if model.observation_space["observation"].shape != view_space["observation"].shape:
+        raise ConfigurationError(
+            f"the per-{what[:-1]} model {str(path)!r} was trained for another number of "
+            f"{what} than the environment's {n}", argument="path")
+
+
+def model_policy(model: Any, path: Path, env: Any, config: dict[str, Any]) -> Any:
+    """The policy that acts on ``env`` (unwrapped): ``model`` itself or seen through its run's
+    per-robot / per-block view (``config``: the run's ``config.json``).
+
+    Raises:
+        ConfigurationError: when the model's spaces do not fit the environment's.
+    """
+    from gymnasium import spaces
+
+    if not isinstance(getattr(model, "observation_space", None), spaces.Dict):
+        raise ConfigurationError(f"the model {str(path)!r} does not take goal-conditioned "
+                                 "(dict) observations", argument="path")
+    n = int(env.n_objects)
+    platform = getattr(getattr(env, "embodiment", None), "name", "?")
+    if config.get("per_robot"):
+        from agents.per_robot import PerRobotPolicy, robot_spaces
+
+        if platform != "robots":
+            raise ConfigurationError(f"the per-robot model {str(path)!r} acts on the robots "
+                                     f"platform, not {platform!r}", argument="path")
+        _require_view(model, path, robot_spaces(n)[0], "robots", n)
+        return PerRobotPolicy(model, n, config_number(config, "per_robot_scale", 1.0, path))
+    if config.get("per_block"):
+        from agents.per_block import PerBlockPolicy, block_spaces
+
+        if platform != "manipulator":
+            raise ConfigurationError(f"the per-block model {str(path)!r} acts on the manipulator "
+                                     f"platform, not {platform!r}", argument="path")
+        kwargs = config.get("per_block_kwargs") or {}
+        if not isinstance(kwargs, dict):
+            raise ConfigurationError(f"bad per_block_kwargs: must be an object, got {kwargs!r:.60}",
+                                     path=path.parent / "config.json")
+        _require_view(model, path, block_spaces(n, bool(kwargs.get("fine", False)))[0], "blocks", n)
+        try:
+            return PerBlockPolicy.from_kwargs(model, env, kwargs)
+        except (TypeError, ValueError) as exc:
+            raise ConfigurationError(f"bad per_block_kwargs: {exc}",
+                                     path=path.parent / "config.json") from exc
+    model_obs, env_obs = model.observation_space, env.observation_space
+    for key, space in model_obs.spaces.items():
+        if key not in env_obs.spaces or env_obs.spaces[key].shape != space.shape:
+            raise ConfigurationError(
+                f"the model {str(path)!r} was trained on observation {key!r} of shape "
+                f"{space.shape}, the environment gives "
+                f"{getattr(env_obs.spaces.get(key), 'shape', None)}", argument="path")
+    if model.action_space.shape != env.action_space.shape:
+        raise ConfigurationError(
+            f"the model {str(path)!r} acts in shape {model.action_space.shape}, the "
+            f"environment in {env.action_space.shape}", argument="path")
+    return model
 
 
 class SB3Generator:
@@ -99,55 +195,26 @@ class SB3Generator:
     def __init__(self, path: str | Path, deterministic: bool = True, algo: str | None = None) -> None:
         self.path = Path(path)
         self.deterministic = bool(deterministic)
+        self.config = _config(self.path)
         self.model = load_model(self.path, algo)
-        config = _config(self.path)
-        self.per_robot = bool(config.get("per_robot", False))
-        self.per_robot_scale = float(config.get("per_robot_scale", 1.0))
-        self.per_block = bool(config.get("per_block", False))
-        self.per_block_kwargs = dict(config.get("per_block_kwargs") or {})
+        self.per_robot = bool(self.config.get("per_robot", False))
+        self.per_robot_scale = config_number(self.config, "per_robot_scale", 1.0, self.path)
+        self.per_block = bool(self.config.get("per_block", False))
+        kwargs = self.config.get("per_block_kwargs") or {}
+        if not isinstance(kwargs, dict):
+            raise ConfigurationError(f"bad per_block_kwargs: must be an object, got {kwargs!r:.60}",
+                                     path=self.path.parent / "config.json")
+        self.per_block_kwargs = dict(kwargs)
         self.policy: Any = self.model
 
-    def _require_view(self, view_space: Any, what: str, n: int) -> None:
-        """The model's observation must be the per-robot / per-block view's for ``n`` objects."""
-        if self.model.observation_space["observation"].shape != view_space["observation"].shape:
-            raise ConfigurationError(
-                f"the per-{what[:-1]} model {str(self.path)!r} was trained for another number of "
-                f"{what} than the environment's {n}", argument="path")
-
     def _check_spaces(self, env: Any) -> None:
-        if self.per_robot:
-            from agents.per_robot import PerRobotPolicy, robot_spaces
+        self.policy = model_policy(self.model, self.path, env, self.config)
 
-            n = int(env.n_objects)
-            self._require_view(robot_spaces(n)[0], "robots", n)
-            self.policy = PerRobotPolicy(self.model, n, self.per_robot_scale)
-            return
-        if self.per_block:
-            from agents.per_block import PerBlockPolicy, block_spaces
-
-            n = int(env.n_objects)
-            if getattr(env.embodiment, "name", None) != "manipulator":
-                raise ConfigurationError(
-                    f"the per-block model {str(self.path)!r} acts on the manipulator platform, "
-                    f"not {getattr(env.embodiment, 'name', '?')!r}", argument="path")
-            self._require_view(block_spaces(n, bool(self.per_block_kwargs.get("fine", False)))[0],
-                               "blocks", n)
-            self.policy = PerBlockPolicy.from_kwargs(self.model, env, self.per_block_kwargs)
-            return
-        model_obs = self.model.observation_space
-        env_obs = env.observation_space
-        keys = getattr(model_obs, "spaces", None)
-        if keys is not None:
-            for key, space in keys.items():
-                if key not in env_obs.spaces or env_obs.spaces[key].shape != space.shape:
-                    raise ConfigurationError(
-                        f"the model {str(self.path)!r} was trained on observation {key!r} of shape "
-                        f"{space.shape}, the environment gives {getattr(env_obs.spaces.get(key), 'shape', None)}",
-                        argument="path")
-        if self.model.action_space.shape != env.action_space.shape:
-            raise ConfigurationError(
-                f"the model {str(self.path)!r} acts in shape {self.model.action_space.shape}, the "
-                f"environment in {env.action_space.shape}", argument="path")
+    def check(self, env: Any) -> None:
+        """Raise :class:`~alice_gym.errors.ConfigurationError` now if the model cannot act
+        on ``env`` (another number of objects, another platform, other spaces): call it
+        before a loop starts, so that the error is not raised from inside it."""
+        self._check_spaces(getattr(env, "unwrapped", env))
 
     def propose(self, env: Any, situation: Any) -> NDArray[np.float32]:
         """The policy's actions from the snapshot until the sub-goal is passed (restores it)."""

@@ -24,8 +24,16 @@ keep every target on the table (robots: at least half a robot from the edges,
 within the position tolerance), and the success rate among feasible starts is
 what a perfect policy could bring to 100%.
 
-A bad configuration (unknown algorithm or environment, malformed YAML, unknown
-hyperparameter) exits with status 2 and a one-line message.
+A bad configuration exits with status 2 and a one-line message, and leaves no run
+folder behind: every option is checked, and the environments and the model are
+built, before ``--out`` is created.  That covers an unknown algorithm or
+environment, a missing ``--hyperparams-dir`` (or ``<algo>.yml`` in it), malformed
+YAML, an unknown hyperparameter or one of the wrong type or range
+(``gamma=abc``, ``per_block_scale=-1``, ``policy_kwargs=[64]``), ``--timesteps``,
+``--n-envs`` (at most 256), ``--threads`` (at most 256), ``--eval-episodes`` and
+``--final-eval-episodes`` below 1, a negative ``--eval-freq`` (``0`` or ``off``:
+only the final evaluation), a seed outside ``[0, 2**31 - 1]``, and an
+``--init-model`` that is missing, not a zip or of other spaces.
 """
 
 from __future__ import annotations
@@ -36,8 +44,11 @@ import importlib.util
 import inspect
 import json
 import math
+import re
+import shutil
 import sys
 import time
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -50,6 +61,11 @@ from alice_gym.errors import AliceGymError, ConfigurationError, choices_text
 from alice_gym.io import atomic_write_text, parse_json_object
 
 HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
+#: the most environments ``--n-envs`` (or ``n_envs``) and threads ``--threads`` accept
+MAX_N_ENVS = 256
+MAX_THREADS = 256
+_FLOAT = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?")
+_EXPONENT = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+")
 ALGOS = ("sac", "td3", "ppo")
 OFF_POLICY = ("sac", "td3")
 #: keys of a hyperparameter entry that are not constructor arguments of the algorithm
@@ -82,26 +98,37 @@ def algo_class(algo: str) -> Any:
 
 
 def check_env_id(env_id: str) -> str:
-    """``env_id`` as registered with Gymnasium (an ``alice_gym:`` prefix is accepted)."""
+    """``env_id`` as registered by alice-gym with Gymnasium (an ``alice_gym:`` prefix is
+    accepted); any other id, even another suite's registered one, is an error."""
     bare = env_id.split(":", 1)[1] if env_id.startswith("alice_gym:") else env_id
-    if bare not in gym.registry:
-        ours = sorted(k for k in gym.registry if k.startswith("Jabberwocky"))
+    ours = sorted(k for k in gym.registry if k.startswith("Jabberwocky"))
+    if bare not in ours:  # another suite's environment has none of the goal-conditioned API
         raise TrainConfigurationError(f"unknown environment {env_id!r}; valid: {choices_text(ours)}",
                                       argument="--env")
     return bare
 
 
 def load_yaml(path: Path) -> dict[str, Any]:
-    """A hyperparameter file as a dict of entries (``{}`` if the file does not exist)."""
-    if not path.exists():
-        return {}
+    """A hyperparameter file as a dict of entries (an empty file: ``{}``).
+
+    Raises:
+        TrainConfigurationError: naming the file, when it is missing, unreadable,
+            malformed YAML or not a mapping of entries to mappings.
+    """
+    if not path.is_file():
+        raise TrainConfigurationError(f"no hyperparameter file {path.name} in {str(path.parent)!r}",
+                                      argument="--hyperparams-dir")
     try:
-        data = yaml.safe_load(path.read_text())
+        data = yaml.safe_load(path.read_bytes())
+    except OSError as exc:
+        raise TrainConfigurationError(f"cannot read it: {exc.strerror or exc}", path=path) from exc
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         line = None if mark is None else mark.line + 1
         problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
         raise TrainConfigurationError(f"malformed YAML: {problem}", path=path, line=line) from exc
+    except RecursionError as exc:
+        raise TrainConfigurationError("malformed YAML: nested too deeply", path=path) from exc
     if data is None:
         return {}
     if not isinstance(data, dict) or not all(isinstance(v, dict) for v in data.values()):
@@ -119,22 +146,37 @@ def parse_overrides(items: list[str]) -> dict[str, Any]:
             raise TrainConfigurationError(f"expected KEY=VALUE, got {item!r}", argument="--hyperparams")
         try:
             out[key.strip()] = yaml.safe_load(value)
-        except yaml.YAMLError as exc:
-            raise TrainConfigurationError(f"value of {key!r} is not valid YAML: {value!r}",
+        except (yaml.YAMLError, RecursionError) as exc:
+            raise TrainConfigurationError(f"value of {key!r} is not valid YAML: {value!r:.80}",
                                           argument="--hyperparams") from exc
     return out
+
+
+#: constructor arguments that agents.train sets itself (from the command line)
+RESERVED = {"seed": "--seed", "verbose": None, "tensorboard_log": None, "env": "--env",
+            "replay_buffer_class": "--her", "replay_buffer_kwargs": "her_kwargs",
+            "_init_setup_model": None}
 
 
 def resolve_hyperparams(algo: str, env_id: str, overrides: dict[str, Any],
                         hyperparams_dir: Path = HYPERPARAMS_DIR) -> dict[str, Any]:
     """``default`` entry, then the env id's entry, then the overrides; validated against SB3."""
-    path = hyperparams_dir / f"{algo}.yml"
+    if not Path(hyperparams_dir).is_dir():
+        raise TrainConfigurationError(f"no such folder: {str(hyperparams_dir)!r}",
+                                      argument="--hyperparams-dir")
+    path = Path(hyperparams_dir) / f"{algo}.yml"
     entries = load_yaml(path)
     params: dict[str, Any] = dict(entries.get("default", {}))
     params.update(entries.get(env_id, {}))
     params.update(overrides)
+    reserved = sorted(str(k) for k in params if k in RESERVED)
+    if reserved:
+        by = RESERVED[reserved[0]]
+        raise TrainConfigurationError(
+            f"{reserved[0]!r} is set by agents.train{f' ({by})' if by else ''}, not a "
+            "hyperparameter", argument="--hyperparams")
     accepted = set(inspect.signature(algo_class(algo).__init__).parameters) - {"self", "env"}
-    unknown = sorted(set(params) - accepted - set(SPECIAL_KEYS))
+    unknown = sorted(str(k) for k in set(params) - accepted - set(SPECIAL_KEYS))
     if unknown:
         raise TrainConfigurationError(
             f"unknown hyperparameter(s) {', '.join(map(repr, unknown))} for {algo}",
@@ -152,18 +194,153 @@ def _flag(hp: dict[str, Any], key: str) -> bool:
     return value
 
 
-def _schedule(value: Any) -> Any:
-    """Zoo-style ``"lin_3e-4"`` -> a linear schedule; numbers pass through."""
-    if isinstance(value, str) and value.startswith("lin_"):
-        start = float(value[4:])
-        return lambda progress_remaining: progress_remaining * start
+def _as_number(value: Any) -> Any:
+    """YAML 1.1 reads ``1e-3`` (no dot) as a string: such a string as the float it spells."""
+    if isinstance(value, str) and _EXPONENT.fullmatch(value.strip()):
+        return float(value)
     return value
 
 
-def _policy_kwargs(kwargs: dict[str, Any] | None) -> dict[str, Any] | None:
-    """Turn ``activation_fn: relu`` (a name) into the torch class."""
-    if not kwargs:
-        return kwargs
+def _range_text(integer: bool, low: float | None, high: float | None, positive: bool) -> str:
+    kind = "an integer" if integer else "a number"
+    if low is not None and high is not None:
+        return f"in [{low:g}, {high:g}]" if not integer else f"{kind} in [{low}, {high}]"
+    if positive:
+        return f"{kind} > 0"
+    return f"{kind} >= {low:g}" if low is not None else kind
+
+
+def check_number(key: str, value: Any, *, integer: bool = False, low: float | None = None,
+                 high: float | None = None, positive: bool = False,
+                 argument: str = "--hyperparams", what: str | None = None) -> float:
+    """``value`` (a hyperparameter ``key``) as a finite number in range, else a
+    :class:`TrainConfigurationError` naming ``argument``: ``abc``, ``.nan``, ``true`` or a
+    fractional integer are never read as some other value."""
+    value = _as_number(value)
+    ok = (not isinstance(value, bool) and isinstance(value, int if integer else (int, float))
+          and math.isfinite(value))
+    ok = ok and (low is None or value >= low) and (high is None or value <= high)
+    ok = ok and (not positive or value > 0)
+    if not ok:
+        what = what or _range_text(integer, low, high, positive)
+        raise TrainConfigurationError(f"{key} must be {what}, got {value!r}", argument=argument)
+    return int(value) if integer else float(value)
+
+
+def _number(hp: dict[str, Any], key: str, default: float, **limits: Any) -> Any:
+    """Pop the numeric hyperparameter ``key`` (``default`` if absent), checked."""
+    return check_number(key, hp.pop(key, default), **limits)
+
+
+def _choice(hp: dict[str, Any], key: str, default: str, valid: tuple[str, ...]) -> str:
+    """Pop the hyperparameter ``key`` (``default`` if absent): one of ``valid``."""
+    value = hp.pop(key, default)
+    if value not in valid:
+        raise TrainConfigurationError(f"{key} must be one of {', '.join(valid)}, got {value!r}",
+                                      argument="--hyperparams")
+    return str(value)
+
+
+def _mapping(hp: dict[str, Any], key: str, default: dict[str, Any]) -> dict[str, Any]:
+    """Pop the hyperparameter ``key`` (``default`` if absent): a mapping."""
+    value = hp.pop(key, default)
+    if value is None:
+        return dict(default)
+    if not isinstance(value, dict):
+        raise TrainConfigurationError(f"{key} must be a mapping ({{key: value, ...}}), got "
+                                      f"{value!r:.60}", argument="--hyperparams")
+    return dict(value)
+
+
+def _schedule(value: Any, key: str = "learning_rate") -> Any:
+    """Zoo-style ``"lin_3e-4"`` -> a linear schedule; a positive number passes through."""
+    if isinstance(value, str) and value.startswith("lin_"):
+        text = value[4:].strip()
+        start = check_number(key, float(text) if _FLOAT.fullmatch(text) else value, positive=True)
+        return lambda progress_remaining: progress_remaining * start
+    return check_number(key, value, positive=True)
+
+
+#: numeric constructor arguments of the algorithms: (integer, low, high, positive)
+ALGO_NUMBERS: dict[str, tuple[bool, float | None, float | None, bool]] = {
+    "buffer_size": (True, 1, None, False), "learning_starts": (True, 0, None, False),
+    "batch_size": (True, 1, None, False), "tau": (False, 0, 1, False),
+    "gamma": (False, 0, 1, False), "gae_lambda": (False, 0, 1, False),
+    "gradient_steps": (True, -1, None, False), "n_steps": (True, 1, None, False),
+    "n_epochs": (True, 1, None, False), "vf_coef": (False, 0, None, False),
+    "max_grad_norm": (False, None, None, True), "target_update_interval": (True, 1, None, False),
+    "policy_delay": (True, 1, None, False), "target_policy_noise": (False, 0, None, False),
+    "target_noise_clip": (False, 0, None, False), "sde_sample_freq": (True, -1, None, False),
+    "stats_window_size": (True, 1, None, False), "action_noise": (False, 0, None, False),
+}
+
+
+def check_algo_hyperparams(algo: str, params: dict[str, Any]) -> dict[str, Any]:
+    """The algorithm's constructor arguments among ``params``, type- and range-checked.
+
+    Numbers must be finite and in range (:data:`ALGO_NUMBERS`), ``learning_rate`` and
+    ``clip_range`` a positive number or ``lin_<number>``, ``train_freq`` an integer
+    >= 1 or ``[n, step|episode]``, ``policy_kwargs`` a mapping; any other argument
+    whose SB3 default is a bool, an integer or a float must be one too.
+    """
+    defaults = {k: v.default for k, v in
+                inspect.signature(algo_class(algo).__init__).parameters.items()}
+    out = dict(params)
+    for key, value in params.items():
+        if key in ("learning_rate", "clip_range") or (key == "clip_range_vf" and value is not None):
+            out[key] = _schedule(value, key)
+        elif key in ALGO_NUMBERS and not (value is None and defaults.get(key, 0) is None):
+            integer, low, high, positive = ALGO_NUMBERS[key]
+            out[key] = check_number(key, value, integer=integer, low=low, high=high,
+                                    positive=positive)
+        elif key == "train_freq":
+            out[key] = _train_freq(value)
+        elif key == "policy_kwargs":
+            out[key] = _policy_kwargs(value)
+        elif key in ("ent_coef", "target_entropy") and isinstance(value, str) and algo == "sac":
+            _auto(key, value)
+        elif key == "ent_coef":
+            out[key] = check_number(key, value, low=0)
+        elif key == "target_entropy":
+            out[key] = check_number(key, value)
+        elif key == "target_kl" and value is not None:
+            out[key] = check_number(key, value, positive=True)
+        elif key in defaults and isinstance(defaults[key], bool):
+            if not isinstance(value, bool):
+                raise TrainConfigurationError(f"{key} must be true or false, got {value!r}",
+                                              argument="--hyperparams")
+        elif key in defaults and isinstance(defaults[key], (int, float)):
+            out[key] = check_number(key, value, integer=isinstance(defaults[key], int))
+    return out
+
+
+def _auto(key: str, value: str) -> None:
+    """SAC's ``ent_coef`` (``auto`` or ``auto_<initial value>``) or ``target_entropy`` (``auto``)."""
+    text = value[5:].strip() if key == "ent_coef" and value.startswith("auto_") else None
+    if value == "auto" or (text is not None and _FLOAT.fullmatch(text) and float(text) > 0):
+        return
+    what = "a number >= 0, auto or auto_<initial value > 0>" if key == "ent_coef" else \
+        "a number or auto"
+    raise TrainConfigurationError(f"{key} must be {what}, got {value!r}", argument="--hyperparams")
+
+
+def _train_freq(value: Any) -> Any:
+    """``train_freq``: an integer >= 1, or ``[n, step|episode]`` (as a tuple for SB3)."""
+    if isinstance(value, (list, tuple)):
+        if len(value) != 2 or value[1] not in ("step", "episode"):
+            raise TrainConfigurationError(f"train_freq must be an integer or [n, step|episode], "
+                                          f"got {value!r}", argument="--hyperparams")
+        return (check_number("train_freq", value[0], integer=True, low=1), value[1])
+    return check_number("train_freq", value, integer=True, low=1)
+
+
+def _policy_kwargs(kwargs: Any) -> dict[str, Any] | None:
+    """A mapping (or nothing); turn ``activation_fn: relu`` (a name) into the torch class."""
+    if kwargs is None:
+        return None
+    if not isinstance(kwargs, dict):
+        raise TrainConfigurationError(f"policy_kwargs must be a mapping ({{net_arch: [64, 64]}}), "
+                                      f"got {kwargs!r:.60}", argument="--hyperparams")
     out = dict(kwargs)
     if isinstance(out.get("activation_fn"), str):
         import torch.nn as nn
@@ -174,7 +351,7 @@ def _policy_kwargs(kwargs: dict[str, Any] | None) -> dict[str, Any] | None:
                 f"unknown activation_fn {out['activation_fn']!r}; valid: {choices_text(names)}",
                 argument="policy_kwargs")
         out["activation_fn"] = names[out["activation_fn"]]
-    return out
+    return out or None
 
 
 # --------------------------------------------------------------------------- environments
@@ -425,122 +602,116 @@ def plot_learning_curve(out: Path, title: str) -> None:
 
 
 # --------------------------------------------------------------------------- main
+def _eval_freq(text: str) -> int:
+    """``--eval-freq``: an integer, or ``off`` (0: only the final evaluation)."""
+    if text.strip().lower() == "off":
+        return 0
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1 or 'off', got {text!r}") from None
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The command-line interface."""
-    p = argparse.ArgumentParser(prog="python -m agents.train", description=__doc__.splitlines()[0])
+    from agents import SEED_MAX, CliParser
+
+    p = CliParser(prog="python -m agents.train", description=__doc__.splitlines()[0])
     p.add_argument("--env", default="Jabberwocky-Robots-v0")
-    p.add_argument("--algo", default="sac")
+    p.add_argument("--algo", default="sac", help=f"{', '.join(ALGOS)}")
     p.add_argument("--her", action="store_true", help="HerReplayBuffer (off-policy algorithms)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--timesteps", type=int, default=None, help="default: n_timesteps of the YAML")
-    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--seed", type=int, default=0, help=f"in [0, {SEED_MAX}]")
+    p.add_argument("--timesteps", type=int, default=None,
+                   help="at least 1 (default: n_timesteps of the YAML)")
+    p.add_argument("--out", required=True, help="the run folder")
     p.add_argument("--env-kwargs", default="{}", help="JSON object of constructor kwargs")
     p.add_argument("--hyperparams", nargs="*", default=[], metavar="KEY=VALUE")
-    p.add_argument("--hyperparams-dir", type=Path, default=HYPERPARAMS_DIR)
-    p.add_argument("--eval-freq", type=int, default=10_000,
-                   help="env steps between evaluations (0: only the final one)")
-    p.add_argument("--eval-episodes", type=int, default=20)
-    p.add_argument("--final-eval-episodes", type=int, default=100)
-    p.add_argument("--eval-seed", type=int, default=10_000)
-    p.add_argument("--n-envs", type=int, default=None)
-    p.add_argument("--threads", type=int, default=1, help="torch threads")
-    p.add_argument("--init-model", type=Path, default=None,
+    p.add_argument("--hyperparams-dir", default=str(HYPERPARAMS_DIR),
+                   help="a folder holding <algo>.yml")
+    p.add_argument("--eval-freq", type=_eval_freq, default=10_000,
+                   help="env steps between evaluations, at least 1 (0 or 'off': only the "
+                        "final one)")
+    p.add_argument("--eval-episodes", type=int, default=20, help="at least 1")
+    p.add_argument("--final-eval-episodes", type=int, default=100, help="at least 1")
+    p.add_argument("--eval-seed", type=int, default=10_000, help=f"in [0, {SEED_MAX}]")
+    p.add_argument("--n-envs", type=int, default=None, help=f"in [1, {MAX_N_ENVS}]")
+    p.add_argument("--threads", type=int, default=1, help=f"torch threads, in [1, {MAX_THREADS}]")
+    p.add_argument("--init-model", default=None,
                    help="start from the parameters of this model zip (same algorithm and "
                         "spaces; its steps do not count here); unpickles code: trust the file")
     p.add_argument("--no-progress", action="store_true")
     return p
 
 
-def train(args: argparse.Namespace) -> dict[str, Any]:
-    """Run one training; returns the final evaluation."""
-    import torch
+def check_args(args: argparse.Namespace) -> Path:
+    """Check the command line's own values before any work (``--out`` first); the run folder."""
+    from agents import SEED_MAX, check_int, check_out
 
-    torch.set_num_threads(args.threads)
-    env_id = check_env_id(args.env)
-    algo = args.algo.lower()
-    cls = algo_class(algo)
-    cli_env_kwargs = parse_json_object(args.env_kwargs, "--env-kwargs")
-    if args.her and algo not in OFF_POLICY:
-        raise TrainConfigurationError(f"--her needs an off-policy algorithm ({choices_text(OFF_POLICY)})",
-                                      argument="--her")
-    for flag, value in (("--eval-episodes", args.eval_episodes),
-                        ("--final-eval-episodes", args.final_eval_episodes)):
-        if value < 1:
-            raise TrainConfigurationError(f"must be an integer >= 1, got {value}", argument=flag)
+    out = check_out(args.out, kind="dir")
+    if args.timesteps is not None:
+        check_int(args.timesteps, "--timesteps", 1)
+    if args.n_envs is not None:
+        check_int(args.n_envs, "--n-envs", 1, MAX_N_ENVS)
+    check_int(args.threads, "--threads", 1, MAX_THREADS)
+    if isinstance(args.eval_freq, bool) or not isinstance(args.eval_freq, int) or args.eval_freq < 0:
+        raise TrainConfigurationError(f"must be an integer >= 1, or 0 or 'off' (only the final "
+                                      f"evaluation), got {args.eval_freq!r}", argument="--eval-freq")
+    check_int(args.eval_episodes, "--eval-episodes", 1)
+    check_int(args.final_eval_episodes, "--final-eval-episodes", 1)
+    check_int(args.seed, "--seed", 0, SEED_MAX)
+    check_int(args.eval_seed, "--eval-seed", 0, SEED_MAX)
+    if not str(args.hyperparams_dir).strip():
+        raise TrainConfigurationError("is an empty path; give a folder holding <algo>.yml",
+                                      argument="--hyperparams-dir")
+    if args.init_model is not None:
+        init = str(args.init_model)
+        if not init.strip():
+            raise TrainConfigurationError("is an empty path; give a model zip",
+                                          argument="--init-model")
+        if not Path(init).is_file():
+            raise TrainConfigurationError(f"no model file at {init!r}", argument="--init-model")
+        if not zipfile.is_zipfile(init):
+            raise TrainConfigurationError(f"{init!r} is not a zip file (a model zip written by "
+                                          "agents.train)", argument="--init-model")
+    return out
 
-    overrides = parse_overrides(args.hyperparams)
-    hp = resolve_hyperparams(algo, env_id, overrides, args.hyperparams_dir)
-    timesteps = int(args.timesteps if args.timesteps is not None else hp.get("n_timesteps", 100_000))
-    env_kwargs = {**hp.pop("env_kwargs", {}), **cli_env_kwargs}
-    her_kwargs = hp.pop("her_kwargs", {"n_sampled_goal": 4, "goal_selection_strategy": "future"})
-    n_envs = int(args.n_envs or hp.pop("n_envs", 1))
-    hp.pop("n_envs", None)
-    feasible = _flag(hp, "feasible_starts")
-    per_robot = _flag(hp, "per_robot")
-    per_robot_scale = float(hp.pop("per_robot_scale", 1.0))
-    if per_robot and env_id != "Jabberwocky-Robots-v0":
-        raise TrainConfigurationError("per_robot applies to Jabberwocky-Robots-v0 only",
-                                      argument="--hyperparams")
+
+HEIGHT = "a height in [0, 0.2] m"
+
+
+def _per_block_options(hp: dict[str, Any], overrides: dict[str, Any], algo: str,
+                       env_id: str) -> tuple[bool, dict[str, Any], float]:
+    """Pop and check the per-block view's options: ``(per_block, its kwargs, release noise)``."""
+    from agents.per_block import SELECT_RULES, SUCTION_MODES
+    from alice_gym.solver import SOLVE_ORDERS
+
     per_block = _flag(hp, "per_block")
-    per_block_kwargs = {"scale": float(hp.pop("per_block_scale", 6.67)),
-                        "reach": float(hp.pop("per_block_reach", 0.5)),
-                        "disturb": float(hp.pop("per_block_disturb", 0.0)),
-                        "grip_offset": float(hp.pop("per_block_grip_offset", 0.0)),
-                        "success_bonus": float(hp.pop("per_block_success_bonus", 0.0)),
-                        "max_steps": int(hp.pop("per_block_max_steps", 150)),
-                        "fine": _flag(hp, "per_block_fine"),
-                        "prefix_starts": float(hp.pop("per_block_prefix_starts", 0.0)),
-                        "prefix_max": int(hp.pop("per_block_prefix_max", 400)),
-                        "suction": str(hp.pop("per_block_suction", "threshold")),
-                        "success_truncates": _flag(hp, "per_block_success_truncates"),
-                        "auto_release": float(hp.pop("per_block_auto_release", 0.0)),
-                        "lift": float(hp.pop("per_block_lift", 0.0)),
-                        "no_regrip": _flag(hp, "per_block_no_regrip"),
-                        "select": str(hp.pop("per_block_select", "furthest")),
-                        "scripted_order": str(hp.pop("per_block_scripted_order", "dependency")),
-                        "auto_place": float(hp.pop("per_block_auto_place", 0.0)),
-                        "fault_penalty": float(hp.pop("per_block_fault_penalty", 0.0)),
-                        "auto_grip": _flag(hp, "per_block_auto_grip")}
-    release_noise = float(hp.pop("per_block_release_noise", 0.0))
+    kw = {"scale": _number(hp, "per_block_scale", 6.67, positive=True),
+          "reach": _number(hp, "per_block_reach", 0.5, low=0),
+          "disturb": _number(hp, "per_block_disturb", 0.0, low=0),
+          "grip_offset": _number(hp, "per_block_grip_offset", 0.0, low=0),
+          "success_bonus": _number(hp, "per_block_success_bonus", 0.0, low=0),
+          "max_steps": _number(hp, "per_block_max_steps", 150, integer=True, low=1),
+          "fine": _flag(hp, "per_block_fine"),
+          "prefix_starts": _number(hp, "per_block_prefix_starts", 0.0, low=0, high=1),
+          "prefix_max": _number(hp, "per_block_prefix_max", 400, integer=True, low=1),
+          "suction": _choice(hp, "per_block_suction", "threshold", SUCTION_MODES),
+          "success_truncates": _flag(hp, "per_block_success_truncates"),
+          "auto_release": _number(hp, "per_block_auto_release", 0.0, low=0, high=0.2, what=HEIGHT),
+          "lift": _number(hp, "per_block_lift", 0.0, low=0),
+          "no_regrip": _flag(hp, "per_block_no_regrip"),
+          "select": _choice(hp, "per_block_select", "furthest", SELECT_RULES),
+          "scripted_order": _choice(hp, "per_block_scripted_order", "dependency", SOLVE_ORDERS),
+          "auto_place": _number(hp, "per_block_auto_place", 0.0, low=0, high=0.2, what=HEIGHT),
+          "fault_penalty": _number(hp, "per_block_fault_penalty", 0.0, low=0, high=100),
+          "auto_grip": _flag(hp, "per_block_auto_grip")}
+    release_noise = _number(hp, "per_block_release_noise", 0.0, low=0, high=1)
     if release_noise and not per_block:
         raise TrainConfigurationError("per_block_release_noise needs per_block=true",
                                       argument="--hyperparams")
     if release_noise and algo == "ppo":
         raise TrainConfigurationError("per_block_release_noise needs an off-policy algorithm "
                                       "(sac, td3)", argument="--hyperparams")
-    if not 0.0 <= release_noise <= 1.0:
-        raise TrainConfigurationError(f"per_block_release_noise must be in [0, 1], got "
-                                      f"{release_noise}", argument="--hyperparams")
-    if not 0.0 <= per_block_kwargs["prefix_starts"] <= 1.0:
-        raise TrainConfigurationError(f"per_block_prefix_starts must be in [0, 1], got "
-                                      f"{per_block_kwargs['prefix_starts']}", argument="--hyperparams")
-    if per_block_kwargs["prefix_max"] < 1:
-        raise TrainConfigurationError(f"per_block_prefix_max must be at least 1, got "
-                                      f"{per_block_kwargs['prefix_max']}", argument="--hyperparams")
-    from agents.per_block import SELECT_RULES, SUCTION_MODES
-    from alice_gym.solver import SOLVE_ORDERS
-
-    if per_block_kwargs["scripted_order"] not in SOLVE_ORDERS:
-        raise TrainConfigurationError(f"per_block_scripted_order must be one of "
-                                      f"{', '.join(SOLVE_ORDERS)}, got "
-                                      f"{per_block_kwargs['scripted_order']!r}",
-                                      argument="--hyperparams")
-    if per_block_kwargs["select"] not in SELECT_RULES:
-        raise TrainConfigurationError(f"per_block_select must be one of {', '.join(SELECT_RULES)}"
-                                      f", got {per_block_kwargs['select']!r}",
-                                      argument="--hyperparams")
-
-    if per_block_kwargs["suction"] not in SUCTION_MODES:
-        raise TrainConfigurationError(f"per_block_suction must be one of {', '.join(SUCTION_MODES)}"
-                                      f", got {per_block_kwargs['suction']!r}",
-                                      argument="--hyperparams")
-    for key in ("auto_release", "auto_place"):
-        if not 0.0 <= per_block_kwargs[key] <= 0.2:
-            raise TrainConfigurationError(f"per_block_{key} must be a height in [0, 0.2] m, got "
-                                          f"{per_block_kwargs[key]}", argument="--hyperparams")
-    if not 0.0 <= per_block_kwargs["fault_penalty"] <= 100.0:
-        raise TrainConfigurationError(f"per_block_fault_penalty must be in [0, 100], got "
-                                      f"{per_block_kwargs['fault_penalty']}", argument="--hyperparams")
     # options that change the per-block view's behaviour: given on the command line without
     # the view, an error; from the YAML entry (whose view the command line turned off) they
     # lapse with it
@@ -549,128 +720,211 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
                          ("no_regrip", False), ("select", "furthest"),
                          ("scripted_order", "dependency"), ("auto_place", 0.0),
                          ("fault_penalty", 0.0), ("auto_grip", False)):
-        if (not per_block and per_block_kwargs[key] != default
-                and f"per_block_{key}" in overrides):
+        if not per_block and kw[key] != default and f"per_block_{key}" in overrides:
             raise TrainConfigurationError(f"per_block_{key} needs per_block=true",
                                           argument="--hyperparams")
-    scripted_episodes = int(hp.pop("scripted_episodes", 0))
-    bc_steps = int(hp.pop("bc_steps", 0))
+    if per_block and env_id != "Jabberwocky-Manipulator-v0":
+        raise TrainConfigurationError("per_block applies to Jabberwocky-Manipulator-v0 only",
+                                      argument="--hyperparams")
+    return per_block, kw, release_noise
+
+
+def resolve_run(args: argparse.Namespace) -> dict[str, Any]:
+    """Everything the run needs, resolved and checked before anything is built or written:
+    the ``config.json`` entries, plus ``"kwargs"`` (the algorithm's constructor arguments)."""
+    env_id = check_env_id(args.env)
+    algo = str(args.algo).lower()
+    algo_class(algo)
+    cli_env_kwargs = parse_json_object(args.env_kwargs, "--env-kwargs")
+    if args.her and algo not in OFF_POLICY:
+        raise TrainConfigurationError(f"--her needs an off-policy algorithm ({choices_text(OFF_POLICY)})",
+                                      argument="--her")
+    overrides = parse_overrides(args.hyperparams)
+    hp = resolve_hyperparams(algo, env_id, overrides, Path(args.hyperparams_dir))
+    n_timesteps = _number(hp, "n_timesteps", 100_000, integer=True, low=1)
+    env_kwargs = {**_mapping(hp, "env_kwargs", {}), **cli_env_kwargs}
+    her_kwargs = _mapping(hp, "her_kwargs", {"n_sampled_goal": 4, "goal_selection_strategy": "future"})
+    n_envs = _number(hp, "n_envs", 1, integer=True, low=1, high=MAX_N_ENVS)
+    feasible = _flag(hp, "feasible_starts")
+    per_robot = _flag(hp, "per_robot")
+    per_robot_scale = _number(hp, "per_robot_scale", 1.0, positive=True)
+    if per_robot and env_id != "Jabberwocky-Robots-v0":
+        raise TrainConfigurationError("per_robot applies to Jabberwocky-Robots-v0 only",
+                                      argument="--hyperparams")
+    per_block, per_block_kwargs, release_noise = _per_block_options(hp, overrides, algo, env_id)
+    if per_robot or per_block:  # the views run one environment
+        if args.n_envs not in (None, 1) or overrides.get("n_envs", 1) != 1:
+            raise TrainConfigurationError(f"the {'per-robot' if per_robot else 'per-block'} view "
+                                          "runs one environment", argument="--n-envs")
+        n_envs = 1
+    scripted_episodes = _number(hp, "scripted_episodes", 0, integer=True, low=0)
+    bc_steps = _number(hp, "bc_steps", 0, integer=True, low=0)
     if bc_steps and (not scripted_episodes or algo != "sac"):
         raise TrainConfigurationError("bc_steps needs scripted_episodes and --algo sac",
                                       argument="--hyperparams")
     if scripted_episodes and not per_block:
         raise TrainConfigurationError("scripted_episodes needs per_block=true",
                                       argument="--hyperparams")
-    if per_block and env_id != "Jabberwocky-Manipulator-v0":
-        raise TrainConfigurationError("per_block applies to Jabberwocky-Manipulator-v0 only",
-                                      argument="--hyperparams")
-    for key in ("n_timesteps", "normalize", "frame_stack"):
-        hp.pop(key, None)
+    for key in ("normalize", "frame_stack"):
+        if hp.pop(key, None) not in (None, False):
+            raise TrainConfigurationError(f"{key} is not supported by agents.train",
+                                          argument="--hyperparams")
     policy = hp.pop("policy", "MultiInputPolicy")
+    if not isinstance(policy, str) or not policy:
+        raise TrainConfigurationError(f"policy must be a policy name, got {policy!r:.60}",
+                                      argument="--hyperparams")
+    kwargs = check_algo_hyperparams(algo, hp)
+    recorded = {k: (v if callable(kwargs[k]) or k == "policy_kwargs" else kwargs[k])
+                for k, v in hp.items()}
+    return {"format": "alice-gym-train-config", "version": 1, "env": env_id, "algo": algo,
+            "her": bool(args.her), "seed": args.seed,
+            "timesteps": args.timesteps if args.timesteps is not None else n_timesteps,
+            "n_envs": n_envs, "env_kwargs": env_kwargs, "policy": policy, "hyperparams": recorded,
+            "her_kwargs": her_kwargs if args.her else None, "feasible_starts": feasible,
+            "per_robot": per_robot, "per_robot_scale": per_robot_scale,
+            "per_block": per_block, "per_block_kwargs": per_block_kwargs if per_block else None,
+            "per_block_release_noise": release_noise,
+            "scripted_episodes": scripted_episodes, "bc_steps": bc_steps,
+            "eval": {"freq": args.eval_freq, "episodes": args.eval_episodes,
+                     "final_episodes": args.final_eval_episodes, "seed": args.eval_seed},
+            "init_model": None if args.init_model is None else str(args.init_model),
+            "command": " ".join(sys.argv), "kwargs": kwargs}
 
-    out: Path = args.out
-    out.mkdir(parents=True, exist_ok=True)
-    config = {"format": "alice-gym-train-config", "version": 1, "env": env_id, "algo": algo,
-              "her": bool(args.her), "seed": args.seed, "timesteps": timesteps, "n_envs": n_envs,
-              "env_kwargs": env_kwargs, "policy": policy, "hyperparams": hp,
-              "her_kwargs": her_kwargs if args.her else None, "feasible_starts": feasible,
-              "per_robot": per_robot, "per_robot_scale": per_robot_scale,
-              "per_block": per_block, "per_block_kwargs": per_block_kwargs if per_block else None,
-              "per_block_release_noise": release_noise,
-              "scripted_episodes": scripted_episodes, "bc_steps": bc_steps,
-              "eval": {"freq": args.eval_freq, "episodes": args.eval_episodes,
-                       "final_episodes": args.final_eval_episodes, "seed": args.eval_seed},
-              "init_model": None if args.init_model is None else str(args.init_model),
-              "command": " ".join(sys.argv)}
-    _write_json(out / "config.json", config)
 
-    # environments: training (vectorised) and evaluation (a separate, seeded instance)
+def build_envs(run: dict[str, Any]) -> tuple[Any, gym.Env[Any, Any]]:
+    """The training environment (vectorised, through the run's view) and the evaluation one.
+
+    Raises:
+        TrainConfigurationError: naming ``--env-kwargs`` when the environment rejects them.
+    """
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    train_env: Any
+    env_id, env_kwargs, feasible = run["env"], run["env_kwargs"], run["feasible_starts"]
+    made: list[Any] = []
     try:
-        if per_robot:  # one environment seen as N single-robot environments (agents/per_robot.py)
+        if run["per_robot"]:  # one environment seen as N single-robot environments
             from agents.per_robot import PerRobotVecEnv
 
-            train_env = PerRobotVecEnv(make_env(env_id, env_kwargs, feasible), per_robot_scale)
-        elif per_block:  # one block at a time (agents/per_block.py)
+            made.append(make_env(env_id, env_kwargs, feasible))
+            train_env: Any = PerRobotVecEnv(made[-1], run["per_robot_scale"])
+        elif run["per_block"]:  # one block at a time (agents/per_block.py)
             from agents.per_block import PerBlockVecEnv
 
-            try:
-                train_env = PerBlockVecEnv(make_env(env_id, env_kwargs, feasible), **per_block_kwargs)
-            except ValueError as exc:
-                raise TrainConfigurationError(str(exc), argument="--env-kwargs") from exc
+            made.append(make_env(env_id, env_kwargs, feasible))
+            train_env = PerBlockVecEnv(made[-1], **run["per_block_kwargs"])
         else:
-            train_env = DummyVecEnv([lambda: make_env(env_id, env_kwargs, feasible)] * n_envs)
-        eval_env = gym.make(env_id, **env_kwargs)
-    except TypeError as exc:
-        raise TrainConfigurationError(str(exc).splitlines()[0], argument="--env-kwargs") from exc
-    train_env.seed(args.seed)
+            train_env = DummyVecEnv([lambda: make_env(env_id, env_kwargs, feasible)] * run["n_envs"])
+        made[:] = [train_env]
+        made.append(gym.make(env_id, **env_kwargs))
+    except BaseException as exc:
+        for env in made:
+            env.close()
+        if isinstance(exc, (TypeError, ValueError)) and not isinstance(exc, AliceGymError):
+            raise TrainConfigurationError(" ".join(str(exc).split()),
+                                          argument="--env-kwargs") from exc
+        raise
+    return train_env, made[1]
 
-    kwargs = dict(hp)
-    for key in ("learning_rate", "clip_range"):
-        if key in kwargs:
-            kwargs[key] = _schedule(kwargs[key])
-    kwargs["policy_kwargs"] = _policy_kwargs(kwargs.get("policy_kwargs"))
-    if kwargs["policy_kwargs"] is None:
-        kwargs.pop("policy_kwargs")
-    if "action_noise" in kwargs and isinstance(kwargs["action_noise"], (int, float)):
+
+def build_model(run: dict[str, Any], args: argparse.Namespace, train_env: Any, out: Path) -> Any:
+    """The SB3 model (started from ``--init-model`` if given); nothing is written yet."""
+    kwargs = dict(run["kwargs"])
+    freq = kwargs.get("train_freq")
+    if isinstance(freq, tuple) and freq[1] == "episode" and train_env.num_envs > 1:
+        raise TrainConfigurationError(f"train_freq {list(freq)} (per episode) needs one "
+                                      f"environment; this run has {train_env.num_envs} (n_envs or "
+                                      "the per-robot view)", argument="--hyperparams")
+    if kwargs.get("policy_kwargs") is None:
+        kwargs.pop("policy_kwargs", None)
+    dim = int(np.prod(train_env.action_space.shape or (1,)))
+    if isinstance(kwargs.get("action_noise"), float):
         from stable_baselines3.common.noise import NormalActionNoise
 
-        dim = int(np.prod(train_env.action_space.shape or (1,)))
-        kwargs["action_noise"] = NormalActionNoise(np.zeros(dim), float(kwargs["action_noise"]) * np.ones(dim))
-    if release_noise:  # exploration of the suction switch (agents/per_block.py)
+        kwargs["action_noise"] = NormalActionNoise(np.zeros(dim), kwargs["action_noise"] * np.ones(dim))
+    if run["per_block_release_noise"]:  # exploration of the suction switch (agents/per_block.py)
         from agents.per_block import SuctionReleaseNoise
 
-        dim = int(np.prod(train_env.action_space.shape or (1,)))
-        kwargs["action_noise"] = SuctionReleaseNoise(dim, release_noise, seed=args.seed,
-                                                     base=kwargs.get("action_noise"))
+        kwargs["action_noise"] = SuctionReleaseNoise(dim, run["per_block_release_noise"],
+                                                     seed=args.seed, base=kwargs.get("action_noise"))
     if args.her:
         from stable_baselines3 import HerReplayBuffer
 
         kwargs["replay_buffer_class"] = HerReplayBuffer
-        kwargs["replay_buffer_kwargs"] = dict(her_kwargs)
+        kwargs["replay_buffer_kwargs"] = dict(run["her_kwargs"])
     tb = str(out / "tb") if importlib.util.find_spec("tensorboard") else None
     try:
-        model = cls(policy, train_env, seed=args.seed, verbose=0, tensorboard_log=tb, **kwargs)
-    except (TypeError, ValueError, AssertionError) as exc:
-        raise TrainConfigurationError(str(exc).splitlines()[0] if str(exc) else repr(exc),
-                                      argument="--hyperparams") from exc
-
+        model = algo_class(run["algo"])(run["policy"], train_env, seed=args.seed, verbose=0,
+                                        tensorboard_log=tb, **kwargs)
+    except (TypeError, ValueError, AssertionError, KeyError, RuntimeError) as exc:
+        text = " ".join(str(exc).split()) or repr(exc)
+        raise TrainConfigurationError(text[:300], argument="--hyperparams") from exc
     if args.init_model is not None:
-        if not args.init_model.is_file():
-            raise TrainConfigurationError(f"no model file at {str(args.init_model)!r}",
-                                          argument="--init-model")
         try:
-            init_from_model(model, args.init_model)
-        except (ValueError, KeyError, RuntimeError) as exc:
+            init_from_model(model, Path(args.init_model))
+        except Exception as exc:  # anything a corrupt or foreign zip makes SB3 or torch raise
+            text = " ".join(str(exc).split()) or type(exc).__name__
             raise TrainConfigurationError(f"cannot start from {str(args.init_model)!r}: "
-                                          f"{str(exc).splitlines()[0]}",
-                                          argument="--init-model") from exc
-    factor, wrap = 1, None
+                                          f"{text[:240]}", argument="--init-model") from exc
+    return model
+
+
+def train(args: argparse.Namespace) -> dict[str, Any]:
+    """Run one training; returns the final evaluation.
+
+    Every option is checked, the environments and the model built, before the run folder
+    is created: a bad configuration leaves nothing behind.
+    """
+    out = check_args(args)
+    run = resolve_run(args)
+    import torch
+
+    torch.set_num_threads(args.threads)
+    train_env, eval_env = build_envs(run)
+    created = not out.exists()
+    try:
+        model = build_model(run, args, train_env, out)
+        return _learn(run, args, out, model, train_env, eval_env)
+    except AliceGymError:
+        if created:  # everything in it is this run's
+            shutil.rmtree(out, ignore_errors=True)
+        raise
+    finally:
+        train_env.close()
+        eval_env.close()
+
+
+def _learn(run: dict[str, Any], args: argparse.Namespace, out: Path, model: Any, train_env: Any,
+           eval_env: gym.Env[Any, Any]) -> dict[str, Any]:
+    """Write config.json, learn, save the model and the final evaluation (the run folder)."""
+    config = {k: v for k, v in run.items() if k != "kwargs"}
+    out.mkdir(parents=True, exist_ok=True)
+    _write_json(out / "config.json", config)
+    per_robot, per_block = run["per_robot"], run["per_block"]
+    factor, wrap = 1, None  # type: tuple[int, Any]
     if per_robot:
         from agents.per_robot import PerRobotPolicy
 
         factor = train_env.num_envs
-        wrap = lambda m: PerRobotPolicy(m, factor, per_robot_scale)  # noqa: E731
+        wrap = lambda m: PerRobotPolicy(m, factor, run["per_robot_scale"])  # noqa: E731
     elif per_block:
         from agents.per_block import PerBlockPolicy
 
-        wrap = lambda m: PerBlockPolicy.from_kwargs(m, eval_env, per_block_kwargs)  # noqa: E731
+        wrap = lambda m: PerBlockPolicy.from_kwargs(m, eval_env, run["per_block_kwargs"])  # noqa: E731
     t0 = time.perf_counter()
     scripted_steps = 0
-    if scripted_episodes:  # demonstrations of the scripted controller in the replay buffer
+    if run["scripted_episodes"]:  # demonstrations of the scripted controller in the replay buffer
         from agents.per_block import behaviour_clone, prefill_with_scripted
 
-        pairs: list[Any] | None = [] if bc_steps else None
-        scripted_steps = prefill_with_scripted(model, train_env, scripted_episodes, collect=pairs)
+        pairs: list[Any] | None = [] if run["bc_steps"] else None
+        scripted_steps = prefill_with_scripted(model, train_env, run["scripted_episodes"],
+                                               collect=pairs)
         extra: dict[str, Any] = {"scripted_steps": scripted_steps}
-        if bc_steps and pairs:
-            extra["bc_final_loss"] = behaviour_clone(model, pairs, bc_steps, seed=args.seed)
-            tqdm_write(f"[bc] {bc_steps} steps on {len(pairs)} pairs, final loss "
+        if run["bc_steps"] and pairs:
+            extra["bc_final_loss"] = behaviour_clone(model, pairs, run["bc_steps"], seed=args.seed)
+            tqdm_write(f"[bc] {run['bc_steps']} steps on {len(pairs)} pairs, final loss "
                        f"{extra['bc_final_loss']:.4f}")
         _write_json(out / "config.json", {**config, **extra})
-    learn_steps = max(timesteps - scripted_steps, 1)
+    learn_steps = max(run["timesteps"] - scripted_steps, 1)
     unseen = (lambda: train_env.prefix_steps) if per_block else None  # noqa: E731
     callbacks, evaluator = make_callbacks(learn_steps, args, eval_env, out, factor, wrap,
                                           offset=scripted_steps, unseen=unseen)
@@ -684,9 +938,8 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
                   "prefix_steps": int(train_env.prefix_steps) if per_block else 0,
                   "format": "alice-gym-final-eval", "version": 1})
     _write_json(out / "final_eval.json", final)
-    plot_learning_curve(out, f"{algo}{'+her' if args.her else ''} on {env_id} {env_kwargs}")
-    train_env.close()
-    eval_env.close()
+    her = "+her" if args.her else ""
+    plot_learning_curve(out, f"{run['algo']}{her} on {run['env']} {run['env_kwargs']}")
     return final
 
 
@@ -695,16 +948,17 @@ def _write_json(path: Path, data: dict[str, Any]) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point: 0 on success, 2 on a bad configuration."""
-    args = build_parser().parse_args(argv)
-    try:
+    """Entry point: 0 on success, 2 (after one line on stderr) on a bad configuration."""
+    from agents import cli_main
+
+    def command(args: argparse.Namespace) -> int:
+        """Train, then print the final evaluation as one JSON line."""
         final = train(args)
-    except AliceGymError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    print(json.dumps({k: (None if isinstance(v, float) and math.isnan(v) else v)
-                      for k, v in final.items()}))
-    return 0
+        print(json.dumps({k: (None if isinstance(v, float) and math.isnan(v) else v)
+                          for k, v in final.items()}))
+        return 0
+
+    return cli_main(build_parser(), argv, command)
 
 
 if __name__ == "__main__":
