@@ -7,18 +7,148 @@ each; the ALICE loop reaches it only through the environment.
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from alice_gym.errors import ConfigurationError, InputError
+from alice_gym.numeric import fmt
 from alice_gym.workspace import Workspace
 
-__all__ = ["Embodiment", "ScriptedController", "ASPECTS"]
+__all__ = [
+    "Embodiment",
+    "ScriptedController",
+    "ASPECTS",
+    "check_range",
+    "check_flag",
+    "snapshot_keys",
+    "snapshot_array",
+    "snapshot_int",
+    "finite_array",
+]
 
 #: Effect aspects an embodiment may be able to match.
 ASPECTS = ("displacement", "orientation")
+
+
+def check_range(value: Any, argument: str, low: float, high: float, *, integer: bool = False,
+                unit: str = "", low_open: bool = False) -> Any:
+    """A constructor number checked against its documented range ``[low, high]``.
+
+    Args:
+        value: the argument's value; ``bool`` is never a number here.
+        argument: its name, for the message.
+        low, high: the valid range (``(low, high]`` with ``low_open``).
+        integer: require an ``int`` (or numpy integer) instead of a real number.
+        unit: the unit, for the message (``"m"``, ``"s"``).
+
+    Returns:
+        ``int(value)`` or ``float(value)``.
+
+    Raises:
+        ConfigurationError: wrong type, not finite or out of range; the message
+            names the argument, the expected type and the range.
+    """
+    kind = "an integer" if integer else "a number"
+    types: tuple[type, ...] = (int, np.integer) if integer else (int, float, np.integer, np.floating)
+    opening = "(" if low_open else "["
+    where = f"{kind} in {opening}{fmt(low)}, {fmt(high)}]" + (f" {unit}" if unit else "")
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, types):
+        raise ConfigurationError(f"must be {where}, got {type(value).__name__} {value!r:.40}",
+                                 argument=argument)
+    raw: Any = value  # a real number now (isinstance narrowed it to object)
+    try:
+        number = int(raw) if integer else float(raw)
+    except OverflowError:  # an int beyond any float
+        number = math.inf if raw > 0 else -math.inf
+    if integer or math.isfinite(number):
+        inside = (low < number if low_open else low <= number) and number <= high
+    else:
+        inside = False
+    if not inside:
+        raise ConfigurationError(f"must be {where}, got {fmt(value)}", argument=argument)
+    return number
+
+
+def check_flag(value: Any, argument: str) -> bool:
+    """``value`` as a bool; anything but ``True``/``False`` (or numpy bools) is a ConfigurationError."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise ConfigurationError(f"must be True or False, got {type(value).__name__} {value!r:.40}",
+                                 argument=argument)
+    return bool(value)
+
+
+def snapshot_keys(state: Any, keys: Sequence[str], what: str, argument: str = "state") -> None:
+    """Check that ``state`` is a mapping with every key of a ``what`` snapshot.
+
+    Raises:
+        InputError: not a mapping, or a key is missing (named with the full key list).
+    """
+    listed = ", ".join(repr(k) for k in keys)
+    if not isinstance(state, Mapping):
+        raise InputError(f"not a snapshot of this {what}: expected a dict with keys {listed} "
+                         f"(from get_state()), got {type(state).__name__}", argument=argument)
+    missing = [k for k in keys if k not in state]
+    if missing:
+        raise InputError(f"not a snapshot of this {what}: missing key(s) "
+                         f"{', '.join(repr(k) for k in missing)} (expected {listed})",
+                         argument=argument)
+
+
+def finite_array(value: Any, shape: tuple[int, ...], argument: str, *, prefix: str = "",
+                 integer: bool = False) -> NDArray[Any]:
+    """``value`` as a new finite float64 (or, with ``integer``, int64) array of exactly ``shape``.
+
+    Raises:
+        InputError: naming ``argument`` (``prefix`` starts the message): not
+            numeric, another shape, NaN or infinite entries, or non-integers.
+    """
+    try:
+        arr = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError, OverflowError):
+        raise InputError(f"{prefix}must be a numeric array of shape {shape}, got "
+                         f"{type(value).__name__}", argument=argument) from None
+    if arr.shape != shape:
+        raise InputError(f"{prefix}must have shape {shape}, got {arr.shape}", argument=argument)
+    if not np.isfinite(arr).all():
+        raise InputError(f"{prefix}must be finite, got NaN or infinity", argument=argument)
+    if integer:
+        if not np.all(arr == np.round(arr)) or np.any(np.abs(arr) > 2.0**62):
+            raise InputError(f"{prefix}must hold integers", argument=argument)
+        return arr.astype(np.int64)
+    return arr
+
+
+def snapshot_array(state: Mapping[str, Any], key: str, shape: tuple[int, ...], what: str, *,
+                   argument: str = "state", integer: bool = False) -> NDArray[Any]:
+    """``state[key]`` checked by :func:`finite_array`, for a ``what`` snapshot.
+
+    Raises:
+        InputError: not numeric, another shape, or NaN or infinite entries.
+    """
+    return finite_array(state[key], shape, argument, integer=integer,
+                        prefix=f"not a snapshot of this {what}: {key!r} ")
+
+
+def snapshot_int(state: Mapping[str, Any], key: str, low: int, high: int, what: str, *,
+                 argument: str = "state") -> int:
+    """``state[key]`` as an int in ``[low, high]`` (``bool`` and floats are rejected).
+
+    Raises:
+        InputError: not an integer, or out of range.
+    """
+    value = state[key]
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        raise InputError(f"not a snapshot of this {what}: {key!r} must be an integer, got "
+                         f"{type(value).__name__} {value!r:.40}", argument=argument)
+    if not low <= int(value) <= high:
+        raise InputError(f"not a snapshot of this {what}: {key!r} = {fmt(value)} is out of range "
+                         f"{low}..{high}", argument=argument)
+    return int(value)
 
 
 class ScriptedController(ABC):
@@ -113,7 +243,12 @@ class Embodiment(ABC):
 
     @abstractmethod
     def set_state(self, state: dict[str, Any]) -> None:
-        """Restore a snapshot taken by :meth:`get_state`."""
+        """Restore a snapshot taken by :meth:`get_state`.
+
+        Anything else (not a dict, a missing key, an array of another shape, a
+        NaN or infinite entry) raises :class:`~alice_gym.errors.InputError`
+        before anything changes.
+        """
 
     @abstractmethod
     def fault(self) -> str | None:

@@ -64,8 +64,16 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from alice_gym.angles import wrap_angle
-from alice_gym.embodiments.base import Embodiment, ScriptedController
-from alice_gym.errors import ConfigurationError, choices_text
+from alice_gym.embodiments.base import (
+    Embodiment,
+    ScriptedController,
+    check_range,
+    snapshot_array,
+    snapshot_int,
+    snapshot_keys,
+)
+from alice_gym.errors import ConfigurationError, InputError, choices_text
+from alice_gym.numeric import fmt
 from alice_gym.workspace import Workspace, default_footprint
 
 __all__ = [
@@ -94,6 +102,14 @@ JOINT_STEP = (0.05, 0.05, 0.01, math.radians(10.0))
 SUCTION_REACH = 0.003
 #: ... or pressed at most this far into it (soft-contact penetration, m).
 SUCTION_PENETRATION = 0.003
+#: Largest side of a block footprint (m).
+MAX_BLOCK_SIZE = 0.3
+#: Largest ``frame_skip`` (physics steps per environment step).
+MAX_FRAME_SKIP = 100
+#: Valid physics timesteps (s).
+MIN_TIMESTEP, MAX_TIMESTEP = 1e-4, 0.01
+#: Largest render width or height (the model's offscreen buffer, ``assets/manipulator.xml``).
+MAX_RENDER_SIZE = 1280
 #: Kinds of entries in a command path.
 COMMAND_KINDS = (
     "approach", "descend", "suction_on", "lift", "carry", "rotate",
@@ -122,6 +138,48 @@ _PLACE_CLEARANCE = 0.001  # carried block's underside this far above the table a
 _VEL_BOUND = 20.0
 
 
+def _check_blocks(objects: Any, footprints: Any) -> tuple[tuple[str, ...], NDArray[np.float64]]:
+    """Block names and ``(N, 2)`` footprints (each side in ``(0, MAX_BLOCK_SIZE]`` m), checked."""
+    if isinstance(objects, str) or not isinstance(objects, Sequence) or not all(
+        isinstance(o, str) and o for o in objects
+    ):
+        raise ConfigurationError(
+            f"must be a sequence of non-empty names, got {objects!r:.60}", argument="objects"
+        )
+    objs = tuple(objects)
+    if not objs or len(set(objs)) != len(objs):
+        raise ConfigurationError(
+            f"need one or more distinct object names, got {objs!r}", argument="objects"
+        )
+    expected = (f"must be ({len(objs)}, 2) (length, width) in metres, each in "
+                f"(0, {MAX_BLOCK_SIZE:g}]")
+    try:
+        fp = (np.array([default_footprint(o) for o in objs], dtype=np.float64)
+              if footprints is None else np.array(footprints, dtype=np.float64))
+    except (TypeError, ValueError):
+        raise ConfigurationError(f"{expected}, got {type(footprints).__name__}",
+                                 argument="footprints") from None
+    if fp.shape != (len(objs), 2) or not np.all(np.isfinite(fp)) or np.any(fp <= 0) or np.any(
+        fp > MAX_BLOCK_SIZE
+    ):
+        raise ConfigurationError(f"{expected}, got shape {fp.shape} with values in "
+                                 f"[{fmt(fp.min()) if fp.size else '-'}, "
+                                 f"{fmt(fp.max()) if fp.size else '-'}]", argument="footprints")
+    return objs, fp
+
+
+def _check_render_size(size: Any, argument: str) -> tuple[int, int]:
+    """``(width, height)`` as two ints in ``[1, MAX_RENDER_SIZE]`` or a ConfigurationError."""
+    if isinstance(size, (str, bytes)) or not isinstance(size, Sequence) or len(size) != 2:
+        raise ConfigurationError(
+            f"must be (width, height), two integers in [1, {MAX_RENDER_SIZE}], got {size!r:.60}",
+            argument=argument,
+        )
+    w = check_range(size[0], argument, 1, MAX_RENDER_SIZE, integer=True, unit="pixels")
+    h = check_range(size[1], argument, 1, MAX_RENDER_SIZE, integer=True, unit="pixels")
+    return int(w), int(h)
+
+
 def _asset_path() -> str:
     return str(resources.files("alice_gym.embodiments").joinpath("assets/manipulator.xml"))
 
@@ -146,12 +204,18 @@ class ManipulatorEmbodiment(Embodiment):
 
     Args:
         objects: block names, report order (red, green, blue).
-        footprints: ``(N, 2)`` block (length, width) in metres; None = report sizes.
+        footprints: ``(N, 2)`` block (length, width) in metres, each in ``(0, 0.3]``;
+            None = report sizes.
         workspace: the table (its size sets the table geom; the arm must reach it).
         control: ``"cartesian"`` (tool deltas through analytic IK) or ``"joint"``.
-        frame_skip: physics steps per :meth:`step`.
-        timestep: physics timestep in seconds.
-        render_size: default ``(width, height)`` of :meth:`render`.
+        frame_skip: physics steps per :meth:`step`, an integer in
+            ``[1, MAX_FRAME_SKIP]`` (100: one step then costs 100 physics steps).
+        timestep: physics timestep in seconds, in ``[1e-4, 0.01]``.
+        render_size: default ``(width, height)`` of :meth:`render`, integers in
+            ``[1, 1280]`` (MuJoCo's offscreen buffer).
+
+    Raises:
+        ConfigurationError: an argument of the wrong type or outside its range.
 
     Attributes:
         model: the compiled ``mujoco.MjModel``.
@@ -179,29 +243,10 @@ class ManipulatorEmbodiment(Embodiment):
                 f"unknown control mode {control!r}; choose {choices_text(CONTROL_MODES)}",
                 argument="control",
             )
-        objs = tuple(str(o) for o in objects)
-        if not objs or len(set(objs)) != len(objs):
-            raise ConfigurationError(
-                f"need one or more distinct object names, got {objs!r}", argument="objects"
-            )
-        if footprints is None:
-            fp = np.array([default_footprint(o) for o in objs], dtype=np.float64)
-        else:
-            fp = np.asarray(footprints, dtype=np.float64)
-        if fp.shape != (len(objs), 2) or not np.all(np.isfinite(fp)) or np.any(fp <= 0):
-            raise ConfigurationError(
-                f"must be ({len(objs)}, 2) positive finite (length, width) in metres, "
-                f"got shape {fp.shape}",
-                argument="footprints",
-            )
-        if not isinstance(frame_skip, (int, np.integer)) or frame_skip < 1:
-            raise ConfigurationError(
-                f"must be a positive integer, got {frame_skip!r}", argument="frame_skip"
-            )
-        if not (np.isfinite(timestep) and 0 < timestep <= 0.01):
-            raise ConfigurationError(
-                f"must be in (0, 0.01] seconds, got {timestep!r}", argument="timestep"
-            )
+        objs, fp = _check_blocks(objects, footprints)
+        frame_skip = check_range(frame_skip, "frame_skip", 1, MAX_FRAME_SKIP, integer=True)
+        timestep = check_range(timestep, "timestep", MIN_TIMESTEP, MAX_TIMESTEP, unit="s")
+        render_size = _check_render_size(render_size, "render_size")
         self.workspace = workspace if workspace is not None else Workspace()
         self._check_reach(self.workspace)
         self.objects = objs
@@ -571,7 +616,8 @@ class ManipulatorEmbodiment(Embodiment):
         return self._prop_low.copy(), self._prop_high.copy()
 
     def get_state(self) -> dict[str, Any]:
-        """Full integration state (``mj_getState``), weld poses, targets and suction status."""
+        """Full integration state (``mj_getState``), weld poses, targets, suction status and
+        MuJoCo's warning counters (the baseline of :meth:`fault` and the current counts)."""
         buf = np.empty(self._state_size, dtype=np.float64)
         mujoco.mj_getState(self.model, self.data, buf, self._state_sig)
         return {
@@ -582,24 +628,50 @@ class ManipulatorEmbodiment(Embodiment):
             "suction": bool(self._suction),
             "gripped": int(self._gripped),
             "warnings": self._warn0.copy(),
+            "warning_counts": np.asarray(self.data.warning.number, dtype=np.int64).copy(),
         }
 
+    _STATE_KEYS = ("physics", "eq_data", "target", "q", "suction", "gripped", "warnings",
+                   "warning_counts")
+
     def set_state(self, state: dict[str, Any]) -> None:
-        """Restore a snapshot of :meth:`get_state` exactly."""
-        phys = np.asarray(state["physics"], dtype=np.float64)
-        if phys.shape != (self._state_size,):
-            raise ConfigurationError(
-                f"physics state has shape {phys.shape}, expected ({self._state_size},)",
-                argument="state",
-            )
-        self.model.eq_data[self._eq] = np.asarray(state["eq_data"], dtype=np.float64)
+        """Restore a snapshot of :meth:`get_state` exactly.
+
+        Every field is checked before anything changes.  The warning counters
+        are restored too, so that restoring a snapshot taken before a physics
+        fault clears the fault.
+
+        Raises:
+            InputError: not a mapping with every key of :meth:`get_state`, an
+                array of another shape, a NaN or infinite entry, or a suction
+                state that is not ``True``/``False`` or an out-of-range block index.
+        """
+        what = "manipulator"
+        snapshot_keys(state, self._STATE_KEYS, what)
+        n_warn = len(self.data.warning)
+        phys = snapshot_array(state, "physics", (self._state_size,), what)
+        eq = snapshot_array(state, "eq_data", (len(self._eq), self.model.eq_data.shape[1]), what)
+        target = snapshot_array(state, "target", (4,), what)
+        q = snapshot_array(state, "q", (4,), what)
+        warn0 = snapshot_array(state, "warnings", (n_warn,), what, integer=True)
+        counts = snapshot_array(state, "warning_counts", (n_warn,), what, integer=True)
+        gripped = snapshot_int(state, "gripped", -1, len(self.objects) - 1, what)
+        suction = state["suction"]
+        if not isinstance(suction, (bool, np.bool_)):
+            raise InputError(f"not a snapshot of this {what}: 'suction' must be True or False, "
+                             f"got {type(suction).__name__}", argument="state")
+        if np.any(warn0 < 0) or np.any(counts < warn0):
+            raise InputError(f"not a snapshot of this {what}: warning counts must be >= their "
+                             "baseline >= 0", argument="state")
+        self.model.eq_data[self._eq] = eq
         mujoco.mj_setState(self.model, self.data, phys, self._state_sig)
-        self._target = [float(v) for v in state["target"]]
-        self._q = [float(v) for v in state["q"]]
-        self._suction = bool(state["suction"])
-        self._gripped = int(state["gripped"])
-        self._warn0 = np.asarray(state["warnings"], dtype=np.int64).copy()
-        self._warn0_list = self._warn0.tolist()
+        self.data.warning.number[:] = counts
+        self._target = target.tolist()
+        self._q = q.tolist()
+        self._suction = bool(suction)
+        self._gripped = gripped
+        self._warn0 = warn0
+        self._warn0_list = warn0.tolist()
         mujoco.mj_forward(self.model, self.data)
 
     def fault(self) -> str | None:
@@ -623,9 +695,14 @@ class ManipulatorEmbodiment(Embodiment):
         return None
 
     def render(self, width: int | None = None, height: int | None = None) -> NDArray[np.uint8]:
-        """An ``(height, width, 3)`` RGB image from the fixed oblique overview camera."""
-        w = int(width) if width is not None else self.render_size[0]
-        h = int(height) if height is not None else self.render_size[1]
+        """An ``(height, width, 3)`` RGB image from the fixed oblique overview camera.
+
+        ``width`` and ``height`` default to ``render_size``; each is an integer
+        in ``[1, 1280]``.
+        """
+        w, h = _check_render_size(
+            (self.render_size[0] if width is None else width,
+             self.render_size[1] if height is None else height), "width, height")
         if self._renderer is None or self._renderer_size != (w, h):
             if self._renderer is not None:
                 self._renderer.close()
@@ -679,36 +756,8 @@ class ManipulatorEmbodiment(Embodiment):
                     float(wrap_angle(wps[-1][2] - goal[2]))
                 ) > 1e-6:
                     wps.append(goal)
-                # unwrapped block yaws along the carry
-                thetas = [float(start[2])]
-                for w in wps:
-                    thetas.append(thetas[-1] + float(wrap_angle(w[2] - thetas[-1])))
-                xys = [start[:2]] + [w[:2] for w in wps]
-                arm = [self._arm_angle(float(p[0]), float(p[1])) for p in xys]
-                u = [th - a for th, a in zip(thetas, arm)]
-                # wrist angle = block yaw + c - arm angle: centre it over the carry
-                c = -0.5 * (min(u) + max(u))
-                sx, sy = float(start[0]), float(start[1])
-                gx, gy = float(goal[0]), float(goal[1])
-                pose0 = [sx, sy, float(wrap_angle(start[2]))]
-                y0 = thetas[0] + c
-                path.append(self._entry("approach", [sx, sy, _TRAVEL_Z], y0, name, k, pose0))
-                path.append(self._entry("descend", [sx, sy, h + _GRASP_CLEARANCE], y0, name, k,
-                                        pose0))
-                path.append(self._entry("suction_on", [sx, sy, h + _GRASP_CLEARANCE], y0, name,
-                                        k, pose0))
-                path.append(self._entry("lift", [sx, sy, _TRAVEL_Z], y0, name, k, pose0))
-                for w, th in zip(wps, thetas[1:]):
-                    pose = [float(w[0]), float(w[1]), float(wrap_angle(w[2]))]
-                    path.append(self._entry("carry", [pose[0], pose[1], _TRAVEL_Z],
-                                            th + c, name, k, pose))
-                yg = thetas[-1] + c
-                gpose = [gx, gy, float(wrap_angle(goal[2]))]
-                path.append(self._entry("rotate", [gx, gy, _TRAVEL_Z], yg, name, k, gpose))
-                place_z = h + _PLACE_CLEARANCE
-                path.append(self._entry("place", [gx, gy, place_z], yg, name, k, gpose))
-                path.append(self._entry("suction_off", [gx, gy, place_z], yg, name, k, gpose))
-                path.append(self._entry("retreat", [gx, gy, _TRAVEL_Z], yg, name, k, None))
+                entries, yg = self._move_entries(name, k, start, wps, goal)
+                path += entries
                 yaw = yg
             prev = np.asarray(recipe.achieved[k], dtype=np.float64)
         arm_home = self._arm_angle(home[0], home[1])
@@ -723,6 +772,75 @@ class ManipulatorEmbodiment(Embodiment):
             "travel_height": _TRAVEL_Z,
             "block_height": h,
             "path": path,
+        }
+
+    def _move_entries(self, name: str, k: int | None, start: NDArray[np.float64],
+                      wps: list[NDArray[np.float64]], goal: NDArray[np.float64]
+                      ) -> tuple[list[dict[str, Any]], float]:
+        """The command entries of one pick-and-place of block ``name`` (approach .. retreat)
+        along carry way-points ``wps`` (ending at ``goal``); also the tool yaw at the end."""
+        h = self.block_height
+        path: list[dict[str, Any]] = []
+        # unwrapped block yaws along the carry
+        thetas = [float(start[2])]
+        for w in wps:
+            thetas.append(thetas[-1] + float(wrap_angle(w[2] - thetas[-1])))
+        xys = [start[:2]] + [w[:2] for w in wps]
+        arm = [self._arm_angle(float(p[0]), float(p[1])) for p in xys]
+        u = [th - a for th, a in zip(thetas, arm)]
+        # wrist angle = block yaw + c - arm angle: centre it over the carry
+        c = -0.5 * (min(u) + max(u))
+        sx, sy = float(start[0]), float(start[1])
+        gx, gy = float(goal[0]), float(goal[1])
+        pose0 = [sx, sy, float(wrap_angle(start[2]))]
+        y0 = thetas[0] + c
+        path.append(self._entry("approach", [sx, sy, _TRAVEL_Z], y0, name, k, pose0))
+        path.append(self._entry("descend", [sx, sy, h + _GRASP_CLEARANCE], y0, name, k,
+                                pose0))
+        path.append(self._entry("suction_on", [sx, sy, h + _GRASP_CLEARANCE], y0, name,
+                                k, pose0))
+        path.append(self._entry("lift", [sx, sy, _TRAVEL_Z], y0, name, k, pose0))
+        for w, th in zip(wps, thetas[1:]):
+            pose = [float(w[0]), float(w[1]), float(wrap_angle(w[2]))]
+            path.append(self._entry("carry", [pose[0], pose[1], _TRAVEL_Z],
+                                    th + c, name, k, pose))
+        yg = thetas[-1] + c
+        gpose = [gx, gy, float(wrap_angle(goal[2]))]
+        path.append(self._entry("rotate", [gx, gy, _TRAVEL_Z], yg, name, k, gpose))
+        place_z = h + _PLACE_CLEARANCE
+        path.append(self._entry("place", [gx, gy, place_z], yg, name, k, gpose))
+        path.append(self._entry("suction_off", [gx, gy, place_z], yg, name, k, gpose))
+        path.append(self._entry("retreat", [gx, gy, _TRAVEL_Z], yg, name, k, None))
+        return path, yg
+
+    def pick_and_place_commands(self, i: int, goal: ArrayLike) -> dict[str, Any]:
+        """Commands for one pick-and-place of block ``i`` from where it rests to ``goal``.
+
+        ``goal`` ``(x, y, theta)`` is first moved onto the table (the block's
+        footprint inside it) and into the arm's reach.  The path starts at the
+        tool's current set-point (no home entries): approach, descend,
+        suction_on, lift, carry, rotate, place, suction_off, retreat.  The
+        command layer (``control="commands"``) executes one such command per
+        environment step.
+        """
+        g = np.asarray(goal, dtype=np.float64).reshape(3)
+        ws = self.workspace
+        half = 0.5 * float(np.hypot(*self.footprints[i]))
+        x = min(max(float(g[0]), half), ws.width - half)
+        y = min(max(float(g[1]), half), ws.height - half)
+        reach = self.clamp_target([x, y, _TRAVEL_Z, 0.0])
+        g = np.array([float(reach[0]), float(reach[1]), float(wrap_angle(g[2]))])
+        start = self.object_poses()[i]
+        entries, _ = self._move_entries(self.objects[i], None, start, [g], g)
+        return {
+            "format": "alice-gym/manipulator-commands",
+            "version": 1,
+            "platform": "manipulator",
+            "objects": list(self.objects),
+            "home": [float(v) for v in self.home],
+            "travel_height": _TRAVEL_Z,
+            "block_height": self.block_height,
+            "path": entries,
         }
 
     def _arm_angle(self, x: float, y: float) -> float:
@@ -779,9 +897,17 @@ class ManipulatorController(ScriptedController):
     Args:
         commands: the dictionary of :meth:`ManipulatorEmbodiment.commands`.
         control: the embodiment's control mode.
-        speed: set-point speed, metres per step.
-        yaw_speed: set-point yaw speed, radians per step.
-        max_steps_per_waypoint: give up waiting for a way-point after this many steps.
+        speed: set-point speed, metres per step, in ``(0, 0.1]``.
+        yaw_speed: set-point yaw speed, radians per step, in ``(0, pi]``.
+        tolerance: way-point tolerance in metres, in ``(0, 0.05]``.
+        yaw_tolerance: way-point yaw tolerance in radians, in ``(0, pi]``.
+        settle_steps, suction_steps: waits in steps, integers in ``[0, 10000]``.
+        corrections: placement corrections, an integer in ``[0, 100]``.
+        max_steps_per_waypoint: give up waiting for a way-point after this many
+            steps, an integer in ``[1, 10^6]``.
+
+    Raises:
+        ConfigurationError: an argument of the wrong type or outside its range.
     """
 
     def __init__(
@@ -802,17 +928,25 @@ class ManipulatorController(ScriptedController):
                 f"unknown control mode {control!r}; choose {choices_text(CONTROL_MODES)}",
                 argument="control",
             )
+        if not isinstance(commands, dict) or not isinstance(commands.get("path"), list):
+            raise ConfigurationError(
+                "must be the dict of ManipulatorEmbodiment.commands() (with a 'path' list)",
+                argument="commands",
+            )
         self.commands = commands
         self.path: list[dict[str, Any]] = list(commands["path"])
         self.control = control
-        self.speed = float(speed)
-        self.yaw_speed = float(yaw_speed)
-        self.tolerance = float(tolerance)
-        self.yaw_tolerance = float(yaw_tolerance)
-        self.settle_steps = int(settle_steps)
-        self.suction_steps = int(suction_steps)
-        self.corrections = int(corrections)
-        self.max_steps = int(max_steps_per_waypoint)
+        self.speed = check_range(speed, "speed", 0.0, 0.1, unit="m per step", low_open=True)
+        self.yaw_speed = check_range(yaw_speed, "yaw_speed", 0.0, math.pi, unit="rad per step",
+                                     low_open=True)
+        self.tolerance = check_range(tolerance, "tolerance", 0.0, 0.05, unit="m", low_open=True)
+        self.yaw_tolerance = check_range(yaw_tolerance, "yaw_tolerance", 0.0, math.pi,
+                                         unit="rad", low_open=True)
+        self.settle_steps = check_range(settle_steps, "settle_steps", 0, 10_000, integer=True)
+        self.suction_steps = check_range(suction_steps, "suction_steps", 0, 10_000, integer=True)
+        self.corrections = check_range(corrections, "corrections", 0, 100, integer=True)
+        self.max_steps = check_range(max_steps_per_waypoint, "max_steps_per_waypoint", 1,
+                                     1_000_000, integer=True)
         self.timeouts: list[int] = []
         self.failed_grasps: list[int] = []
         self.reset()

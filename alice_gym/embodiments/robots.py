@@ -49,7 +49,10 @@ instance with the same configuration.  Rendering never happens inside
 
 from __future__ import annotations
 
+import atexit
+import gc
 import math
+import weakref
 from collections.abc import Iterable, Sequence
 from typing import Any
 
@@ -58,8 +61,16 @@ import pymunk
 from numpy.typing import NDArray
 from PIL import Image, ImageDraw
 
-from alice_gym.embodiments.base import Embodiment, ScriptedController
-from alice_gym.errors import ConfigurationError, choices_text
+from alice_gym.embodiments.base import (
+    Embodiment,
+    ScriptedController,
+    check_flag,
+    check_range,
+    snapshot_array,
+    snapshot_int,
+    snapshot_keys,
+)
+from alice_gym.errors import ConfigurationError, InputError, choices_text
 from alice_gym.workspace import Workspace, footprint_corners
 
 __all__ = [
@@ -88,6 +99,11 @@ REACH_TOLERANCE = 0.002
 ORIENTATION_TOLERANCE = math.radians(1.0)
 #: A robot centre further than this (m) inside an edge means it tunnelled through the edge.
 TUNNEL_TOLERANCE = 0.005
+
+#: Largest ``substeps`` (pymunk steps per :meth:`RobotsEmbodiment.step`).
+MAX_SUBSTEPS = 1000
+#: Largest ``trail_length`` (steps of trail kept per robot).
+MAX_TRAIL_LENGTH = 1_000_000
 
 #: Colours of the robots named after the report's objects; others use :data:`_PALETTE`.
 ROBOT_COLOURS: dict[str, tuple[int, int, int]] = {
@@ -141,6 +157,26 @@ _ANGLE_REJECTION = (
 )
 
 
+def _release_spaces_at_exit() -> None:
+    """Free every live embodiment's pymunk space while pymunk can still free it.
+
+    pymunk frees a space in an ``ffi.gc`` callback that looks up its own
+    module's globals.  An embodiment that outlives those globals (held, for
+    example, by a frame that a library keeps in a stored traceback, until the
+    interpreter wipes the modules at shutdown) made that callback fail with
+    "Exception ignored from callback for ffi.gc <cdata 'struct cpSpace *'>".
+    At exit, before that teardown, every live embodiment drops its space, and
+    the bodies' and shapes' reference cycles are collected while pymunk works.
+    """
+    live = list(_LIVE)
+    if not live:
+        return
+    for emb in live:
+        emb._release()
+    del live, emb
+    gc.collect()
+
+
 def _wrap(a: float) -> float:
     """Wrap a float angle to (-pi, pi]."""
     w = math.remainder(a, 2.0 * math.pi)
@@ -157,16 +193,17 @@ class RobotsEmbodiment(Embodiment):
     Args:
         objects: robot names, one per demonstrated object (report order).
         workspace: the table (default 0.5 m x 0.5 m).
-        robot_size: side of the square robots (m).
-        max_wheel_speed: wheel speed at action 1 (m/s).
-        wheel_base: distance between the two wheels (m).
-        control_dt: simulated seconds per :meth:`step`.
-        substeps: pymunk steps per :meth:`step`.
+        robot_size: side of the square robots, in ``[0.01, 0.25]`` m.
+        max_wheel_speed: wheel speed at action 1, in ``(0, 2]`` m/s.
+        wheel_base: distance between the two wheels, in ``[0.005, 0.5]`` m.
+        control_dt: simulated seconds per :meth:`step`, in ``[0.001, 1]``.
+        substeps: pymunk steps per :meth:`step`, an integer in ``[1, 1000]``.
         match_orientation: turn on the spot at sub-goal way-points to the
             commanded angle; adds ``"orientation"`` to :attr:`aspects`.
         synchronised: default mode of :meth:`commands` (report 10: the robots
             wait for one another at every sub-goal).
-        trail_length: number of steps of trail kept per robot (a ring buffer).
+        trail_length: number of steps of trail kept per robot (a ring buffer),
+            an integer in ``[2, 1_000_000]``.
 
     Attributes:
         step_count: :meth:`step` calls since the last :meth:`reset` (restored by
@@ -194,30 +231,25 @@ class RobotsEmbodiment(Embodiment):
         *,
         trail_length: int = 4096,
     ) -> None:
-        objs = tuple(objects)
+        objs = tuple(objects) if isinstance(objects, Sequence) and not isinstance(objects, str) else ()
         if not objs or not all(isinstance(o, str) and o for o in objs):
             raise ConfigurationError(
                 f"must be a non-empty sequence of names, got {objects!r}", argument="objects"
             )
         if len(set(objs)) != len(objs):
             raise ConfigurationError(f"names must be unique, got {objs!r}", argument="objects")
-        for arg, value in (
-            ("robot_size", robot_size),
-            ("max_wheel_speed", max_wheel_speed),
-            ("wheel_base", wheel_base),
-            ("control_dt", control_dt),
-        ):
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise ConfigurationError(
-                    f"must be a positive finite number, got {value!r}", argument=arg
-                )
-        if not (isinstance(substeps, int) and substeps >= 1):
+        robot_size = check_range(robot_size, "robot_size", 0.01, 0.25, unit="m")
+        max_wheel_speed = check_range(max_wheel_speed, "max_wheel_speed", 0.0, 2.0, unit="m/s",
+                                      low_open=True)
+        wheel_base = check_range(wheel_base, "wheel_base", 0.005, 0.5, unit="m")
+        control_dt = check_range(control_dt, "control_dt", 0.001, 1.0, unit="s")
+        substeps = check_range(substeps, "substeps", 1, MAX_SUBSTEPS, integer=True)
+        trail_length = check_range(trail_length, "trail_length", 2, MAX_TRAIL_LENGTH, integer=True)
+        match_orientation = check_flag(match_orientation, "match_orientation")
+        synchronised = check_flag(synchronised, "synchronised")
+        if workspace is not None and not isinstance(workspace, Workspace):
             raise ConfigurationError(
-                f"must be an integer >= 1, got {substeps!r}", argument="substeps"
-            )
-        if not (isinstance(trail_length, int) and trail_length >= 2):
-            raise ConfigurationError(
-                f"must be an integer >= 2, got {trail_length!r}", argument="trail_length"
+                f"must be a Workspace or None, got {type(workspace).__name__}", argument="workspace"
             )
         self.workspace = workspace if workspace is not None else Workspace()
         self.objects = objs
@@ -274,6 +306,12 @@ class RobotsEmbodiment(Embodiment):
         start = np.stack([xs, np.full(self._n, h / 2), np.zeros(self._n)], axis=1)
         self._build(start[:, :2], start[:, 2], np.zeros((self._n, 2)), np.zeros(self._n))
         self._clear_trail()
+        _LIVE.add(self)
+
+    def _release(self) -> None:
+        """Drop the pymunk space and bodies (at interpreter exit; the embodiment is unusable after)."""
+        for name in ("space", "_bodies", "_sp", "_bp"):
+            self.__dict__.pop(name, None)
 
     # -- physics ---------------------------------------------------------
     def _build(
@@ -577,25 +615,46 @@ class RobotsEmbodiment(Embodiment):
             np.asarray(state["angular_velocities"], dtype=np.float64),
         )
 
+    _STATE_KEYS = ("objects", "positions", "angles", "velocities", "angular_velocities",
+                   "step_count", "trail", "trail_steps", "trail_count")
+
     def set_state(self, state: dict[str, Any]) -> None:
-        """Restore a :meth:`get_state` snapshot by rebuilding the space deterministically."""
-        if list(state.get("objects", [])) != list(self.objects):
-            raise ConfigurationError(
-                f"snapshot is of robots {state.get('objects')!r}, this embodiment has "
+        """Restore a :meth:`get_state` snapshot by rebuilding the space deterministically.
+
+        Every field is checked before anything changes.
+
+        Raises:
+            InputError: not a mapping with every key of :meth:`get_state`, a
+                snapshot of other robots, an array of another shape, a NaN or
+                infinite entry, or a negative counter.
+        """
+        what = "robots embodiment"
+        snapshot_keys(state, self._STATE_KEYS, what)
+        objects = state["objects"]
+        if not isinstance(objects, (list, tuple)) or list(objects) != list(self.objects):
+            raise InputError(
+                f"snapshot is of robots {objects!r:.80}, this embodiment has "
                 f"{list(self.objects)!r}",
                 argument="state",
             )
-        trail = np.asarray(state["trail"], dtype=np.float64)
-        if trail.shape != self._trail.shape:
-            raise ConfigurationError(
-                f"trail buffer of shape {trail.shape}, expected {self._trail.shape}",
-                argument="state",
-            )
-        self._restore_bodies(state)
-        self.step_count = int(state["step_count"])
+        n = self._n
+        bodies = {
+            "positions": snapshot_array(state, "positions", (n, 2), what),
+            "angles": snapshot_array(state, "angles", (n,), what),
+            "velocities": snapshot_array(state, "velocities", (n, 2), what),
+            "angular_velocities": snapshot_array(state, "angular_velocities", (n,), what),
+        }
+        trail = snapshot_array(state, "trail", self._trail.shape, what)
+        trail_steps = snapshot_array(state, "trail_steps", self._trail_steps.shape, what,
+                                     integer=True)
+        big = 2**62
+        step_count = snapshot_int(state, "step_count", 0, big, what)
+        trail_count = snapshot_int(state, "trail_count", 0, big, what)
+        self._restore_bodies(bodies)
+        self.step_count = step_count
         self._trail[...] = trail
-        self._trail_steps[...] = np.asarray(state["trail_steps"], dtype=np.int64)
-        self._trail_count = int(state["trail_count"])
+        self._trail_steps[...] = trail_steps
+        self._trail_count = trail_count
 
     def fault(self) -> str | None:
         """A non-finite robot state, or a robot centre through a table edge (tunnelling)."""
@@ -760,6 +819,13 @@ class RobotsController(ScriptedController):
     is occupied waits.  After ``max_steps`` actions the controller gives up
     (:attr:`failure` says why).
 
+    Args:
+        commands: the dictionary of :meth:`RobotsEmbodiment.commands`.
+        embodiment: the robots that execute them.
+        max_steps: None (from the way-points' path length) or an integer in
+            ``[1, 10^9]``.
+        reverse: whether a robot may drive backwards (a bool).
+
     Attributes:
         events: ``(step, robot, subgoal, "start" | "finish")`` in order;
             ``step`` is the embodiment's ``step_count`` when it happened.
@@ -818,7 +884,6 @@ class RobotsController(ScriptedController):
             if wps:
                 n_sub = max(n_sub, wps[-1].subgoal + 1)
         self.n_subgoals = n_sub
-        self._reverse = reverse
         e = embodiment
         self._vmax = e.max_wheel_speed
         self._half_base = e.wheel_base / 2
@@ -826,6 +891,9 @@ class RobotsController(ScriptedController):
         self._dt = e.control_dt
         self._clearance = e.robot_size * math.sqrt(2.0) + 0.002
         self._lane = self._clearance + 0.004
+        if max_steps is not None:
+            max_steps = check_range(max_steps, "max_steps", 1, 10**9, integer=True)
+        self._reverse = check_flag(reverse, "reverse")
         if max_steps is None:
             length = 0.0
             for wps in self._wps:
@@ -1064,3 +1132,8 @@ class RobotsController(ScriptedController):
                 self._ignore[i] = j
                 return True
         return False
+
+
+#: Embodiments alive now (their spaces are released at interpreter exit).
+_LIVE: weakref.WeakSet[RobotsEmbodiment] = weakref.WeakSet()
+atexit.register(_release_spaces_at_exit)

@@ -32,9 +32,17 @@ from gymnasium import spaces
 from numpy.typing import ArrayLike, NDArray
 
 from alice_gym.angles import wrap_angle
-from alice_gym.embodiments.base import Embodiment
+from alice_gym.embodiments.base import (
+    Embodiment,
+    check_range,
+    finite_array,
+    snapshot_array,
+    snapshot_int,
+    snapshot_keys,
+)
 from alice_gym.errors import ConfigurationError, InputError, choices_text
 from alice_gym.metrics import MetricSpec, parse_metrics
+from alice_gym.numeric import pose_range_problem
 from alice_gym.solver import ideal_targets, solve_order
 from alice_gym.subgoals import GRANULARITIES, extract_subgoals
 from alice_gym.taxonomy import classify
@@ -44,6 +52,13 @@ from alice_gym.workspace import Workspace, configuration_problems
 __all__ = ["JabberwockyEnv", "encode_poses", "decode_poses", "GRANULARITIES"]
 
 START_MODES = ("scenario", "random")
+#: Keys :meth:`JabberwockyEnv.reset` accepts in ``options``.
+RESET_OPTIONS = ("imitator_start",)
+#: Documented ranges of the constructor's numbers (see the environments' Arguments).
+MAX_POSITION_TOLERANCE = 1.0  # m: (0, 1]
+MAX_ANGLE_WEIGHT = 1e3  # m/rad: [0, 1000]
+MAX_EPISODE_STEPS = 10**9  # [1, 10^9]
+MAX_START_MARGIN = 0.1  # m: [0, 0.1]
 #: Bounds of encoded x, y coordinates (m): generous, beyond the table, since a
 #: block may be pushed off it (the episode then ends).
 _XY_LOW, _XY_HIGH = -1.0, 1.5
@@ -91,6 +106,10 @@ def _resolve_scenario(scenario: Any) -> tuple[str, Any, NDArray[np.float64], Wor
         sc = scenarios.load(scenario)
         return (scenario, sc.demonstration, np.asarray(sc.imitator_start, dtype=np.float64),
                 sc.workspace, tuple(sc.metrics), sc.granularity)
+    if isinstance(scenario, (str, Path)) and (not str(scenario).strip() or Path(scenario).is_dir()):
+        raise ConfigurationError(
+            f"{scenario!r:.80} is neither a bundled scenario ({choices_text(scenarios.names())}) "
+            "nor a demonstration file", argument="scenario")
     if isinstance(scenario, (str, Path)) and Path(scenario).exists():
         demo = Demonstration.load(scenario)
         return (Path(scenario).stem, demo, demo.poses[0].copy(), demo.workspace, (), "fine")
@@ -136,24 +155,15 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
                 argument="render_mode",
             )
         self.render_mode = render_mode
-        for name, value in (("position_tolerance", position_tolerance),
-                            ("angle_tolerance", angle_tolerance)):
-            if isinstance(value, bool) or not (
-                isinstance(value, (int, float)) and math.isfinite(value) and value > 0
-            ):
-                raise ConfigurationError(f"must be a positive number, got {value!r}", argument=name)
-        self.position_tolerance = float(position_tolerance)
-        self.angle_tolerance = float(angle_tolerance)
-        if angle_weight is not None and not (
-            isinstance(angle_weight, (int, float)) and math.isfinite(angle_weight)
-            and angle_weight >= 0
-        ):
-            raise ConfigurationError(
-                f"must be a finite number >= 0 (metres per radian), got {angle_weight!r}",
-                argument="angle_weight",
-            )
-        self.angle_weight = (float(angle_weight) if angle_weight is not None
-                             else self.position_tolerance / self.angle_tolerance)
+        self.position_tolerance = check_range(position_tolerance, "position_tolerance", 0.0,
+                                              MAX_POSITION_TOLERANCE, unit="m", low_open=True)
+        self.angle_tolerance = check_range(angle_tolerance, "angle_tolerance", 0.0, math.pi,
+                                           unit="rad", low_open=True)
+        self.angle_weight = (
+            check_range(angle_weight, "angle_weight", 0.0, MAX_ANGLE_WEIGHT,
+                        unit="metres per radian")
+            if angle_weight is not None else self.position_tolerance / self.angle_tolerance
+        )
 
         name, demo, start, workspace, _specs, default_granularity = _resolve_scenario(scenario)
         self.scenario_name = name
@@ -194,19 +204,15 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
             problems = configuration_problems(self._fixed_start, self.footprints, self.objects, workspace)
             if problems:
                 raise ConfigurationError("; ".join(problems), argument="imitator_start")
-        self.start_margin = float(start_margin)
+        self.start_margin = check_range(start_margin, "start_margin", 0.0, MAX_START_MARGIN,
+                                        unit="m")
         #: random starts must admit an unobstructed imitation (see _sample_start)
         self.require_feasible_start = True
 
         if max_episode_steps is None:
             max_episode_steps = self.steps_per_subgoal * max(1, self._n_subgoals)
-        if isinstance(max_episode_steps, bool) or not (
-            isinstance(max_episode_steps, (int, np.integer)) and max_episode_steps > 0
-        ):
-            raise ConfigurationError(
-                f"must be a positive int, got {max_episode_steps!r}", argument="max_episode_steps"
-            )
-        self.max_episode_steps = int(max_episode_steps)
+        self.max_episode_steps = check_range(max_episode_steps, "max_episode_steps", 1,
+                                             MAX_EPISODE_STEPS, integer=True)
 
         self.embodiment = embodiment_factory(self.objects, self.footprints, workspace)
         self._check_aspects()
@@ -453,9 +459,25 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, NDArray[np.float32]], dict[str, Any]]:
-        """Start a new episode: place the imitator, make sub-goal 0 current."""
+        """Start a new episode: place the imitator, make sub-goal 0 current.
+
+        ``options`` may hold ``imitator_start``, an ``(N, 3)`` start for this
+        episode.
+
+        Raises:
+            ConfigurationError: ``options`` is not None or a dict of the known
+                keys, or the start overlaps or leaves the table.
+            DemonstrationError: the start is not finite ``(N, 3)`` poses in range.
+        """
         super().reset(seed=seed)
-        options = options or {}
+        options = {} if options is None else options
+        if not isinstance(options, dict) or set(options) - set(RESET_OPTIONS):
+            unknown = (sorted(map(str, set(options) - set(RESET_OPTIONS)))
+                       if isinstance(options, dict) else type(options).__name__)
+            raise ConfigurationError(
+                f"must be None or a dict with keys {choices_text(RESET_OPTIONS)}, got {unknown}",
+                argument="options",
+            )
         if "imitator_start" in options:
             start = check_poses_array(options["imitator_start"], self.n_objects, ndim=2,
                                       argument="options['imitator_start']")
@@ -488,33 +510,38 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
         sub-goal, the returned ``desired_goal`` is already the next one's and
         the reward is measured against it (so that ``reward ==
         compute_reward(achieved_goal, desired_goal, info)`` holds, as HER needs).
+
+        Finite values outside the action Box are clipped to it.  An action
+        with a NaN or infinite entry is not applied: the episode ends
+        (``truncated``) with ``info["fault"]`` starting ``"non-finite action"``
+        and ``info["invalid_action"] = True``.
+
+        Raises:
+            InputError: an action of another shape than ``action_space.shape``,
+                or not real-valued (strings, objects, booleans, complex numbers).
         """
-        a = np.asarray(action, dtype=np.float32).reshape(self._action_shape)
-        invalid = not bool(np.isfinite(a).all())
-        if invalid:
-            a = np.where(np.isfinite(a), a, 0.0).astype(np.float32)
-        a = np.clip(a, self._action_low, self._action_high)
+        try:
+            a = np.asarray(action)
+        except (TypeError, ValueError):  # ragged nested sequences
+            raise InputError(f"must be a real-valued array of shape {self._action_shape}, got "
+                             f"a ragged {type(action).__name__}", argument="action") from None
+        if a.shape != self._action_shape or a.dtype.kind not in "fiu":
+            raise self._action_error(action, a)
         self._steps += 1
+        if not np.isfinite(a).all():  # NaN or +-inf anywhere: the episode ends, nothing moves
+            bad = np.flatnonzero(~np.isfinite(a)).tolist()
+            fault = f"non-finite action: entries {bad} are NaN or infinite"
+            return self._end_with_fault(fault, self._safe_poses(), invalid=True)
+        if a.dtype != np.float32:
+            a = a.astype(np.float64)  # clip before narrowing: 1e300 is finite, clipped to the Box
+        a = np.clip(a, self._action_low, self._action_high).astype(np.float32, copy=False)
         try:
             self.embodiment.step(a)
             fault = self.embodiment.fault()
         except Exception as exc:  # physics blew up: never raise out of step
             fault = f"unstable: {type(exc).__name__}: {exc}"
-        terminated = truncated = False
         if fault is not None:
-            self._fault = fault
-            poses = self._safe_poses()
-            if self._fault_ends_as_truncation(fault):
-                truncated = True
-            else:
-                terminated = True
-            achieved = encode_poses(poses)
-            errors = self._goal_errors(achieved)
-            obs = self._observation(poses, achieved)
-            info = self._info(errors)
-            info["fault"] = fault
-            info["invalid_action"] = invalid
-            return obs, _total_reward(*errors, self.angle_weight), terminated, truncated, info
+            return self._end_with_fault(fault, self._safe_poses(), invalid=False)
         poses = self.embodiment.object_poses()
         achieved = encode_poses(poses)
         self._advance(poses, achieved)
@@ -522,8 +549,30 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
         truncated = (not terminated) and self._steps >= self.max_episode_steps
         obs = self._observation(poses, achieved)
         info = self._info()
-        info["invalid_action"] = invalid
+        info["invalid_action"] = False
         return obs, _total_reward(*self._last_errors, self.angle_weight), terminated, truncated, info
+
+    def _action_error(self, action: Any, a: NDArray[Any]) -> InputError:
+        """The error for an action of the wrong shape or type (names the expected shape)."""
+        shape = self._action_shape
+        got = (f"shape {a.shape}" if a.shape != shape
+               else f"{type(action).__name__} of dtype {a.dtype}")
+        return InputError(f"must be a real-valued array of shape {shape} (the action_space, "
+                          f"{self.action_space}), got {got}", argument="action")
+
+    def _end_with_fault(self, fault: str, poses: NDArray[np.float64], *, invalid: bool
+                        ) -> tuple[dict[str, NDArray[np.float32]], float, bool, bool, dict[str, Any]]:
+        """End the episode on ``fault``: a step result with ``info["fault"]`` (see class docs)."""
+        self._fault = fault
+        truncated = self._fault_ends_as_truncation(fault)
+        achieved = encode_poses(poses)
+        errors = self._goal_errors(achieved)
+        self._last_errors = errors
+        obs = self._observation(poses, achieved)
+        info = self._info(errors)
+        info["fault"] = fault
+        info["invalid_action"] = invalid
+        return obs, _total_reward(*errors, self.angle_weight), not truncated, truncated, info
 
     def _safe_poses(self) -> NDArray[np.float64]:
         """Current poses, or the sub-goal's start poses where they are not finite."""
@@ -609,7 +658,11 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
 
     # ---------------------------------------------------------------- state
     def get_state(self) -> dict[str, Any]:
-        """A snapshot of the simulation and the episode's bookkeeping (see :meth:`set_state`)."""
+        """A snapshot of the simulation and the episode's bookkeeping (see :meth:`set_state`).
+
+        After a physics fault that left NaN or infinite values in the body's
+        state, the snapshot holds them and :meth:`set_state` rejects it.
+        """
         return {
             "embodiment": self.embodiment.get_state(),
             "k": self._k,
@@ -622,29 +675,53 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
             "achievements": [dict(a) for a in self.achievements],
         }
 
+    _STATE_KEYS = ("embodiment", "k", "steps", "targets", "chain", "subgoal_start", "start",
+                   "fault", "achievements")
+    _ACHIEVEMENT_KEYS = ("k", "step", "poses", "targets", "values")
+
     def set_state(self, state: dict[str, Any]) -> None:
         """Restore a snapshot from :meth:`get_state` exactly.
 
         Every field is checked before anything is changed, so a bad snapshot
         raises :class:`~alice_gym.errors.InputError` and leaves the environment
-        as it was (the embodiment validates its own part first too).
+        as it was (the embodiment validates its own part first too).  The
+        episode's fault is the snapshot's: restoring a snapshot taken before a
+        physics fault clears the fault.
+
+        Raises:
+            InputError: ``state`` is not a dict with every key of
+                :meth:`get_state`; a pose array has another shape or a NaN or
+                infinite entry; ``k`` or ``steps`` is not an integer in range;
+                ``fault`` is not None or a string; ``achievements`` is not a list
+                of records.
         """
+        what = "environment"
         n, k_count = self.n_objects, self._n_subgoals
-        try:
-            k = int(state["k"])
-            steps = int(state["steps"])
-            targets = np.array(state["targets"], dtype=np.float64).reshape(n, 3)
-            chain = np.array(state["chain"], dtype=np.float64).reshape(k_count, n, 3)
-            subgoal_start = np.array(state["subgoal_start"], dtype=np.float64).reshape(n, 3)
-            start = np.array(state["start"], dtype=np.float64).reshape(n, 3)
-            fault = state["fault"]
-            achievements = [dict(a) for a in state["achievements"]]
-            body = state["embodiment"]
-        except (KeyError, TypeError, ValueError) as exc:
-            raise InputError(f"not a snapshot of this environment: {exc}", argument="state") from exc
-        if not 0 <= k <= k_count:
-            raise InputError(f"sub-goal index {k} out of range 0..{k_count}", argument="state")
-        self.embodiment.set_state(body)
+        snapshot_keys(state, self._STATE_KEYS, what)
+        k = snapshot_int(state, "k", 0, k_count, what)
+        steps = snapshot_int(state, "steps", 0, 2**62, what)
+        targets = snapshot_array(state, "targets", (n, 3), what)
+        chain = snapshot_array(state, "chain", (k_count, n, 3), what)
+        subgoal_start = snapshot_array(state, "subgoal_start", (n, 3), what)
+        start = snapshot_array(state, "start", (n, 3), what)
+        for key, poses in (("targets", targets), ("chain", chain),
+                           ("subgoal_start", subgoal_start), ("start", start)):
+            problem = pose_range_problem(poses)
+            if problem is not None:
+                raise InputError(f"not a snapshot of this {what}: {key!r}: {problem}",
+                                 argument="state")
+        fault = state["fault"]
+        if fault is not None and not isinstance(fault, str):
+            raise InputError(f"not a snapshot of this {what}: 'fault' must be None or a string, "
+                             f"got {type(fault).__name__}", argument="state")
+        raw = state["achievements"]
+        if not isinstance(raw, (list, tuple)):
+            raise InputError(f"not a snapshot of this {what}: 'achievements' must be a list, got "
+                             f"{type(raw).__name__}", argument="state")
+        for j, record in enumerate(raw):
+            snapshot_keys(record, self._ACHIEVEMENT_KEYS, f"{what} (achievement {j})")
+        achievements = [dict(a) for a in raw]
+        self.embodiment.set_state(state["embodiment"])
         self._k, self._steps, self._chain = k, steps, chain
         self._set_targets(targets)
         self._subgoal_start, self._start, self._fault = subgoal_start, start, fault
@@ -659,17 +736,23 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
         one was achieved: the same as :meth:`set_state` of the current snapshot
         with ``k``, ``targets`` and ``subgoal_start`` replaced, without rebuilding
         the simulation.  ``subgoal_start`` defaults to the current poses.
+
+        Raises:
+            InputError: ``k`` not an integer in ``0..K``; ``targets`` or
+                ``subgoal_start`` not finite ``(N, 3)`` poses within the valid
+                coordinate and angle ranges (:mod:`alice_gym.numeric`).
         """
         n, k_count = self.n_objects, self._n_subgoals
         if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 0 <= k <= k_count:
             raise InputError(f"sub-goal index {k!r} out of range 0..{k_count}", argument="k")
-        t = np.array(targets, dtype=np.float64)
-        if t.shape != (n, 3) or not np.all(np.isfinite(t)):
-            raise InputError(f"must be finite with shape ({n}, 3), got {t.shape}", argument="targets")
+        t = finite_array(targets, (n, 3), "targets")
         poses = self._safe_poses()
-        start = poses.copy() if subgoal_start is None else np.array(subgoal_start, dtype=np.float64)
-        if start.shape != (n, 3):
-            raise InputError(f"must have shape ({n}, 3), got {start.shape}", argument="subgoal_start")
+        start = (poses.copy() if subgoal_start is None
+                 else finite_array(subgoal_start, (n, 3), "subgoal_start"))
+        for name, value in (("targets", t), ("subgoal_start", start)):
+            problem = pose_range_problem(value)
+            if problem is not None:
+                raise InputError(problem, argument=name)
         self._k = int(k)
         self._set_targets(t)
         self._subgoal_start = start

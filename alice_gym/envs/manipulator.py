@@ -34,6 +34,10 @@ class ManipulatorEnv(JabberwockyEnv):
     > 0).  With ``control="joint"``: shoulder and elbow (0.05 rad), lift (1 cm)
     and wrist (10 degrees) position-target deltas, and suction.  Targets are
     clamped to the reachable set and joint limits; servos have force limits.
+    At both control levels, finite values outside ``[-1, 1]`` are clipped to
+    the Box; an action with a NaN or infinite entry is not applied and ends
+    the episode (see Episode end); an action of another shape than ``(5,)``
+    raises :class:`~alice_gym.errors.InputError`.
 
     ## Observation space
     ``Dict`` in the Gymnasium-Robotics convention:
@@ -62,16 +66,23 @@ class ManipulatorEnv(JabberwockyEnv):
     ``angle_tolerance`` of its target and none is held; the next sub-goal then
     becomes current.  ``terminated`` when the last sub-goal is achieved, or when
     a block leaves the table (``info["fault"]``); ``truncated`` after
-    ``max_episode_steps`` or on a physics instability (``info["fault"]``).
+    ``max_episode_steps``, on a physics instability (``info["fault"]``), or
+    on an action with a NaN or infinite entry (``info["fault"]`` starts with
+    ``"non-finite action"``, ``info["invalid_action"]`` is True; the arm does
+    not move).  :meth:`set_state` of a snapshot taken before a fault clears it.
 
     ## Arguments
     ``scenario`` (bundled name or demonstration path, default ``"report-run1"``),
     ``metrics`` (spec string, default ``"relative_displacement+rotation"``),
     ``granularity`` (``"fine"``, ``"coarse"``, ``"end"``; default the scenario's),
     ``imitator_start``, ``control`` (``"cartesian"`` or ``"joint"``),
-    ``position_tolerance`` (m, 0.01), ``angle_tolerance`` (rad, 5 degrees),
-    ``max_episode_steps`` (default 600 per sub-goal), ``render_mode``
-    (``"rgb_array"``, ``"human"``), ``frame_skip`` (10 physics steps of 2 ms).
+    ``position_tolerance`` (m, in ``(0, 1]``, default 0.01), ``angle_tolerance``
+    (rad, in ``(0, pi]``, default 5 degrees), ``max_episode_steps`` (an integer
+    in ``[1, 10^9]``, default 600 per sub-goal), ``render_mode``
+    (``"rgb_array"``, ``"human"``), ``frame_skip`` (an integer in ``[1, 100]``,
+    default 10 physics steps of 2 ms), ``angle_weight`` (m/rad, in
+    ``[0, 1000]``).  A value of the wrong type or outside its range raises
+    :class:`~alice_gym.errors.ConfigurationError` naming the argument.
 
     ``info`` carries ``subgoal``, ``n_subgoals``, per-block ``metric_values``,
     ``position_errors`` and ``angle_errors``, ``is_success`` and the

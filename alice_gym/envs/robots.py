@@ -29,7 +29,10 @@ class RobotsEnv(JabberwockyEnv):
 
     ## Action space
     ``Box(-1, 1, (2N,), float32)``: left and right wheel speeds of each robot,
-    as fractions of ``max_wheel_speed`` (0.15 m/s).
+    as fractions of ``max_wheel_speed`` (0.15 m/s).  Finite values outside
+    ``[-1, 1]`` are clipped to the Box; an action with a NaN or infinite entry
+    is not applied and ends the episode (see Episode end); an action of
+    another shape than ``(2N,)`` raises :class:`~alice_gym.errors.InputError`.
 
     ## Observation space
     ``Dict`` in the Gymnasium-Robotics convention:
@@ -54,19 +57,28 @@ class RobotsEnv(JabberwockyEnv):
     ## Episode end
     A sub-goal is achieved when every robot is within ``position_tolerance`` (and
     ``angle_tolerance`` if orientation is matched) of its target and moving
-    slower than 2 cm/s; the next then becomes current.  ``terminated`` when the last is achieved or a robot leaves
-    the table (``info["fault"]``); ``truncated`` after ``max_episode_steps`` or
-    on a physics instability.
+    slower than 2 cm/s; the next then becomes current.  ``terminated`` when the
+    last is achieved or a robot leaves the table (``info["fault"]``);
+    ``truncated`` after ``max_episode_steps``, on a physics instability
+    (``info["fault"]``), or on an action with a NaN or infinite entry
+    (``info["fault"]`` starts with ``"non-finite action"``,
+    ``info["invalid_action"]`` is True; no robot moves).  :meth:`set_state` of
+    a snapshot taken before a fault clears it.
 
     ## Arguments
     ``scenario`` (default ``"report-run1"``), ``metrics`` (default
     ``"relative_displacement"``), ``granularity``, ``imitator_start``,
-    ``position_tolerance`` (m, 0.01), ``angle_tolerance`` (rad, 5 degrees),
-    ``max_episode_steps`` (default 100 per sub-goal), ``render_mode``
+    ``position_tolerance`` (m, in ``(0, 1]``, default 0.01), ``angle_tolerance``
+    (rad, in ``(0, pi]``, default 5 degrees), ``max_episode_steps`` (an integer
+    in ``[1, 10^9]``, default 100 per sub-goal), ``angle_weight`` (m/rad, in
+    ``[0, 1000]``), ``render_mode``
     (``"rgb_array"``, ``"human"``: a top-down image with coloured trails as in
     the report's figure 3), ``match_orientation`` (False), ``synchronised``
     (True: the scripted controller makes all robots wait for each other at every
-    sub-goal, as in the report's experiments).
+    sub-goal, as in the report's experiments).  ``match_orientation`` and
+    ``synchronised`` must be booleans.  A value of the wrong type or outside
+    its range raises :class:`~alice_gym.errors.ConfigurationError` naming the
+    argument.
 
     ``info`` carries ``subgoal``, ``n_subgoals``, per-robot ``metric_values``,
     ``position_errors`` and ``angle_errors``, ``is_success`` and the

@@ -14,7 +14,7 @@ from alice_gym.embodiments.robots import (
     REACH_TOLERANCE,
     RobotsEmbodiment,
 )
-from alice_gym.errors import ConfigurationError
+from alice_gym.errors import ConfigurationError, InputError
 from alice_gym.recipe import Recipe
 from alice_gym.workspace import footprint_corners
 
@@ -287,7 +287,7 @@ def test_get_state_set_state_bit_identical_continuation():
     # the snapshot is a copy
     state["positions"][0, 0] = 123.0
     assert emb.object_poses()[0, 0] != 123.0
-    with pytest.raises(ConfigurationError):
+    with pytest.raises(InputError, match="snapshot is of robots"):
         RobotsEmbodiment(objects=("a", "b", "c")).set_state(state)
 
 
@@ -354,7 +354,7 @@ def test_configuration_errors():
         RobotsEmbodiment(substeps=1, control_dt=0.2)
     with pytest.raises(ConfigurationError, match="unique"):
         RobotsEmbodiment(objects=("red", "red"))
-    with pytest.raises(ConfigurationError, match="positive"):
+    with pytest.raises(ConfigurationError, match=r"max_wheel_speed.*\(0, 2\] m/s, got 0"):
         RobotsEmbodiment(max_wheel_speed=0)
     emb = RobotsEmbodiment()
     with pytest.raises(ConfigurationError, match="objects"):

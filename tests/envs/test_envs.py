@@ -206,13 +206,18 @@ def test_compute_reward_matches_step_and_is_vectorised(env_id):
     assert env.compute_reward(obs["desired_goal"], obs["desired_goal"], info) == pytest.approx(0.0, abs=1e-6)
 
 
-def test_nan_and_out_of_bounds_actions_are_cleaned():
+def test_nan_action_ends_the_episode_and_out_of_bounds_actions_are_clipped():
     env = _make("Jabberwocky-Robots-v0").unwrapped
     env.reset(seed=0)
+    before = env.embodiment.object_poses()
     obs, r, term, trunc, info = env.step(np.full(env.action_space.shape, np.nan, np.float32))
-    assert info["invalid_action"] and math.isfinite(r) and not (term or trunc)
+    assert info["invalid_action"] and math.isfinite(r) and trunc and not term
+    assert info["fault"].startswith("non-finite action")
+    np.testing.assert_array_equal(env.embodiment.object_poses(), before)  # nothing moved
+    env.reset(seed=0)
     obs, r, term, trunc, info = env.step(np.full(env.action_space.shape, 50.0, np.float32))
     assert not info["invalid_action"] and env.observation_space.contains(obs)
+    assert "fault" not in info and not (term or trunc)
 
 
 def test_robots_reject_angular_metrics_unless_asked():
@@ -231,8 +236,8 @@ def test_robots_reject_angular_metrics_unless_asked():
         ({"scenario": "no-such-run"}, "report-run1"),
         ({"render_mode": "ascii"}, "rgb_array"),
         ({"metrics": "teleportation"}, "absolute_displacement"),
-        ({"position_tolerance": -1.0}, "positive"),
-        ({"max_episode_steps": 0}, "positive"),
+        ({"position_tolerance": -1.0}, r"position_tolerance.*\(0, 1\] m, got -1"),
+        ({"max_episode_steps": 0}, r"max_episode_steps.*integer in \[1, 1e\+09\], got 0"),
     ],
 )
 def test_invalid_constructor_arguments(kwargs, match):
