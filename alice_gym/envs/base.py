@@ -40,6 +40,7 @@ from alice_gym.embodiments.base import (
     snapshot_int,
     snapshot_keys,
 )
+from alice_gym.envs.command_control import CommandLayer, make_command_layer
 from alice_gym.errors import ConfigurationError, InputError, choices_text
 from alice_gym.metrics import MetricSpec, parse_metrics
 from alice_gym.numeric import pose_range_problem
@@ -131,6 +132,8 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
     _init_kwargs: dict[str, Any]
     #: per sub-goal step allowance used for the default ``max_episode_steps``
     steps_per_subgoal: int = 200
+    #: per sub-goal command allowance at ``control="commands"`` (see :meth:`_commands_per_subgoal`)
+    commands_per_subgoal: int = 4
     default_metrics: str = "relative_displacement"
 
     def __init__(
@@ -147,6 +150,7 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
         embodiment_factory: Callable[[tuple[str, ...], NDArray[np.float64], Workspace], Embodiment],
         angle_weight: float | None = None,
         start_margin: float = 0.02,
+        commands: bool = False,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ConfigurationError(
@@ -209,16 +213,23 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
         #: random starts must admit an unobstructed imitation (see _sample_start)
         self.require_feasible_start = True
 
+        self._commands = bool(commands)
         if max_episode_steps is None:
-            max_episode_steps = self.steps_per_subgoal * max(1, self._n_subgoals)
+            max_episode_steps = self.default_sequence_length * max(1, self._n_subgoals)
         self.max_episode_steps = check_range(max_episode_steps, "max_episode_steps", 1,
                                              MAX_EPISODE_STEPS, integer=True)
 
         self.embodiment = embodiment_factory(self.objects, self.footprints, workspace)
         self._check_aspects()
 
-        low = np.asarray(self.embodiment.action_low, dtype=np.float32)
-        high = np.asarray(self.embodiment.action_high, dtype=np.float32)
+        #: the command layer at ``control="commands"`` (one command per step), else None
+        self.command_layer: CommandLayer | None = None
+        if self._commands:
+            self.command_layer = make_command_layer(self.embodiment)
+            low, high = self.command_layer.low, self.command_layer.high
+        else:
+            low = np.asarray(self.embodiment.action_low, dtype=np.float32)
+            high = np.asarray(self.embodiment.action_high, dtype=np.float32)
         self.action_space = spaces.Box(low=low, high=high, dtype=np.float32)
         goal_low = np.tile(np.array([_XY_LOW, _XY_LOW, -1.0, -1.0], dtype=np.float32), n)
         goal_high = np.tile(np.array([_XY_HIGH, _XY_HIGH, 1.0, 1.0], dtype=np.float32), n)
@@ -269,6 +280,22 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
         self.achievements: list[dict[str, Any]] = []
 
     # ------------------------------------------------------------------ hooks
+    @property
+    def default_sequence_length(self) -> int:
+        """Steps allowed per sub-goal by default: :attr:`steps_per_subgoal` low-level
+        actions, or :meth:`_commands_per_subgoal` commands at ``control="commands"``.
+
+        The default of ``max_episode_steps`` (times the number of sub-goals) and
+        of the ALICE loop's longest sequence per sub-goal, sized per platform
+        and control level so that the analytic mechanism finishes every
+        sub-goal.
+        """
+        return self._commands_per_subgoal() if self._commands else int(self.steps_per_subgoal)
+
+    def _commands_per_subgoal(self) -> int:
+        """Commands allowed per sub-goal (hook; default :attr:`commands_per_subgoal`)."""
+        return int(self.commands_per_subgoal)
+
     def _check_aspects(self) -> None:
         """Reject metrics that use an aspect the embodiment cannot match."""
         check = getattr(self.embodiment, "check_metrics_aspects", None)
@@ -514,7 +541,10 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
         Finite values outside the action Box are clipped to it.  An action
         with a NaN or infinite entry is not applied: the episode ends
         (``truncated``) with ``info["fault"]`` starting ``"non-finite action"``
-        and ``info["invalid_action"] = True``.
+        and ``info["invalid_action"] = True``.  ``info["sim_steps"]`` counts the
+        low-level control steps the action took: 1 at the low level, the
+        command's length at ``control="commands"`` (0 for a no-op command or a
+        non-finite action).
 
         Raises:
             InputError: an action of another shape than ``action_space.shape``,
@@ -530,18 +560,24 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
         self._steps += 1
         if not np.isfinite(a).all():  # NaN or +-inf anywhere: the episode ends, nothing moves
             bad = np.flatnonzero(~np.isfinite(a)).tolist()
-            fault = f"non-finite action: entries {bad} are NaN or infinite"
-            return self._end_with_fault(fault, self._safe_poses(), invalid=True)
+            return self._end_with_fault(f"non-finite action: entries {bad} are NaN or infinite",
+                                        self._safe_poses(), invalid=True, sim_steps=0)
         if a.dtype != np.float32:
             a = a.astype(np.float64)  # clip before narrowing: 1e300 is finite, clipped to the Box
         a = np.clip(a, self._action_low, self._action_high).astype(np.float32, copy=False)
+        sim_steps = 1
+        fault: str | None = None
         try:
-            self.embodiment.step(a)
-            fault = self.embodiment.fault()
+            if self.command_layer is not None:  # one command through the body's controller
+                sim_steps, fault = self.command_layer.execute(a)
+            else:
+                self.embodiment.step(a)
+                fault = self.embodiment.fault()
         except Exception as exc:  # physics blew up: never raise out of step
             fault = f"unstable: {type(exc).__name__}: {exc}"
         if fault is not None:
-            return self._end_with_fault(fault, self._safe_poses(), invalid=False)
+            return self._end_with_fault(fault, self._safe_poses(), invalid=False,
+                                        sim_steps=sim_steps)
         poses = self.embodiment.object_poses()
         achieved = encode_poses(poses)
         self._advance(poses, achieved)
@@ -550,6 +586,7 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
         obs = self._observation(poses, achieved)
         info = self._info()
         info["invalid_action"] = False
+        info["sim_steps"] = sim_steps
         return obs, _total_reward(*self._last_errors, self.angle_weight), terminated, truncated, info
 
     def _action_error(self, action: Any, a: NDArray[Any]) -> InputError:
@@ -560,8 +597,9 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
         return InputError(f"must be a real-valued array of shape {shape} (the action_space, "
                           f"{self.action_space}), got {got}", argument="action")
 
-    def _end_with_fault(self, fault: str, poses: NDArray[np.float64], *, invalid: bool
-                        ) -> tuple[dict[str, NDArray[np.float32]], float, bool, bool, dict[str, Any]]:
+    def _end_with_fault(self, fault: str, poses: NDArray[np.float64], *, invalid: bool,
+                        sim_steps: int) -> tuple[dict[str, NDArray[np.float32]], float, bool,
+                                                 bool, dict[str, Any]]:
         """End the episode on ``fault``: a step result with ``info["fault"]`` (see class docs)."""
         self._fault = fault
         truncated = self._fault_ends_as_truncation(fault)
@@ -572,6 +610,7 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
         info = self._info(errors)
         info["fault"] = fault
         info["invalid_action"] = invalid
+        info["sim_steps"] = sim_steps
         return obs, _total_reward(*errors, self.angle_weight), not truncated, truncated, info
 
     def _safe_poses(self) -> NDArray[np.float64]:

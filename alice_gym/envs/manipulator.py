@@ -9,12 +9,16 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from alice_gym.embodiments.manipulator import ManipulatorEmbodiment
+from alice_gym.embodiments.manipulator import CONTROL_MODES, ManipulatorEmbodiment
 from alice_gym.envs.base import JabberwockyEnv
+from alice_gym.errors import ConfigurationError, choices_text
 from alice_gym.metrics import MetricSpec
 from alice_gym.workspace import Workspace
 
-__all__ = ["ManipulatorEnv"]
+__all__ = ["ManipulatorEnv", "CONTROLS"]
+
+#: The control levels: the arm's low-level modes and its command layer.
+CONTROLS = (*CONTROL_MODES, "commands")
 
 
 class ManipulatorEnv(JabberwockyEnv):
@@ -34,9 +38,18 @@ class ManipulatorEnv(JabberwockyEnv):
     > 0).  With ``control="joint"``: shoulder and elbow (0.05 rad), lift (1 cm)
     and wrist (10 degrees) position-target deltas, and suction.  Targets are
     clamped to the reachable set and joint limits; servos have force limits.
-    At both control levels, finite values outside ``[-1, 1]`` are clipped to
+    With ``control="commands"``: ``Box(-1, 1, (4,), float32)``, one
+    pick-and-place per step (:mod:`alice_gym.envs.command_control`):
+    ``select`` picks a block (``[-1, 1]`` in N equal bins, report order),
+    ``dx, dy`` (0.25 m at 1.0) and ``dtheta`` (pi at 1.0) place it relative to
+    its pose at the pick; the arm's scripted controller goes approach,
+    descend, suction on, lift, carry, rotate, place, release, retreat (at most
+    1500 control steps); ``info["sim_steps"]`` says how many it took.  A
+    stored command sequence transfers to other starts for the
+    ``relative_displacement`` and ``rotation`` metrics.
+    At every control level, finite values outside ``[-1, 1]`` are clipped to
     the Box; an action with a NaN or infinite entry is not applied and ends
-    the episode (see Episode end); an action of another shape than ``(5,)``
+    the episode (see Episode end); an action of another shape than the Box's
     raises :class:`~alice_gym.errors.InputError`.
 
     ## Observation space
@@ -75,10 +88,11 @@ class ManipulatorEnv(JabberwockyEnv):
     ``scenario`` (bundled name or demonstration path, default ``"report-run1"``),
     ``metrics`` (spec string, default ``"relative_displacement+rotation"``),
     ``granularity`` (``"fine"``, ``"coarse"``, ``"end"``; default the scenario's),
-    ``imitator_start``, ``control`` (``"cartesian"`` or ``"joint"``),
+    ``imitator_start``, ``control`` (``"cartesian"``, ``"joint"`` or ``"commands"``),
     ``position_tolerance`` (m, in ``(0, 1]``, default 0.01), ``angle_tolerance``
     (rad, in ``(0, pi]``, default 5 degrees), ``max_episode_steps`` (an integer
-    in ``[1, 10^9]``, default 600 per sub-goal), ``render_mode``
+    in ``[1, 10^9]``, default 600 per sub-goal, or 2N commands per sub-goal at
+    ``control="commands"``), ``render_mode``
     (``"rgb_array"``, ``"human"``), ``frame_skip`` (an integer in ``[1, 100]``,
     default 10 physics steps of 2 ms), ``angle_weight`` (m/rad, in
     ``[0, 1000]``).  A value of the wrong type or outside its range raises
@@ -114,12 +128,17 @@ class ManipulatorEnv(JabberwockyEnv):
             max_episode_steps=max_episode_steps, render_mode=render_mode, frame_skip=frame_skip,
             angle_weight=angle_weight,
         )
+        if control not in CONTROLS:
+            raise ConfigurationError(
+                f"unknown control {control!r}; valid: {choices_text(CONTROLS)}", argument="control"
+            )
         self.control = control
+        body_control = "cartesian" if control == "commands" else control
 
         def factory(objects: tuple[str, ...], footprints: NDArray[np.float64],
                     workspace: Workspace) -> ManipulatorEmbodiment:
             return ManipulatorEmbodiment(objects=objects, footprints=footprints,
-                                         workspace=workspace, control=control,
+                                         workspace=workspace, control=body_control,
                                          frame_skip=frame_skip)
 
         super().__init__(
@@ -127,9 +146,14 @@ class ManipulatorEnv(JabberwockyEnv):
             imitator_start=imitator_start, position_tolerance=position_tolerance,
             angle_tolerance=angle_tolerance, max_episode_steps=max_episode_steps,
             render_mode=render_mode, embodiment_factory=factory, angle_weight=angle_weight,
+            commands=control == "commands",
         )
         self.metadata = dict(self.metadata)
         self.metadata["render_fps"] = int(round(1.0 / self.embodiment.control_dt))
+
+    def _commands_per_subgoal(self) -> int:
+        """Two pick-and-places per block and sub-goal (one to place it, one to correct)."""
+        return 2 * self.n_objects
 
     @property
     def model(self) -> Any:

@@ -11,10 +11,14 @@ from numpy.typing import NDArray
 
 from alice_gym.embodiments.robots import RobotsEmbodiment
 from alice_gym.envs.base import JabberwockyEnv
+from alice_gym.errors import ConfigurationError, choices_text
 from alice_gym.metrics import MetricSpec
 from alice_gym.workspace import Workspace
 
-__all__ = ["RobotsEnv"]
+__all__ = ["RobotsEnv", "CONTROLS"]
+
+#: The control levels: wheel speeds, or the robots' command layer (way-points).
+CONTROLS = ("wheels", "commands")
 
 
 class RobotsEnv(JabberwockyEnv):
@@ -29,10 +33,19 @@ class RobotsEnv(JabberwockyEnv):
 
     ## Action space
     ``Box(-1, 1, (2N,), float32)``: left and right wheel speeds of each robot,
-    as fractions of ``max_wheel_speed`` (0.15 m/s).  Finite values outside
-    ``[-1, 1]`` are clipped to the Box; an action with a NaN or infinite entry
-    is not applied and ends the episode (see Episode end); an action of
-    another shape than ``(2N,)`` raises :class:`~alice_gym.errors.InputError`.
+    as fractions of ``max_wheel_speed`` (0.15 m/s) (``control="wheels"``, the
+    default).  With ``control="commands"``: ``Box(-1, 1, (2N,), float32)``
+    (``(3N,)`` with ``match_orientation``), one synchronised way-point per
+    robot and step (:mod:`alice_gym.envs.command_control`): ``(forward,
+    left)`` in the robot's own frame, 0.25 m at 1.0 (plus a heading change,
+    pi at 1.0), clamped onto the table; the robots' scripted controller drives
+    all of them there at once (at most 400 control steps) and lets them come
+    to rest; ``info["sim_steps"]`` says how many steps it took.  A stored
+    command sequence transfers to other starts and headings for displacement
+    metrics.  Finite values outside ``[-1, 1]`` are clipped to the Box; an
+    action with a NaN or infinite entry is not applied and ends the episode
+    (see Episode end); an action of another shape than the Box's raises
+    :class:`~alice_gym.errors.InputError`.
 
     ## Observation space
     ``Dict`` in the Gymnasium-Robotics convention:
@@ -70,12 +83,14 @@ class RobotsEnv(JabberwockyEnv):
     ``"relative_displacement"``), ``granularity``, ``imitator_start``,
     ``position_tolerance`` (m, in ``(0, 1]``, default 0.01), ``angle_tolerance``
     (rad, in ``(0, pi]``, default 5 degrees), ``max_episode_steps`` (an integer
-    in ``[1, 10^9]``, default 100 per sub-goal), ``angle_weight`` (m/rad, in
+    in ``[1, 10^9]``, default 100 per sub-goal, or 4 commands per sub-goal at
+    ``control="commands"``), ``angle_weight`` (m/rad, in
     ``[0, 1000]``), ``render_mode``
     (``"rgb_array"``, ``"human"``: a top-down image with coloured trails as in
     the report's figure 3), ``match_orientation`` (False), ``synchronised``
     (True: the scripted controller makes all robots wait for each other at every
-    sub-goal, as in the report's experiments).  ``match_orientation`` and
+    sub-goal, as in the report's experiments), ``control`` (``"wheels"`` or
+    ``"commands"``).  ``match_orientation`` and
     ``synchronised`` must be booleans.  A value of the wrong type or outside
     its range raises :class:`~alice_gym.errors.ConfigurationError` naming the
     argument.
@@ -102,13 +117,19 @@ class RobotsEnv(JabberwockyEnv):
         match_orientation: bool = False,
         synchronised: bool = True,
         angle_weight: float | None = None,
+        control: str = "wheels",
     ) -> None:
+        if control not in CONTROLS:
+            raise ConfigurationError(
+                f"unknown control {control!r}; valid: {choices_text(CONTROLS)}", argument="control"
+            )
+        self.control = control
         self._init_kwargs = dict(
             scenario=scenario, metrics=metrics, granularity=granularity,
             imitator_start=imitator_start, position_tolerance=position_tolerance,
             angle_tolerance=angle_tolerance, max_episode_steps=max_episode_steps,
             render_mode=render_mode, match_orientation=match_orientation,
-            synchronised=synchronised, angle_weight=angle_weight,
+            synchronised=synchronised, angle_weight=angle_weight, control=control,
         )
 
         def factory(objects: tuple[str, ...], footprints: NDArray[np.float64],
@@ -122,6 +143,7 @@ class RobotsEnv(JabberwockyEnv):
             imitator_start=imitator_start, position_tolerance=position_tolerance,
             angle_tolerance=angle_tolerance, max_episode_steps=max_episode_steps,
             render_mode=render_mode, embodiment_factory=factory, angle_weight=angle_weight,
+            commands=control == "commands",
         )
         self.settle_speed = 0.02  # m/s: a sub-goal counts once every robot is this slow
         size = self.embodiment.robot_size

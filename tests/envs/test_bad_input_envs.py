@@ -76,7 +76,7 @@ BAD_ENV_ARGS = [
     (MANIPULATOR, {"frame_skip": True}, "frame_skip", "an integer"),
     (MANIPULATOR, {"frame_skip": "10"}, "frame_skip", "an integer"),
     (MANIPULATOR, {"frame_skip": 10**400}, "frame_skip", "[1, 100]"),
-    (MANIPULATOR, {"control": "telekinesis"}, "control", "'cartesian' or 'joint'"),
+    (MANIPULATOR, {"control": "telekinesis"}, "control", "'cartesian', 'joint' or 'commands'"),
     (MANIPULATOR, {"max_episode_steps": 10**10}, "max_episode_steps", "[1, 1e+09]"),
     (ROBOTS, {"max_episode_steps": 0}, "max_episode_steps", "[1, 1e+09]"),
     (ROBOTS, {"max_episode_steps": 5.0}, "max_episode_steps", "an integer"),

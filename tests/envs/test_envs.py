@@ -251,7 +251,7 @@ def test_manipulator_control_modes_and_properties():
     env = gym.make("Jabberwocky-Manipulator-v0", control="joint").unwrapped
     env.reset(seed=0)
     assert env.frame_skip == 10 and env.model is not None and env.data is not None
-    with pytest.raises(ConfigurationError, match="'cartesian' or 'joint'"):
+    with pytest.raises(ConfigurationError, match="'cartesian', 'joint' or 'commands'"):
         gym.make("Jabberwocky-Manipulator-v0", control="telekinesis")
 
 
