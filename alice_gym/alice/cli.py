@@ -4,11 +4,13 @@
 
     alice-gym alice run SCENARIO --platform robots|manipulator --generator NAME --metrics SPEC
                     --exposures N [--seed S] [--no-history] [--random-starts]
-                    [--threshold T] [--granularity G] [--max-steps L] --out DIR
+                    [--threshold T] [--granularity G] [--max-steps L]
+                    [--control C] [--library FILE] --out DIR
     alice-gym alice plot DIR [DIR ...] [--out PNG]
 
 ``run`` writes ``record.csv`` (one row per exposure), ``library.json`` and
-``config.json`` into ``DIR``; ``plot`` draws library size and mean metric
+``config.json`` into ``DIR`` (``--library FILE`` starts from a library saved
+by an earlier run, for example on another demonstration); ``plot`` draws library size and mean metric
 against exposures for several run folders side by side, with the mean and the
 spread over seeds for folders whose configurations differ only in the seed.
 
@@ -40,7 +42,7 @@ def _check_run_values(args: argparse.Namespace) -> None:
         raise ConfigurationError(f"must be >= 1, got {args.exposures}", argument="--exposures")
     if args.seed < 0:
         raise ConfigurationError(f"must be >= 0, got {args.seed}", argument="--seed")
-    if args.max_steps < 1:
+    if args.max_steps is not None and args.max_steps < 1:
         raise ConfigurationError(f"must be >= 1, got {args.max_steps}", argument="--max-steps")
     if not (math.isfinite(args.threshold) and args.threshold >= 0):
         raise ConfigurationError(
@@ -87,12 +89,21 @@ def _cmd_run(args: argparse.Namespace) -> int:
         # PATH came from --generator NAME:PATH or from --generator-kwargs '{"path": ...}'
         where = "--generator" if ":" in args.generator else "--generator-kwargs"
         raise ConfigurationError(exc.reason, argument=where) from exc
+    library = None
+    if args.library is not None:
+        from alice_gym.alice.library import CorrespondenceLibrary
+        from alice_gym.cli import check_path_argument
+
+        check_path_argument(args.library, "--library", "a library.json or .npz file")
+        library = CorrespondenceLibrary.load(args.library)
+    env_kwargs: dict[str, Any] = {"control": args.control} if args.control else {}
     env = make_env(args.platform, scenario=args.scenario, metrics=args.metrics,
-                   granularity=args.granularity)  # fmt: skip
+                   granularity=args.granularity, **env_kwargs)  # fmt: skip
     try:
         record = run(env, mechanism, exposures=args.exposures, history=not args.no_history,
                      seed=args.seed, random_starts=args.random_starts, threshold=args.threshold,
-                     max_steps_per_subgoal=args.max_steps, progress=not args.quiet)  # fmt: skip
+                     max_steps_per_subgoal=args.max_steps, progress=not args.quiet,
+                     library=library)  # fmt: skip
     finally:
         env.close()
     config = dict(record.config)
@@ -149,8 +160,15 @@ def register(sub: Any) -> None:
     r.add_argument("--threshold", type=float, default=0.02, metavar="T",
                    help="similarity threshold of the library (key distance, default 0.02)")
     r.add_argument("--granularity", choices=GRANULARITIES, default=None)
-    r.add_argument("--max-steps", type=int, default=40, metavar="L",
-                   help="longest action sequence per sub-goal (default 40)")
+    r.add_argument("--max-steps", type=int, default=None, metavar="L",
+                   help="longest action sequence per sub-goal (default: the environment's "
+                        "default_sequence_length for its platform and control level)")
+    r.add_argument("--control", default=None, metavar="C",
+                   help="the environment's control level: commands (the body's own commands) "
+                        "or a low-level mode (default: the environment's)")
+    r.add_argument("--library", default=None, metavar="FILE",
+                   help="start from a library saved by an earlier run (its hits count from "
+                        "the first exposure)")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.add_argument("--out", required=True, metavar="DIR")
     r.set_defaults(func=_cmd_run)

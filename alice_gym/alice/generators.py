@@ -283,6 +283,11 @@ class RandomSearchMechanism:
         min_std: floor of the standard deviation (same units).
         smoothing: weight of the previous mean and std when refitting.
         warm_std: initial standard deviation around a warm start (same units).
+        command_std: initial standard deviation of a cold command-level search
+            (same units; smaller than ``init_std``, since a command's reach is
+            far larger than a typical sub-goal's effect).
+        retries: at command level, how often a stage that improves nothing is
+            repeated with half the spread before the search stops.
     """
 
     name = "random_search"
@@ -297,6 +302,8 @@ class RandomSearchMechanism:
         min_std: float = 0.05,
         smoothing: float = 0.1,
         warm_std: float = 0.1,
+        command_std: float = 0.1,
+        retries: int = 2,
     ) -> None:
         for arg, value in (("knots", knots), ("population", population),
                            ("iterations", iterations), ("elites", elites)):  # fmt: skip
@@ -307,7 +314,8 @@ class RandomSearchMechanism:
                 f"must be <= population ({population}), got {elites}", argument="elites"
             )
         for arg, fvalue, hi in (("init_std", init_std, math.inf), ("min_std", min_std, math.inf),
-                                ("smoothing", smoothing, 1.0), ("warm_std", warm_std, math.inf)):
+                                ("smoothing", smoothing, 1.0), ("warm_std", warm_std, math.inf),
+                                ("command_std", command_std, math.inf)):
             _check_fraction(fvalue, arg, hi)
         self.knots = knots
         self.population = population
@@ -317,34 +325,61 @@ class RandomSearchMechanism:
         self.min_std = float(min_std)
         self.smoothing = float(smoothing)
         self.warm_std = float(warm_std)
+        self.command_std = float(command_std)
+        if isinstance(retries, bool) or not isinstance(retries, int) or not 0 <= retries <= 10:
+            raise ConfigurationError(f"must be an integer in 0..10, got {retries!r}",
+                                     argument="retries")
+        self.retries = retries
 
     def _expand(self, params: NDArray[np.float64], length: int) -> NDArray[np.float64]:
         hold = math.ceil(length / params.shape[0])
         return np.repeat(params, hold, axis=0)[:length]
 
     def propose(self, env: Any, situation: Situation) -> NDArray[np.float32]:
-        """The best rollout's prefix up to its lowest-cost step (restores the snapshot)."""
-        low, high = _bounds(env)
-        lo = low.astype(np.float64)
-        hi = high.astype(np.float64)
-        span = hi - lo
-        rng = situation.rng
+        """The best rollout's prefix up to its lowest-cost step (restores the snapshot).
+
+        At the low level the whole sequence is searched at once; at command
+        level (``env.command_layer``) one command at a time (see
+        :meth:`_propose_commands`).
+        """
+        if getattr(env, "command_layer", None) is not None:
+            return self._propose_commands(env, situation)
+        lo, hi = (b.astype(np.float64) for b in _bounds(env))
         warm = situation.warm_start
         if warm is None:
-            length = situation.max_steps
-            base = np.zeros((length, lo.shape[0]))
-            mean = np.broadcast_to((lo + hi) / 2, (min(self.knots, length), lo.shape[0])).copy()
-            std = np.broadcast_to(self.init_std * span, mean.shape).copy()
-        else:  # search offsets around the stored sequence
+            base = np.zeros((situation.max_steps, lo.shape[0]))
+        else:
             base = np.asarray(warm, dtype=np.float64)
-            length = base.shape[0]
-            mean = np.zeros((min(self.knots, length), lo.shape[0]))
-            std = np.broadcast_to(self.warm_std * span, mean.shape).copy()
+        best, _ = self._search(env, situation, base, cold=warm is None)
+        env.set_state(situation.snapshot)
+        return _as_sequence(env, best)
+
+    def _search(self, env: Any, situation: Situation, base: NDArray[np.float64], *, cold: bool
+                ) -> tuple[NDArray[np.float64], float]:
+        """CEM from ``situation.snapshot`` over sequences of ``len(base)`` actions:
+        ``(best prefix, its cost)``.
+
+        Cold: the Gaussian over knot actions starts at the action range's centre
+        with ``init_std``; warm: it is over offsets added to ``base``, starts at
+        zero with ``warm_std``, and ``base`` itself is the first candidate.
+        """
+        low, high = _bounds(env)
+        lo, hi = low.astype(np.float64), high.astype(np.float64)
+        span = hi - lo
+        rng = situation.rng
+        length = base.shape[0]
+        shape = (min(self.knots, length), lo.shape[0])
+        if cold:
+            mean = np.broadcast_to((lo + hi) / 2, shape).copy()
+            std = np.broadcast_to(self.init_std * span, shape).copy()
+        else:
+            mean = np.zeros(shape)
+            std = np.broadcast_to(self.warm_std * span, shape).copy()
         best_cost = math.inf
-        best: NDArray[np.float64] | None = None
+        best = np.clip(np.zeros((1, lo.shape[0])), lo, hi)  # if every candidate faults: stay
         for it in range(self.iterations):
-            cand = rng.normal(mean, std, size=(self.population, *mean.shape))
-            if warm is None:
+            cand = rng.normal(mean, std, size=(self.population, *shape))
+            if cold:
                 np.clip(cand, lo, hi, out=cand)
             elif it == 0:
                 cand[0] = 0.0  # the warm start itself
@@ -362,10 +397,123 @@ class RandomSearchMechanism:
             s = self.smoothing
             mean = s * mean + (1 - s) * elite.mean(axis=0)
             std = np.maximum(s * std + (1 - s) * elite.std(axis=0), self.min_std * span)
+        return best, best_cost
+
+    def _search_command(self, env: Any, situation: Situation, base: NDArray[np.float64], *,
+                        cold: bool, scale: float = 1.0) -> tuple[NDArray[np.float64], float]:
+        """CEM over one command from ``situation.snapshot``, factored by the command
+        layer's groups: ``(best command (1, A), its cost)``.
+
+        Each group of action dimensions (one robot's way-point; the whole
+        pick-and-place) is refitted to the elites of *its own objects'*
+        metric, since one robot's command barely changes another's effect;
+        the proposal combines every group's best and is checked by one more
+        rollout.  A categorical dimension (the manipulator's block choice) is
+        drawn from a distribution over its values, refitted to the elites'
+        choices.  Cold: the Gaussian starts at the no-op (the range's centre)
+        with ``command_std`` and the categories uniform, and the no-op is the
+        first candidate; warm: at ``base`` with ``warm_std`` and most weight on
+        its category, and ``base`` itself is the first candidate.  ``scale``
+        multiplies either standard deviation.
+        """
+        low, high = _bounds(env)
+        lo, hi = low.astype(np.float64), high.astype(np.float64)
+        span = hi - lo
+        layer = env.command_layer
+        groups = layer.groups()
+        rng = situation.rng
+        mean = ((lo + hi) / 2 if cold else np.asarray(base, dtype=np.float64)).copy()
+        std = (self.command_std if cold else self.warm_std) * scale * span
+        choices = [(d, np.asarray(v, dtype=np.float64)) for d, v in layer.categorical()]
+        probs = []
+        for d, values in choices:
+            p = np.full(len(values), 1.0 / len(values))
+            if not cold:
+                p = 0.25 * p + 0.75 * (np.abs(values - base[d]) == np.abs(values - base[d]).min())
+            probs.append(p / p.sum())
+        best_cost, best = math.inf, np.clip(mean, lo, hi)[None]
+        for it in range(self.iterations):
+            cand = np.clip(rng.normal(mean, std, size=(self.population, lo.shape[0])), lo, hi)
+            for (d, values), p in zip(choices, probs):
+                cand[:, d] = values[rng.choice(len(values), size=self.population, p=p)]
+            if it == 0:
+                cand[0] = np.clip(mean, lo, hi)  # the no-op, or the warm start itself
+            per_object = np.empty((self.population, len(situation.targets)))
+            for j in range(self.population):
+                poses, fault = rollout_poses(env, situation, cand[j : j + 1], restore=False)
+                per_object[j] = math.inf if fault else np.sum(
+                    env.metric_spec.batch_values(poses, situation.targets,
+                                                 angle_weight=env.angle_weight), axis=0)
+            combined = mean.copy()
+            s = self.smoothing
+            for dims, objects in groups:
+                cost_g = per_object[:, objects].sum(axis=1)
+                order = np.argsort(cost_g, kind="stable")
+                combined[dims] = cand[order[0], dims]
+                elite = cand[order[: self.elites]][:, dims]
+                mean[dims] = s * mean[dims] + (1 - s) * elite.mean(axis=0)
+                std[dims] = np.maximum(s * std[dims] + (1 - s) * elite.std(axis=0),
+                                       self.min_std * span[dims])
+            elites = cand[np.argsort(per_object.sum(axis=1), kind="stable")[: self.elites]]
+            for i, (d, values) in enumerate(choices):
+                counts = np.array([np.sum(elites[:, d] == v) for v in values], dtype=np.float64)
+                floor = 0.05 / len(values)  # every category stays possible
+                probs[i] = np.maximum(s * probs[i] + (1 - s) * counts / counts.sum(), floor)
+                probs[i] /= probs[i].sum()
+            totals = per_object.sum(axis=1)
+            for option in (cand[int(np.argmin(totals))], combined):
+                poses, fault = rollout_poses(env, situation, option[None], restore=False)
+                c = math.inf if fault else float(sequence_costs(env, situation, poses)[-1])
+                if c < best_cost:
+                    best_cost, best = c, option[None].copy()
+        return best, best_cost
+
+    def _propose_commands(self, env: Any, situation: Situation) -> NDArray[np.float32]:
+        """Command level: a CEM search for each command in turn, from where the previous left off.
+
+        Each stage searches one command from the state the commands chosen so
+        far reach; the search stops when the sub-goal is within tolerance, when
+        a stage improves nothing even with its spread halved ``retries`` times
+        (a finer correction), or after ``max_steps`` commands.  With a warm
+        start, stage ``s`` searches around its ``s``-th command, and the
+        proposal is whichever of the warm sequence and the search's result
+        scores better.
+        """
+        dim = _bounds(env)[0].shape[0]
+        cost_of = env.metric_spec.cost_function(env.angle_weight, env.position_tolerance,
+                                                env.angle_tolerance)
+        warm = situation.warm_start
+        chosen: list[NDArray[np.float64]] = []
+        stage = _replace(situation)  # rollouts from each stage's own snapshot
+        value, ok = cost_of(env.embodiment.object_poses(), situation.targets)
+        scale = 1.0
+        while len(chosen) < situation.max_steps and not ok:
+            s = len(chosen)
+            base = (np.zeros((1, dim)) if warm is None or s >= len(warm)
+                    else np.asarray(warm[s : s + 1], dtype=np.float64))
+            step, cost = self._search_command(env, stage, base[0], scale=scale,
+                                              cold=warm is None or s >= len(warm))
+            if not cost < value - 1e-9:
+                if scale <= 0.5 ** self.retries:
+                    break
+                scale *= 0.5  # nothing better within this spread: look closer
+                continue
+            scale = 1.0
+            chosen.append(step[0])
+            poses, fault = rollout_poses(env, stage, step[:1], restore=False)
+            if fault:
+                break
+            value, ok = cost_of(poses[-1], situation.targets)
+            stage.snapshot = env.get_state()
+        situation.env_steps, situation.sim_steps = stage.env_steps, stage.sim_steps
         env.set_state(situation.snapshot)
-        if best is None:  # every candidate faulted: stay still if possible
-            best = np.clip(np.zeros((1, lo.shape[0])), lo, hi)
-        return _as_sequence(env, best)
+        result = np.asarray(chosen) if chosen else np.zeros((1, dim))
+        if warm is not None:
+            poses, fault = rollout_poses(env, situation, warm)
+            warm_value = math.inf if fault else cost_of(poses[-1], situation.targets)[0]
+            if not chosen or warm_value <= value:
+                result = np.asarray(warm, dtype=np.float64)
+        return _as_sequence(env, result)
 
 
 class AnalyticMechanism:

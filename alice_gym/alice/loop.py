@@ -97,7 +97,8 @@ class Record:
     Attributes:
         rows: one dict per exposure with the keys of :data:`RECORD_COLUMNS`,
             plus ``subgoal_metrics``: the summed metric at the end of each
-            sub-goal, in order (kept in memory, not written by :meth:`to_csv`).
+            sub-goal, in order, and ``subgoal_success``: whether each was
+            achieved (both kept in memory, not written by :meth:`to_csv`).
         library: the correspondence library at the end.
         config: the run's configuration (JSON-serialisable).
     """
@@ -559,6 +560,7 @@ def run(
         env_steps = sim_steps = 0
         created = modified = hits = gen_calls = actions_done = achieved = 0
         values: list[float] = []
+        oks: list[bool] = []
         first_step = hist.total
         if random_starts:
             if exposure == 0:
@@ -573,6 +575,7 @@ def run(
             targets = target_fns[k](poses0)
             if faulted:  # the episode ended: the rest score as if nothing moved
                 values.append(cost_of(poses0, targets)[0])
+                oks.append(False)
                 continue
             base.begin_subgoal(k, targets, poses0)
             snapshot = base.get_state()
@@ -646,6 +649,7 @@ def run(
             value, ok = cost_of(end, targets)
             achieved += ok
             values.append(value)
+            oks.append(bool(ok))
             if seq_obj is not None and math.isfinite(value):
                 library.record_use(entry, seq_obj, value, ok)
             env_steps += sit.env_steps
@@ -672,6 +676,7 @@ def run(
             "env_steps": env_steps,
             "sim_steps": sim_steps + counted.sim_steps,
             "subgoal_metrics": [_float(v) for v in values],
+            "subgoal_success": oks,
         }
         record.rows.append(row)
         if bar is not None:
