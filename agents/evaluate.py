@@ -37,6 +37,7 @@ import alice_gym  # noqa: F401  (registers the environment ids)
 from agents import SEED_MAX, CliParser
 from alice_gym.errors import AliceGymError, ConfigurationError
 from alice_gym.io import atomic_write_text, parse_json_object
+from alice_gym.numeric import int_option
 
 __all__ = ["evaluate_model", "load_run_policy", "model_parser", "check_model_args",
            "run_model_command", "main"]
@@ -141,8 +142,8 @@ def model_parser(prog: str, description: str, episodes: int) -> argparse.Argumen
     """The command line shared by ``agents.evaluate`` and ``agents.diagnose``."""
     p = CliParser(prog=prog, description=description)
     p.add_argument("model", help="a model zip written by agents.train")
-    p.add_argument("--episodes", type=int, default=episodes, help="at least 1")
-    p.add_argument("--seed", type=int, default=50_000,
+    p.add_argument("--episodes", type=int_option, default=episodes, help="at least 1")
+    p.add_argument("--seed", type=int_option, default=50_000,
                    help=f"first start's seed, in [0, {SEED_MAX}]")
     p.add_argument("--env-kwargs", default="{}", help="JSON object overriding the run's kwargs")
     p.add_argument("--per-block-kwargs", default="{}",
@@ -150,7 +151,7 @@ def model_parser(prog: str, description: str, episodes: int) -> argparse.Argumen
                         "and block selection "
                         f"(keys: {', '.join(POLICY_VIEW_KEYS)})")
     p.add_argument("--out", default=None, help="also write the JSON here (a file)")
-    p.add_argument("--threads", type=int, default=1,
+    p.add_argument("--threads", type=int_option, default=1,
                    help=f"torch threads, in [1, {MAX_THREADS}] (default 1: several evaluations "
                         "share the cores)")
     return p

@@ -59,6 +59,7 @@ import yaml
 import alice_gym  # noqa: F401  (registers the environment ids)
 from alice_gym.errors import AliceGymError, ConfigurationError, choices_text
 from alice_gym.io import atomic_write_text, parse_json_object
+from alice_gym.numeric import int_option
 
 HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
 #: the most environments ``--n-envs`` (or ``n_envs``) and threads ``--threads`` accept
@@ -162,7 +163,8 @@ def resolve_hyperparams(algo: str, env_id: str, overrides: dict[str, Any],
                         hyperparams_dir: Path = HYPERPARAMS_DIR) -> dict[str, Any]:
     """``default`` entry, then the env id's entry, then the overrides; validated against SB3."""
     if not Path(hyperparams_dir).is_dir():
-        raise TrainConfigurationError(f"no such folder: {str(hyperparams_dir)!r}",
+        what = "is not a folder" if Path(hyperparams_dir).exists() else "no such folder"
+        raise TrainConfigurationError(f"{what}: {str(hyperparams_dir)!r}",
                                       argument="--hyperparams-dir")
     path = Path(hyperparams_dir) / f"{algo}.yml"
     entries = load_yaml(path)
@@ -607,9 +609,9 @@ def _eval_freq(text: str) -> int:
     if text.strip().lower() == "off":
         return 0
     try:
-        return int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1 or 'off', got {text!r}") from None
+        return int_option(text)
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1 or 'off', got {text!r:.40}") from None
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -620,8 +622,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--env", default="Jabberwocky-Robots-v0")
     p.add_argument("--algo", default="sac", help=f"{', '.join(ALGOS)}")
     p.add_argument("--her", action="store_true", help="HerReplayBuffer (off-policy algorithms)")
-    p.add_argument("--seed", type=int, default=0, help=f"in [0, {SEED_MAX}]")
-    p.add_argument("--timesteps", type=int, default=None,
+    p.add_argument("--seed", type=int_option, default=0, help=f"in [0, {SEED_MAX}]")
+    p.add_argument("--timesteps", type=int_option, default=None,
                    help="at least 1 (default: n_timesteps of the YAML)")
     p.add_argument("--out", required=True, help="the run folder")
     p.add_argument("--env-kwargs", default="{}", help="JSON object of constructor kwargs")
@@ -631,11 +633,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--eval-freq", type=_eval_freq, default=10_000,
                    help="env steps between evaluations, at least 1 (0 or 'off': only the "
                         "final one)")
-    p.add_argument("--eval-episodes", type=int, default=20, help="at least 1")
-    p.add_argument("--final-eval-episodes", type=int, default=100, help="at least 1")
-    p.add_argument("--eval-seed", type=int, default=10_000, help=f"in [0, {SEED_MAX}]")
-    p.add_argument("--n-envs", type=int, default=None, help=f"in [1, {MAX_N_ENVS}]")
-    p.add_argument("--threads", type=int, default=1, help=f"torch threads, in [1, {MAX_THREADS}]")
+    p.add_argument("--eval-episodes", type=int_option, default=20, help="at least 1")
+    p.add_argument("--final-eval-episodes", type=int_option, default=100, help="at least 1")
+    p.add_argument("--eval-seed", type=int_option, default=10_000, help=f"in [0, {SEED_MAX}]")
+    p.add_argument("--n-envs", type=int_option, default=None, help=f"in [1, {MAX_N_ENVS}]")
+    p.add_argument("--threads", type=int_option, default=1, help=f"torch threads, in [1, {MAX_THREADS}]")
     p.add_argument("--init-model", default=None,
                    help="start from the parameters of this model zip (same algorithm and "
                         "spaces; its steps do not count here); unpickles code: trust the file")

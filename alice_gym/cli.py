@@ -32,6 +32,7 @@ import numpy as np
 
 from alice_gym.errors import AliceGymError, ConfigurationError, InputError, choices_text
 from alice_gym.motion import BLOCKED_POLICIES
+from alice_gym.numeric import float_option
 from alice_gym.solver import SOLVE_ORDERS
 from alice_gym.subgoals import GRANULARITIES
 
@@ -205,9 +206,9 @@ def build_parser() -> argparse.ArgumentParser:
     def granularity(p: argparse.ArgumentParser) -> None:
         p.add_argument("--granularity", choices=GRANULARITIES, default=None,
                        help="sub-goal granularity preset (default: the scenario's, else fine)")
-        p.add_argument("--direction-threshold", type=float, default=None, metavar="DEG",
+        p.add_argument("--direction-threshold", type=float_option(allow_inf=True), default=None, metavar="DEG",
                        help="explicit direction-change threshold in degrees")
-        p.add_argument("--rotation-threshold", type=float, default=None, metavar="DEG",
+        p.add_argument("--rotation-threshold", type=float_option(allow_inf=True), default=None, metavar="DEG",
                        help="explicit rotation threshold in degrees")
 
     p = sub.add_parser("subgoals", help="print the critical frames of a demonstration")

@@ -19,6 +19,7 @@
 from __future__ import annotations
 
 import contextlib
+import errno
 import io
 import json
 import math
@@ -70,9 +71,24 @@ def _kind_of(mode: int) -> str:
 
 def _resolve_target(target: Path) -> Path:
     """Follow a symlink to the file it names (which may not exist yet)."""
-    if target.is_symlink():
+    try:
+        link = target.is_symlink()
+    except OSError:  # e.g. a name too long: reported by the caller's os.stat
+        return target
+    if link:
         return Path(os.path.realpath(target))
     return target
+
+
+#: the longest file name kept in a temporary name (bytes), so that
+#: ``.NAME.XXXXXXXX.staging`` fits the 255-byte name limit of common file systems
+_TEMP_NAME_BYTES = 100
+
+
+def _temp_prefix(name: str) -> str:
+    """``.NAME.`` for a temporary file or folder beside ``NAME`` (long names shortened)."""
+    short = name.encode("utf-8", "surrogateescape")[:_TEMP_NAME_BYTES]
+    return f".{short.decode('utf-8', 'ignore')}."
 
 
 def atomic_write(path: str | PathLike[str], writer: Callable[[IO[bytes]], None]) -> None:
@@ -99,7 +115,7 @@ def atomic_write(path: str | PathLike[str], writer: Callable[[IO[bytes]], None])
         )
     directory = target.parent if str(target.parent) else Path(".")
     directory.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=directory)
+    fd, tmp = tempfile.mkstemp(prefix=_temp_prefix(target.name), suffix=".tmp", dir=directory)
     try:
         with os.fdopen(fd, "wb") as handle:
             writer(handle)
@@ -179,6 +195,10 @@ def check_output_path(
     if path is None or str(path).strip() == "":
         raise ConfigurationError("is an empty path; give a file or folder name", argument=argument)
     shown = str(path)
+    if kind == "file" and (shown.endswith(("/", os.sep)) or os.path.basename(shown) in (".", "..")):
+        # Path() would drop the slash (or '.') and name the parent: never write there
+        raise ConfigurationError(f"{shown!r} names a folder; expected a file name",
+                                 argument=argument)
     target = _resolve_target(Path(path))  # a symlink is checked as what it names
     try:
         mode: int | None = os.stat(target).st_mode
@@ -187,6 +207,11 @@ def check_output_path(
     except NotADirectoryError:
         mode = None  # a parent is a file: reported below
     except OSError as exc:
+        if exc.errno == errno.ENAMETOOLONG:
+            brief = shown if len(shown) <= 60 else f"{shown[:40]}...{shown[-12:]}"
+            raise ConfigurationError(
+                f"cannot use {brief!r} ({len(shown)} characters): a name in it is longer than "
+                "the file system allows", argument=argument) from None
         raise ConfigurationError(f"cannot use {shown!r}: {exc.strerror}", argument=argument) from exc
     if kind == "dir":
         if mode is not None and not stat.S_ISDIR(mode):
@@ -244,7 +269,7 @@ def staged_output_dir(path: str | PathLike[str], *, argument: str = "--out") -> 
     target = _resolve_target(check_output_path(path, argument=argument, kind="dir"))
     parent = target.parent if str(target.parent) else Path(".")  # beside the real folder
     parent.mkdir(parents=True, exist_ok=True)
-    scratch = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".staging", dir=parent))
+    scratch = Path(tempfile.mkdtemp(prefix=_temp_prefix(target.name), suffix=".staging", dir=parent))
     try:
         yield scratch
         target.mkdir(parents=True, exist_ok=True)

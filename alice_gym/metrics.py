@@ -37,7 +37,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from alice_gym.angles import angle_diff, circular_mean, wrap_angle
 from alice_gym.errors import MetricSpecError, choices_text
-from alice_gym.numeric import MAX_ANGLE, fmt, parse_number
+from alice_gym.numeric import MAX_ANGLE, fmt, parse_number, quote
 
 __all__ = [
     "DISPLACEMENT_METRICS",
@@ -532,7 +532,7 @@ def metric_value(
 
 
 def _unknown_metric_message(name: str) -> str:
-    msg = f"unknown metric {name!r}; expected {choices_text(METRIC_NAMES + (_NONE,))}"
+    msg = f"unknown metric {quote(name)}; expected {choices_text(METRIC_NAMES + (_NONE,))}"
     close = difflib.get_close_matches(name, METRIC_NAMES, n=1)
     return msg + (f" (did you mean {close[0]!r}?)" if close else "")
 
@@ -1025,13 +1025,13 @@ def _check_objects(objects: Sequence[str]) -> None:
     seen: set[str] = set()
     for name in objects:
         if not isinstance(name, str) or not name.strip() or name != name.strip():
-            raise MetricSpecError(f"object names must be non-empty trimmed strings, got {name!r}",
+            raise MetricSpecError(f"object names must be non-empty trimmed strings, got {name!r:.60}",
                                   argument="objects")
         if any(c in name for c in "=,+*()"):
-            raise MetricSpecError(f"object name {name!r} must not contain '=,+*()'",
+            raise MetricSpecError(f"object name {name!r:.60} must not contain '=,+*()'",
                                   argument="objects")
         if name in seen:
-            raise MetricSpecError(f"duplicate object name {name!r}", argument="objects")
+            raise MetricSpecError(f"duplicate object name {name!r:.60}", argument="objects")
         seen.add(name)
 
 
@@ -1048,12 +1048,12 @@ def _parse_term(text: str) -> Term:
         w_text, body = body.split("*", 1)
         weight = _parse_float(w_text.strip(), "weight")
         if weight <= 0.0:
-            raise MetricSpecError(f"weight {w_text.strip()!r} must be > 0", argument="metrics")
+            raise MetricSpecError(f"weight {quote(w_text)} must be > 0", argument="metrics")
         body = body.strip()
     feature = 0.0
     if "(" in body:
         if not body.endswith(")"):
-            raise MetricSpecError(f"unbalanced parenthesis in term {text.strip()!r}",
+            raise MetricSpecError(f"unbalanced parenthesis in term {quote(text)}",
                                   argument="metrics")
         name, arg = body[:-1].split("(", 1)
         name = name.strip()
@@ -1061,7 +1061,7 @@ def _parse_term(text: str) -> Term:
             if name not in METRIC_NAMES:
                 raise MetricSpecError(_unknown_metric_message(name), argument="metrics")
             raise MetricSpecError(
-                f"only 'parallel_orientation(DEGREES)' takes an argument, not {name!r}",
+                f"only 'parallel_orientation(DEGREES)' takes an argument, not {quote(name)}",
                 argument="metrics",
             )
         feature = math.radians(_parse_float(arg.strip(), "feature angle (degrees)"))
@@ -1085,7 +1085,7 @@ def _parse_object_metric(text: str, combination: str, symmetric: bool,
         return ObjectMetric((), combination, symmetric)
     parts = _TERM_SPLIT.split(body)  # "+" separates terms, except in exponents like 1e+3
     if any(not p.strip() for p in parts):
-        raise MetricSpecError(f"empty term in {body!r}{where}", argument="metrics")
+        raise MetricSpecError(f"empty term in {quote(body)}{where}", argument="metrics")
     return ObjectMetric(tuple(_parse_term(p) for p in parts), combination, symmetric)
 
 
@@ -1150,7 +1150,7 @@ def parse_metrics(
         for key, value in spec.items():
             if not isinstance(key, str) or not isinstance(value, str):
                 raise MetricSpecError(
-                    f"mapping must be object name -> spec text, got {key!r}: {value!r:.40}",
+                    f"mapping must be object name -> spec text, got {key!r:.40}: {value!r:.40}",
                     argument="metrics",
                 )
             entries.append((key.strip(), value))
@@ -1167,7 +1167,7 @@ def parse_metrics(
             if "," in text:
                 raise MetricSpecError(
                     f"',' separates per-object specs 'object=terms' (objects "
-                    f"{choices_text(objects)}); join terms of one object with '+': {text!r}",
+                    f"{choices_text(objects)}); join terms of one object with '+': {quote(text)}",
                     argument="metrics",
                 )
             m = _parse_object_metric(text, combination, symmetric)
@@ -1175,10 +1175,10 @@ def parse_metrics(
         entries = []
         for part in text.split(","):
             if not part.strip():
-                raise MetricSpecError(f"empty entry in {text!r}", argument="metrics")
+                raise MetricSpecError(f"empty entry in {quote(text)}", argument="metrics")
             if part.count("=") != 1:
                 raise MetricSpecError(
-                    f"entry {part.strip()!r} must read 'object=terms' "
+                    f"entry {quote(part)} must read 'object=terms' "
                     f"(objects {choices_text(objects)} or '*')",
                     argument="metrics",
                 )
@@ -1198,11 +1198,11 @@ def parse_metrics(
             continue
         if key not in objects:
             raise MetricSpecError(
-                f"unknown object {key!r}; expected {choices_text(objects + (_DEFAULT_KEY,))}",
+                f"unknown object {quote(key)}; expected {choices_text(objects + (_DEFAULT_KEY,))}",
                 argument="metrics",
             )
         if key in given:
-            raise MetricSpecError(f"object {key!r} given twice", argument="metrics")
+            raise MetricSpecError(f"object {quote(key)} given twice", argument="metrics")
         given[key] = _parse_object_metric(value, combination, symmetric, key)
     missing = [n for n in objects if n not in given]
     if missing and default is None:

@@ -39,6 +39,9 @@ from alice_gym.errors import InputError
 __all__ = [
     "parse_number",
     "parse_count",
+    "parse_integer",
+    "float_option",
+    "int_option",
     "fmt",
     "quote",
     "pose_range_problem",
@@ -66,6 +69,9 @@ MAX_COUNT_DIGITS = 15
 
 _NUMBER = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?", re.ASCII)
 _COUNT = re.compile(r"[0-9]+", re.ASCII)
+_INTEGER = re.compile(r"[+-]?[0-9]+", re.ASCII)
+#: the whitespace ignored around a field: ASCII only (no-break and other Unicode spaces are not)
+_SPACE = " \t\r\n\f\v"
 #: Longest number text shown in a message.
 _SHOW = 40
 
@@ -107,7 +113,7 @@ def parse_number(
         error: the text is not a plain ASCII decimal number, or its value
             overflows a float (e.g. ``1e999``).
     """
-    s = text.strip() if isinstance(text, str) else None
+    s = text.strip(_SPACE) if isinstance(text, str) else None
     if s is not None and s.lower().lstrip("+-") in ("nan", "inf", "infinity"):
         raise error(f"{what}: expected a finite number, got {quote(s)}", path=path, line=line,
                     argument=argument)
@@ -136,11 +142,68 @@ def parse_count(
     Raises:
         error: anything but 1 to :data:`MAX_COUNT_DIGITS` ASCII digits.
     """
-    s = text.strip()
+    s = text.strip(_SPACE)
     if _COUNT.fullmatch(s) is None or len(s) > MAX_COUNT_DIGITS:
         raise error(f"expected {what} (at most {MAX_COUNT_DIGITS} ASCII digits 0-9), got "
                     f"{quote(s)}", path=path, line=line, argument=argument)
     return int(s)
+
+
+def parse_integer(
+    text: str,
+    what: str,
+    *,
+    path: PathArg | None = None,
+    line: int | None = None,
+    argument: str | None = None,
+    error: type[InputError] = InputError,
+    max_digits: int = MAX_COUNT_DIGITS,
+) -> int:
+    """An integer from a text field: an optional ASCII sign and 1 to ``max_digits``
+    ASCII digits (no ``1_0``, no non-ASCII digits such as ``٣``, no ``1e3``).
+
+    Raises:
+        error: anything else.
+    """
+    s = text.strip(_SPACE) if isinstance(text, str) else ""
+    if _INTEGER.fullmatch(s) is None or len(s.lstrip("+-")) > max_digits:
+        shown = quote(text) if isinstance(text, str) else f"{text!r:.40}"
+        raise error(f"{what}: expected an integer (an optional sign and at most "
+                    f"{max_digits} ASCII digits 0-9), got {shown}", path=path, line=line,
+                    argument=argument)
+    return int(s)
+
+
+def float_option(*, allow_inf: bool = False) -> Any:
+    """An ``argparse`` ``type=`` for a number option, by :func:`parse_number`'s grammar.
+
+    ``allow_inf`` also accepts ``inf`` (for an option that documents it, such as
+    a threshold where ``inf`` means never).  A bad value is a usage error naming
+    the option (``argparse.ArgumentTypeError``).
+    """
+    import argparse
+
+    def convert(text: str) -> float:
+        if allow_inf and text.strip(_SPACE).lower() in ("inf", "+inf", "infinity", "+infinity"):
+            return math.inf
+        try:
+            return parse_number(text, "value")
+        except InputError as exc:
+            raise argparse.ArgumentTypeError(exc.reason.removeprefix("value: ")) from None
+
+    convert.__name__ = "number"
+    return convert
+
+
+def int_option(text: str) -> int:
+    """An ``argparse`` ``type=`` for an integer option, by :func:`parse_integer`'s grammar
+    (up to 100 digits: the option's range check reports a large value)."""
+    import argparse
+
+    try:  # the option's own range check names it (and the range) for a long number
+        return parse_integer(text, "value", max_digits=100)
+    except InputError as exc:
+        raise argparse.ArgumentTypeError(exc.reason.removeprefix("value: ")) from None
 
 
 def check_type(value: Any, types: type | tuple[type, ...], argument: str, expected: str,

@@ -46,10 +46,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from alice_gym.demonstration import MAX_NAME_LENGTH
 from alice_gym.errors import MetricSpecError, RecipeError, choices_text
 from alice_gym.io import atomic_write_text, load_json_file, parse_json_text
 from alice_gym.metrics import parse_metrics
 from alice_gym.motion import BLOCKED_POLICIES
+from alice_gym.numeric import pose_range_problem
 from alice_gym.subgoals import GRANULARITIES
 
 __all__ = ["Recipe", "RECIPE_FORMAT", "RECIPE_VERSION", "MAX_RECIPE_BYTES", "PATH_TOLERANCE"]
@@ -321,7 +323,7 @@ def _check_recipe_header(data: Any, where: str) -> None:
             f"'format' must be {RECIPE_FORMAT!r}, got {_short(data.get('format'))}", path=where
         )
     version = data.get("version")
-    if version != RECIPE_VERSION or isinstance(version, bool):
+    if version != RECIPE_VERSION or not isinstance(version, int) or isinstance(version, bool):
         raise RecipeError(
             f"unsupported version {_short(version)} (this alice-gym reads version "
             f"{RECIPE_VERSION})",
@@ -349,6 +351,11 @@ def _object_names(value: Any, name: str, where: str) -> tuple[str, ...]:
         or not all(isinstance(o, str) and o.strip() for o in value)
     ):
         raise RecipeError(f"{name!r} must be a non-empty list of object names", path=where)
+    for o in value:  # the names a demonstration may have
+        if o != o.strip() or "," in o or not o.isprintable() or len(o) > MAX_NAME_LENGTH:
+            raise RecipeError(
+                f"{name!r}: object names must be printable strings of at most {MAX_NAME_LENGTH} "
+                f"characters, without commas or surrounding spaces, got {_short(o)}", path=where)
     if len(set(value)) != len(value):
         raise RecipeError(f"{name!r} names an object twice: {_short(value)}", path=where)
     return tuple(value)
@@ -396,9 +403,19 @@ def _numbers(value: Any, size: int, name: str, where: str) -> list[float]:
 def _poses_of(value: Any, objects: tuple[str, ...], name: str, where: str) -> NDArray[np.float64]:
     """``(N, 3)`` poses from ``{object: [x, y, theta]}``."""
     poses = _per_object(value, objects, name, where)
-    return np.array(
+    out = np.array(
         [_numbers(p, 3, f"{name}.{o}", where) for o, p in zip(objects, poses)], dtype=np.float64
     ).reshape(len(objects), 3)
+    for o, pose in zip(objects, out):
+        _check_pose_range(pose, f"{name}.{o}", where)
+    return out
+
+
+def _check_pose_range(poses: NDArray[np.float64], name: str, where: str) -> None:
+    """Poses within the documented ranges (:func:`alice_gym.numeric.pose_range_problem`)."""
+    problem = pose_range_problem(poses)
+    if problem is not None:
+        raise RecipeError(f"{name}: {problem}", path=where)
 
 
 def _subgoal(raw: Any, k: int, objects: tuple[str, ...], where: str) -> tuple[Any, ...]:
@@ -441,7 +458,9 @@ def _subgoal(raw: Any, k: int, objects: tuple[str, ...], where: str) -> tuple[An
                 f"{name}.paths.{o} must be a non-empty list of [x, y, theta]", path=where
             )
         points = [_numbers(w, 3, f"{name}.paths.{o}[{j}]", where) for j, w in enumerate(p)]
-        paths.append(np.array(points, dtype=np.float64).reshape(-1, 3))
+        path = np.array(points, dtype=np.float64).reshape(-1, 3)
+        _check_pose_range(path, f"{name}.paths.{o}", where)
+        paths.append(path)
     return frame, targets, achieved, tuple(paths), res
 
 

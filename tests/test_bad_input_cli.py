@@ -43,10 +43,15 @@ TABLES: dict[str, list[tuple[list[str], str, bool]]] = {
         (["subgoals", "report-run1", "--granularity", "finest"], "--granularity", EARLY),
         (["subgoals", "report-run1", "--direction-threshold", "-1"], "'--direction-threshold'",
          EARLY),
-        (["subgoals", "report-run1", "--direction-threshold", "nan"], "'--direction-threshold'",
-         EARLY),
+        (["subgoals", "report-run1", "--direction-threshold", "nan"],
+         "argument --direction-threshold: expected a finite number, got 'nan'", EARLY),
         (["subgoals", "report-run1", "--rotation-threshold", "0"], "'--rotation-threshold'", EARLY),
-        (["subgoals", "report-run1", "--rotation-threshold", "ten"], "invalid float value", EARLY),
+        (["subgoals", "report-run1", "--rotation-threshold", "ten"], "expected a number, got 'ten'",
+         EARLY),
+        # numbers of options are read as in files: no underscores, no non-ASCII digits
+        (["subgoals", "report-run1", "--direction-threshold", "1_0"], "got '1_0'", EARLY),
+        (["subgoals", "report-run1", "--rotation-threshold", "٣"], "got '٣'", EARLY),
+        (["subgoals", "report-run1", "--rotation-threshold", "1e999"], "too large", EARLY),
         (["subgoals", "report-run1", "--bogus"], "unrecognized arguments: --bogus", EARLY),
     ],
     "solve": [
@@ -57,6 +62,9 @@ TABLES: dict[str, list[tuple[list[str], str, bool]]] = {
         (["solve", "report-run1", "--metrics", "", "--out", "OUT"], "'--metrics'", EARLY),
         (["solve", "report-run1", "--metrics", "warp", "--out", "OUT"], "'--metrics'", EARLY),
         ([*SOLVE, "--order", "random", "--out", "OUT"], "--order", EARLY),
+        # an --out that names a folder (trailing slash) is not silently the file before it
+        ([*SOLVE, "--out", "OUT/"], "names a folder; expected a file name", EARLY),
+        ([*SOLVE, "--out", "OUT" + "x" * 300], "longer than the file system allows", EARLY),
         ([*SOLVE, "--on-blocked", "ignore", "--out", "OUT"], "--on-blocked", EARLY),
         (SOLVE, "the following arguments are required: --out", EARLY),
     ],
@@ -139,7 +147,8 @@ IDS = [f"{command}-{i}" for command, rows in TABLES.items() for i in range(len(r
 def test_bad_input_exits_2_with_one_line_and_no_output(tmp_path, capsys, monkeypatch, command,
                                                        argv, expected, early):
     monkeypatch.chdir(tmp_path)  # relative names (no-such-run, ...) resolve in the test folder
-    argv = [str(tmp_path / a.replace("OUT", "out")) if a.startswith("OUT") else a for a in argv]
+    argv = [str(tmp_path / a.replace("OUT", "out")) + ("/" if a.endswith("/") else "")
+            if a.startswith("OUT") else a for a in argv]
     if early:
         def tripwire(*args, **kwargs):
             raise AssertionError(f"{command}: an environment was built before the error")
@@ -255,3 +264,54 @@ def test_largest_table_plots_and_a_larger_one_is_a_range_error(tmp_path, capsys)
     err = capsys.readouterr().err
     assert "huge.csv:1" in err and "out of range" in err and err.count("\n") == 1
     assert not (tmp_path / "no").exists()
+
+
+def test_metric_spec_messages_stay_short(tmp_path, capsys):
+    """A huge misspelt spec is quoted, cut to a readable length, not echoed whole."""
+    for spec in ("x" * 5000, f"red={'x' * 5000},*=rotation", f"{'x' * 5000}=rotation",
+                 f"2*{'y' * 5000}", f"relative_position({'1' * 5000})"):
+        assert main(["solve", "report-run1", "--metrics", spec, "--out",
+                     str(tmp_path / "r.json")]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and len(err) < 600, err[:200]
+    assert list(tmp_path.iterdir()) == []
+
+
+def _run_folder(folder: Path, rows: str, config: str | None = None) -> Path:
+    folder.mkdir()
+    (folder / "record.csv").write_text("exposure,library_size,mean_metric,final_metric,hits\n"
+                                       + rows)
+    (folder / "config.json").write_text(config or '{"format": "alice-gym/alice-run", '
+                                        '"version": 1, "generator": "random"}')
+    return folder
+
+
+@pytest.mark.parametrize("rows, config, message", [
+    ("0,1,0.5,0.4,0\n0,2,0.3,0.2,1\n", None, "record.csv:3: exposure 0 does not follow"),
+    ("0,1,0.5,0.4,0\n1,1_0,0.3,0.2,1\n", None, "record.csv:3: library_size: expected an integer"),
+    ("0,٣,0.5,0.4,0\n", None, "record.csv:2: library_size: expected an integer (an optional sign and at most 15 ASCII digits 0-9), got '٣'"),
+    ("0,-4,0.5,0.4,0\n", None, "record.csv:2: library_size: must be >= 0"),
+    ("0,1e308,0.5,0.4,0\n", None, "record.csv:2: library_size: expected an integer"),
+    ("0,1,0.5,0.4\n", None, "record.csv:2: expected 5 comma-separated fields, got 4"),
+    ("0,1,-0.5,0.4,0\n", None, "record.csv:2: mean_metric: a metric value must be >= 0"),
+    ("0,1,0.5,inf,0\n", None, "record.csv:2: final_metric: expected a finite number"),
+    ("0,1,0.5,0.4,0\n", '{"format": 3}', "config.json: 'format' must be 'alice-gym/alice-run'"),
+    ("0,1,0.5,0.4,0\n", '{"version": 1.0}', "config.json: unsupported version 1.0"),
+])
+def test_alice_plot_rejects_a_damaged_run_folder(tmp_path, capsys, rows, config, message):
+    run = _run_folder(tmp_path / "run", rows, config)
+    assert main(["alice", "plot", str(run), "--out", str(tmp_path / "g.png")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and message in err, err
+    assert not (tmp_path / "g.png").exists()
+
+
+def test_alice_plot_draws_an_all_nan_metric_quietly(tmp_path, capsys):
+    """``nan`` (no finite metric in an exposure) is what the loop writes: drawn, no warning."""
+    import warnings
+
+    run = _run_folder(tmp_path / "run", "0,1,nan,nan,0\n1,2,nan,0.2,1\n")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        assert main(["alice", "plot", str(run), "--out", str(tmp_path / "g.png")]) == 0
+    assert (tmp_path / "g.png").is_file() and capsys.readouterr().err == ""

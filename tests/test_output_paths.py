@@ -266,3 +266,41 @@ def test_imitate_api_checks_out_before_building_the_environment(tmp_path, monkey
     with pytest.raises(ConfigurationError, match="argument 'out'.*expected a directory"):
         alice_gym.imitate.imitate("report-run1", "robots", "relative_displacement",
                                   tmp_path / "a-file")
+
+
+def test_long_names_are_checked_first_and_staged_within_the_name_limit(tmp_path, capsys):
+    """A name the file system refuses is an --out error before any work (not an OSError
+    after it); a long name it accepts gets temporary and staging names that fit too."""
+    from alice_gym.errors import ConfigurationError
+    from alice_gym.io import atomic_write_text, check_output_path, staged_output_dir
+
+    with pytest.raises(ConfigurationError, match="longer than the file system allows") as info:
+        check_output_path(tmp_path / ("x" * 300), argument="--out", kind="dir")
+    assert info.value.argument == "--out" and len(str(info.value)) < 300
+    long = tmp_path / ("y" * 250 + ".json")  # fits; ".NAME.XXXXXXXX.tmp" would not
+    atomic_write_text(long, "{}\n")
+    assert long.read_text() == "{}\n"
+    folder = tmp_path / ("z" * 250)
+    with staged_output_dir(folder) as scratch:
+        (scratch / "a.txt").write_text("a")
+    assert (folder / "a.txt").read_text() == "a"
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([long.name, folder.name])
+    for argv in (["plot", "report-run1", "--metrics", "rotation", "--out", str(folder) + "x" * 10],
+                 ["solve", "report-run1", "--metrics", "rotation", "--out", str(long) + "/"]):
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "argument '--out'" in err, err
+
+
+def test_a_trailing_slash_never_overwrites_the_file_before_it(tmp_path, capsys):
+    from alice_gym.errors import ConfigurationError
+    from alice_gym.io import check_output_path
+
+    victim = tmp_path / "notes.json"
+    victim.write_text("keep")
+    for shown in (f"{victim}/", f"{victim}/.", f"{tmp_path}/"):
+        with pytest.raises(ConfigurationError, match="names a folder; expected a file name"):
+            check_output_path(shown, argument="--out")
+    assert main(["solve", "report-run1", "--metrics", "rotation", "--out", f"{victim}/"]) == 2
+    assert victim.read_text() == "keep"
+    assert "names a folder" in capsys.readouterr().err

@@ -1052,7 +1052,8 @@ class CorrespondenceLibrary:
         gone = [f for f in need if f not in raw]
         if gone:
             raise _Corrupt(f"{where}: missing field(s) {', '.join(map(repr, gone))}")
-        if raw["id"] != position or isinstance(raw["id"], bool):
+        _check_unknown(raw, need, where)
+        if raw["id"] != position or not isinstance(raw["id"], int) or isinstance(raw["id"], bool):
             raise _Corrupt(f"{where}: id {raw['id']!r:.60}, expected {position}")
         if arrays is not None:
             key = arrays["keys"][position]
@@ -1133,6 +1134,14 @@ _SEQ_FIELDS = (
 _MAX_COUNT = 2**63 - 1  # counters and time stamps fit an int64
 
 
+def _check_unknown(raw: dict[str, Any], valid: tuple[str, ...], where: str) -> None:
+    """No fields beyond ``valid`` (a misspelt field is never silently ignored)."""
+    unknown = [f for f in raw if f not in valid]
+    if unknown:
+        shown = ", ".join(f"{str(f)!r:.40}" for f in unknown[:5])
+        raise _Corrupt(f"{where}: unknown field(s) {shown}; valid: {choices_text(valid)}")
+
+
 def _check_header(doc: Any) -> None:
     """The document's format, version and the presence and type of its fields."""
     if not isinstance(doc, dict):
@@ -1140,11 +1149,12 @@ def _check_header(doc: Any) -> None:
     if doc.get("format") != LIBRARY_FORMAT:
         raise _Corrupt(f"format {doc.get('format')!r:.80}, expected {LIBRARY_FORMAT!r}")
     version = doc.get("version")
-    if version != LIBRARY_VERSION or isinstance(version, bool):
+    if version != LIBRARY_VERSION or not isinstance(version, int) or isinstance(version, bool):
         raise _Corrupt(f"unsupported version {version!r:.80}, expected {LIBRARY_VERSION}")
     missing = [f for f in _FIELDS if f not in doc]
     if missing:
         raise _Corrupt(f"missing field(s) {', '.join(map(repr, missing))}")
+    _check_unknown(doc, ("format", "version", *_FIELDS), "the top level")
     if isinstance(doc["threshold"], bool) or not isinstance(doc["threshold"], (int, float)):
         raise _Corrupt("'threshold' must be a number")
     for name in ("metric", "selection", "retention"):
@@ -1223,6 +1233,7 @@ def _sequence_from(
     gone = [f for f in need if f not in raw]
     if gone:
         raise _Corrupt(f"{where}: missing field(s) {', '.join(map(repr, gone))}")
+    _check_unknown(raw, need, where)
     dtype_name = raw["dtype"]
     if not isinstance(dtype_name, str) or dtype_name not in _ACTION_DTYPES:
         raise _Corrupt(

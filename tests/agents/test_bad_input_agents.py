@@ -168,6 +168,11 @@ TRAIN_CASES = [
     ([HP, "device=nowhere"], "'--hyperparams'"),
     ([HP, "=3"], "expected KEY=VALUE"),
     (["--no-such-option"], "unrecognized arguments"),
+    # integers of options are read as in files: '1_0' is not 10, '٣' is not 3
+    (["--timesteps", "1_0"], "argument --timesteps: expected an integer"),
+    (["--seed", "٣"], "argument --seed: expected an integer"),
+    (["--eval-freq", "1_0"], "expected an integer >= 1 or 'off', got '1_0'"),
+    (["--hyperparams-dir", "{junk}"], "'--hyperparams-dir': is not a folder"),
 ]
 
 
@@ -305,6 +310,8 @@ MODEL_CASES = [
     (["{model}", "--seed", str(2**64)], "'--seed'"),
     (["{model}", "--threads", "0"], "'--threads'"),
     (["{model}", "--threads", "1000000"], "'--threads'"),
+    (["{model}", "--episodes", "1_0"], "argument --episodes: expected an integer"),
+    (["{model}", "--seed", "٣"], "argument --seed: expected an integer"),
     (["{model}", "--env-kwargs", "[1]"], "'--env-kwargs'"),
     (["{model}", "--env-kwargs", "{not json"], "'--env-kwargs'"),
     (["{model}", "--per-block-kwargs", "[1]"], "'--per-block-kwargs'"),

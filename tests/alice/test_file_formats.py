@@ -149,6 +149,14 @@ JSON_DOC_CASES: list[tuple[str, Callable[[dict], None], str]] = [
     ("key_config weights list", _set([2.0], "key_config", "weights"), "weights"),
     ("key_config scale bool", _set(True, "key_config", "angle_scale"), "angle_scale"),
     ("selection unknown", _set("best", "selection"), "unknown criterion 'best'"),
+    # a misspelt or foreign field is never silently ignored; versions and ids are integers
+    ("unknown top-level field", lambda d: d.update(treshold=0.5), "unknown field.*'treshold'"),
+    ("unknown entry field", lambda d: d["entries"][0].update(hits=3),
+     "entry 0: unknown field.*'hits'"),
+    ("unknown sequence field", lambda d: d["entries"][0]["sequences"][0].update(use=3),
+     "entry 0 sequence 0: unknown field.*'use'"),
+    ("version float", _set(1.0, "version"), "unsupported version 1.0"),
+    ("id float", _set(0.0, "entries", 0, "id"), "entry 0: id 0.0, expected 0"),
 ]  # fmt: skip
 
 

@@ -7,6 +7,7 @@ functions (issue 13, sections 2, 3 and 5).
 
 from __future__ import annotations
 
+import argparse
 import math
 import os
 import threading
@@ -30,7 +31,14 @@ from alice_gym.errors import (
 )
 from alice_gym.metrics import parse_metrics
 from alice_gym.motion import Obstacles, move_object
-from alice_gym.numeric import fmt, parse_count, parse_number
+from alice_gym.numeric import (
+    float_option,
+    fmt,
+    int_option,
+    parse_count,
+    parse_integer,
+    parse_number,
+)
 from alice_gym.polhemus import read_liberty
 from alice_gym.subgoals import extract_subgoals, motion_profile
 from alice_gym.types import check_poses_array
@@ -328,7 +336,9 @@ def test_spec_and_csv_numbers_agree(tmp_path: Path) -> None:
 # ------------------------------------------------------------------ numbers and workspace
 
 @pytest.mark.parametrize("text", ["1_0", "٣", "²", "1 0", "--1", "1e", "e1", ".", "+", "NaN",
-                                  "-inf", "1e400", "１", "0b1", "1j"])
+                                  "-inf", "1e400", "１", "0b1", "1j",
+                                  # only ASCII white space is ignored around a number
+                                  "1\u00a0", "\u20031", "\x1c1"])
 def test_parse_number_rejects(text: str) -> None:
     with pytest.raises(InputError):
         parse_number(text, "v")
@@ -527,3 +537,73 @@ def test_scenario_seed_is_checked() -> None:
     with pytest.raises(InputError) as info:
         scenarios.generate("report-run1", seed="x")  # type: ignore[arg-type]
     assert info.value.argument == "seed"
+
+
+@pytest.mark.parametrize("text", ["1_0", "٣", "1e3", "1.5", "", "--1", "9" * 101, "1\u00a0"])
+def test_parse_integer_rejects(text: str) -> None:
+    with pytest.raises(InputError, match="expected an integer"):
+        parse_integer(text, "n")
+    with pytest.raises(argparse.ArgumentTypeError):
+        int_option(text)
+
+
+def test_number_options_use_the_one_grammar() -> None:
+    """``type=`` of number options: what a file accepts, with ``inf`` only where allowed."""
+    assert int_option(" -12 ") == -12 and float_option()("2.5e1") == 25.0
+    assert float_option(allow_inf=True)("inf") == math.inf
+    for text in ("inf", "1_0", "٣", "nan", "1e999"):
+        with pytest.raises(argparse.ArgumentTypeError):
+            float_option()(text)
+
+
+# ------------------------------------------------------------------ recipe consistency
+
+def _recipe_doc() -> dict[str, Any]:
+    import json
+
+    from alice_gym.cli import resolve_source
+    from alice_gym.solver import solve
+
+    src = resolve_source("report-run1")
+    sg = extract_subgoals(src.demonstration, granularity="end")
+    return json.loads(solve(sg, "relative_displacement", src.start, src.workspace).to_json())
+
+
+def _put(value: Any, *keys: Any) -> Any:
+    def edit(doc: dict[str, Any]) -> None:
+        for k in keys[:-1]:
+            doc = doc[k]
+        doc[keys[-1]] = value
+    return edit
+
+
+@pytest.mark.parametrize(("edit", "match"), [
+    (_put(1.0, "version"), "unsupported version 1.0"),
+    (_put([5e300, 0.1, 0.0], "subgoals", 0, "targets", "red"),
+     r"subgoals\[0\].targets.red: x = 5e\+300 m is out of range"),
+    (_put([0.1, 0.1, 1e300], "subgoals", 0, "targets", "green"), r"targets.green: theta = 1e\+300"),
+    (_put([0.1, 0.1, 1e300], "start", "blue"), r"start.blue: theta = 1e\+300 rad is out of range"),
+    (_put(["red", "green", "x" * 5000], "objects"), "object names must be printable strings"),
+    (_put(["red", "green", " blue"], "objects"), "without commas or surrounding spaces"),
+    (_put(["red", "green", "bl\x07ue"], "objects"), "printable"),
+])
+def test_recipe_fields_are_checked(edit: Any, match: str) -> None:
+    from alice_gym.errors import RecipeError
+    from alice_gym.recipe import Recipe
+
+    doc = _recipe_doc()
+    Recipe.from_dict(doc)  # the unedited document is valid
+    edit(doc)
+    with pytest.raises(RecipeError, match=match) as info:
+        Recipe.from_dict(doc)
+    assert len(str(info.value)) < 400
+
+
+def test_recipe_path_points_are_range_checked() -> None:
+    from alice_gym.errors import RecipeError
+    from alice_gym.recipe import Recipe
+
+    doc = _recipe_doc()
+    doc["subgoals"][0]["paths"]["red"].insert(1, [0.1, 2e3, 0.0])
+    with pytest.raises(RecipeError, match=r"paths.red: y = 2000 m at index \(1,\) is out of range"):
+        Recipe.from_dict(doc)
