@@ -1,11 +1,13 @@
 """Benchmark generating mechanisms inside the ALICE loop, with and without the history mechanism.
 
-    python -m agents.benchmark --platforms robots,manipulator \\
+    python -m agents.benchmark --platforms robots,manipulator --control commands,low \\
         --generators analytic,random,random_search,sb3:runs/NAME/model.zip \\
         --metrics "relative_displacement;relative_position" --seeds 5 --exposures 10 --out DIR
 
 Each task is one :func:`alice_gym.alice.loop.run` of one generating mechanism on
-one platform with one metric spec, history on or off, and one seed.  Tasks run
+one platform at one control level (``low``: the platform's default low-level
+actions; ``commands``: its command layer; or a named mode such as ``joint``)
+with one metric spec, history on or off, and one seed.  Tasks run
 in parallel over the local cores (a spawn-started process pool) or on a Ray
 cluster (``--backend ray --address ...``; Ray is optional and imported only
 then).  Every task carries its own seed and the rows are sorted the same way
@@ -17,11 +19,19 @@ Output in ``--out``:
 * ``results.csv`` -- one row per task and exposure (the loop's record columns
   plus the task's platform, generator, metrics, history and seed);
 * ``results.md`` -- a table in the style of the RL Baselines3 Zoo benchmark:
-  per platform, metrics, generator and history, mean +- std over seeds of the
-  success rate (fraction of exposures imitating every sub-goal), the final
-  metric of the last exposure, environment steps, wall time and library size;
+  per platform, control level, metrics, generator and history, mean +- std
+  over seeds of the success rate (fraction of exposures imitating every
+  sub-goal), the final metric of the last exposure, environment steps,
+  ``sim_steps`` (low-level control steps), wall time and library size; and a
+  learning table: the first exposure at which the success rate over seeds
+  reaches 50% and 90% (or "not reached"), the area under the success curve
+  (the mean of the per-exposure success rate, in [0, 1]) and the mean metric
+  at the first and the last exposure;
 * ``library_growth.png`` -- library size against exposure, one panel per
-  platform side by side, mean over seeds.
+  platform and level side by side, mean over seeds;
+* ``learning_curves.png`` -- success rate (top row) and mean metric (bottom
+  row) against exposure, one column per platform and level, one line per
+  mechanism and history setting: the mean over seeds with a min-max band.
 
 A metric spec that a platform cannot match (angular metrics on the robots) is
 skipped for that platform and listed in ``results.md``.
@@ -54,20 +64,26 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from agents import CliParser
 from alice_gym.errors import AliceGymError, ConfigurationError, choices_text
 from alice_gym.io import atomic_write_text, staged_output_dir
+from alice_gym.numeric import int_option
 from alice_gym.viz import save_figure
 
 PLATFORMS = {"robots": "Jabberwocky-Robots-v0", "manipulator": "Jabberwocky-Manipulator-v0"}
 DEFAULT_METRICS = {"robots": "relative_displacement", "manipulator": "relative_displacement+rotation"}
 BACKENDS = ("local", "ray", "serial")
 #: columns of results.csv: the task, then the loop's record (without wall time first)
-TASK_COLUMNS = ("platform", "metrics", "generator", "history", "seed")
+TASK_COLUMNS = ("platform", "control", "metrics", "generator", "history", "seed")
 RECORD_COLUMNS = ("exposure", "library_size", "created", "modified", "history_updates", "hits",
                   "mean_metric", "final_metric", "actions", "generator_calls", "success",
-                  "env_steps", "wall_time")
+                  "env_steps", "sim_steps", "wall_time")
+#: ``--control`` levels: ``low`` is each platform's default low-level mode
+LOW_LEVEL = {"robots": "wheels", "manipulator": "cartesian"}
+CONTROLS = {"robots": ("low", "wheels", "commands"),
+            "manipulator": ("low", "cartesian", "joint", "commands")}
 QUICK = {"platforms": "robots,manipulator", "generators": "analytic,random", "seeds": 2,
          "exposures": 2}
 
@@ -92,12 +108,14 @@ class Task:
     exposures: int
     scenario: str = "report-run1"
     granularity: str | None = None
-    max_steps_per_subgoal: int = 40
+    max_steps_per_subgoal: int | None = None
     random_starts: bool = False
+    control: str = "low"
 
     def sort_key(self) -> tuple[Any, ...]:
         """The deterministic order of tasks and of their rows."""
-        return (self.platform, self.metrics, self.generator, not self.history, self.seed)
+        return (self.platform, self.control, self.metrics, self.generator, not self.history,
+                self.seed)
 
 
 # --------------------------------------------------------------------------- one task
@@ -167,7 +185,9 @@ def run_task(task: Task) -> list[dict[str, Any]]:
         import torch
 
         torch.set_num_threads(1)
-    kwargs: dict[str, Any] = {"scenario": task.scenario, "metrics": task.metrics}
+    kwargs: dict[str, Any] = {"scenario": task.scenario, "metrics": task.metrics,
+                              "control": LOW_LEVEL[task.platform] if task.control == "low"
+                              else task.control}
     if task.granularity is not None:
         kwargs["granularity"] = task.granularity
     env = gym.make(PLATFORMS[task.platform], **kwargs)
@@ -176,8 +196,8 @@ def run_task(task: Task) -> list[dict[str, Any]]:
                       seed=task.seed, max_steps_per_subgoal=task.max_steps_per_subgoal,
                       random_starts=task.random_starts, progress=False)
     env.close()
-    head = {"platform": task.platform, "metrics": task.metrics, "generator": task.generator,
-            "history": bool(task.history), "seed": task.seed}
+    head = {"platform": task.platform, "control": task.control, "metrics": task.metrics,
+            "generator": task.generator, "history": bool(task.history), "seed": task.seed}
     return [{**head, **{c: _plain(row[c]) for c in RECORD_COLUMNS}} for row in record.rows]
 
 
@@ -241,8 +261,9 @@ def run_ray(tasks: list[Task], address: str | None,
 # --------------------------------------------------------------------------- grid
 def build_tasks(platforms: Iterable[str], generators: Iterable[str], metrics: list[str] | None,
                 seeds: int, exposures: int, granularity: str | None = None,
-                max_steps_per_subgoal: int = 40,
-                random_starts: bool = False) -> tuple[list[Task], list[str]]:
+                max_steps_per_subgoal: int | None = None,
+                random_starts: bool = False,
+                controls: Iterable[str] = ("low",)) -> tuple[list[Task], list[str]]:
     """The grid of tasks, sorted; also the notes on skipped (platform, metrics) pairs."""
     import alice_gym  # noqa: F401
     from alice_gym.metrics import parse_metrics
@@ -262,13 +283,18 @@ def build_tasks(platforms: Iterable[str], generators: Iterable[str], metrics: li
             if platform == "robots" and parsed.uses_angle:
                 notes.append(f"robots: skipped {spec!r} (the robots cannot match orientation)")
                 continue
-            for gen in generators:
-                for history in (True, False):
-                    for seed in range(seeds):
-                        tasks.append(Task(platform, spec, gen, history, seed, exposures,
-                                          granularity=granularity,
-                                          max_steps_per_subgoal=max_steps_per_subgoal,
-                                          random_starts=random_starts))
+            for control in controls:
+                if control not in CONTROLS[platform]:
+                    raise BenchmarkConfigurationError(
+                        f"{platform} has no control level {control!r}; valid: "
+                        f"{choices_text(CONTROLS[platform])}", argument="--control")
+                for gen in generators:
+                    for history in (True, False):
+                        for seed in range(seeds):
+                            tasks.append(Task(platform, spec, gen, history, seed, exposures,
+                                              granularity=granularity,
+                                              max_steps_per_subgoal=max_steps_per_subgoal,
+                                              random_starts=random_starts, control=control))
     return sorted(tasks, key=Task.sort_key), notes
 
 
@@ -296,47 +322,97 @@ def deterministic_view(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 # --------------------------------------------------------------------------- outputs
-def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """Per (platform, metrics, generator, history): per-seed figures, then mean and std."""
+GROUP_COLUMNS = ("platform", "control", "metrics", "generator", "history")
+
+
+def _groups(rows: list[dict[str, Any]]) -> dict[tuple[Any, ...], dict[int, list[dict[str, Any]]]]:
+    """Rows by configuration (:data:`GROUP_COLUMNS`), then by seed, each sorted by exposure."""
     groups: dict[tuple[Any, ...], dict[int, list[dict[str, Any]]]] = {}
     for r in rows:
-        key = (r["platform"], r["metrics"], r["generator"], r["history"])
+        key = tuple(r.get(c, "low") if c == "control" else r[c] for c in GROUP_COLUMNS)
         groups.setdefault(key, {}).setdefault(r["seed"], []).append(r)
-    out = []
-    for key, seeds in groups.items():
-        per_seed: dict[str, list[float]] = {"success_rate": [], "final_metric": [], "env_steps": [], "wall_time": [],
-                    "library_size": []}
+    for seeds in groups.values():
         for seed_rows in seeds.values():
-            seed_rows = sorted(seed_rows, key=lambda r: r["exposure"])
+            seed_rows.sort(key=lambda r: r["exposure"])
+    return groups
+
+
+def learning_curve(seeds: dict[int, list[dict[str, Any]]], column: str) -> NDArray[np.float64]:
+    """``(seeds, exposures)`` values of ``column`` (exposures the seeds share)."""
+    n = min(len(v) for v in seeds.values())
+    return np.array([[float(r[column]) for r in v[:n]] for v in seeds.values()])
+
+
+def first_reaching(curve: NDArray[np.float64], level: float) -> int | None:
+    """The first exposure (1-based) at which ``curve`` reaches ``level``, or None."""
+    hit = np.flatnonzero(curve >= level - 1e-12)
+    return int(hit[0]) + 1 if hit.size else None
+
+
+def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per configuration: per-seed figures (mean and std over seeds) and the learning figures.
+
+    The success curve is the fraction of seeds whose exposure succeeded, per
+    exposure; ``success_auc`` is its mean (the normalised area under it);
+    ``first_50`` and ``first_90`` the first exposure (1-based) at which it
+    reaches 50% and 90% (None: not reached).
+    """
+    out = []
+    for key, seeds in _groups(rows).items():
+        per_seed: dict[str, list[float]] = {"success_rate": [], "final_metric": [],
+                                            "env_steps": [], "sim_steps": [], "wall_time": [],
+                                            "library_size": []}
+        for seed_rows in seeds.values():
             per_seed["success_rate"].append(float(np.mean([bool(r["success"]) for r in seed_rows])))
             per_seed["final_metric"].append(float(seed_rows[-1]["final_metric"]))
             per_seed["env_steps"].append(float(sum(r["env_steps"] for r in seed_rows)))
+            per_seed["sim_steps"].append(float(sum(r.get("sim_steps", r["env_steps"])
+                                                   for r in seed_rows)))
             per_seed["wall_time"].append(float(sum(r["wall_time"] for r in seed_rows)))
             per_seed["library_size"].append(float(seed_rows[-1]["library_size"]))
-        entry: dict[str, Any] = dict(zip(("platform", "metrics", "generator", "history"), key))
+        entry: dict[str, Any] = dict(zip(GROUP_COLUMNS, key))
         entry["seeds"] = len(seeds)
         for name, values in per_seed.items():
             entry[f"{name}_mean"] = float(np.mean(values))
             entry[f"{name}_std"] = float(np.std(values))
+        success = learning_curve(seeds, "success").mean(axis=0)
+        metric = learning_curve(seeds, "mean_metric").mean(axis=0)
+        entry.update(first_50=first_reaching(success, 0.5), first_90=first_reaching(success, 0.9),
+                     success_auc=float(np.mean(success)), exposures=int(len(success)),
+                     metric_first=float(metric[0]), metric_last=float(metric[-1]))
         out.append(entry)
     return out
 
 
 def markdown_table(summary: list[dict[str, Any]], notes: list[str], header: str) -> str:
-    """The RL-Zoo-style Markdown table of :func:`summarise`."""
+    """The RL-Zoo-style Markdown tables of :func:`summarise`: results, then learning."""
     lines = [f"# ALICE generating mechanisms benchmark\n\n{header}\n",
-             "| platform | metrics | generator | history | success rate | final metric (m) "
-             "| env steps | wall time (s) | library size | seeds |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "| platform | control | metrics | generator | history | success rate "
+             "| final metric (m) | env steps | sim steps | wall time (s) | library size | seeds |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for e in summary:
         lines.append(
-            f"| {e['platform']} | {e['metrics']} | {e['generator']} | "
+            f"| {e['platform']} | {e['control']} | {e['metrics']} | {e['generator']} | "
             f"{'yes' if e['history'] else 'no'} | "
             f"{e['success_rate_mean']:.2f} +/- {e['success_rate_std']:.2f} | "
             f"{e['final_metric_mean']:.4f} +/- {e['final_metric_std']:.4f} | "
             f"{e['env_steps_mean']:.0f} +/- {e['env_steps_std']:.0f} | "
+            f"{e['sim_steps_mean']:.0f} +/- {e['sim_steps_std']:.0f} | "
             f"{e['wall_time_mean']:.1f} +/- {e['wall_time_std']:.1f} | "
             f"{e['library_size_mean']:.1f} +/- {e['library_size_std']:.1f} | {e['seeds']} |")
+    lines += ["", "## Learning over exposures", "",
+              "Success curve = fraction of seeds succeeding at each exposure; exposures count "
+              "from 1.", "",
+              "| platform | control | metrics | generator | history | 50% success at | "
+              "90% success at | area under success curve | mean metric, first -> last (m) |",
+              "|---|---|---|---|---|---|---|---|---|"]
+    for e in summary:
+        def at(v: int | None) -> str:
+            return "not reached" if v is None else f"exposure {v}"
+        lines.append(
+            f"| {e['platform']} | {e['control']} | {e['metrics']} | {e['generator']} | "
+            f"{'yes' if e['history'] else 'no'} | {at(e['first_50'])} | {at(e['first_90'])} | "
+            f"{e['success_auc']:.3f} | {e['metric_first']:.4f} -> {e['metric_last']:.4f} |")
     if notes:
         lines += ["", *[f"- {n}" for n in notes]]
     return "\n".join(lines) + "\n"
@@ -354,29 +430,68 @@ def rows_csv_text(rows: list[dict[str, Any]]) -> str:
     return buf.getvalue()
 
 
+def _panels(rows: list[dict[str, Any]]) -> list[tuple[str, str]]:
+    return sorted({(r["platform"], r.get("control", "low")) for r in rows})
+
+
+def _label(spec: str, gen: str, hist: bool, specs: int) -> str:
+    return f"{gen}{' +history' if hist else ''}" + (f" [{spec}]" if specs > 1 else "")
+
+
 def plot_growth(rows: list[dict[str, Any]], path: Path) -> None:
-    """Library size against exposure, one panel per platform, mean over seeds."""
+    """Library size against exposure, one panel per platform and level, mean over seeds."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    platforms = sorted({r["platform"] for r in rows})
-    fig, axes = plt.subplots(1, max(1, len(platforms)), figsize=(5.5 * max(1, len(platforms)), 4),
+    panels = _panels(rows)
+    fig, axes = plt.subplots(1, max(1, len(panels)), figsize=(5.5 * max(1, len(panels)), 4),
                              squeeze=False)
-    for ax, platform in zip(axes[0], platforms):
-        lines: dict[tuple[str, str, bool], dict[int, list[float]]] = {}
-        for r in rows:
-            if r["platform"] == platform:
-                key = (r["metrics"], r["generator"], r["history"])
-                lines.setdefault(key, {}).setdefault(r["exposure"], []).append(r["library_size"])
-        for (spec, gen, hist), by_exp in sorted(lines.items()):
-            xs = sorted(by_exp)
-            ax.plot(xs, [np.mean(by_exp[x]) for x in xs], "-" if hist else "--", marker="o",
-                    label=f"{gen}{' +history' if hist else ''}" +
-                    (f" [{spec}]" if len({k[0] for k in lines}) > 1 else ""))
-        ax.set(title=platform, xlabel="exposure", ylabel="library size (entries)")
+    groups = _groups(rows)
+    specs = len({k[2] for k in groups})
+    for ax, (platform, control) in zip(axes[0], panels):
+        for (plat, ctrl, spec, gen, hist), seeds in sorted(groups.items()):
+            if (plat, ctrl) != (platform, control):
+                continue
+            size = learning_curve(seeds, "library_size").mean(axis=0)
+            ax.plot(np.arange(1, len(size) + 1), size, "-" if hist else "--", marker="o",
+                    markersize=3, label=_label(spec, gen, hist, specs))
+        ax.set(title=f"{platform}, {control}", xlabel="exposure", ylabel="library size (entries)")
         ax.legend(fontsize=7)
+    fig.tight_layout()
+    save_figure(fig, path, dpi=110)
+
+
+def plot_learning(rows: list[dict[str, Any]], path: Path) -> None:
+    """Success rate (top) and mean metric (bottom) against exposure, one column per platform
+    and level, one line per mechanism and history setting: mean over seeds, min-max band."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    panels = _panels(rows)
+    cols = max(1, len(panels))
+    fig, axes = plt.subplots(2, cols, figsize=(5.0 * cols, 7), squeeze=False, sharex="col")
+    groups = _groups(rows)
+    specs = len({k[2] for k in groups})
+    for c, (platform, control) in enumerate(panels):
+        for (plat, ctrl, spec, gen, hist), seeds in sorted(groups.items()):
+            if (plat, ctrl) != (platform, control):
+                continue
+            label = _label(spec, gen, hist, specs)
+            for r, column in enumerate(("success", "mean_metric")):
+                values = learning_curve(seeds, column)
+                x = np.arange(1, values.shape[1] + 1)
+                line = axes[r][c].plot(x, values.mean(axis=0), "-" if hist else "--",
+                                       label=label)[0]
+                if values.shape[0] > 1:
+                    axes[r][c].fill_between(x, values.min(axis=0), values.max(axis=0),
+                                            color=line.get_color(), alpha=0.15, linewidth=0)
+        axes[0][c].set(title=f"{platform}, {control}", ylabel="success rate", ylim=(-0.05, 1.05))
+        axes[1][c].set(xlabel="exposure", ylabel="mean metric per sub-goal (m)", yscale="log")
+        axes[0][c].legend(fontsize=7)
     fig.tight_layout()
     save_figure(fig, path, dpi=110)
 
@@ -389,6 +504,7 @@ def write_outputs(rows: list[dict[str, Any]], notes: list[str], out: Path, heade
         atomic_write_text(out / name, text)
     if rows:
         plot_growth(rows, out / "library_growth.png")
+        plot_learning(rows, out / "learning_curves.png")
 
 
 # --------------------------------------------------------------------------- CLI
@@ -425,18 +541,24 @@ def build_parser() -> argparse.ArgumentParser:
                         f"(default: {FULL['generators']})")
     p.add_argument("--metrics", default=None,
                    help="semicolon-separated metric specs (default: one per platform)")
-    p.add_argument("--seeds", type=int, default=None,
+    p.add_argument("--seeds", type=int_option, default=None,
                    help=f"in [1, {MAX_SEEDS}] (default {FULL['seeds']})")
-    p.add_argument("--exposures", type=int, default=None,
+    p.add_argument("--exposures", type=int_option, default=None,
                    help=f"in [1, {MAX_EXPOSURES}] (default {FULL['exposures']})")
     p.add_argument("--granularity", default=None, choices=("fine", "coarse", "end"))
-    p.add_argument("--max-steps-per-subgoal", type=int, default=40, help="at least 1")
+    p.add_argument("--control", default="low",
+                   help="comma-separated control levels: low (each platform's default low-level "
+                        "actions), commands (its command layer), or a named mode (wheels; "
+                        "cartesian, joint) (default: low)")
+    p.add_argument("--max-steps-per-subgoal", type=int_option, default=None,
+                   help="at least 1 (default: the environment's default_sequence_length for "
+                        "its platform and level)")
     p.add_argument("--random-starts", action="store_true",
                    help="a new random imitator start each exposure (else the scenario's)")
     p.add_argument("--out", required=True, help="the output folder")
     p.add_argument("--backend", default="local", help=f"{', '.join(BACKENDS)}")
     p.add_argument("--address", default=None, help="Ray cluster address (--backend ray)")
-    p.add_argument("--workers", type=int, default=None,
+    p.add_argument("--workers", type=int_option, default=None,
                    help=f"processes, in [1, {MAX_WORKERS}] (default: cores)")
     p.add_argument("--quick", action="store_true",
                    help="a small grid (about a minute), instead of the four options: "
@@ -462,7 +584,8 @@ def check_args(args: argparse.Namespace) -> Path:
             setattr(args, key, (QUICK if args.quick else FULL)[key])
     check_int(args.seeds, "--seeds", 1, MAX_SEEDS)
     check_int(args.exposures, "--exposures", 1, MAX_EXPOSURES)
-    check_int(args.max_steps_per_subgoal, "--max-steps-per-subgoal", 1)
+    if args.max_steps_per_subgoal is not None:
+        check_int(args.max_steps_per_subgoal, "--max-steps-per-subgoal", 1)
     if args.backend not in BACKENDS:
         raise BenchmarkConfigurationError(f"unknown backend {args.backend!r}; valid: "
                                           f"{choices_text(BACKENDS)}", argument="--backend")
@@ -484,7 +607,8 @@ def benchmark_command(args: argparse.Namespace,
                                _split(args.generators, ",", "--generators"),
                                None if args.metrics is None else _split(args.metrics, ";", "--metrics"),
                                args.seeds, args.exposures, args.granularity,
-                               args.max_steps_per_subgoal, args.random_starts)
+                               args.max_steps_per_subgoal, args.random_starts,
+                               _split(args.control, ",", "--control"))
     if not tasks:
         raise BenchmarkConfigurationError(f"nothing to run: {'; '.join(notes)}", argument="--metrics")
     t0 = time.perf_counter()

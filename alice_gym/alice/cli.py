@@ -27,6 +27,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+from alice_gym.numeric import float_option, int_option
 from alice_gym.subgoals import GRANULARITIES
 
 __all__ = ["register"]
@@ -152,15 +153,15 @@ def register(sub: Any) -> None:
     r.add_argument("--generator-kwargs", default=None, metavar="JSON",
                    help='arguments of the mechanism, e.g. \'{"path": "model.zip"}\'')
     r.add_argument("--metrics", required=True, metavar="SPEC")
-    r.add_argument("--exposures", type=int, required=True, metavar="N")
-    r.add_argument("--seed", type=int, default=0, metavar="S")
+    r.add_argument("--exposures", type=int_option, required=True, metavar="N")
+    r.add_argument("--seed", type=int_option, default=0, metavar="S")
     r.add_argument("--no-history", action="store_true", help="switch the history mechanism off")
     r.add_argument("--random-starts", action="store_true",
                    help="a new random imitator start each exposure")
-    r.add_argument("--threshold", type=float, default=0.02, metavar="T",
+    r.add_argument("--threshold", type=float_option(), default=0.02, metavar="T",
                    help="similarity threshold of the library (key distance, default 0.02)")
     r.add_argument("--granularity", choices=GRANULARITIES, default=None)
-    r.add_argument("--max-steps", type=int, default=None, metavar="L",
+    r.add_argument("--max-steps", type=int_option, default=None, metavar="L",
                    help="longest action sequence per sub-goal (default: the environment's "
                         "default_sequence_length for its platform and control level)")
     r.add_argument("--control", default=None, metavar="C",

@@ -215,14 +215,16 @@ class RandomMechanism:
     """Uniformly random valid actions of a uniformly random length (report 5.3's weakest case).
 
     With a warm start (a stored sequence on a library hit), the proposal is
-    that sequence perturbed instead: Gaussian noise of ``perturb_std`` times
-    the action range on every action, clipped to the action space.
+    that sequence perturbed instead: Gaussian noise on every action, clipped
+    to the action space, with a standard deviation of the action range times
+    ``perturb_std`` times a log-uniform factor in ``[0.01, 1]`` (so that,
+    kept only when better, the perturbations refine as well as explore).
 
     Args:
         min_length: the shortest sequence (default 1); the longest is the
             situation's ``max_steps``.
-        perturb_std: noise of a warm start's perturbation, as a fraction of
-            the action range.
+        perturb_std: the largest noise of a warm start's perturbation, as a
+            fraction of the action range.
     """
 
     name = "random"
@@ -241,8 +243,9 @@ class RandomMechanism:
         or perturb ``situation.warm_start``."""
         low, high = _bounds(env)
         warm = situation.warm_start
-        if warm is not None:
-            noise = situation.rng.normal(0.0, self.perturb_std, size=warm.shape) * (high - low)
+        if warm is not None:  # a step of random scale: large and fine corrections alike
+            scale = self.perturb_std * 10.0 ** situation.rng.uniform(-2.0, 0.0)
+            noise = situation.rng.normal(0.0, scale, size=warm.shape) * (high - low)
             return _as_sequence(env, warm + noise)
         lo = min(self.min_length, situation.max_steps)
         length = int(situation.rng.integers(lo, situation.max_steps + 1))

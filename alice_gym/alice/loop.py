@@ -13,6 +13,9 @@ of the model's sub-goals ``k`` in turn:
 2. the *key* is built (:class:`EffectKey`): the model's effect at ``k``
    (displacement and rotation per object) and optionally the imitator's
    state;
+   A sub-goal already achieved at its start (the model did not move, or the
+   imitator happens to stand where it should) needs no action: it counts as
+   achieved without a lookup (counted in the record's ``already_achieved``).
 3. ``library.lookup(key)``: on a *miss* the generating mechanism proposes a
    sequence and a new entry is *created*; on a *hit* the entry is *used*
    (with ``selection="metric"`` every stored sequence is evaluated from the
@@ -77,7 +80,7 @@ __all__ = ["run", "Record", "EffectKey", "RECORD_COLUMNS", "EFFECT_FRAMES", "SEL
 RECORD_COLUMNS = (
     "exposure", "library_size", "created", "modified", "history_updates", "hits",
     "mean_metric", "final_metric", "actions", "generator_calls", "wall_time",
-    "success", "subgoals_achieved", "env_steps", "sim_steps",
+    "success", "subgoals_achieved", "env_steps", "sim_steps", "already_achieved",
 )  # fmt: skip
 #: Frames the effect part of the key can be expressed in.
 EFFECT_FRAMES = ("auto", "world", "imitator")
@@ -558,7 +561,7 @@ def run(
         t0 = time.perf_counter()
         counted.count = counted.sim_steps = 0
         env_steps = sim_steps = 0
-        created = modified = hits = gen_calls = actions_done = achieved = 0
+        created = modified = hits = gen_calls = actions_done = achieved = already = 0
         values: list[float] = []
         oks: list[bool] = []
         first_step = hist.total
@@ -576,6 +579,14 @@ def run(
             if faulted:  # the episode ended: the rest score as if nothing moved
                 values.append(cost_of(poses0, targets)[0])
                 oks.append(False)
+                continue
+            value0, ok0 = cost_of(poses0, targets)
+            if ok0:  # already achieved where it starts: nothing to do, nothing to learn
+                base.begin_subgoal(k, targets, poses0)
+                values.append(value0)
+                oks.append(True)
+                achieved += 1
+                already += 1
                 continue
             base.begin_subgoal(k, targets, poses0)
             snapshot = base.get_state()
@@ -675,6 +686,7 @@ def run(
             "subgoals_achieved": achieved,
             "env_steps": env_steps,
             "sim_steps": sim_steps + counted.sim_steps,
+            "already_achieved": already,
             "subgoal_metrics": [_float(v) for v in values],
             "subgoal_success": oks,
         }

@@ -81,7 +81,7 @@ def test_benchmark_cli_writes_outputs_and_rejects_bad_generator(tmp_path: Path,
     for name in ("results.csv", "results.md", "library_growth.png"):
         assert (tmp_path / name).is_file()
     md = (tmp_path / "results.md").read_text()
-    assert "| robots | relative_displacement | analytic | yes |" in md and "skipped" in md
+    assert "| robots | low | relative_displacement | analytic | yes |" in md and "skipped" in md
     with open(tmp_path / "results.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
     assert len(rows) == 2 and {"library_size", "success", "env_steps"} <= set(rows[0])
@@ -153,3 +153,41 @@ def test_sb3_policy_drives_alice_gym_imitate(robots_model: Path, tmp_path: Path)
     summary = json.loads((out / "summary.json").read_text())
     assert summary["controller"] == f"sb3:{robots_model}"
     assert summary["steps"] > 0
+
+
+def test_benchmark_control_levels_learning_table_and_curves(tmp_path):
+    from agents import benchmark
+
+    out = tmp_path / "bench"
+    code = benchmark.main(["--platforms", "robots", "--control", "commands,low",
+                           "--generators", "analytic", "--seeds", "1", "--exposures", "2",
+                           "--granularity", "coarse", "--backend", "serial", "--out", str(out)])
+    assert code == 0
+    assert {p.name for p in out.iterdir()} == {"results.csv", "results.md",
+                                               "library_growth.png", "learning_curves.png"}
+    md = (out / "results.md").read_text()
+    assert "| robots | commands | relative_displacement | analytic | yes |" in md
+    assert "| robots | low | relative_displacement | analytic | yes |" in md
+    assert "50% success at" in md and "area under success curve" in md and "sim steps" in md
+    header = (out / "results.csv").read_text().splitlines()[0].split(",")
+    assert "control" in header and "sim_steps" in header
+    assert benchmark.main(["--platforms", "robots", "--control", "joint", "--generators",
+                           "analytic", "--seeds", "1", "--exposures", "1", "--out",
+                           str(tmp_path / "x")]) == 2
+    assert not (tmp_path / "x").exists()
+
+
+def test_learning_figures_from_rows():
+    from agents.benchmark import first_reaching, summarise
+
+    rows = [{"platform": "robots", "control": "commands", "metrics": "m", "generator": "g",
+             "history": True, "seed": s, "exposure": e, "success": ok, "final_metric": 0.0,
+             "mean_metric": 0.1 / (e + 1), "env_steps": 1, "sim_steps": 5, "wall_time": 0.0,
+             "library_size": e}
+            for s, oks in enumerate(([False, True, True, True], [False, False, True, True]))
+            for e, ok in enumerate(oks)]
+    (entry,) = summarise(rows)
+    assert entry["first_50"] == 2 and entry["first_90"] == 3  # exposures count from 1
+    assert entry["success_auc"] == pytest.approx((0 + 0.5 + 1 + 1) / 4)
+    assert entry["metric_first"] == pytest.approx(0.1) and entry["metric_last"] == pytest.approx(0.025)
+    assert first_reaching(np.array([0.2, 0.4]), 0.5) is None

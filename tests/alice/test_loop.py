@@ -41,7 +41,8 @@ def test_record_columns_and_csv(tmp_path):
     total_created = 0
     for i, row in enumerate(rec.rows):
         assert row["exposure"] == i
-        assert row["created"] + row["hits"] == n_sub  # every sub-goal is either a miss or a hit
+        # every sub-goal is a miss, a hit, or achieved where it starts (no action needed)
+        assert row["created"] + row["hits"] + row["already_achieved"] == n_sub
         total_created += row["created"]
         assert row["library_size"] == total_created == len(rec.library) if i == 1 else True
         assert row["generator_calls"] >= row["created"]
@@ -69,7 +70,9 @@ def test_analytic_run_achieves_every_subgoal_and_reuses_its_library():
     assert first["mean_metric"] < 0.01
     assert second["success"]
     # the second exposure is mostly served by the library: few new entries, fewer calls
-    assert second["hits"] >= 9 and second["generator_calls"] <= 2
+    # (sub-goals where the model does not move need no action at all)
+    assert second["hits"] + second["already_achieved"] >= 9 and second["generator_calls"] <= 2
+    assert second["hits"] >= 4
     sources = {s.source for e in rec.library.entries for s in e.sequences}
     assert sources <= {"analytic", "history"} and len(sources) >= 1
 
