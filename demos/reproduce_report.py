@@ -6,11 +6,16 @@ figures 14-16) and every metric combination the report uses, this writes the
 demonstration and critical-point figures, the start configurations, and each
 recipe's paths, then (where the simulated platforms are installed) executes
 the recipes on the manipulator and the three robots, with one video per run
-and platform.  ``out/README.md`` indexes everything.
+and platform.  Then an ALICE section: the learning curves of the ``analytic``,
+``random`` and ``random_search`` generating mechanisms, with and without the
+history mechanism, on both platforms at command level (report-run1, fine
+granularity, random starts; ``agents.benchmark`` with a small grid).
+``out/README.md`` indexes everything.
 
 Usage::
 
     python demos/reproduce_report.py --out out [--platforms manipulator,robots] [--no-video]
+        [--alice-seeds 2] [--alice-exposures 5] [--no-alice]
 """
 
 from __future__ import annotations
@@ -26,6 +31,7 @@ from alice_gym import scenarios
 from alice_gym.cli import Source
 from alice_gym.errors import AliceGymError, ConfigurationError, choices_text
 from alice_gym.io import atomic_write_text, check_output_path, staged_output_dir
+from alice_gym.numeric import int_option
 from alice_gym.reproduce import slug, write_core_figures
 
 
@@ -55,8 +61,34 @@ def _reproduce(args: argparse.Namespace, out: Path) -> None:
                 platforms = []
             else:
                 index += imitate_all(run, sc, platforms, folder, video=not args.no_video)
+    if platforms and not args.no_alice:
+        index += _alice_section(out / "alice", platforms, args.alice_seeds, args.alice_exposures)
     index.append(f"_generated in {time.perf_counter() - t0:.1f} s_")
     atomic_write_text(out / "README.md", "\n".join(index) + "\n")
+
+
+def _alice_section(out: Path, platforms: list[str], seeds: int, exposures: int) -> list[str]:
+    """Run the ALICE benchmark grid at command level into ``out``; the README lines."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # agents/ of the checkout
+    from agents import benchmark
+
+    generators = ["analytic", "random", "random_search"]
+    tasks, notes = benchmark.build_tasks(platforms, generators, None, seeds, exposures,
+                                         granularity="fine", random_starts=True,
+                                         controls=("commands",))
+    t0 = time.perf_counter()
+    rows = benchmark.run_benchmark(tasks, backend="local")
+    header = (f"{len(tasks)} runs: report-run1, granularity fine, random starts, command level, "
+              f"{seeds} seeds x {exposures} exposures, {time.perf_counter() - t0:.0f} s")
+    benchmark.write_outputs(rows, notes, out, header)
+    table = benchmark.markdown_table(benchmark.summarise(rows), notes, header)
+    body = table.split("\n", 2)[2]  # without the table's own title
+    return ["## ALICE: generating mechanisms learning over exposures", "",
+            "`python -m agents.benchmark --control commands --random-starts --granularity fine "
+            f"--seeds {seeds} --exposures {exposures}` in small; the full figures are in the "
+            "closing notes of the ALICE issue.", "",
+            "![learning curves](alice/learning_curves.png)", "",
+            "![library growth](alice/library_growth.png)", "", body, ""]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -67,9 +99,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--platforms", default="manipulator,robots",
                         help="comma-separated simulated platforms, or 'none'")
     parser.add_argument("--no-video", action="store_true")
+    parser.add_argument("--no-alice", action="store_true",
+                        help="skip the ALICE learning-curve section")
+    parser.add_argument("--alice-seeds", type=int_option, default=2, help="seeds of the ALICE section")
+    parser.add_argument("--alice-exposures", type=int_option, default=5,
+                        help="exposures of the ALICE section")
     args = parser.parse_args(argv)
     try:
         check_output_path(args.out, argument="--out", kind="dir")
+        for flag, value in (("--alice-seeds", args.alice_seeds),
+                            ("--alice-exposures", args.alice_exposures)):
+            if not 1 <= value <= 1000:
+                raise ConfigurationError(f"must be in [1, 1000], got {value}", argument=flag)
         for run in (r for r in args.runs.split(",") if r):
             if run not in scenarios.names():
                 raise ConfigurationError(f"unknown run {run!r}; valid: "

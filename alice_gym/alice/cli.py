@@ -100,6 +100,13 @@ def _cmd_run(args: argparse.Namespace) -> int:
     env_kwargs: dict[str, Any] = {"control": args.control} if args.control else {}
     env = make_env(args.platform, scenario=args.scenario, metrics=args.metrics,
                    granularity=args.granularity, **env_kwargs)  # fmt: skip
+    check = getattr(mechanism, "check", None)  # a learned mechanism: its spaces fit this env?
+    if check is not None:
+        try:
+            check(env)
+        except ConfigurationError as exc:
+            env.close()
+            raise ConfigurationError(exc.reason, argument="--generator") from exc
     try:
         record = run(env, mechanism, exposures=args.exposures, history=not args.no_history,
                      seed=args.seed, random_starts=args.random_starts, threshold=args.threshold,

@@ -316,13 +316,17 @@ class ManipulatorCommandLayer(CommandLayer):
         embodiment: a :class:`~alice_gym.embodiments.manipulator.ManipulatorEmbodiment`.
         reach: metres at action 1 (default 0.25 m, half the report's table).
         max_sim_steps: cap per command (default 1500 control steps, 30 s at 20 ms).
+        waypoint_steps: the controller gives up waiting for one way-point after
+            this many steps (150: a reachable one takes at most about 60).
     """
 
     dim = 4
 
-    def __init__(self, embodiment: Any, reach: float = 0.25, max_sim_steps: int = 1500) -> None:
+    def __init__(self, embodiment: Any, reach: float = 0.25, max_sim_steps: int = 1500,
+                 waypoint_steps: int = 150) -> None:
         super().__init__(embodiment, reach, max_sim_steps)
         self.n = len(embodiment.objects)
+        self.waypoint_steps = int(waypoint_steps)
 
     def block(self, select: float) -> int:
         """The block index ``select`` in ``[-1, 1]`` names (N equal bins, report order)."""
@@ -331,6 +335,14 @@ class ManipulatorCommandLayer(CommandLayer):
     def select_value(self, i: int) -> float:
         """The centre of block ``i``'s bin: the ``select`` value that names it."""
         return (2.0 * i + 1.0) / self.n - 1.0
+
+    def _controller(self, commands: dict[str, Any]) -> Any:
+        """The arm's controller, giving up on a way-point after :attr:`waypoint_steps` steps
+        (an unreachable place pose should not use up the command's whole budget)."""
+        from alice_gym.embodiments.manipulator import ManipulatorController
+
+        return ManipulatorController(commands, control=self.embodiment.control,
+                                     max_steps_per_waypoint=self.waypoint_steps)
 
     def categorical(self) -> list[tuple[int, list[float]]]:
         """``select`` (dimension 0) names one of N blocks: the centres of their bins."""
