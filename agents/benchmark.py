@@ -37,7 +37,9 @@ A metric spec that a platform cannot match (angular metrics on the robots) is
 skipped for that platform and listed in ``results.md``.
 
 ``sb3:PATH`` loads a stable-baselines3 zip, which unpickles code: name only
-model files you trust.
+model files you trust.  A bare ``sb3`` takes the model shipped in
+``agents/trained/<platform>-<level>/`` for each platform and level (skipped,
+with a note, where none is shipped).
 
 Bad input prints one line ``error: ...`` and exits with status 2 before any task
 runs: a bad ``--out``, an empty or repeated list item (``--generators ',,'``), a
@@ -132,8 +134,8 @@ def make_generator(spec: str) -> Any:
     name, sep, arg = spec.partition(":")
     if name == "sb3":
         if not sep or not arg.strip():
-            raise BenchmarkConfigurationError("sb3 needs a model path: sb3:PATH",
-                                              argument="--generators")
+            raise BenchmarkConfigurationError("sb3 needs a model: sb3:PATH or sb3:NAME of a "
+                                              "shipped model", argument="--generators")
         try:
             return generators.get("sb3", path=arg)
         except AliceGymError as exc:
@@ -148,6 +150,19 @@ def make_generator(spec: str) -> Any:
         raise BenchmarkConfigurationError(reason, argument="--generators") from exc
 
 
+def _env_control(platform: str, control: str) -> str:
+    """The environment's ``control`` argument for a ``--control`` level."""
+    return LOW_LEVEL[platform] if control == "low" else control
+
+
+def _shipped(platform: str, control: str) -> str | None:
+    """``sb3:NAME`` of the model shipped for a platform and level, or None."""
+    from agents.sb3_generator import shipped_models
+
+    name = f"{platform}-{'commands' if control == 'commands' else 'low'}"
+    return f"sb3:{name}" if name in shipped_models() else None
+
+
 def check_generators(tasks: list[Task]) -> None:
     """Build every task's generating mechanism once, in this process, before any task runs;
     a learned one is also checked against each platform it is paired with (its spaces)."""
@@ -155,16 +170,16 @@ def check_generators(tasks: list[Task]) -> None:
 
     import alice_gym  # noqa: F401  (registers the environment ids)
 
-    platforms: dict[str, set[str]] = {}
+    platforms: dict[str, set[tuple[str, str]]] = {}
     for t in tasks:
-        platforms.setdefault(t.generator, set()).add(t.platform)
+        platforms.setdefault(t.generator, set()).add((t.platform, t.control))
     for spec, names in sorted(platforms.items()):
         mechanism = make_generator(spec)
         check = getattr(mechanism, "check", None)
         if check is None:
             continue
-        for platform in sorted(names):
-            env = gym.make(PLATFORMS[platform])
+        for platform, control in sorted(names):
+            env = gym.make(PLATFORMS[platform], control=_env_control(platform, control))
             try:
                 check(env)
             except AliceGymError as exc:
@@ -186,8 +201,7 @@ def run_task(task: Task) -> list[dict[str, Any]]:
 
         torch.set_num_threads(1)
     kwargs: dict[str, Any] = {"scenario": task.scenario, "metrics": task.metrics,
-                              "control": LOW_LEVEL[task.platform] if task.control == "low"
-                              else task.control}
+                              "control": _env_control(task.platform, task.control)}
     if task.granularity is not None:
         kwargs["granularity"] = task.granularity
     env = gym.make(PLATFORMS[task.platform], **kwargs)
@@ -289,6 +303,13 @@ def build_tasks(platforms: Iterable[str], generators: Iterable[str], metrics: li
                         f"{platform} has no control level {control!r}; valid: "
                         f"{choices_text(CONTROLS[platform])}", argument="--control")
                 for gen in generators:
+                    if gen == "sb3":  # the model shipped for this platform and level
+                        shipped = _shipped(platform, control)
+                        if shipped is None:
+                            notes.append(f"{platform}, {control}: skipped sb3 (no model shipped "
+                                         "in agents/trained; name one with sb3:PATH)")
+                            continue
+                        gen = shipped
                     for history in (True, False):
                         for seed in range(seeds):
                             tasks.append(Task(platform, spec, gen, history, seed, exposures,

@@ -4,10 +4,15 @@
     import agents  # registers "sb3"
     mechanism = generators.get("sb3", path="runs/robots-sac-her/model.zip")
 
+A name without a folder or suffix, ``generators.get("sb3", path="robots-commands")``
+(``--generator sb3:robots-commands``), is a model shipped in this repository's
+``agents/trained/NAME/`` (:func:`shipped_models` lists them).
+
 **Security.** A stable-baselines3 model zip stores Python objects with
 cloudpickle; loading one runs code from the file.  :class:`SB3Generator` loads
-only the path its caller names (never a path discovered or downloaded on its
-own): load only model files you trust, such as those you trained yourself.
+only the path its caller names, or a model shipped inside this repository
+(never a path discovered or downloaded on its own): load only model files you
+trust, such as those you trained yourself.
 """
 
 from __future__ import annotations
@@ -23,9 +28,38 @@ from numpy.typing import NDArray
 
 from alice_gym.errors import ConfigurationError, choices_text
 
-__all__ = ["SB3Generator", "register_sb3", "load_model", "model_policy", "config_number"]
+__all__ = ["SB3Generator", "register_sb3", "load_model", "model_policy", "config_number",
+           "shipped_models", "resolve_model_path", "TRAINED_DIR"]
 
 _ALGOS = ("sac", "td3", "ppo", "a2c", "ddpg", "dqn")
+#: The models shipped with the repository: ``agents/trained/<platform>-<control>/model.zip``.
+TRAINED_DIR = Path(__file__).resolve().parent / "trained"
+
+
+def shipped_models() -> list[str]:
+    """The names of the models shipped in :data:`TRAINED_DIR`, sorted."""
+    if not TRAINED_DIR.is_dir():
+        return []
+    return sorted(d.name for d in TRAINED_DIR.iterdir() if (d / "model.zip").is_file())
+
+
+def resolve_model_path(path: str | Path) -> Path:
+    """``path`` itself, or the shipped model's zip for a bare name such as ``robots-commands``.
+
+    A bare name is one with no folder and no suffix; it must be a shipped model.
+
+    Raises:
+        ConfigurationError: a bare name that no shipped model has (listing those there are).
+    """
+    p = Path(path)
+    if p.parent == Path(".") and not p.suffix and not p.exists():
+        names = shipped_models()
+        if p.name not in names:
+            raise ConfigurationError(f"no model file at {str(p)!r}, and no shipped model of "
+                                     f"that name (shipped: {choices_text(names)})",
+                                     argument="path")
+        return TRAINED_DIR / p.name / "model.zip"
+    return p
 
 
 def _config(path: Path) -> dict[str, Any]:
@@ -133,6 +167,13 @@ def model_policy(model: Any, path: Path, env: Any, config: dict[str, Any]) -> An
                                  "(dict) observations", argument="path")
     n = int(env.n_objects)
     platform = getattr(getattr(env, "embodiment", None), "name", "?")
+    env_kwargs = config.get("env_kwargs") if isinstance(config.get("env_kwargs"), dict) else {}
+    trained = "commands" if env_kwargs.get("control") == "commands" else "low"
+    acting = "commands" if getattr(env, "command_layer", None) is not None else "low"
+    if config and trained != acting:  # same shapes, other meaning: wheel speeds vs way-points
+        raise ConfigurationError(f"the model {str(path)!r} was trained at the {trained} control "
+                                 f"level; the environment is at the {acting} level "
+                                 "(control='commands' or a low-level mode)", argument="path")
     if config.get("per_robot"):
         from agents.per_robot import PerRobotPolicy, robot_spaces
 
@@ -184,7 +225,8 @@ class SB3Generator:
 
     Args:
         path: the model zip, e.g. ``runs/NAME/model.zip`` -- loading it unpickles
-            code (cloudpickle), so name only files you trust.
+            code (cloudpickle), so name only files you trust -- or the name of a
+            shipped model (``robots-commands``; :func:`shipped_models`).
         deterministic: use the policy's mean action (default) rather than sampling.
         algo: the SB3 algorithm (``sac``, ``td3``, ``ppo``, ...); default read from
             ``config.json`` beside ``path``.
@@ -193,7 +235,7 @@ class SB3Generator:
     name = "sb3"
 
     def __init__(self, path: str | Path, deterministic: bool = True, algo: str | None = None) -> None:
-        self.path = Path(path)
+        self.path = resolve_model_path(path)
         self.deterministic = bool(deterministic)
         self.config = _config(self.path)
         self.model = load_model(self.path, algo)
