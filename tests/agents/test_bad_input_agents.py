@@ -226,7 +226,7 @@ BENCH_CASES = [
     (["--generators", "analytic,analytic"], "more than once"),
     (["--generators", "nope"], "unknown generating mechanism 'nope'"),
     (["--generators", "random:3"], "only sb3 takes an argument"),
-    (["--generators", "sb3:"], "sb3 needs a model path"),
+    (["--generators", "sb3:"], "sb3 needs a model: sb3:PATH or sb3:NAME"),
     (["--generators", "sb3:{root}/missing.zip"], "no model file"),
     (["--generators", "sb3:{junk}"], "not a zip file"),
     (["--generators", "sb3:{truncated}"], "cannot load it as a sac model"),
@@ -296,8 +296,8 @@ def test_benchmark_outputs_appear_only_when_it_succeeds(
     assert os.listdir(tmp_path) == []
     monkeypatch.undo()
     assert benchmark.main(argv, runner=lambda *a, **k: rows) == 0
-    assert sorted(p.name for p in out.iterdir()) == ["library_growth.png", "results.csv",
-                                                     "results.md"]
+    assert sorted(p.name for p in out.iterdir()) == ["learning_curves.png", "library_growth.png",
+                                                     "results.csv", "results.md"]
     assert [p.name for p in tmp_path.iterdir()] == ["bench"]  # no staging folder left
 
 
