@@ -60,6 +60,8 @@ MAX_POSITION_TOLERANCE = 1.0  # m: (0, 1]
 MAX_ANGLE_WEIGHT = 1e3  # m/rad: [0, 1000]
 MAX_EPISODE_STEPS = 10**9  # [1, 10^9]
 MAX_START_MARGIN = 0.1  # m: [0, 0.1]
+#: Batches of at most this many goals: :meth:`JabberwockyEnv.compute_reward` row by row.
+_ROW_BY_ROW = 16
 #: Bounds of encoded x, y coordinates (m): generous, beyond the table, since a
 #: block may be pushed off it (the episode then ends).
 _XY_LOW, _XY_HIGH = -1.0, 1.5
@@ -632,12 +634,23 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
 
         Equals the reward :meth:`step` returns for the same achieved and desired
         goals; a batch of ``B`` goals gives shape ``(B,)``.  (The same errors as
-        :meth:`alice_gym.metrics.MetricSpec.batch_values`.)
+        :meth:`alice_gym.metrics.MetricSpec.batch_values`.)  A batch of at most
+        :data:`_ROW_BY_ROW` goals is computed row by row with :meth:`step`'s own
+        formula, so that it equals the step's reward bit for bit (SB3's
+        ``check_env`` compares them exactly); a larger batch (HER's) is
+        vectorised, equal to within a few ulps (numpy's and math's ``atan2``
+        and remainder may differ in the last bit).
         """
         if np.ndim(achieved_goal) == 1 and np.ndim(desired_goal) == 1:
             errors = self._single_goal_errors(np.asarray(achieved_goal, np.float32).tolist(),
                                               np.asarray(desired_goal, np.float32).tolist())
             return _total_reward(*errors, self.angle_weight)
+        if (np.ndim(achieved_goal) == 2 and np.shape(achieved_goal) == np.shape(desired_goal)
+                and len(achieved_goal) <= _ROW_BY_ROW):
+            rows = zip(np.asarray(achieved_goal, np.float32).tolist(),
+                       np.asarray(desired_goal, np.float32).tolist())
+            return np.array([_total_reward(*self._single_goal_errors(a, d), self.angle_weight)
+                             for a, d in rows], dtype=np.float64)
         achieved = decode_poses(achieved_goal, self.n_objects)
         desired = decode_poses(desired_goal, self.n_objects)
         pos, ang = self._err_fn(achieved, desired)

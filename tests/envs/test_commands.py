@@ -160,3 +160,21 @@ def test_random_search_learns_at_command_level_on_the_robots():
                  random_starts=True)
     assert sum(r["success"] for r in record.rows) >= 3
     assert record.rows[-1]["hits"] > record.rows[0]["hits"]
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_batched_reward_equals_the_single_one(env_id):
+    """Small batches equal the step's reward bit for bit (SB3's check_env compares them
+    exactly); HER-sized batches agree to within a few ulps."""
+    env = make(env_id)
+    rng = np.random.default_rng(0)
+    space = env.observation_space["achieved_goal"]
+    for size in (2, 16, 300):
+        a = rng.uniform(space.low, space.high, (size, *space.shape)).astype(np.float32)
+        d = rng.uniform(space.low, space.high, (size, *space.shape)).astype(np.float32)
+        batch = env.compute_reward(a, d, None)
+        single = np.array([env.compute_reward(x, y, None) for x, y in zip(a, d)])
+        if size <= 16:
+            np.testing.assert_array_equal(batch, single)
+        else:
+            np.testing.assert_allclose(batch, single, rtol=0, atol=1e-12)
