@@ -380,9 +380,9 @@ def _resolve_env(env: Any) -> Any:
 def _check_library_keys(library: CorrespondenceLibrary, keys: EffectKey) -> None:
     """A continued library must have been keyed the way this run keys (else no key can match)."""
     stored = getattr(library, "key_config", None)
-    if stored and stored != keys.to_dict():
-        diff = sorted(k for k in set(stored) | set(keys.to_dict())
-                      if stored.get(k) != keys.to_dict().get(k))
+    wanted = keys.to_dict()
+    if stored and stored != wanted:
+        diff = sorted(k for k in set(stored) | set(wanted) if stored.get(k) != wanted.get(k))
         raise ConfigurationError(
             f"the library was keyed differently from this run (key_config differs in "
             f"{choices_text(diff)}); build it with the same platform, metrics and key builder",
@@ -561,7 +561,7 @@ def run(
         t0 = time.perf_counter()
         counted.count = counted.sim_steps = 0
         env_steps = sim_steps = 0
-        created = modified = hits = gen_calls = actions_done = achieved = already = 0
+        created = modified = hits = gen_calls = actions_done = already = 0
         values: list[float] = []
         oks: list[bool] = []
         first_step = hist.total
@@ -580,15 +580,13 @@ def run(
                 values.append(cost_of(poses0, targets)[0])
                 oks.append(False)
                 continue
+            base.begin_subgoal(k, targets, poses0)
             value0, ok0 = cost_of(poses0, targets)
             if ok0:  # already achieved where it starts: nothing to do, nothing to learn
-                base.begin_subgoal(k, targets, poses0)
                 values.append(value0)
                 oks.append(True)
-                achieved += 1
                 already += 1
                 continue
-            base.begin_subgoal(k, targets, poses0)
             snapshot = base.get_state()
             proprio = emb.proprioception().copy() if uses_proprio else None
             key = key_fns[k](poses0, proprio)
@@ -658,7 +656,6 @@ def run(
                             None if contexts is None else contexts[:good])  # fmt: skip
             end = traj[done].copy() if not faulted else base._safe_poses()
             value, ok = cost_of(end, targets)
-            achieved += ok
             values.append(value)
             oks.append(bool(ok))
             if seq_obj is not None and math.isfinite(value):
@@ -670,6 +667,7 @@ def run(
             history_updates = history_mechanism.mine(hist, library, key_fn, exposure=exposure,
                                                      since=None if mine == "all" else first_step)  # fmt: skip
         env_steps += counted.count
+        achieved = sum(oks)
         row = {
             "exposure": exposure,
             "library_size": len(library),
