@@ -4,7 +4,7 @@
 PYTHON      ?= python3
 VENV        ?= .venv
 CONSTRAINTS ?= constraints/cpu.txt
-EXTRAS      ?= rl,ray,dev
+EXTRAS      ?= rl,ray,datasets,dev
 PY          := $(VENV)/bin/python
 STAMP       := $(VENV)/.installed-$(EXTRAS)
 PYTEST_ARGS ?=
