@@ -44,6 +44,7 @@ from alice_gym.workspace import Workspace, default_footprint, validate_configura
 
 __all__ = [
     "load",
+    "is_spec",
     "names",
     "generate",
     "scenario_files",
@@ -180,6 +181,14 @@ _SPECS: dict[str, dict[str, Any]] = {
 def names() -> list[str]:
     """Names of the bundled scenarios, sorted."""
     return sorted(_SPECS)
+
+
+def is_spec(text: str) -> bool:
+    """Whether ``text`` names a scenario that :func:`load` accepts (a bundled name).
+
+    The environments call this to tell a scenario from a demonstration file path.
+    """
+    return isinstance(text, str) and text in _SPECS
 
 
 def _spec(name: str) -> dict[str, Any]:

@@ -47,7 +47,7 @@ from alice_gym.numeric import pose_range_problem
 from alice_gym.solver import ideal_targets, solve_order
 from alice_gym.subgoals import GRANULARITIES, extract_subgoals
 from alice_gym.taxonomy import classify
-from alice_gym.types import Subgoals, check_poses_array
+from alice_gym.types import Scenario, Subgoals, check_poses_array
 from alice_gym.workspace import Workspace, configuration_problems
 
 __all__ = ["JabberwockyEnv", "encode_poses", "decode_poses", "GRANULARITIES"]
@@ -105,9 +105,9 @@ def _resolve_scenario(scenario: Any) -> tuple[str, Any, NDArray[np.float64], Wor
     from alice_gym import scenarios
     from alice_gym.demonstration import Demonstration
 
-    if isinstance(scenario, str) and scenario in scenarios.names():
-        sc = scenarios.load(scenario)
-        return (scenario, sc.demonstration, np.asarray(sc.imitator_start, dtype=np.float64),
+    if isinstance(scenario, Scenario) or (isinstance(scenario, str) and scenarios.is_spec(scenario)):
+        sc = scenario if isinstance(scenario, Scenario) else scenarios.load(scenario)
+        return (sc.name, sc.demonstration, np.asarray(sc.imitator_start, dtype=np.float64),
                 sc.workspace, tuple(sc.metrics), sc.granularity)
     if isinstance(scenario, (str, Path)) and (not str(scenario).strip() or Path(scenario).is_dir()):
         raise ConfigurationError(
@@ -140,7 +140,7 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
 
     def __init__(
         self,
-        scenario: str | Path = "report-run1",
+        scenario: str | Path | Scenario = "report-run1",
         metrics: str | MetricSpec | None = None,
         granularity: str | None = None,
         imitator_start: str | NDArray[np.floating[Any]] = "scenario",
