@@ -19,21 +19,19 @@ distractors):
   does not use count zero), minus ``reach`` times the distance from the cup to
   the block's top face (plus ``grip_offset``) while the block is not held,
   minus ``disturb`` times how far the *other* blocks have been moved since the
-  sub-episode began (summed distances, m), minus ``lift`` times the cup's
-  height above a resting block's top while it holds the block, plus
-  ``success_bonus`` on steps that end with the block within tolerance of the
-  goal and released.  The shaping terms depend on the transition only (they
-  travel in ``info["reach"]``, ``info["disturb"]`` and ``info["lift"]``) and
-  the bonus on the goals and ``info["held"]``, so
-  hindsight relabelling (HER) recomputes the goal-dependent parts and keeps
-  the shaping.
+  sub-episode began (summed distances, m), minus ``fault_penalty`` on the step
+  that pushes a block off the table, plus ``success_bonus`` on steps that end
+  with the block within tolerance of the goal and released.  The shaping terms
+  depend on the transition only (they travel in ``info["reach"]``,
+  ``info["disturb"]`` and ``info["fault"]``) and the bonus on the goals and
+  ``info["held"]``, so hindsight relabelling (HER) recomputes the
+  goal-dependent parts and keeps the shaping.
 * A sub-episode ends *terminated* (*truncated* with ``success_truncates``)
   when the selected block lies within both tolerances with the cup released;
   *truncated* after ``max_steps`` steps or when :func:`select_block` would now
-  pick another block (the cup picked up a
-  different one, or dropped this one away from its target).  The next
-  sub-episode continues the same environment episode; the environment is reset
-  only when its own episode ends.
+  pick another block (the cup picked up a different one, or dropped this one
+  away from its target).  The next sub-episode continues the same environment
+  episode; the environment is reset only when its own episode ends.
 * With ``prefix_starts`` ``p > 0``, a share ``p`` of the environment's episodes
   begin with a *scripted prefix*: the scripted controller (the analytic
   solver's recipe, as in :func:`prefill_with_scripted`) runs for a random
@@ -46,20 +44,16 @@ distractors):
   restoring simulator states.  The prefix's steps are environment steps: they
   are counted in :attr:`PerBlockVecEnv.prefix_steps` (``agents.train`` counts
   them in the training budget) and are not stored as transitions.
-* With ``suction="bernoulli"`` the suction component ``a`` of the learner's
-  action is a probability rather than a threshold: the environment receives
-  "on" with probability ``(1 + a) / 2`` and "off" otherwise, drawn afresh at
-  every step (the replay buffer keeps ``a``).  A squashed-Gaussian policy
-  (SAC) drives a binary switch's output into saturation, where its own
-  sampling never tries the other state and the critic's value of the switch
-  is a step it cannot differentiate; through the Bernoulli draw the value is
-  linear in ``a``, so the actor's gradient points towards releasing wherever
-  releasing is worth more, and the policy itself sets how often it tries
-  (a Bernoulli head for the one binary part of the action, without changing
-  the algorithm).  Evaluation and :class:`PerBlockPolicy` use the
-  environment's own threshold at 0, the Bernoulli's more likely outcome.
-  The scripted controller's suction commands are exactly -1 or +1, so its
-  demonstrations are not affected.
+* The *hybrid* (:class:`HybridRules`): a grip gate (``no_regrip``) and the
+  command layer's grip and place phases as low-level primitives
+  (``auto_grip``, ``auto_place``;
+  :meth:`~alice_gym.envs.command_control.ManipulatorCommandLayer.grip_step`
+  and ``place_step``) take over parts of the action.
+
+The options are those of the best low-level configuration (the
+``Jabberwocky-Manipulator-v0`` entry of ``agents/hyperparams/sac.yml``) and the
+few a researcher would turn; options that measured no gain were removed, and
+``agents/NOTES.md`` records what they gave.
 
 | key | shape | content |
 |---|---|---|
@@ -70,14 +64,17 @@ distractors):
 The action space is the environment's.  :class:`PerBlockPolicy` puts a trained
 model back on the real environment: it applies the same selection rule to the
 environment's observation (as the training view does), builds the
-single-block observation and predicts the arm's action.  Everything is computed from the environment's
-observation alone (the tool pose by the arm's forward kinematics), so the
-policy needs no access to the simulator.
+single-block observation and predicts the arm's action.  Everything is computed
+from the environment's observation alone (the tool pose by the arm's forward
+kinematics), so the policy needs no access to the simulator.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -85,24 +82,223 @@ from gymnasium import spaces
 from numpy.typing import NDArray
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
-from alice_gym.embodiments.manipulator import CARTESIAN_STEP, ManipulatorEmbodiment
+from alice_gym.embodiments.manipulator import ManipulatorEmbodiment
+from alice_gym.envs.command_control import ManipulatorCommandLayer
 from alice_gym.workspace import OVERLAP_AREA_TOLERANCE, overlap_area
 
-__all__ = ["PerBlockVecEnv", "PerBlockPolicy", "BlockView", "select_block", "block_spaces",
-           "prefill_with_scripted", "behaviour_clone", "SuctionReleaseNoise", "SUCTION_MODES",
-           "SELECT_RULES"]
+__all__ = ["PerBlockVecEnv", "PerBlockPolicy", "PerBlockOptions", "HybridRules", "BlockView",
+           "select_block", "block_spaces", "prefill_with_scripted", "SELECT_RULES",
+           "REMOVED_OPTIONS"]
 
-#: how the learner's suction component drives the switch (PerBlockVecEnv's ``suction``)
-SUCTION_MODES = ("threshold", "bernoulli")
 #: the block-selection rules of :func:`select_block` (the view's ``select``)
 SELECT_RULES = ("furthest", "free_target")
+#: options that were removed because they measured no gain (agents/NOTES.md), with the value
+#: that meant "off": an old run's config.json that holds them at that value still loads
+REMOVED_OPTIONS: dict[str, Any] = {"suction": "threshold", "auto_release": 0.0, "lift": 0.0}
 _SUCTION = 4  # the manipulator action's suction component
 _CENTER = 0.25
-_BLOCK_TOP = 0.03  # the blocks' height: the cup face touches a resting block's top at z = 0.03 m
-_GRIP_CLEARANCE = 0.001  # the grip primitive lowers the cup face to this far above the top (m)
 _FINE_FEATURES = 5
 _FINE_POSITION_GAIN = 30.0  # 1/m: tanh(30 * 1 cm) = 0.29, tanh(30 * 5 cm) = 0.91
 _FINE_ANGLE_GAIN = 6.0  # 1/rad: tanh(6 * 5 degrees) = 0.48
+_MAX_RULE_HEIGHT = 0.2  # m
+
+
+def _check_flag(name: str, value: Any) -> bool:
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name} must be true or false, got {value!r}")
+    return bool(value)
+
+
+def _check_in(name: str, value: Any, low: float, high: float | None = None,
+              what: str | None = None) -> float:
+    ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+    ok = ok and math.isfinite(float(value)) and float(value) >= low
+    ok = ok and (high is None or float(value) <= high)
+    if not ok:
+        rng = f"in [{low:g}, {high:g}]" if high is not None else f">= {low:g}"
+        raise ValueError(f"{name} must be {what or rng}, got {value!r}")
+    return float(value)
+
+
+def _check_choice(name: str, value: Any, valid: tuple[str, ...]) -> str:
+    if value not in valid:
+        raise ValueError(f"{name} must be one of {', '.join(valid)}, got {value!r}")
+    return str(value)
+
+
+def _drop_removed(kwargs: Mapping[str, Any]) -> dict[str, Any]:
+    """``kwargs`` without the :data:`REMOVED_OPTIONS` at their "off" values (an old run's
+    config.json); a removed option set to anything else is an error."""
+    out = dict(kwargs)
+    for key, off in REMOVED_OPTIONS.items():
+        if key in out:
+            if out[key] != off:
+                raise ValueError(f"{key} was removed (it measured no gain; agents/NOTES.md "
+                                 f"records what it gave); only {off!r} is accepted, got "
+                                 f"{out[key]!r}")
+            del out[key]
+    return out
+
+
+@dataclass(frozen=True)
+class HybridRules:
+    """The hybrid's scripted parts, applied to the learner's action by the training view and by
+    :class:`PerBlockPolicy` alike (:meth:`apply`).
+
+    Args:
+        no_regrip: a *grip gate*: the suction is held off while nothing is held
+            and the cup's centre is over a placed block
+            (:meth:`BlockView.over_placed`).  Without it a policy whose suction
+            stays on picks a block it has just placed up again.
+        auto_place: with a height ``h > 0`` (m, at most 0.2), a *place
+            primitive* takes over while the selected block is held within both
+            tolerances of its target: the command layer's place and release
+            phases one step at a time (straight down, suction on, off once the
+            cup face is at most ``h`` above a resting block's top;
+            :meth:`BlockView.place_action`).  The replay buffer stores the
+            learner's own action (SB3 stores what it asked for), the transition
+            is what the primitive did.
+        auto_grip: a *grip primitive*: while nothing is held and the cup's
+            centre lies over the selected block's top face, the command layer's
+            descend and grip phases (straight down to 1 mm above the face,
+            suction on; :meth:`BlockView.grip_action`), so the cup attaches on
+            arrival.  The learner brings the cup over the block.
+    """
+
+    no_regrip: bool = False
+    auto_place: float = 0.0
+    auto_grip: bool = False
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "no_regrip", _check_flag("no_regrip", self.no_regrip))
+        object.__setattr__(self, "auto_grip", _check_flag("auto_grip", self.auto_grip))
+        object.__setattr__(self, "auto_place", _check_in(
+            "auto_place", self.auto_place, 0.0, _MAX_RULE_HEIGHT,
+            what=f"a height in [0, {_MAX_RULE_HEIGHT:g}] m"))
+
+    def apply(self, view: BlockView, parts: dict[str, Any], i: int,
+              action: NDArray[np.float32]) -> NDArray[np.float32]:
+        """``action`` for selected block ``i`` after the rules: the grip gate switches the
+        suction off; the grip primitive, else the place primitive, replaces the whole
+        action.  The input is never modified."""
+        if self.no_regrip and view.over_placed(parts):
+            action = action.copy()
+            action[_SUCTION] = -1.0
+        if self.auto_grip:
+            gripping = view.grip_action(parts, i, action)
+            if gripping is not None:
+                return gripping
+        if self.auto_place:
+            placing = view.place_action(parts, i, self.auto_place, action)
+            if placing is not None:
+                action = placing
+        return action
+
+
+@dataclass(frozen=True)
+class PerBlockOptions:
+    """The per-block view's options (checked on construction; a bad value is a ``ValueError``
+    naming the option).
+
+    Args:
+        scale: position scale of the learner's inputs (rewards stay in metres).
+        reach: weight of the cup-to-block shaping term (0 disables it).
+        max_steps: step limit of one sub-episode.
+        disturb: weight of the other blocks' displacement since the
+            sub-episode began (0 disables it).
+        grip_offset: added to the reach distance (m) while the block is not
+            held, so that holding it is worth ``reach * grip_offset`` per step.
+        success_bonus: added to the reward of every step that ends with the
+            block within both tolerances of the goal and not held (a function of
+            the goals and the stored ``info["held"]``, so HER relabels it too).
+        fine: add the fine-error features to the observation (:class:`BlockView`).
+        prefix_starts: the share of environment episodes that begin with a
+            scripted prefix (module doc); 0 disables it.
+        prefix_max: the longest scripted prefix (steps); the controller's
+            whole run from a start is about 400 steps for three blocks.
+        success_truncates: end a sub-episode whose block is placed (and every
+            end the environment reports as terminated: its successful end, and
+            a block pushed off the table) as *truncated* rather than
+            *terminated*, so that the learner bootstraps from the placed state.
+            Needed with a positive ``success_bonus``: HER relabels rewards but
+            keeps the stored termination flags, so relabelled goals that a
+            resting block already meets earn the bonus at every step without
+            ever terminating and the critic values "not done yet" above a real
+            placement (agents/NOTES.md has the measured values).
+        fault_penalty: subtracted from the reward of the step on which the
+            environment's episode ends with a block pushed off the table
+            (``info["fault"]``, kept by HER); in ``[0, 100]``.
+        select: the block-selection rule (:func:`select_block`, one of
+            :data:`SELECT_RULES`); :class:`PerBlockPolicy` must use the same.
+        scripted_order: the analytic solver's ``order`` for the recipes the
+            scripted controller follows in prefixes and in
+            :func:`prefill_with_scripted`; ``"search"`` (another order where the
+            default one's moves are blocked) completes 92 of 100 random starts
+            where ``"dependency"`` completes 67 (seeds 50000-50099).
+        no_regrip, auto_place, auto_grip: the hybrid's rules (:class:`HybridRules`).
+    """
+
+    scale: float = 6.67
+    reach: float = 0.5
+    max_steps: int = 150
+    disturb: float = 0.0
+    grip_offset: float = 0.0
+    success_bonus: float = 0.0
+    fine: bool = False
+    prefix_starts: float = 0.0
+    prefix_max: int = 400
+    success_truncates: bool = False
+    fault_penalty: float = 0.0
+    select: str = "furthest"
+    scripted_order: str = "dependency"
+    no_regrip: bool = False
+    auto_place: float = 0.0
+    auto_grip: bool = False
+
+    def __post_init__(self) -> None:
+        from alice_gym.solver import SOLVE_ORDERS
+
+        numbers = {"scale": (0.0, None), "reach": (0.0, None), "disturb": (0.0, None),
+                   "grip_offset": (0.0, None), "success_bonus": (0.0, None),
+                   "prefix_starts": (0.0, 1.0), "fault_penalty": (0.0, 100.0)}
+        for key, (low, high) in numbers.items():
+            value = _check_in(key, getattr(self, key), low, high)
+            if key == "scale" and value <= 0.0:
+                raise ValueError(f"scale must be a number > 0, got {getattr(self, key)!r}")
+            object.__setattr__(self, key, value)
+        for key in ("max_steps", "prefix_max"):
+            value = getattr(self, key)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+                raise ValueError(f"{key} must be at least 1, got {value!r}")
+            object.__setattr__(self, key, int(value))
+        for key in ("fine", "success_truncates"):
+            object.__setattr__(self, key, _check_flag(key, getattr(self, key)))
+        _check_choice("select", self.select, SELECT_RULES)
+        _check_choice("scripted_order", self.scripted_order, SOLVE_ORDERS)
+        HybridRules(self.no_regrip, self.auto_place, self.auto_grip)  # checks them
+        object.__setattr__(self, "auto_place", float(self.auto_place))
+
+    @classmethod
+    def from_mapping(cls, kwargs: Mapping[str, Any] | None) -> PerBlockOptions:
+        """Options from a mapping (a run's ``per_block_kwargs``); the :data:`REMOVED_OPTIONS`
+        are accepted at their "off" values only, any other key is an error naming the valid
+        ones."""
+        kw = _drop_removed(kwargs or {})
+        valid = [f.name for f in dataclasses.fields(cls)]
+        unknown = sorted(set(kw) - set(valid))
+        if unknown:
+            raise ValueError(f"unknown per-block option(s) {', '.join(map(repr, unknown))}; "
+                             f"valid: {', '.join(valid)}")
+        return cls(**kw)
+
+    @property
+    def rules(self) -> HybridRules:
+        """The hybrid's rules among these options."""
+        return HybridRules(self.no_regrip, self.auto_place, self.auto_grip)
+
+    def as_dict(self) -> dict[str, Any]:
+        """The options as a plain dict (``config.json``'s ``per_block_kwargs``)."""
+        return dataclasses.asdict(self)
 
 
 def block_spaces(n: int, fine: bool = False) -> tuple[spaces.Dict, int]:
@@ -158,6 +354,8 @@ class BlockView:
                         for m in zip(*(x.tolist() for x in u.metric_spec.aspect_masks()))]
         if not any(p or a for p, a, _ in self.aspects):
             raise ValueError("the metric constrains no block")
+        #: the height (m) of a resting block's top face above the table
+        self.block_top = float(u.embodiment.block_height)
 
     # ----------------------------------------------------------- parsing
     def parts(self, obs: dict[str, NDArray[Any]]) -> dict[str, Any]:
@@ -192,37 +390,24 @@ class BlockView:
         return (parts["held"] != i and p <= self.position_tolerance
                 and a <= self.angle_tolerance)
 
-    @staticmethod
-    def cup_lift(parts: dict[str, Any]) -> float:
+    def cup_lift(self, parts: dict[str, Any]) -> float:
         """The cup face's height (m) above a resting block's top face (0 when touching it)."""
-        return float(ManipulatorEmbodiment.forward_kinematics(parts["q"])[2] - _BLOCK_TOP)
-
-    def releases(self, parts: dict[str, Any], i: int, height: float) -> bool:
-        """The release rule (``auto_release``): block ``i`` is held, within both tolerances of
-        its target, and the cup face is at most ``height`` m above a resting block's top face
-        (so the block's underside is at most that high above the table)."""
-        if height <= 0.0 or parts["held"] != i:
-            return False
-        p, a = self.block_errors(parts["achieved"], parts["desired"], i)
-        if p > self.position_tolerance or a > self.angle_tolerance:
-            return False
-        return self.cup_lift(parts) <= height
+        return float(ManipulatorEmbodiment.forward_kinematics(parts["q"])[2] - self.block_top)
 
     def place_action(self, parts: dict[str, Any], i: int, height: float,
                      action: NDArray[np.float32]) -> NDArray[np.float32] | None:
         """The place primitive (``auto_place``): while block ``i`` is held within both
-        tolerances of its target, the action that lowers it straight down (no horizontal or
-        wrist motion, suction on) and lets go once the cup face is at most ``height`` m above
-        a resting block's top; None otherwise (the learner's ``action`` stands)."""
+        tolerances of its target, the command layer's place step
+        (:meth:`~alice_gym.envs.command_control.ManipulatorCommandLayer.place_step`:
+        straight down, suction on, and off once the cup face is at most ``height`` m above
+        a resting block's top); None otherwise (the learner's ``action`` stands)."""
         if height <= 0.0 or parts["held"] != i:
             return None
         p, a = self.block_errors(parts["achieved"], parts["desired"], i)
         if p > self.position_tolerance or a > self.angle_tolerance:
             return None
-        out = np.zeros_like(action)
-        out[2] = -1.0
-        out[_SUCTION] = 1.0 if self.cup_lift(parts) > height else -1.0
-        return out
+        return ManipulatorCommandLayer.place_step(self.cup_lift(parts), height).astype(
+            action.dtype, copy=False)
 
     def over_block(self, parts: dict[str, Any], j: int,
                    tool: NDArray[np.float64] | None = None) -> bool:
@@ -238,40 +423,14 @@ class BlockView:
     def grip_action(self, parts: dict[str, Any], i: int,
                     action: NDArray[np.float32]) -> NDArray[np.float32] | None:
         """The grip primitive (``auto_grip``): while nothing is held, block ``i`` is not
-        placed and the cup's centre lies over its top face, the action that lowers the cup
-        straight down (no horizontal or wrist motion; at most one step's travel, to 1 mm
-        above the top face) with the suction on, so that the cup attaches on arrival; None
-        otherwise (the learner's ``action`` stands)."""
+        placed and the cup's centre lies over its top face, the command layer's grip step
+        (:meth:`~alice_gym.envs.command_control.ManipulatorCommandLayer.grip_step`: straight
+        down, at most one step's travel, to 1 mm above the top face, suction on), so that
+        the cup attaches on arrival; None otherwise (the learner's ``action`` stands)."""
         if parts["held"] >= 0 or self.done(parts, i) or not self.over_block(parts, i):
             return None
-        out = np.zeros_like(action)
-        out[2] = float(np.clip((_GRIP_CLEARANCE - self.cup_lift(parts)) / CARTESIAN_STEP[2],
-                               -1.0, 1.0))
-        out[_SUCTION] = 1.0
-        return out
-
-    def apply_rules(self, parts: dict[str, Any], i: int, action: NDArray[np.float32],
-                    auto_release: float, no_regrip: bool,
-                    auto_place: float, auto_grip: bool = False) -> NDArray[np.float32]:
-        """``action`` for selected block ``i`` after the hybrid's rules, as the training view
-        and :class:`PerBlockPolicy` both apply them: the release rule (``auto_release``,
-        :meth:`releases`) and the grip gate (``no_regrip``, :meth:`over_placed`) switch the
-        suction off; the grip primitive (``auto_grip``, :meth:`grip_action`) and the place
-        primitive (``auto_place``, :meth:`place_action`) replace the whole action.  The
-        input is never modified."""
-        if (auto_release and self.releases(parts, i, auto_release)) or (
-                no_regrip and self.over_placed(parts)):
-            action = action.copy()
-            action[_SUCTION] = -1.0
-        if auto_grip:
-            gripping = self.grip_action(parts, i, action)
-            if gripping is not None:
-                return gripping
-        if auto_place:
-            placing = self.place_action(parts, i, auto_place, action)
-            if placing is not None:
-                action = placing
-        return action
+        return ManipulatorCommandLayer.grip_step(self.cup_lift(parts)).astype(action.dtype,
+                                                                              copy=False)
 
     def over_placed(self, parts: dict[str, Any]) -> bool:
         """The gate of ``no_regrip``: nothing is held and the cup's centre lies over the
@@ -330,7 +489,7 @@ class BlockView:
         tool = ManipulatorEmbodiment.forward_kinematics(parts["q"])
         b = parts["achieved"][i]
         return grip_offset + math.sqrt(
-            (tool[0] - b[0]) ** 2 + (tool[1] - b[1]) ** 2 + (tool[2] - _BLOCK_TOP) ** 2)
+            (tool[0] - b[0]) ** 2 + (tool[1] - b[1]) ** 2 + (tool[2] - self.block_top) ** 2)
 
     def goal_errors(self, achieved: NDArray[Any], desired: NDArray[Any]
                     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -364,14 +523,6 @@ class BlockView:
         """Minus the position + weighted angle error between ``(..., 4)`` scaled goals (m)."""
         pos, ang = self.goal_errors(achieved, desired)
         return np.asarray(-(pos + self.angle_weight * ang))
-
-
-def _rule_height(name: str, value: float) -> float:
-    """A rule's height (m) in ``[0, 0.2]`` (0: the rule is off), checked for both the
-    training view and :class:`PerBlockPolicy`."""
-    if not 0.0 <= float(value) <= 0.2:
-        raise ValueError(f"{name} must be a height in [0, 0.2] m, got {value!r}")
-    return float(value)
 
 
 def _target_free(view: BlockView, parts: dict[str, Any], i: int) -> bool:
@@ -420,142 +571,34 @@ def select_block(view: BlockView, parts: dict[str, Any]) -> int:
     return max(todo, key=lambda i: (errors[i], -i))
 
 
+
+
 class PerBlockVecEnv(VecEnv):
     """The manipulator environment as a chain of single-block goal episodes (module doc).
 
     Args:
         env: a ``Jabberwocky-Manipulator-v0`` environment (wrappers such as
             ``Monitor`` are kept for stepping).
-        scale: position scale of the learner's inputs (rewards stay in metres).
-        reach: weight of the cup-to-block shaping term (0 disables it).
-        max_steps: step limit of one sub-episode.
-        disturb: weight of the other blocks' displacement since the
-            sub-episode began (0 disables it).
-        grip_offset: added to the reach distance (m) while the block is not
-            held, so that holding it is worth ``reach * grip_offset`` per step.
-        success_bonus: added to the reward of every step that ends with the
-            block within both tolerances of the goal and not held (a function of
-            the goals and the stored ``info["held"]``, so HER relabels it too).
-        fine: add the fine-error features to the observation (:class:`BlockView`).
-        prefix_starts: the share of environment episodes that begin with a
-            scripted prefix (module doc); 0 disables it.
-        prefix_max: the longest scripted prefix (steps); the controller's
-            whole run from a start is about 400 steps for three blocks.
-        suction: ``"threshold"`` (the environment's: on when the suction
-            component is above 0) or ``"bernoulli"`` (module doc).
-        lift: weight of the cup face's height above a resting block's top (m)
-            while the cup holds the selected block: the cost of carrying high.
-            It makes the learner lower a block it holds over its target, which
-            the release rule (``auto_release``) needs; it depends on the
-            transition only (``info["lift"]``), so HER keeps it.
-        auto_release: with a height ``h > 0`` (m), a *release rule* overrides the
-            suction component: the cup lets go as soon as the selected block is
-            held within both tolerances of its target with the cup face at most
-            ``h`` above a resting block's top (:meth:`BlockView.releases`).  The
-            learner then reaches, grips, carries, turns and lowers; releasing is
-            no longer its decision.  :class:`PerBlockPolicy` applies the same
-            rule, so evaluation and the ``sb3`` mechanism run the same hybrid.
-        success_truncates: end a sub-episode whose block is placed (and every
-            end the environment reports as terminated: its successful end, and
-            a block pushed off the table) as *truncated* rather than
-            *terminated*, so that the learner bootstraps from the placed state
-            instead of counting its future as zero.  (Under the terminating
-            default, with rewards mostly below zero, pushing a block off the
-            table ends the negative rewards and looks worth it; bootstrapped,
-            it is worth what the critic gives the faulted state.)  Needed with a positive
-            ``success_bonus``: HER relabels rewards but keeps the stored
-            termination flags, so relabelled goals that a resting block already
-            meets earn the bonus at every step without ever terminating, the
-            critic learns a positive value for "not yet done" (measured with
-            ``agents.diagnose`` on the 600k model of configuration G: Q of
-            holding a block over its target 4.8-5.2 against 0.7-0.9 for
-            releasing it), and a real placement, which terminated at a value
-            of about 0.17, looked like a loss.  With the flag, every end is a
-            truncation, and a placed block's value is the critic's estimate
-            for the placed state whether its goal is real or relabelled (about
-            ``(success_bonus - reach * grip_offset) / (1 - gamma)`` if nothing
-            moves it).  On its own it did not make G's continued runs release
-            (``agents/hyperparams/sac.yml``).
-        no_regrip: a *grip gate*: the suction is held off while nothing is held and
-            the cup's centre is over a placed block (:meth:`BlockView.over_placed`).
-            Without it a policy whose suction stays on picks a block it has just
-            placed (or that ``auto_release`` let go of) up again: measured on
-            configuration M's model with a 3 cm release rule at evaluation.
-            The scripted prefill is not subject to it (nor to the other rules:
-            :func:`prefill_with_scripted`).  :class:`PerBlockPolicy` applies the
-            same gate.
-        fault_penalty: subtracted from the reward of the step on which the
-            environment's episode ends terminated by a fault (a block pushed
-            off the table: ``info["fault"]``); stored as ``info["fault"]`` so
-            HER keeps it.  Under ``success_truncates`` such an end is a
-            truncation and is otherwise worth what the critic gives the faulted
-            state; the penalty makes it a loss (13 of configuration M's 80
-            hybrid failures in 100 starts were blocks pushed off the table).
-        select: the block-selection rule (:func:`select_block`, one of
-            :data:`SELECT_RULES`); :class:`PerBlockPolicy` must use the same.
-        auto_place: with a height ``h > 0`` (m), a *place primitive* takes over
-            while the selected block is held within both tolerances of its
-            target: straight down, suction on, and off once the cup face is at
-            most ``h`` above a resting block's top
-            (:meth:`BlockView.place_action`).  The learner reaches, grips,
-            carries and turns the block into tolerance; lowering and releasing
-            are the primitive's.  The replay buffer stores the learner's own
-            action (SB3 stores what it asked for), the transition is what the
-            primitive did.  :class:`PerBlockPolicy` applies the same primitive.
-        auto_grip: a *grip primitive*: while nothing is held and the cup's centre
-            lies over the selected block's top face, the action becomes "straight
-            down to 1 mm above the face, suction on"
-            (:meth:`BlockView.grip_action`), so the cup attaches on arrival.
-            The learner brings the cup over the block; lowering and switching on
-            are the primitive's.  Measured on
-            configuration M's model (trained without it) with the place
-            primitive, the gate and ``free_target`` at evaluation, the learned
-            policy's own failures were mostly stalls with nothing held: a mean
-            action of zero with the cup hovering 1-2 cm above the block, or
-            wandering at the lift's top.  :class:`PerBlockPolicy` applies the
-            same primitive.
-        scripted_order: the analytic solver's ``order`` for the recipes the
-            scripted controller follows in prefixes and in
-            :func:`prefill_with_scripted`; ``"search"`` (another order where the
-            default one's moves are blocked) completes 92 of 100 random starts
-            where ``"dependency"`` completes 67 (seeds 50000-50099).
+        options: the view's options (:class:`PerBlockOptions`); or give them as
+            keyword arguments (``reach=0.5, auto_grip=True, ...``), not both.
     """
 
-    def __init__(self, env: Any, scale: float = 6.67, reach: float = 0.5,
-                 max_steps: int = 150, disturb: float = 0.0, grip_offset: float = 0.0,
-                 success_bonus: float = 0.0, fine: bool = False, prefix_starts: float = 0.0,
-                 prefix_max: int = 400, suction: str = "threshold",
-                 success_truncates: bool = False, auto_release: float = 0.0,
-                 lift: float = 0.0, no_regrip: bool = False,
-                 select: str = "furthest", scripted_order: str = "dependency",
-                 auto_place: float = 0.0, fault_penalty: float = 0.0,
-                 auto_grip: bool = False) -> None:
-        self.auto_grip = bool(auto_grip)
-        if not 0.0 <= float(fault_penalty) <= 100.0:
-            raise ValueError(f"fault_penalty must be in [0, 100], got {fault_penalty!r}")
-        self.fault_penalty = float(fault_penalty)
-        self.auto_place = _rule_height("auto_place", auto_place)
-        from alice_gym.solver import SOLVE_ORDERS
-
-        if scripted_order not in SOLVE_ORDERS:
-            raise ValueError(f"scripted_order must be one of {', '.join(SOLVE_ORDERS)}, got "
-                             f"{scripted_order!r}")
+    def __init__(self, env: Any, options: PerBlockOptions | None = None, **kwargs: Any) -> None:
+        if options is not None and kwargs:
+            raise TypeError("give the per-block options as options= or as keywords, not both")
+        opts = options if options is not None else PerBlockOptions(**kwargs)
+        #: the view's options
+        self.options = opts
+        #: the hybrid's rules (grip gate, grip and place primitives)
+        self.rules = opts.rules
+        self.env = env
+        self.view = BlockView(env, opts.scale, opts.fine, opts.select)
+        if len(set(self.view.aspects)) != 1:
+            raise ValueError("per_block needs every block to use the same metric aspects")
         #: the analytic solver's order for the scripted controller (prefixes, prefill)
-        self.scripted_order = scripted_order
-        self.no_regrip = bool(no_regrip)
-        self.lift_weight = float(lift)
-        self.auto_release = _rule_height("auto_release", auto_release)
-        self.success_truncates = bool(success_truncates)
-        if suction not in SUCTION_MODES:
-            raise ValueError(f"suction must be one of {', '.join(SUCTION_MODES)}, got {suction!r}")
-        self.suction = suction
-        self._suction_rng = np.random.default_rng(1)
-        if not 0.0 <= float(prefix_starts) <= 1.0:
-            raise ValueError(f"prefix_starts must be in [0, 1], got {prefix_starts!r}")
-        if int(prefix_max) < 1:
-            raise ValueError(f"prefix_max must be at least 1, got {prefix_max!r}")
-        self.prefix_starts = float(prefix_starts)
-        self.prefix_max = int(prefix_max)
+        self.scripted_order = opts.scripted_order
+        self.max_steps = opts.max_steps
+        self.prefix_starts, self.prefix_max = opts.prefix_starts, opts.prefix_max
         #: environment steps taken by scripted prefixes (not seen by the learner)
         self.prefix_steps = 0
         #: how many environment episodes began with a scripted prefix
@@ -564,16 +607,7 @@ class PerBlockVecEnv(VecEnv):
         self._prefix_enabled = True
         #: whether step_async applies the hybrid's rules (off for the scripted prefill)
         self._rules_enabled = True
-        self.env = env
-        self.view = BlockView(env, scale, fine, select)
-        if len(set(self.view.aspects)) != 1:
-            raise ValueError("per_block needs every block to use the same metric aspects")
-        self.reach_weight = float(reach)
-        self.disturb_weight = float(disturb)
-        self.grip_offset = float(grip_offset)
-        self.success_bonus = float(success_bonus)
         self._others0: NDArray[np.float64] = np.zeros((self.view.n, 2))
-        self.max_steps = int(max_steps)
         obs_space, _ = block_spaces(self.view.n, self.view.fine)
         super().__init__(1, obs_space, env.action_space)
         self._action: NDArray[np.float32] = np.zeros(env.action_space.shape, np.float32)
@@ -587,6 +621,27 @@ class PerBlockVecEnv(VecEnv):
         self._end_requested = False
         #: how many environment episodes have been started
         self.env_episodes = 0
+
+    # the reward's weights, by their names in the module doc
+    @property
+    def reach_weight(self) -> float:
+        """Weight of the cup-to-block distance."""
+        return self.options.reach
+
+    @property
+    def disturb_weight(self) -> float:
+        """Weight of the other blocks' displacement."""
+        return self.options.disturb
+
+    @property
+    def success_bonus(self) -> float:
+        """Reward of a step ending with the block placed and released."""
+        return self.options.success_bonus
+
+    @property
+    def fault_penalty(self) -> float:
+        """Cost of the step that pushes a block off the table."""
+        return self.options.fault_penalty
 
     @staticmethod
     def _batch(o: dict[str, NDArray[np.float32]]) -> dict[str, NDArray[np.float32]]:
@@ -637,16 +692,42 @@ class PerBlockVecEnv(VecEnv):
         return self._batch(self._start_subepisode())
 
     def step_async(self, actions: NDArray[Any]) -> None:
-        """Store the action."""
+        """Store the action, after the hybrid's rules (:class:`HybridRules`)."""
         self._action = np.asarray(actions, dtype=np.float32).reshape(self.env.action_space.shape)
-        if self.suction == "bernoulli":
-            a = float(np.clip(self._action[_SUCTION], -1.0, 1.0))
-            self._action = self._action.copy()
-            self._action[_SUCTION] = 1.0 if self._suction_rng.random() < 0.5 * (1.0 + a) else -1.0
         if self._parts is not None and self._rules_enabled:
-            self._action = self.view.apply_rules(self._parts, self._block, self._action,
-                                                 self.auto_release, self.no_regrip,
-                                                 self.auto_place, self.auto_grip)
+            self._action = self.rules.apply(self.view, self._parts, self._block, self._action)
+
+    def _shaping(self, parts: dict[str, Any], i: int) -> tuple[float, float, bool]:
+        """The transition's shaping inputs for block ``i``: cup-to-block distance, the other
+        blocks' displacement since the sub-episode began, whether the cup holds ``i``."""
+        reach = self.view.reach(parts, i, self.options.grip_offset)
+        moved = np.linalg.norm(parts["achieved"][:, :2] - self._others0, axis=1)
+        return reach, float(np.sum(moved) - moved[i]), parts["held"] == i
+
+    def _step_reward(self, single: dict[str, NDArray[np.float32]], reach: float,
+                     disturb: float, held: bool, fault: bool) -> float:
+        """This step's reward (module doc); :meth:`compute_reward` gives the same from the
+        stored ``info``."""
+        reward = float(self.view.goal_reward(single["achieved_goal"], single["desired_goal"])
+                       - self.reach_weight * reach - self.disturb_weight * disturb)
+        if self.success_bonus and not held and self.view.within(single["achieved_goal"],
+                                                                single["desired_goal"]):
+            reward += self.success_bonus
+        if fault:
+            reward -= self.fault_penalty
+        return reward
+
+    def _sub_episode_end(self, parts: dict[str, Any], i: int, terminated: bool,
+                         env_done: bool) -> tuple[bool, bool, bool]:
+        """``(terminated, truncated, block placed)`` of the sub-episode of block ``i``."""
+        block_done = self.view.done(parts, i)
+        switched = select_block(self.view, parts) != i
+        sub_terminated = block_done or bool(terminated)
+        sub_truncated = not sub_terminated and (
+            env_done or switched or self._steps >= self.max_steps)
+        if self.options.success_truncates and sub_terminated:
+            sub_terminated, sub_truncated = False, True
+        return sub_terminated, sub_truncated, block_done
 
     def step_wait(self) -> Any:
         """Step the environment; end the sub-episode as described in the module doc."""
@@ -656,33 +737,16 @@ class PerBlockVecEnv(VecEnv):
         self._steps += 1
         i = self._block
         single = self.view.observe(parts, i)
-        reach = self.view.reach(parts, i, self.grip_offset)
-        moved = np.linalg.norm(parts["achieved"][:, :2] - self._others0, axis=1)
-        disturb = float(np.sum(moved) - moved[i])
-        held = parts["held"] == i
-        lift = max(0.0, self.view.cup_lift(parts)) if held else 0.0
-        reward = float(self.view.goal_reward(single["achieved_goal"], single["desired_goal"])
-                       - self.reach_weight * reach - self.disturb_weight * disturb
-                       - self.lift_weight * lift)
-        if self.success_bonus and not held and self.view.within(single["achieved_goal"],
-                                                                single["desired_goal"]):
-            reward += self.success_bonus
+        reach, disturb, held = self._shaping(parts, i)
         fault = bool(terminated) and info.get("fault") is not None
-        if fault:
-            reward -= self.fault_penalty
+        reward = self._step_reward(single, reach, disturb, held, fault)
         self._episode_return += reward
         self._episode_len += 1
         env_done = bool(terminated or truncated) or self._end_requested
-        block_done = self.view.done(parts, i)
-        switched = select_block(self.view, parts) != i
-        sub_terminated = block_done or bool(terminated)
-        sub_truncated = not sub_terminated and (
-            env_done or switched or self._steps >= self.max_steps)
-        if self.success_truncates and sub_terminated:
-            sub_terminated, sub_truncated = False, True
-        out: dict[str, Any] = {"reach": reach, "disturb": disturb, "lift": lift,
-                               "held": bool(held), "fault": fault,
-                               "is_success": bool(block_done),
+        sub_terminated, sub_truncated, block_done = self._sub_episode_end(parts, i, terminated,
+                                                                          env_done)
+        out: dict[str, Any] = {"reach": reach, "disturb": disturb, "held": bool(held),
+                               "fault": fault, "is_success": bool(block_done),
                                "env_is_success": bool(info.get("is_success", False))}
         done = sub_terminated or sub_truncated
         if done:
@@ -701,12 +765,10 @@ class PerBlockVecEnv(VecEnv):
                        info: Any) -> NDArray[np.float64]:
         """The goal term for ``(..., 4)`` goals minus the stored shaping terms (vectorised, HER)."""
         r = self.view.goal_reward(achieved_goal, desired_goal)
-        if info is not None and (self.reach_weight or self.disturb_weight or self.lift_weight
-                                 or self.fault_penalty):
+        if info is not None and (self.reach_weight or self.disturb_weight or self.fault_penalty):
             infos = np.ravel(info)
             shaping = np.array([self.reach_weight * float(d.get("reach", 0.0))
                                 + self.disturb_weight * float(d.get("disturb", 0.0))
-                                + self.lift_weight * float(d.get("lift", 0.0))
                                 + self.fault_penalty * float(bool(d.get("fault", False)))
                                 for d in infos])
             r = r - shaping.reshape(r.shape)
@@ -727,7 +789,6 @@ class PerBlockVecEnv(VecEnv):
         self._seed = seed
         if seed is not None:
             self._prefix_rng = np.random.default_rng([int(seed), 7])
-            self._suction_rng = np.random.default_rng([int(seed), 11])
         return [seed]
 
     def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
@@ -754,44 +815,61 @@ class PerBlockVecEnv(VecEnv):
         return [None]
 
 
+#: the options :class:`PerBlockPolicy` reads from a run's ``per_block_kwargs``
+POLICY_OPTIONS = ("scale", "fine", "select", "no_regrip", "auto_place", "auto_grip")
+
+
 class PerBlockPolicy:
     """A single-block SB3 model acting on the full manipulator environment.
 
     ``predict(obs)`` takes the environment's observation and returns its action,
     like an SB3 model's ``predict``.  The block worked on is :func:`select_block`
     of the observation: the training view ends a sub-episode as soon as that
-    rule picks another block, so it, too, always works on the rule's block.
+    rule picks another block, so it, too, always works on the rule's block.  The
+    hybrid's rules (``no_regrip``, ``auto_place``, ``auto_grip``:
+    :class:`HybridRules`) apply as in training.
     """
 
-    def __init__(self, model: Any, env: Any, scale: float = 6.67, fine: bool = False,
-                 auto_release: float = 0.0, no_regrip: bool = False,
-                 select: str = "furthest", auto_place: float = 0.0,
+    def __init__(self, model: Any, env: Any, scale: float = 6.67, fine: bool = False, *,
+                 no_regrip: bool = False, select: str = "furthest", auto_place: float = 0.0,
                  auto_grip: bool = False) -> None:
-        #: the grip primitive, as in :class:`PerBlockVecEnv`
-        self.auto_grip = bool(auto_grip)
-        #: the release rule's height (m, 0: off), as in :class:`PerBlockVecEnv`
-        self.auto_release = _rule_height("auto_release", auto_release)
-        #: the place primitive's release height (m, 0: off), as in :class:`PerBlockVecEnv`
-        self.auto_place = _rule_height("auto_place", auto_place)
         self.model = model
         self.view = BlockView(env, scale, fine, select)
         self.action_space = env.action_space
-        #: the grip gate, as in :class:`PerBlockVecEnv`
-        self.no_regrip = bool(no_regrip)
+        #: the hybrid's rules, as in :class:`PerBlockVecEnv`
+        self.rules = HybridRules(no_regrip, auto_place, auto_grip)
+
+    @property
+    def no_regrip(self) -> bool:
+        """The grip gate, as in :class:`PerBlockVecEnv`."""
+        return self.rules.no_regrip
+
+    @property
+    def auto_place(self) -> float:
+        """The place primitive's release height (m, 0: off)."""
+        return self.rules.auto_place
+
+    @property
+    def auto_grip(self) -> bool:
+        """The grip primitive."""
+        return self.rules.auto_grip
 
     @classmethod
-    def from_kwargs(cls, model: Any, env: Any, kwargs: dict[str, Any] | None) -> PerBlockPolicy:
-        """The policy for a run's ``per_block_kwargs`` (its ``config.json``): the view's scale,
-        the fine inputs, the release rule, the grip gate, the selection rule and the place
-        primitive; missing keys take their defaults."""
-        kw = kwargs or {}
+    def from_kwargs(cls, model: Any, env: Any, kwargs: Mapping[str, Any] | None) -> PerBlockPolicy:
+        """The policy for a run's ``per_block_kwargs`` (its ``config.json``): the options of
+        :data:`POLICY_OPTIONS` (missing keys take their defaults; the training-only options
+        are ignored; the :data:`REMOVED_OPTIONS` are accepted at their "off" values only)."""
+        kw = _drop_removed(kwargs or {})
+        known = {f.name for f in dataclasses.fields(PerBlockOptions)}
+        unknown = sorted(set(kw) - known)
+        if unknown:
+            raise ValueError(f"unknown per-block option(s) {', '.join(map(repr, unknown))}; "
+                             f"valid: {', '.join(POLICY_OPTIONS)}")
         for key in ("fine", "no_regrip", "auto_grip"):
-            if not isinstance(kw.get(key, False), bool):
-                raise ValueError(f"{key} must be true or false, got {kw[key]!r}")
-        return cls(model, env, float(kw.get("scale", 6.67)), bool(kw.get("fine", False)),
-                   float(kw.get("auto_release", 0.0)), bool(kw.get("no_regrip", False)),
-                   str(kw.get("select", "furthest")), float(kw.get("auto_place", 0.0)),
-                   bool(kw.get("auto_grip", False)))
+            _check_flag(key, kw.get(key, False))
+        picked = {k: kw[k] for k in POLICY_OPTIONS if k in kw}
+        scale, fine = float(picked.pop("scale", 6.67)), bool(picked.pop("fine", False))
+        return cls(model, env, scale, fine, **picked)
 
     def predict(self, obs: dict[str, NDArray[Any]], state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[Any, None]:
@@ -801,64 +879,11 @@ class PerBlockPolicy:
         single = self.view.observe(parts, block)
         action, _ = self.model.predict(single, deterministic=deterministic)
         out = np.asarray(action, dtype=np.float32).reshape(self.action_space.shape)
-        return self.view.apply_rules(parts, block, out, self.auto_release, self.no_regrip,
-                                     self.auto_place, self.auto_grip), None
-
-
-class SuctionReleaseNoise:
-    """Exploration of the suction switch: on a random ``probability`` of the steps, push the
-    suction action below zero (release), otherwise add nothing.
-
-    A trained SAC policy that holds a block drives the suction's pre-squash mean
-    far above zero (about 2.3 with a standard deviation of 0.4, measured on a
-    250k-step model), so its own sampling essentially never releases and the
-    critic never learns what releasing at the target is worth beyond the
-    demonstrations.  This noise, SB3's ``action_noise`` slot (added to the scaled
-    action, clipped to ``[-1, 1]``, stored in the replay buffer as executed),
-    makes the learner try releases: since the policy spends most of a held
-    sub-episode near the target, most tries happen there.  Like epsilon-greedy
-    on the one binary part of the action.
-
-    Args:
-        dim: the action dimension.
-        probability: the chance per step of a release push.
-        index: the suction component (the manipulator's last, 4).
-        seed: seeds the draws.
-        base: another action noise to add (e.g. Gaussian for TD3), or None.
-    """
-
-    def __init__(self, dim: int, probability: float, index: int = 4, seed: int = 0,
-                 base: Any = None) -> None:
-        p = float(probability)
-        if not 0.0 <= p <= 1.0:
-            raise ValueError(f"release probability must be in [0, 1], got {probability!r}")
-        if not 0 <= int(index) < int(dim):
-            raise ValueError(f"suction index {index} outside the action's {dim} components")
-        self.dim, self.probability, self.index = int(dim), p, int(index)
-        self.base = base
-        self._rng = np.random.default_rng(seed)
-
-    def __call__(self) -> NDArray[np.float64]:
-        """This step's noise: ``-2`` on the suction component with the given probability."""
-        out = np.zeros(self.dim) if self.base is None else np.asarray(self.base(), np.float64)
-        if self._rng.random() < self.probability:
-            out = out.copy()
-            out[self.index] -= 2.0  # any scaled action in [-1, 1] ends at or below -1
-        return out
-
-    def reset(self) -> None:
-        """Reset the base noise, if any (the draws are independent per step)."""
-        if self.base is not None and hasattr(self.base, "reset"):
-            self.base.reset()
-
-    def __repr__(self) -> str:
-        return f"SuctionReleaseNoise(p={self.probability}, index={self.index})"
+        return self.rules.apply(self.view, parts, block, out), None
 
 
 def prefill_with_scripted(model: Any, vec: PerBlockVecEnv, episodes: int,
-                          idle_steps: int = 50,
-                          collect: list[tuple[dict[str, NDArray[Any]], NDArray[np.float32]]]
-                          | None = None) -> int:
+                          idle_steps: int = 50) -> int:
     """Put ``episodes`` environment episodes of the scripted controller into ``model``'s replay buffer.
 
     The analytic solver's recipe from each episode's start, executed by the
@@ -866,8 +891,8 @@ def prefill_with_scripted(model: Any, vec: PerBlockVecEnv, episodes: int,
     seen through the single-block view exactly as the learner's own steps are
     (same observations, rewards, sub-episode ends), and stored with SB3's own
     ``_store_transition`` (HER relabels them like any episode).  The controller
-    is a complete policy: the hybrid's rules (``auto_release``, ``no_regrip``,
-    ``auto_place``, ``auto_grip``), which stand in for parts of the learner,
+    is a complete policy: the hybrid's rules (``no_regrip``, ``auto_place``,
+    ``auto_grip``: :class:`HybridRules`), which stand in for parts of the learner,
     do not alter its actions, so each stored action is the one executed.  (The
     grip primitive would otherwise grip during the controller's approach, which
     then switches the suction off again: 8 of 20 random starts completed
@@ -876,9 +901,8 @@ def prefill_with_scripted(model: Any, vec: PerBlockVecEnv, episodes: int,
     (Nair et al. 2018, "Overcoming exploration in reinforcement learning with
     demonstrations"), without their behaviour-cloning loss.  An episode whose
     commands are done is ended ``idle_steps`` later if the environment has not
-    ended it.  With ``collect`` a list, every ``(observation, action)`` pair is
-    appended to it as well (for :func:`behaviour_clone`).  Returns the number of
-    environment steps taken (count them in the training budget).
+    ended it.  Returns the number of environment steps taken (count them in the
+    training budget).
     """
     u = vec.env.unwrapped
     emb = u.embodiment
@@ -900,8 +924,6 @@ def prefill_with_scripted(model: Any, vec: PerBlockVecEnv, episodes: int,
                         vec.end_env_episode()
                 buffer_action = np.asarray(action, dtype=np.float32)[None]
                 model._last_obs = obs
-                if collect is not None:
-                    collect.append(({k: v[0].copy() for k, v in obs.items()}, buffer_action[0].copy()))
                 new_obs, reward, done, infos = vec.step(buffer_action)
                 model._store_transition(model.replay_buffer, buffer_action, new_obs, reward, done, infos)
                 obs = new_obs
@@ -912,41 +934,3 @@ def prefill_with_scripted(model: Any, vec: PerBlockVecEnv, episodes: int,
     return steps
 
 
-def behaviour_clone(model: Any, pairs: list[tuple[dict[str, NDArray[Any]], NDArray[np.float32]]],
-                    steps: int, batch_size: int = 256, learning_rate: float = 1e-3,
-                    seed: int = 0) -> float:
-    """Fit a SAC model's actor to ``(observation, action)`` pairs (behaviour cloning).
-
-    Minimises the squared error between the actor's deterministic (squashed)
-    action and the demonstrated one, with its own Adam optimiser, for ``steps``
-    mini-batches; the critics are left to learn from the replay buffer.  An
-    initialisation for fine-tuning with reinforcement learning ("BC
-    pre-training", as in Nair et al. 2018 and Rajeswaran et al. 2018).  Returns
-    the last batch's loss.
-    """
-    import torch
-
-    if not hasattr(model, "actor") or not hasattr(model.actor, "action_dist"):
-        raise ValueError("behaviour cloning supports SAC models only")
-    if not pairs:
-        raise ValueError("no demonstration pairs to clone")
-    keys = list(pairs[0][0])
-    obs_all = {k: np.stack([o[k] for o, _ in pairs]) for k in keys}
-    act_all = np.stack([a for _, a in pairs]).astype(np.float32)
-    rng = np.random.default_rng(seed)
-    actor = model.actor
-    optimiser = torch.optim.Adam(actor.parameters(), lr=learning_rate)
-    loss_value = math.nan
-    actor.set_training_mode(True)
-    for _ in range(int(steps)):
-        idx = rng.integers(0, len(pairs), size=min(batch_size, len(pairs)))
-        obs_t, _ = model.policy.obs_to_tensor({k: v[idx] for k, v in obs_all.items()})
-        target = torch.as_tensor(act_all[idx], device=model.device)
-        predicted = actor(obs_t, deterministic=True)
-        loss = torch.nn.functional.mse_loss(predicted, target)
-        optimiser.zero_grad()
-        loss.backward()
-        optimiser.step()
-        loss_value = float(loss.item())
-    actor.set_training_mode(False)
-    return loss_value

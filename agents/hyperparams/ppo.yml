@@ -1,5 +1,6 @@
-# PPO hyperparameters, RL Baselines3 Zoo layout: `default`, then one entry per env id.
-default:
+# PPO hyperparameters in the RL Baselines3 Zoo's form (see sac.yml): complete entries (`<<:
+# *default`).
+default: &default
   policy: MultiInputPolicy
   n_timesteps: 1000000
   n_envs: 2
@@ -13,7 +14,9 @@ default:
   policy_kwargs: {net_arch: [128, 128]}
 
 # Not tuned (no measured run): only the smoke tests exercise it.
-Jabberwocky-Robots-v0: {}
+Jabberwocky-Robots-v0:
+  <<: *default
 
 # Not tuned (no measured run).
-Jabberwocky-Manipulator-v0: {}
+Jabberwocky-Manipulator-v0:
+  <<: *default

@@ -64,6 +64,7 @@ __all__ = [
     "RobotsCommandLayer",
     "ManipulatorCommandLayer",
     "make_command_layer",
+    "GRASP_CLEARANCE",
     "NOOP_DISTANCE",
     "NOOP_ANGLE",
 ]
@@ -72,6 +73,9 @@ __all__ = [
 NOOP_DISTANCE = 1e-3
 #: See :data:`NOOP_DISTANCE` (rad).
 NOOP_ANGLE = math.radians(0.5)
+#: The cup face's height (m) above a block's top face where a pick-and-place switches the
+#: suction on (the ``descend`` way-point of ``ManipulatorEmbodiment.pick_and_place_commands``).
+GRASP_CLEARANCE = 0.001
 
 
 class CommandLayer:
@@ -378,6 +382,32 @@ class ManipulatorCommandLayer(CommandLayer):
                             and abs(float(wrap_angle(goal[2] - now[2]))) < 2 * NOOP_ANGLE):
                         break
                     yield self.action_for_move(i, goal)
+
+    @staticmethod
+    def grip_step(cup_lift: float) -> NDArray[np.float32]:
+        """One low-level step of a pick-and-place's ``descend`` and ``suction_on`` phases, from
+        wherever the cup is: straight down (no horizontal or wrist motion, at most one step's
+        travel) to :data:`GRASP_CLEARANCE` above the block's top face, suction on, so that the
+        cup attaches on arrival.  ``cup_lift`` is the cup face's height (m) above a resting
+        block's top face.  For hybrids of a learned low-level policy and these phases
+        (``agents/per_block.py``)."""
+        from alice_gym.embodiments.manipulator import CARTESIAN_STEP
+
+        out = np.zeros(5, dtype=np.float32)
+        out[2] = float(np.clip((GRASP_CLEARANCE - float(cup_lift)) / CARTESIAN_STEP[2], -1.0, 1.0))
+        out[4] = 1.0
+        return out
+
+    @staticmethod
+    def place_step(cup_lift: float, release_height: float) -> NDArray[np.float32]:
+        """One low-level step of a pick-and-place's ``place`` and ``suction_off`` phases: straight
+        down at full speed (no horizontal or wrist motion) with the suction on, and the suction
+        off once the cup face is at most ``release_height`` (m) above a resting block's top face
+        (the carried block's underside that high above the table).  See :meth:`grip_step`."""
+        out = np.zeros(5, dtype=np.float32)
+        out[2] = -1.0
+        out[4] = 1.0 if float(cup_lift) > float(release_height) else -1.0
+        return out
 
     def commands_for(self, action: NDArray[np.float32]) -> dict[str, Any] | None:
         """One pick-and-place path (the embodiment's own command format)."""

@@ -14,7 +14,13 @@ pytest.importorskip("stable_baselines3")
 import gymnasium as gym  # noqa: E402
 
 from agents import train  # noqa: E402
-from agents.per_block import PerBlockPolicy, PerBlockVecEnv, select_block  # noqa: E402
+from agents.per_block import (  # noqa: E402
+    HybridRules,
+    PerBlockOptions,
+    PerBlockPolicy,
+    PerBlockVecEnv,
+    select_block,
+)
 
 ENV_ID = "Jabberwocky-Manipulator-v0"
 
@@ -62,12 +68,12 @@ def test_rewards_equal_compute_reward_from_the_stored_info() -> None:
     """HER recomputes rewards from (achieved, desired, info): it must reproduce the step's."""
     env = gym.make(ENV_ID, granularity="end", imitator_start="random")
     vec = PerBlockVecEnv(env, reach=0.7, disturb=2.0, grip_offset=0.05, success_bonus=1.0,
-                         lift=0.3)
+                         fault_penalty=3.0)
     vec.seed(3)
     obs = vec.reset()
     ctrl = _scripted(env)
     rng = np.random.default_rng(0)
-    shaping_seen, bonus_seen, lift_seen = [], False, []
+    shaping_seen, bonus_seen = [], False
     for t in range(300):
         # scripted (it places blocks: the success bonus), with a few random steps early on
         action = ctrl.act(env.unwrapped.embodiment) if t % 3 or t > 30 else rng.uniform(-1, 1, 5)
@@ -78,15 +84,10 @@ def test_rewards_equal_compute_reward_from_the_stored_info() -> None:
                                final["desired_goal"][None], [infos[0]], indices=[0])[0]
         np.testing.assert_allclose(again, reward, rtol=1e-5, atol=1e-6)
         shaping_seen.append(infos[0]["reach"] + infos[0]["disturb"])
-        lift_seen.append(infos[0]["lift"])
-        if infos[0]["held"]:  # the cup's height above a resting block's top
-            z = env.unwrapped.embodiment.forward_kinematics(vec._parts["q"])[2]
-            assert infos[0]["lift"] == pytest.approx(max(0.0, z - 0.03))
-        else:
-            assert infos[0]["lift"] == 0.0
+        assert "lift" not in infos[0]  # the lift cost was removed (agents/NOTES.md)
         bonus_seen |= bool(reward[0] > 0.5)
         obs = new_obs
-    assert max(shaping_seen) > 0.0 and bonus_seen and max(lift_seen) > 0.05
+    assert max(shaping_seen) > 0.0 and bonus_seen
     # without info (no shaping), the goal term alone: zero for a goal equal to the achieved one
     g = obs["achieved_goal"]
     np.testing.assert_allclose(vec.compute_reward(g, g, None), 1.0, atol=1e-6)  # the bonus
@@ -144,7 +145,7 @@ def test_per_block_training_smoke_and_errors(tmp_path: Path, capsys) -> None:
     assert "--threads" in capsys.readouterr().err
     # --per-block-kwargs: the policy-side options overridden for a probe, checked
     probe = tmp_path / "probe.json"
-    view = '{"auto_release": 0.03, "no_regrip": true, "select": "free_target"}'
+    view = '{"auto_place": 0.005, "no_regrip": true, "select": "free_target"}'
     assert evaluate.main([str(out / "model.zip"), "--episodes", "1", "--env-kwargs",
                           '{"max_episode_steps": 20}', "--per-block-kwargs", view,
                           "--out", str(probe)]) == 0
@@ -152,13 +153,14 @@ def test_per_block_training_smoke_and_errors(tmp_path: Path, capsys) -> None:
     from agents.evaluate import load_run_policy
 
     policy = load_run_policy(out / "model.zip", 1, None, json.loads(view))[-1]
-    assert (policy.auto_release, policy.no_regrip, policy.view.select) == (0.03, True,
-                                                                          "free_target")
+    assert (policy.auto_place, policy.no_regrip, policy.view.select) == (0.005, True,
+                                                                        "free_target")
     assert load_run_policy(out / "model.zip", 1)[-1].view.select == "furthest"  # the run's
     capsys.readouterr()
-    for bad, word in (('{"reach": 1}', "valid: auto_release, no_regrip, select"),
+    for bad, word in (('{"reach": 1}', "valid: no_regrip, select"),
                       ('{"select": "nearest"}', "furthest, free_target"),
-                      ('{"auto_release": 0.5}', "auto_release"), ("[1]", "object"),
+                      ('{"auto_release": 0.03}', "auto_release was removed"),
+                      ('{"auto_place": 0.5}', "auto_place"), ("[1]", "object"),
                       ('{"no_regrip": "false"}', "true or false")):
         assert evaluate.main([str(out / "model.zip"), "--per-block-kwargs", bad]) == 2
         err = capsys.readouterr().err.strip().splitlines()
@@ -294,8 +296,8 @@ def test_prefill_stores_the_controllers_own_actions_without_the_hybrids_rules() 
     assert vec._rules_enabled
     vec.step_async(np.ones((1, 5), np.float32))  # the rules apply to the learner again
     parts = vec._parts
-    expected = vec.view.apply_rules(parts, vec._block, np.ones(5, np.float32), 0.0, True,
-                                    0.005, True)
+    expected = HybridRules(no_regrip=True, auto_place=0.005, auto_grip=True).apply(
+        vec.view, parts, vec._block, np.ones(5, np.float32))
     np.testing.assert_array_equal(vec._action, expected)
 
 
@@ -304,43 +306,6 @@ def test_scripted_episodes_need_the_per_block_view(tmp_path: Path, capsys) -> No
             "--no-progress", "--hyperparams", "per_block=false", "scripted_episodes=2"]
     assert train.main(argv) == 2
     assert "per_block" in capsys.readouterr().err
-
-
-def test_suction_release_noise_pushes_the_suction_off_at_the_given_rate(tmp_path: Path,
-                                                                        capsys) -> None:
-    from agents.per_block import SuctionReleaseNoise
-
-    noise = SuctionReleaseNoise(5, 0.1, seed=3)
-    draws = np.array([noise() for _ in range(5000)])
-    assert np.all(draws[:, :4] == 0.0) and set(np.unique(draws[:, 4])) == {-2.0, 0.0}
-    assert 0.08 < np.mean(draws[:, 4] < 0) < 0.12
-    # added to any scaled action and clipped to [-1, 1], a push always means "release"
-    assert np.all(np.clip(1.0 + draws[draws[:, 4] < 0, 4], -1, 1) <= 0.0)
-    with pytest.raises(ValueError, match="probability"):
-        SuctionReleaseNoise(5, 1.5)
-    with pytest.raises(ValueError, match="index"):
-        SuctionReleaseNoise(4, 0.1, index=4)
-    # through agents.train: the noise is SAC's action noise; bad values are one-line errors
-    out = tmp_path / "run"
-    argv = ["--env", ENV_ID, "--algo", "sac", "--her", "--timesteps", "60", "--out", str(out),
-            "--env-kwargs", json.dumps({"granularity": "end", "max_episode_steps": 40}),
-            "--eval-freq", "1000", "--eval-episodes", "1", "--final-eval-episodes", "1",
-            "--no-progress", "--hyperparams", "per_block=true", "scripted_episodes=0",
-            "per_block_max_steps=10",
-            "per_block_release_noise=0.5", "learning_starts=20", "batch_size=8",
-            "buffer_size=500", "policy_kwargs={net_arch: [8]}"]
-    assert train.main(argv) == 0
-    assert json.loads((out / "config.json").read_text())["per_block_release_noise"] == 0.5
-    capsys.readouterr()
-    for bad in ("per_block_release_noise=2", "per_block=false"):
-        assert train.main([*argv[:-5], "per_block_release_noise=0.5", bad, *argv[-4:]]) == 2
-        err = capsys.readouterr().err.strip().splitlines()
-        assert len(err) == 1 and "release_noise" in err[0]
-    zero = list(argv)
-    zero[zero.index("--final-eval-episodes") + 1] = "0"
-    assert train.main(zero) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "--final-eval-episodes" in err[0]
 
 
 def test_scripted_prefix_starts_move_the_start_and_are_counted() -> None:
@@ -445,61 +410,6 @@ def test_init_model_restores_the_entropy_coefficient(tmp_path: Path) -> None:
         train.init_from_model(other, tmp_path / "m.zip")
 
 
-def test_bernoulli_suction_switches_with_probability_one_plus_a_over_two(tmp_path: Path,
-                                                                         capsys) -> None:
-    """suction="bernoulli": the environment gets "on" with probability (1 + a) / 2, drawn per
-    step and reproducible under a seed; -1 and +1 (the scripted commands) stay deterministic;
-    the threshold mode passes the action through; bad modes are errors."""
-    env = gym.make(ENV_ID, granularity="end")
-    vec = PerBlockVecEnv(env, suction="bernoulli")
-    vec.seed(4)
-    for a, expected in ((0.5, 0.75), (-0.6, 0.2), (0.0, 0.5)):
-        executed = []
-        for _ in range(4000):
-            vec.step_async(np.array([[0.1, 0.2, 0.3, 0.4, a]], np.float32))
-            executed.append(vec._action.copy())
-        ex = np.array(executed)
-        np.testing.assert_array_equal(ex[:, :4], np.tile([0.1, 0.2, 0.3, 0.4], (4000, 1)).astype(
-            np.float32))
-        assert set(np.unique(ex[:, 4])) == {-1.0, 1.0}
-        assert abs(np.mean(ex[:, 4] > 0) - expected) < 0.03, (a, np.mean(ex[:, 4] > 0))
-    for a in (-1.0, 1.0):
-        for _ in range(200):
-            vec.step_async(np.array([[0, 0, 0, 0, a]], np.float32))
-            assert vec._action[4] == a
-    draws = []
-    for _ in range(2):
-        v = PerBlockVecEnv(env, suction="bernoulli")
-        v.seed(9)
-        seq = []
-        for _ in range(50):
-            v.step_async(np.array([[0, 0, 0, 0, 0.0]], np.float32))
-            seq.append(v._action[4])
-        draws.append(seq)
-    assert draws[0] == draws[1]
-    plain = PerBlockVecEnv(env)
-    plain.step_async(np.array([[0, 0, 0, 0, 0.3]], np.float32))
-    assert plain._action[4] == np.float32(0.3)
-    with pytest.raises(ValueError, match="threshold, bernoulli"):
-        PerBlockVecEnv(env, suction="coin")
-    # through agents.train: recorded in config.json; bad values are one-line errors
-    out = tmp_path / "run"
-    argv = ["--env", ENV_ID, "--algo", "sac", "--her", "--timesteps", "60", "--out", str(out),
-            "--env-kwargs", json.dumps({"granularity": "end", "max_episode_steps": 40}),
-            "--eval-freq", "1000", "--eval-episodes", "1", "--final-eval-episodes", "1",
-            "--no-progress", "--hyperparams", "per_block=true", "scripted_episodes=1",
-            "per_block_max_steps=10", "per_block_suction=bernoulli", "learning_starts=20",
-            "batch_size=8", "buffer_size=2000", "policy_kwargs={net_arch: [8]}"]
-    assert train.main(argv) == 0
-    assert json.loads((out / "config.json").read_text())["per_block_kwargs"]["suction"] == "bernoulli"
-    capsys.readouterr()
-    for bad, word in (("per_block_suction=coin", "threshold, bernoulli"),
-                      ("per_block=false", "per_block_suction")):
-        assert train.main([*argv, bad]) == 2
-        err = capsys.readouterr().err.strip().splitlines()
-        assert len(err) == 1 and word in err[0], err
-
-
 def test_success_truncates_ends_placements_as_truncations() -> None:
     """success_truncates: the scripted run's placements (and the environment's successful end)
     end their sub-episodes as truncations, which the replay buffer bootstraps; the rewards and
@@ -530,62 +440,6 @@ def test_success_truncates_ends_placements_as_truncations() -> None:
     assert sum(ok for ok, _ in ends_f) == 3  # three placements
     assert all(trunc for _, trunc in ends_f)  # none terminated
     assert all(ok != trunc for ok, trunc in ends_t)  # the default still terminates them
-
-
-def test_auto_release_lets_go_of_a_lowered_block_within_tolerance(tmp_path: Path,
-                                                                  capsys) -> None:
-    """The release rule: the suction is switched off exactly when the selected block is held
-    within both tolerances with the cup face at most h above a resting block's top, by the
-    training view and by PerBlockPolicy alike; the scripted run still places every block."""
-    from agents.per_block import BlockView
-
-    env = gym.make(ENV_ID, granularity="end")
-    vec = PerBlockVecEnv(env, reach=0.5, grip_offset=0.05, auto_release=0.005)
-    vec.seed(0)
-    vec.reset()
-    view = BlockView(env)
-    ctrl = _scripted(env)
-    u = env.unwrapped
-
-    class Hold:  # a model that always asks for suction on
-        def predict(self, obs, deterministic=True):
-            return np.array([0, 0, 0, 0, 1.0], np.float32), None
-
-    policy = PerBlockPolicy(Hold(), env, auto_release=0.005)
-    fired = 0
-    for _ in range(1200):
-        parts = view.parts(u.observe())
-        block = select_block(view, parts)
-        rule = view.releases(parts, block, 0.005)
-        if rule:  # the conditions, checked independently
-            p, a = view.block_errors(parts["achieved"], parts["desired"], block)
-            z = u.embodiment.forward_kinematics(parts["q"])[2]
-            assert parts["held"] == block and p <= view.position_tolerance
-            assert a <= view.angle_tolerance and z <= 0.03 + 0.005
-        assert (policy.predict(u.observe())[0][4] == -1.0) == rule
-        action = ctrl.act(u.embodiment)
-        if action is None:
-            action = np.zeros(5, np.float32)
-        vec.step_async(np.asarray(action)[None])
-        if rule:
-            assert vec._action[4] == -1.0
-            fired += 1
-        else:
-            assert vec._action[4] == np.float32(action[4])
-        _, _, done, infos = vec.step_wait()
-        if done[0] and infos[0]["env_is_success"]:
-            break
-    assert infos[0]["env_is_success"] and fired >= 3  # at least once per block
-    assert not view.releases(parts, block, 0.0)  # 0 disables the rule
-    with pytest.raises(ValueError, match="auto_release"):
-        PerBlockVecEnv(env, auto_release=0.5)
-    argv = ["--env", ENV_ID, "--algo", "sac", "--timesteps", "10", "--out", str(tmp_path / "x"),
-            "--no-progress", "--hyperparams", "per_block=true"]
-    for bad, word in (("per_block_auto_release=0.5", "auto_release"),
-                      ("per_block=false", "per_block_auto_release")):
-        assert train.main([*argv, "per_block_auto_release=0.005", bad]) == 2
-        err = capsys.readouterr().err.strip().splitlines()
-        assert len(err) == 1 and word in err[0], err
 
 
 def test_no_regrip_keeps_the_suction_off_over_a_placed_block(tmp_path: Path, capsys) -> None:
@@ -635,7 +489,7 @@ def test_no_regrip_keeps_the_suction_off_over_a_placed_block(tmp_path: Path, cap
     assert regripped == {False: True, True: False}
     # the scripted controller still completes report-run1 through the gated view
     env = gym.make(ENV_ID, granularity="end")
-    vec = PerBlockVecEnv(env, reach=0.5, grip_offset=0.05, no_regrip=True, auto_release=0.03)
+    vec = PerBlockVecEnv(env, reach=0.5, grip_offset=0.05, no_regrip=True, auto_place=0.005)
     vec.seed(0)
     vec.reset()
     ctrl = _scripted(env)
@@ -929,7 +783,8 @@ def test_the_entrys_per_block_options_lapse_with_the_view(tmp_path: Path, capsys
     turns the view off and those options with it (no error), while the same option given on
     the command line without the view is an error."""
     entry = train.resolve_hyperparams("sac", ENV_ID, {})
-    assert entry["per_block_auto_grip"] is True and entry["per_block_prefix_starts"] > 0
+    view = entry["vec_env_wrapper"][0]["agents.zoo.PerBlockView"]
+    assert view["auto_grip"] is True and view["prefix_starts"] > 0
     out = tmp_path / "plain"
     argv = ["--env", ENV_ID, "--algo", "sac", "--timesteps", "20", "--out", str(out),
             "--eval-freq", "20", "--eval-episodes", "1", "--final-eval-episodes", "1",
@@ -943,3 +798,53 @@ def test_the_entrys_per_block_options_lapse_with_the_view(tmp_path: Path, capsys
     assert train.main([*argv, "per_block_auto_grip=true"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "per_block_auto_grip needs per_block=true" in err[0], err
+
+
+def test_the_primitives_are_the_command_layers_steps() -> None:
+    """The grip and place primitives are the command layer's grip and place steps (one
+    definition), at the pick-and-place's own grasp clearance."""
+    from agents.per_block import BlockView
+    from alice_gym.embodiments import manipulator
+    from alice_gym.envs.command_control import GRASP_CLEARANCE, ManipulatorCommandLayer
+
+    assert GRASP_CLEARANCE == manipulator._GRASP_CLEARANCE
+    env = gym.make(ENV_ID, granularity="end")
+    obs, _ = env.reset(seed=0)
+    view = BlockView(env)
+    parts = view.parts(obs)
+    assert view.block_top == env.unwrapped.embodiment.block_height
+    for lift in (0.2, 0.004, 0.0005):
+        grip = ManipulatorCommandLayer.grip_step(lift)
+        assert grip[4] == 1.0 and np.all(grip[[0, 1, 3]] == 0.0)
+        assert grip[2] == pytest.approx(max(-1.0, (0.001 - lift) / 0.01))
+        place = ManipulatorCommandLayer.place_step(lift, 0.005)
+        assert place[2] == -1.0 and place[4] == (1.0 if lift > 0.005 else -1.0)
+    held = dict(parts, held=0, desired=parts["achieved"].copy())  # block 0 held on its target
+    np.testing.assert_array_equal(
+        view.place_action(held, 0, 0.005, np.zeros(5, np.float32)),
+        ManipulatorCommandLayer.place_step(view.cup_lift(held), 0.005))
+
+
+def test_options_are_checked_and_removed_ones_refused() -> None:
+    """PerBlockOptions names the bad option; the removed options load at their "off" values
+    (an old run's config.json) and are refused otherwise, in the view and in the policy."""
+    assert PerBlockOptions().as_dict()["max_steps"] == 150
+    for bad, word in (({"scale": 0}, "scale must be a number > 0"),
+                      ({"fine": 1}, "fine must be true or false"),
+                      ({"select": "nearest"}, "furthest, free_target"),
+                      ({"max_steps": 0}, "max_steps must be at least 1")):
+        with pytest.raises(ValueError, match=word):
+            PerBlockOptions(**bad)
+    old = {"suction": "threshold", "auto_release": 0.0, "lift": 0.0, "reach": 0.7}
+    assert PerBlockOptions.from_mapping(old).reach == 0.7
+    env = gym.make(ENV_ID)
+    assert PerBlockPolicy.from_kwargs(None, env, old).auto_place == 0.0
+    for key, value in (("suction", "bernoulli"), ("auto_release", 0.03), ("lift", 0.2)):
+        with pytest.raises(ValueError, match=f"{key} was removed"):
+            PerBlockOptions.from_mapping({key: value})
+        with pytest.raises(ValueError, match=f"{key} was removed"):
+            PerBlockPolicy.from_kwargs(None, env, {key: value})
+    with pytest.raises(ValueError, match="unknown per-block option"):
+        PerBlockOptions.from_mapping({"bogus": 1})
+    with pytest.raises(TypeError):
+        PerBlockVecEnv(env, PerBlockOptions(), reach=1.0)
