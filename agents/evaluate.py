@@ -11,7 +11,12 @@ The environment id, its constructor arguments and the policy's view
 arguments (e.g. another granularity).  Prints (and with ``--out`` writes
 atomically) a JSON object: ``success_rate``, ``mean_final_metric``,
 ``mean_episode_length``, ``feasible_fraction``, ``success_rate_feasible``,
-``mean_objects_within_tolerance``, plus the episodes, seed, model and wall time.
+``mean_objects_within_tolerance``, plus the episodes, seed, model and wall time,
+and the evaluation protocol's other figures (``success_interval``,
+``median_final_metric``, ``subgoal_fraction``, ``score``, ``env_steps``,
+``sim_steps``, ...).  Every figure comes from :func:`alice_gym.evaluate`'s
+protocol (:func:`alice_gym.evaluation.evaluate_env`): the same episodes, seeded
+``seed + i``, the policy acting in the environment's own episodes.
 The policy acts deterministically (its mean action, as in training's
 evaluations); ``--stochastic`` samples its actions instead (SB3's
 ``deterministic=False``, torch seeded with ``--seed``), which can free a
@@ -44,7 +49,7 @@ __all__ = ["evaluate_model", "load_run_policy", "model_parser", "check_model_arg
 
 
 #: the per-block view's options that act at evaluation (``--per-block-kwargs``)
-POLICY_VIEW_KEYS = ("auto_release", "no_regrip", "select", "auto_place", "auto_grip")
+POLICY_VIEW_KEYS = ("no_regrip", "select", "auto_place", "auto_grip")
 #: the most torch threads ``--threads`` accepts
 MAX_THREADS = 256
 
@@ -61,7 +66,7 @@ def load_run_policy(path: str | Path, episodes: int,
     policy seen through the run's view (``per_robot`` / ``per_block``).
     ``episodes`` is checked here too (an integer of at least 1), so that a bad
     count fails before anything is loaded.  ``view_kwargs`` overrides the
-    per-block policy's release rule, grip gate and selection rule (keys
+    per-block policy's grip gate, primitives and selection rule (keys
     :data:`POLICY_VIEW_KEYS`) for a probe: how would this model do with
     another rule.
     """
@@ -78,6 +83,13 @@ def load_run_policy(path: str | Path, episodes: int,
     if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
         raise ConfigurationError(f"must be an integer >= 1, got {episodes!r}", argument="--episodes")
     view_kwargs = dict(view_kwargs or {})
+    from agents.per_block import REMOVED_OPTIONS
+
+    removed = sorted(set(view_kwargs) & set(REMOVED_OPTIONS))
+    if removed:
+        raise ConfigurationError(f"{', '.join(removed)} was removed: it measured no gain "
+                                 "(agents/NOTES.md); valid keys: "
+                                 f"{', '.join(POLICY_VIEW_KEYS)}", argument="--per-block-kwargs")
     unknown = sorted(set(view_kwargs) - set(POLICY_VIEW_KEYS))
     if unknown:
         raise ConfigurationError(f"unknown key(s) {', '.join(map(repr, unknown))}; valid: "
@@ -123,14 +135,34 @@ def evaluate_model(path: str | Path, episodes: int = 100, seed: int = 50_000,
                    deterministic: bool = True) -> dict[str, Any]:
     """Episodes of the model at ``path`` on starts from ``seed, seed + 1, ...``
     (``view_kwargs``: see :func:`load_run_policy`; ``deterministic=False`` samples the
-    policy's actions, see :func:`agents.train.evaluate`)."""
-    from agents.train import evaluate
+    policy's actions; torch is seeded with ``seed`` first).
+
+    The figures are :func:`alice_gym.evaluation.evaluate_env`'s (the protocol
+    behind every reported figure), plus the feasibility of each episode's start
+    (:func:`agents.train.start_is_feasible`): ``feasible_fraction`` and
+    ``success_rate_feasible`` (NaN when no start was feasible).
+    """
+    from agents.train import start_is_feasible
+    from alice_gym.evaluation import evaluate_env
 
     p = Path(path)
     _, env_id, kwargs, env, _, policy = load_run_policy(p, episodes, env_kwargs, view_kwargs)
+    feasible: list[tuple[bool, bool]] = []  # (start feasible, success) per episode
     t0 = time.perf_counter()
-    result = evaluate(policy, env, episodes, seed, deterministic)
-    env.close()
+    try:
+        report = evaluate_env(policy, env, episodes=episodes, seed=seed,
+                              deterministic=deterministic,
+                              on_episode_end=lambda e, r: feasible.append(
+                                  (start_is_feasible(e), r.success)))
+    finally:
+        env.close()
+    n_feasible = sum(f for f, _ in feasible)
+    result = {
+        **report.summary(),
+        "feasible_fraction": n_feasible / episodes,
+        "success_rate_feasible": (sum(f and s for f, s in feasible) / n_feasible
+                                  if n_feasible else float("nan")),
+    }
     return {**result, "episodes": episodes, "seed": seed, "deterministic": bool(deterministic),
             "model": str(p), "env": env_id,
             "env_kwargs": kwargs, **({"per_block_kwargs": view_kwargs} if view_kwargs else {}),

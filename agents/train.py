@@ -7,13 +7,18 @@ Read it top to bottom, CleanRL-style::
         --env-kwargs '{"granularity": "end", "imitator_start": "random"}' \\
         --hyperparams learning_rate=0.001 batch_size=256
 
-1. The hyperparameters come from ``agents/hyperparams/<algo>.yml`` (RL Baselines3
-   Zoo layout): the ``default`` entry, updated by the entry of the environment id,
-   updated by ``--hyperparams KEY=VALUE`` (values parsed as YAML).
+1. The hyperparameters come from ``agents/hyperparams/<algo>.yml``, in the RL
+   Baselines3 Zoo's own form (``python -m rl_zoo3.train`` reads the same files): the
+   ``default`` entry, updated by the entry of the environment id, updated by
+   ``--hyperparams KEY=VALUE`` (values parsed as YAML).  The views are the Zoo's
+   ``vec_env_wrapper`` / ``env_wrapper`` / ``callback`` classes of ``agents/zoo.py``
+   (:func:`_read_views`); HER is on with ``--her``.
 2. The run directory ``--out`` receives ``config.json`` (the resolved
    configuration), ``model.zip``, ``eval.csv`` (success rate, mean final metric,
    mean episode length at regular intervals, on fresh random imitator starts
-   drawn from ``--eval-seed``), ``learning_curve.png``, ``final_eval.json``
+   drawn from ``--eval-seed``, against environment steps and against
+   ``sim_steps``, the physics control steps of the learner's environment steps,
+   from ``info["sim_steps"]``), ``learning_curve.png``, ``final_eval.json``
    (the last evaluation, over ``--final-eval-episodes``) and TensorBoard logs in
    ``tb/`` when TensorBoard is importable.
 
@@ -69,18 +74,15 @@ _FLOAT = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?")
 _EXPONENT = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+")
 ALGOS = ("sac", "td3", "ppo")
 OFF_POLICY = ("sac", "td3")
-#: keys of a hyperparameter entry that are not constructor arguments of the algorithm
-SPECIAL_KEYS = ("n_timesteps", "policy", "env_kwargs", "her_kwargs", "n_envs", "feasible_starts",
-                "per_robot", "per_robot_scale", "per_block", "per_block_scale", "per_block_reach",
-                "per_block_disturb", "per_block_grip_offset", "per_block_success_bonus", "per_block_fine",
-                "per_block_release_noise", "per_block_prefix_starts", "per_block_prefix_max",
-                "per_block_suction", "per_block_success_truncates",
-                "per_block_auto_release", "per_block_lift", "per_block_no_regrip", "per_block_select",
-                "per_block_scripted_order", "per_block_auto_place", "per_block_fault_penalty",
-                "per_block_auto_grip",
-                "scripted_episodes",
-                "bc_steps",
-                "per_block_max_steps", "normalize", "frame_stack")
+#: keys of a hyperparameter entry that are not constructor arguments of the algorithm: the
+#: RL Baselines3 Zoo's own (rl_zoo3's ExperimentManager pops them; agents.train reads them too) ...
+ZOO_KEYS = ("n_timesteps", "policy", "env_kwargs", "n_envs", "env_wrapper", "vec_env_wrapper",
+            "callback", "frame_stack", "normalize", "noise_type", "noise_std",
+            "replay_buffer_class", "replay_buffer_kwargs")
+#: ... and agents.train's shorthands for them, for ``--hyperparams KEY=VALUE`` (plus
+#: ``per_block_<option>``, :data:`PER_BLOCK_SHORTHANDS`); the shipped YAML files use the Zoo's form
+SHORTHAND_KEYS = ("her_kwargs", "feasible_starts", "per_robot", "per_robot_scale", "per_block",
+                  "scripted_episodes", "action_noise")
 
 
 class TrainConfigurationError(ConfigurationError):
@@ -155,13 +157,16 @@ def parse_overrides(items: list[str]) -> dict[str, Any]:
 
 #: constructor arguments that agents.train sets itself (from the command line)
 RESERVED = {"seed": "--seed", "verbose": None, "tensorboard_log": None, "env": "--env",
-            "replay_buffer_class": "--her", "replay_buffer_kwargs": "her_kwargs",
             "_init_setup_model": None}
 
 
 def resolve_hyperparams(algo: str, env_id: str, overrides: dict[str, Any],
                         hyperparams_dir: Path = HYPERPARAMS_DIR) -> dict[str, Any]:
-    """``default`` entry, then the env id's entry, then the overrides; validated against SB3."""
+    """``default`` entry, then the env id's entry, then the overrides; validated against SB3.
+
+    The Zoo reads the env id's entry alone (``default`` only for ids without one), so the
+    shipped entries merge the default with YAML's ``<<: *default``; merging it again here
+    changes nothing for them."""
     if not Path(hyperparams_dir).is_dir():
         what = "is not a folder" if Path(hyperparams_dir).exists() else "no such folder"
         raise TrainConfigurationError(f"{what}: {str(hyperparams_dir)!r}",
@@ -178,7 +183,9 @@ def resolve_hyperparams(algo: str, env_id: str, overrides: dict[str, Any],
             f"{reserved[0]!r} is set by agents.train{f' ({by})' if by else ''}, not a "
             "hyperparameter", argument="--hyperparams")
     accepted = set(inspect.signature(algo_class(algo).__init__).parameters) - {"self", "env"}
-    unknown = sorted(str(k) for k in set(params) - accepted - set(SPECIAL_KEYS))
+    special = {*ZOO_KEYS, *SHORTHAND_KEYS, *REMOVED_KEYS,
+               *(f"per_block_{k}" for k in PER_BLOCK_SHORTHANDS)}
+    unknown = sorted(str(k) for k in set(params) - accepted - special)
     if unknown:
         raise TrainConfigurationError(
             f"unknown hyperparameter(s) {', '.join(map(repr, unknown))} for {algo}",
@@ -525,12 +532,13 @@ def make_callbacks(model_env_steps: int, args: argparse.Namespace, eval_env: gym
     class Evaluate(BaseCallback):
         """Every ``--eval-freq`` environment steps: evaluate and append a row to eval.csv."""
 
-        fields = ("timesteps", "success_rate", "mean_final_metric", "mean_episode_length",
-                  "feasible_fraction", "success_rate_feasible", "mean_objects_within_tolerance",
-                  "wall_time")
+        fields = ("timesteps", "sim_steps", "success_rate", "mean_final_metric",
+                  "mean_episode_length", "feasible_fraction", "success_rate_feasible",
+                  "mean_objects_within_tolerance", "wall_time")
 
         def _on_training_start(self) -> None:
             self.t0 = time.perf_counter()
+            self.sim_steps = 0.0  # physics control steps of the learner's environment steps
             self.next_eval = args.eval_freq
             self.best = -1.0
             with open(out / "eval.csv", "w", newline="") as fh:
@@ -539,6 +547,7 @@ def make_callbacks(model_env_steps: int, args: argparse.Namespace, eval_env: gym
         def record(self, episodes: int) -> dict[str, float]:
             policy = wrap(self.model) if wrap is not None else self.model
             row = {"timesteps": self.num_timesteps // factor + offset + hidden(),
+                   "sim_steps": int(round(self.sim_steps)),
                    **evaluate(policy, eval_env, episodes, args.eval_seed),
                    "wall_time": round(time.perf_counter() - self.t0, 1)}
             with open(out / "eval.csv", "a", newline="") as fh:
@@ -554,6 +563,8 @@ def make_callbacks(model_env_steps: int, args: argparse.Namespace, eval_env: gym
             return row
 
         def _on_step(self) -> bool:
+            infos = self.locals.get("infos") or ()  # one per learner transition
+            self.sim_steps += sum(float(i.get("sim_steps", 1)) for i in infos) / factor
             if (args.eval_freq > 0
                     and self.num_timesteps // factor + offset + hidden() >= self.next_eval):
                 self.next_eval += args.eval_freq
@@ -562,13 +573,6 @@ def make_callbacks(model_env_steps: int, args: argparse.Namespace, eval_env: gym
 
     evaluator = Evaluate()
     return CallbackList([ProgressBar(), evaluator]), evaluator
-
-
-def tqdm_write(text: str) -> None:
-    """A line that does not break a progress bar."""
-    from tqdm import tqdm
-
-    tqdm.write(text)
 
 
 def _save_model(model: Any, path: Path) -> None:
@@ -590,13 +594,17 @@ def plot_learning_curve(out: Path, title: str) -> None:
     if not rows:
         return
     steps = [int(r["timesteps"]) for r in rows]
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 3.8))
+    fig, (ax1, ax2, ax3) = plt.subplots(1, 3, figsize=(14, 3.8))
     ax1.plot(steps, [float(r["success_rate"]) for r in rows], "o-", label="all random starts")
     ax1.plot(steps, [float(r["success_rate_feasible"]) for r in rows], "s--", label="feasible starts")
     ax1.set(xlabel="environment steps", ylabel="success rate", ylim=(-0.02, 1.02))
     ax1.legend()
     ax2.plot(steps, [float(r["mean_final_metric"]) for r in rows], "o-")
     ax2.set(xlabel="environment steps", ylabel="mean final metric (m)", yscale="log")
+    if all(r.get("sim_steps") not in (None, "") for r in rows):  # older eval.csv files lack it
+        ax3.plot([int(r["sim_steps"]) for r in rows], [float(r["success_rate"]) for r in rows],
+                 "o-")
+    ax3.set(xlabel="physics control steps (sim_steps)", ylabel="success rate", ylim=(-0.02, 1.02))
     fig.suptitle(title, fontsize=9)
     fig.tight_layout()
     fig.savefig(out / "learning_curve.png", dpi=110)
@@ -627,6 +635,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="at least 1 (default: n_timesteps of the YAML)")
     p.add_argument("--out", required=True, help="the run folder")
     p.add_argument("--env-kwargs", default="{}", help="JSON object of constructor kwargs")
+    p.add_argument("--scenario", default=None,
+                   help="a scenario or task family spec (alice-gym scenarios lists them); "
+                        "the same as --env-kwargs '{\"scenario\": ...}'")
+    p.add_argument("--variant", default=None,
+                   help="an environment variant (Demo, TestStart, TestFootprint, TestDynamics, "
+                        "TestJitter, TestCount, TestAll); the same as --env-kwargs "
+                        "'{\"variant\": ...}'")
     p.add_argument("--hyperparams", nargs="*", default=[], metavar="KEY=VALUE")
     p.add_argument("--hyperparams-dir", default=str(HYPERPARAMS_DIR),
                    help="a folder holding <algo>.yml")
@@ -678,57 +693,156 @@ def check_args(args: argparse.Namespace) -> Path:
     return out
 
 
+# --------------------------------------------------------------------------- the views (Zoo form)
+#: the classes agents.train understands in an entry's Zoo keys (agents/zoo.py), per key
+ZOO_CLASSES = {"env_wrapper": ("agents.zoo.FeasibleStarts",),
+               "vec_env_wrapper": ("agents.zoo.PerRobotView", "agents.zoo.PerBlockView"),
+               "callback": ("agents.zoo.ScriptedPrefill",)}
 HEIGHT = "a height in [0, 0.2] m"
+#: the per-block view's options as ``per_block_<name>`` shorthands: (default, check_number limits
+#: or "flag" or the valid choices); see :class:`agents.per_block.PerBlockOptions`
+PER_BLOCK_SHORTHANDS: dict[str, tuple[Any, Any]] = {
+    "scale": (6.67, {"positive": True}), "reach": (0.5, {"low": 0}),
+    "disturb": (0.0, {"low": 0}), "grip_offset": (0.0, {"low": 0}),
+    "success_bonus": (0.0, {"low": 0}), "max_steps": (150, {"integer": True, "low": 1}),
+    "fine": (False, "flag"), "prefix_starts": (0.0, {"low": 0, "high": 1}),
+    "prefix_max": (400, {"integer": True, "low": 1}), "success_truncates": (False, "flag"),
+    "fault_penalty": (0.0, {"low": 0, "high": 100}), "select": ("furthest", "select"),
+    "scripted_order": ("dependency", "order"), "no_regrip": (False, "flag"),
+    "auto_place": (0.0, {"low": 0, "high": 0.2, "what": HEIGHT}), "auto_grip": (False, "flag"),
+}
+#: removed per-block options (agents/NOTES.md records what they gave)
+REMOVED_KEYS = ("per_block_suction", "per_block_release_noise", "per_block_lift",
+                "per_block_auto_release", "bc_steps")
 
 
-def _per_block_options(hp: dict[str, Any], overrides: dict[str, Any], algo: str,
-                       env_id: str) -> tuple[bool, dict[str, Any], float]:
-    """Pop and check the per-block view's options: ``(per_block, its kwargs, release noise)``."""
-    from agents.per_block import SELECT_RULES, SUCTION_MODES
+def _zoo_specs(value: Any, key: str) -> list[tuple[str, dict[str, Any]]]:
+    """An entry's ``env_wrapper`` / ``vec_env_wrapper`` / ``callback`` in the Zoo's form (a dotted
+    name, ``{name: kwargs}``, or a list of them) as ``[(name, kwargs), ...]``, each name one of
+    :data:`ZOO_CLASSES`."""
+    valid = ZOO_CLASSES[key]
+    items = [] if value is None else value if isinstance(value, list) else [value]
+    out: list[tuple[str, dict[str, Any]]] = []
+    for item in items:
+        name, kwargs = item, {}
+        if isinstance(item, dict) and len(item) == 1:
+            name, kwargs = next(iter(item.items()))
+            kwargs = {} if kwargs is None else kwargs
+        if name not in valid or not isinstance(kwargs, dict):
+            raise TrainConfigurationError(
+                f"{key} must name one of {choices_text(valid)} (a dotted name, or "
+                f"{{name: {{kwargs}}}}), got {item!r:.80}", argument="--hyperparams")
+        out.append((str(name), dict(kwargs)))
+    return out
+
+
+def _per_block_shorthand(key: str, value: Any) -> Any:
+    """One per-block option (``key`` without its ``per_block_`` prefix), checked, with the
+    error naming ``per_block_<key>``."""
+    from agents.per_block import SELECT_RULES
     from alice_gym.solver import SOLVE_ORDERS
 
-    per_block = _flag(hp, "per_block")
-    kw = {"scale": _number(hp, "per_block_scale", 6.67, positive=True),
-          "reach": _number(hp, "per_block_reach", 0.5, low=0),
-          "disturb": _number(hp, "per_block_disturb", 0.0, low=0),
-          "grip_offset": _number(hp, "per_block_grip_offset", 0.0, low=0),
-          "success_bonus": _number(hp, "per_block_success_bonus", 0.0, low=0),
-          "max_steps": _number(hp, "per_block_max_steps", 150, integer=True, low=1),
-          "fine": _flag(hp, "per_block_fine"),
-          "prefix_starts": _number(hp, "per_block_prefix_starts", 0.0, low=0, high=1),
-          "prefix_max": _number(hp, "per_block_prefix_max", 400, integer=True, low=1),
-          "suction": _choice(hp, "per_block_suction", "threshold", SUCTION_MODES),
-          "success_truncates": _flag(hp, "per_block_success_truncates"),
-          "auto_release": _number(hp, "per_block_auto_release", 0.0, low=0, high=0.2, what=HEIGHT),
-          "lift": _number(hp, "per_block_lift", 0.0, low=0),
-          "no_regrip": _flag(hp, "per_block_no_regrip"),
-          "select": _choice(hp, "per_block_select", "furthest", SELECT_RULES),
-          "scripted_order": _choice(hp, "per_block_scripted_order", "dependency", SOLVE_ORDERS),
-          "auto_place": _number(hp, "per_block_auto_place", 0.0, low=0, high=0.2, what=HEIGHT),
-          "fault_penalty": _number(hp, "per_block_fault_penalty", 0.0, low=0, high=100),
-          "auto_grip": _flag(hp, "per_block_auto_grip")}
-    release_noise = _number(hp, "per_block_release_noise", 0.0, low=0, high=1)
-    if release_noise and not per_block:
-        raise TrainConfigurationError("per_block_release_noise needs per_block=true",
+    name, (_, limits) = f"per_block_{key}", PER_BLOCK_SHORTHANDS[key]
+    if limits == "flag":
+        return _flag({name: value}, name)
+    if limits in ("select", "order"):
+        return _choice({name: value}, name, "", SELECT_RULES if limits == "select" else SOLVE_ORDERS)
+    return check_number(name, value, **limits)
+
+
+def _read_views(hp: dict[str, Any], overrides: dict[str, Any], env_id: str) -> dict[str, Any]:
+    """Pop the entry's views from ``hp``: its Zoo keys (``env_wrapper``, ``vec_env_wrapper``,
+    ``callback``; agents/zoo.py), then the shorthands (``per_robot``, ``per_robot_scale``,
+    ``per_block``, ``per_block_<option>``, ``scripted_episodes``, ``feasible_starts``), which
+    override them.  Options of a view that the command line turned off lapse with it; the
+    same options given on the command line without the view are an error."""
+    removed = sorted(k for k in hp if k in REMOVED_KEYS)
+    if removed:
+        raise TrainConfigurationError(f"{removed[0]} was removed (it measured no gain; "
+                                      "agents/NOTES.md records what it gave)",
                                       argument="--hyperparams")
-    if release_noise and algo == "ppo":
-        raise TrainConfigurationError("per_block_release_noise needs an off-policy algorithm "
-                                      "(sac, td3)", argument="--hyperparams")
-    # options that change the per-block view's behaviour: given on the command line without
-    # the view, an error; from the YAML entry (whose view the command line turned off) they
-    # lapse with it
-    for key, default in (("prefix_starts", 0.0), ("suction", "threshold"),
-                         ("success_truncates", False), ("auto_release", 0.0), ("lift", 0.0),
-                         ("no_regrip", False), ("select", "furthest"),
-                         ("scripted_order", "dependency"), ("auto_place", 0.0),
-                         ("fault_penalty", 0.0), ("auto_grip", False)):
-        if not per_block and kw[key] != default and f"per_block_{key}" in overrides:
-            raise TrainConfigurationError(f"per_block_{key} needs per_block=true",
-                                          argument="--hyperparams")
+    feasible = bool(_zoo_specs(hp.pop("env_wrapper", None), "env_wrapper"))
+    views = dict(_zoo_specs(hp.pop("vec_env_wrapper", None), "vec_env_wrapper"))
+    if len(views) > 1:
+        raise TrainConfigurationError("vec_env_wrapper: one view at a time (per-robot or "
+                                      "per-block)", argument="--hyperparams")
+    prefill = dict(_zoo_specs(hp.pop("callback", None), "callback"))
+    robot_kw = views.get("agents.zoo.PerRobotView")
+    block_kw = views.get("agents.zoo.PerBlockView")
+    per_robot = _flag(hp, "per_robot") if "per_robot" in hp else robot_kw is not None
+    scale = dict(robot_kw or {}).get("scale", 1.0)
+    per_robot_scale = _number(hp, "per_robot_scale", scale, positive=True)
+    if set(robot_kw or {}) - {"scale"}:
+        raise TrainConfigurationError(f"agents.zoo.PerRobotView takes scale only, got "
+                                      f"{sorted(robot_kw or {})}", argument="--hyperparams")
+    per_block = _flag(hp, "per_block") if "per_block" in hp else block_kw is not None
+    options: dict[str, Any] = {}
+    for key, value in dict(block_kw or {}).items():
+        if key not in PER_BLOCK_SHORTHANDS:
+            raise TrainConfigurationError(
+                f"unknown agents.zoo.PerBlockView option {key!r}; valid: "
+                f"{choices_text(PER_BLOCK_SHORTHANDS)}", argument="--hyperparams")
+        options[key] = _per_block_shorthand(key, value)
+    for key, (default, _) in PER_BLOCK_SHORTHANDS.items():
+        if f"per_block_{key}" in hp:
+            value = _per_block_shorthand(key, hp.pop(f"per_block_{key}"))
+            options[key] = value
+            if not per_block and value != default and f"per_block_{key}" in overrides:
+                raise TrainConfigurationError(f"per_block_{key} needs per_block=true",
+                                              argument="--hyperparams")
+    episodes = dict(prefill.get("agents.zoo.ScriptedPrefill") or {}).get("episodes", 0)
+    scripted = _number(hp, "scripted_episodes", episodes, integer=True, low=0)
+    if scripted and not per_block and ("scripted_episodes" in overrides or block_kw is None):
+        raise TrainConfigurationError("scripted_episodes needs per_block=true",
+                                      argument="--hyperparams")
+    if "feasible_starts" in hp:
+        feasible = _flag(hp, "feasible_starts")
+    if per_robot and env_id != "Jabberwocky-Robots-v0":
+        raise TrainConfigurationError("per_robot applies to Jabberwocky-Robots-v0 only",
+                                      argument="--hyperparams")
     if per_block and env_id != "Jabberwocky-Manipulator-v0":
         raise TrainConfigurationError("per_block applies to Jabberwocky-Manipulator-v0 only",
                                       argument="--hyperparams")
-    return per_block, kw, release_noise
+    if per_block:
+        from agents.per_block import PerBlockOptions
+
+        try:
+            options = PerBlockOptions(**options).as_dict()
+        except (TypeError, ValueError) as exc:
+            raise TrainConfigurationError(f"per_block_{exc}", argument="--hyperparams") from exc
+    return {"feasible_starts": feasible, "per_robot": per_robot, "per_robot_scale": per_robot_scale,
+            "per_block": per_block, "per_block_kwargs": options if per_block else None,
+            "scripted_episodes": scripted if per_block else 0}
+
+
+def _read_her(hp: dict[str, Any], overrides: dict[str, Any], her: bool) -> dict[str, Any] | None:
+    """Pop the replay-buffer keys: the Zoo's ``replay_buffer_class: HerReplayBuffer`` and
+    ``replay_buffer_kwargs`` (``her_kwargs``, the shorthand, overrides them).  HER is on with
+    ``--her``; without it these keys are dropped.  Returns HER's kwargs, or None."""
+    cls = hp.pop("replay_buffer_class", None)
+    if cls not in (None, "HerReplayBuffer", "stable_baselines3.HerReplayBuffer"):
+        raise TrainConfigurationError(f"replay_buffer_class must be HerReplayBuffer (or absent), "
+                                      f"got {cls!r:.60}", argument="--hyperparams")
+    if "replay_buffer_class" in overrides and cls is not None and not her:
+        raise TrainConfigurationError("agents.train turns HER on with --her",
+                                      argument="--hyperparams")
+    default = {"n_sampled_goal": 4, "goal_selection_strategy": "future"}
+    kwargs = _mapping(hp, "replay_buffer_kwargs", default)
+    if "her_kwargs" in hp:
+        kwargs = _mapping(hp, "her_kwargs", default)
+    return kwargs if her else None
+
+
+def _read_noise(hp: dict[str, Any]) -> None:
+    """The Zoo's ``noise_type: normal`` and ``noise_std`` as ``action_noise`` (the std, as a
+    fraction of the action range), in place."""
+    kind, std = hp.pop("noise_type", None), hp.pop("noise_std", None)
+    if kind is None and std is None:
+        return
+    if kind != "normal":
+        raise TrainConfigurationError(f"noise_type must be normal (with noise_std), got {kind!r}",
+                                      argument="--hyperparams")
+    hp["action_noise"] = check_number("noise_std", std, low=0)
 
 
 def resolve_run(args: argparse.Namespace) -> dict[str, Any]:
@@ -738,35 +852,36 @@ def resolve_run(args: argparse.Namespace) -> dict[str, Any]:
     algo = str(args.algo).lower()
     algo_class(algo)
     cli_env_kwargs = parse_json_object(args.env_kwargs, "--env-kwargs")
+    for flag in ("scenario", "variant"):
+        value = getattr(args, flag, None)
+        if value is None:
+            continue
+        if flag in cli_env_kwargs and cli_env_kwargs[flag] != value:
+            raise TrainConfigurationError(f"--{flag} {value!r} contradicts --env-kwargs' "
+                                          f"{flag!r}: {cli_env_kwargs[flag]!r}; give one",
+                                          argument=f"--{flag}")
+        cli_env_kwargs[flag] = value
     if args.her and algo not in OFF_POLICY:
         raise TrainConfigurationError(f"--her needs an off-policy algorithm ({choices_text(OFF_POLICY)})",
                                       argument="--her")
     overrides = parse_overrides(args.hyperparams)
     hp = resolve_hyperparams(algo, env_id, overrides, Path(args.hyperparams_dir))
     n_timesteps = _number(hp, "n_timesteps", 100_000, integer=True, low=1)
-    env_kwargs = {**_mapping(hp, "env_kwargs", {}), **cli_env_kwargs}
-    her_kwargs = _mapping(hp, "her_kwargs", {"n_sampled_goal": 4, "goal_selection_strategy": "future"})
+    yaml_env_kwargs = _mapping(hp, "env_kwargs", {})
+    if "variant" in cli_env_kwargs:  # a variant chosen here sets the start, not the YAML's default
+        yaml_env_kwargs = {k: v for k, v in yaml_env_kwargs.items() if k != "imitator_start"}
+    env_kwargs = {**yaml_env_kwargs, **cli_env_kwargs}
+    her_kwargs = _read_her(hp, overrides, bool(args.her))
     n_envs = _number(hp, "n_envs", 1, integer=True, low=1, high=MAX_N_ENVS)
-    feasible = _flag(hp, "feasible_starts")
-    per_robot = _flag(hp, "per_robot")
-    per_robot_scale = _number(hp, "per_robot_scale", 1.0, positive=True)
-    if per_robot and env_id != "Jabberwocky-Robots-v0":
-        raise TrainConfigurationError("per_robot applies to Jabberwocky-Robots-v0 only",
-                                      argument="--hyperparams")
-    per_block, per_block_kwargs, release_noise = _per_block_options(hp, overrides, algo, env_id)
-    if per_robot or per_block:  # the views run one environment
+    views = _read_views(hp, overrides, env_id)
+    if views["per_robot"] or views["per_block"]:  # the views run one environment
         if args.n_envs not in (None, 1) or overrides.get("n_envs", 1) != 1:
-            raise TrainConfigurationError(f"the {'per-robot' if per_robot else 'per-block'} view "
-                                          "runs one environment", argument="--n-envs")
+            raise TrainConfigurationError(f"the {'per-robot' if views['per_robot'] else 'per-block'}"
+                                          " view runs one environment", argument="--n-envs")
         n_envs = 1
-    scripted_episodes = _number(hp, "scripted_episodes", 0, integer=True, low=0)
-    bc_steps = _number(hp, "bc_steps", 0, integer=True, low=0)
-    if bc_steps and (not scripted_episodes or algo != "sac"):
-        raise TrainConfigurationError("bc_steps needs scripted_episodes and --algo sac",
-                                      argument="--hyperparams")
-    if scripted_episodes and not per_block:
-        raise TrainConfigurationError("scripted_episodes needs per_block=true",
-                                      argument="--hyperparams")
+    elif args.n_envs is not None:
+        n_envs = args.n_envs
+    _read_noise(hp)
     for key in ("normalize", "frame_stack"):
         if hp.pop(key, None) not in (None, False):
             raise TrainConfigurationError(f"{key} is not supported by agents.train",
@@ -782,11 +897,7 @@ def resolve_run(args: argparse.Namespace) -> dict[str, Any]:
             "her": bool(args.her), "seed": args.seed,
             "timesteps": args.timesteps if args.timesteps is not None else n_timesteps,
             "n_envs": n_envs, "env_kwargs": env_kwargs, "policy": policy, "hyperparams": recorded,
-            "her_kwargs": her_kwargs if args.her else None, "feasible_starts": feasible,
-            "per_robot": per_robot, "per_robot_scale": per_robot_scale,
-            "per_block": per_block, "per_block_kwargs": per_block_kwargs if per_block else None,
-            "per_block_release_noise": release_noise,
-            "scripted_episodes": scripted_episodes, "bc_steps": bc_steps,
+            "her_kwargs": her_kwargs, **views,
             "eval": {"freq": args.eval_freq, "episodes": args.eval_episodes,
                      "final_episodes": args.final_eval_episodes, "seed": args.eval_seed},
             "init_model": None if args.init_model is None else str(args.init_model),
@@ -843,11 +954,6 @@ def build_model(run: dict[str, Any], args: argparse.Namespace, train_env: Any, o
         from stable_baselines3.common.noise import NormalActionNoise
 
         kwargs["action_noise"] = NormalActionNoise(np.zeros(dim), kwargs["action_noise"] * np.ones(dim))
-    if run["per_block_release_noise"]:  # exploration of the suction switch (agents/per_block.py)
-        from agents.per_block import SuctionReleaseNoise
-
-        kwargs["action_noise"] = SuctionReleaseNoise(dim, run["per_block_release_noise"],
-                                                     seed=args.seed, base=kwargs.get("action_noise"))
     if args.her:
         from stable_baselines3 import HerReplayBuffer
 
@@ -915,17 +1021,10 @@ def _learn(run: dict[str, Any], args: argparse.Namespace, out: Path, model: Any,
     t0 = time.perf_counter()
     scripted_steps = 0
     if run["scripted_episodes"]:  # demonstrations of the scripted controller in the replay buffer
-        from agents.per_block import behaviour_clone, prefill_with_scripted
+        from agents.per_block import prefill_with_scripted
 
-        pairs: list[Any] | None = [] if run["bc_steps"] else None
-        scripted_steps = prefill_with_scripted(model, train_env, run["scripted_episodes"],
-                                               collect=pairs)
-        extra: dict[str, Any] = {"scripted_steps": scripted_steps}
-        if run["bc_steps"] and pairs:
-            extra["bc_final_loss"] = behaviour_clone(model, pairs, run["bc_steps"], seed=args.seed)
-            tqdm_write(f"[bc] {run['bc_steps']} steps on {len(pairs)} pairs, final loss "
-                       f"{extra['bc_final_loss']:.4f}")
-        _write_json(out / "config.json", {**config, **extra})
+        scripted_steps = prefill_with_scripted(model, train_env, run["scripted_episodes"])
+        _write_json(out / "config.json", {**config, "scripted_steps": scripted_steps})
     learn_steps = max(run["timesteps"] - scripted_steps, 1)
     unseen = (lambda: train_env.prefix_steps) if per_block else None  # noqa: E731
     callbacks, evaluator = make_callbacks(learn_steps, args, eval_env, out, factor, wrap,

@@ -52,6 +52,8 @@ def test_per_robot_training_and_sb3_generator(tmp_path: Path) -> None:
     assert json.loads((out / "config.json").read_text())["per_robot"] is True
     rows = (out / "eval.csv").read_text().splitlines()
     assert [r.split(",")[0] for r in rows[1:3]] == ["80", "160"]  # environment steps, not transitions
+    sim = [int(r.split(",")[1]) for r in rows[1:3]]  # physics control steps, counted once per step
+    assert rows[0].split(",")[1] == "sim_steps" and 80 <= sim[0] < sim[1]
 
     from alice_gym.alice.generators import Situation
 

@@ -59,6 +59,7 @@ def test_smoke_training_writes_the_run(tmp_path: Path, env: str, algo: str, her:
     assert rows and {"timesteps", "success_rate", "mean_final_metric",
                      "mean_episode_length"} <= set(rows[0])
     assert 0.0 <= float(rows[-1]["success_rate"]) <= 1.0
+    assert int(rows[-1]["sim_steps"]) > 0  # the learner's physics control steps
 
 
 def test_yaml_default_env_entry_and_overrides(tmp_path: Path) -> None:
@@ -132,3 +133,21 @@ def test_evaluate_passes_the_deterministic_flag_and_seeds_sampling() -> None:
     draws.clear()
     train.evaluate(Recorder(), env, 1, 5, deterministic=False)
     assert asked == [False] * 6 and draws == first
+
+
+def test_scenario_and_variant_flags_reach_the_environment(tmp_path: Path,
+                                                          capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "run"
+    argv = ["--env", "Jabberwocky-Robots-v0", "--algo", "sac", "--timesteps", "40", "--out", str(out),
+            "--scenario", "report-run2", "--variant", "TestJitter", "--eval-freq", "off",
+            "--final-eval-episodes", "1", "--no-progress", "--env-kwargs",
+            '{"max_episode_steps": 20}', "--hyperparams", "learning_starts=10", "batch_size=8",
+            "buffer_size=200", "policy_kwargs={net_arch: [8]}", "per_robot=false"]
+    assert train.main(argv) == 0
+    kwargs = json.loads((out / "config.json").read_text())["env_kwargs"]
+    assert kwargs["scenario"] == "report-run2" and kwargs["variant"] == "TestJitter"
+    bad = list(argv)
+    bad[bad.index("--out") + 1] = str(tmp_path / "bad")
+    bad[bad.index("--env-kwargs") + 1] = '{"variant": "Demo"}'
+    assert train.main(bad) == 2
+    assert "contradicts" in capsys.readouterr().err and not (tmp_path / "bad").exists()
