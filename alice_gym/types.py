@@ -138,16 +138,30 @@ class Subgoals:
 
 @dataclass(frozen=True)
 class Scenario:
-    """A bundled experiment: a demonstration, the imitator's start and the workspace.
+    """A bundled or generated experiment: demonstration(s), the imitator's start, the table.
 
     Attributes:
-        name: the scenario's name (e.g. ``"report-run1"``).
-        demonstration: the captured model behaviour (a ``Demonstration``).
+        name: the scenario's name: a bundled name (``"report-run1"``), a family
+            name (``"line-up"``) or a family spec string naming the parameters
+            that differ from the family's defaults (``"line-up:seed=3,n_objects=4"``);
+            :func:`alice_gym.scenarios.load` of it gives this scenario again.
+        demonstration: the captured model behaviour (a ``Demonstration``); the
+            first of :attr:`demonstrations`.
         imitator_start: ``(N, 3)`` the imitator's initial configuration.
         workspace: the imitator's table.
         description: free text.
-        metrics: metric specs the report uses with this scenario (section 10).
-        granularity: the granularity preset the report uses with it.
+        metrics: metric specs to use with this scenario; the first is the
+            intended one for a generated family (for the report's runs: the
+            specs of report section 10, in the report's order).
+        granularity: the granularity preset to use with it.
+        demonstrations: every demonstration of the same task (same intended
+            effect) from different demonstrator starts; empty means
+            ``(demonstration,)`` (filled in on construction).
+        intended_metrics: the metric spec a demonstrator of the task means;
+            empty means ``metrics[0]`` (or ``""`` without metrics).
+        family: the task family (empty means ``name``).
+        params: the family parameters used (every one, defaults included), so
+            that ``alice_gym.scenarios.load(family, **params)`` regenerates it.
     """
 
     name: str
@@ -157,3 +171,23 @@ class Scenario:
     description: str = ""
     metrics: tuple[str, ...] = ()
     granularity: str = "fine"
+    demonstrations: tuple[object, ...] = ()
+    intended_metrics: str = ""
+    family: str = ""
+    params: dict[str, object] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        """Fill the defaults that follow from other fields (see the attributes)."""
+        demos = tuple(self.demonstrations)
+        if not demos:
+            demos = (self.demonstration,)
+        elif demos[0] is not self.demonstration:
+            raise DemonstrationError("demonstrations[0] must be the scenario's demonstration",
+                                     argument="demonstrations")
+        object.__setattr__(self, "demonstrations", demos)
+        object.__setattr__(self, "metrics", tuple(self.metrics))
+        if not self.intended_metrics and self.metrics:
+            object.__setattr__(self, "intended_metrics", self.metrics[0])
+        if not self.family:
+            object.__setattr__(self, "family", self.name)
+        object.__setattr__(self, "params", dict(self.params))

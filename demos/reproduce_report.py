@@ -9,13 +9,15 @@ the recipes on the manipulator and the three robots, with one video per run
 and platform.  Then an ALICE section: the learning curves of the ``analytic``,
 ``random`` and ``random_search`` generating mechanisms, with and without the
 history mechanism, on both platforms at command level (report-run1, fine
-granularity, random starts; ``agents.benchmark`` with a small grid).
+granularity, random starts; ``agents.benchmark`` with a small grid).  Before it,
+the task families' page (``demos/families.py``): every generated family's
+demonstration and its analytic imitation on both platforms.
 ``out/README.md`` indexes everything.
 
 Usage::
 
     python demos/reproduce_report.py --out out [--platforms manipulator,robots] [--no-video]
-        [--alice-seeds 2] [--alice-exposures 5] [--no-alice]
+        [--alice-seeds 2] [--alice-exposures 5] [--no-alice] [--no-families]
 """
 
 from __future__ import annotations
@@ -61,10 +63,25 @@ def _reproduce(args: argparse.Namespace, out: Path) -> None:
                 platforms = []
             else:
                 index += imitate_all(run, sc, platforms, folder, video=not args.no_video)
+    if not args.no_families:
+        index += _families_section(out / "families", platforms)
     if platforms and not args.no_alice:
         index += _alice_section(out / "alice", platforms, args.alice_seeds, args.alice_exposures)
     index.append(f"_generated in {time.perf_counter() - t0:.1f} s_")
     atomic_write_text(out / "README.md", "\n".join(index) + "\n")
+
+
+def _families_section(out: Path, platforms: list[str]) -> list[str]:
+    """The task families' page (demos/families.py) into ``out``; the README lines."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        "alice_gym_demo_families", Path(__file__).resolve().parent / "families.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    lines: list[str] = module.families_section(out, platforms, prefix="families")
+    return lines
 
 
 def _alice_section(out: Path, platforms: list[str], seeds: int, exposures: int) -> list[str]:
@@ -101,6 +118,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-video", action="store_true")
     parser.add_argument("--no-alice", action="store_true",
                         help="skip the ALICE learning-curve section")
+    parser.add_argument("--no-families", action="store_true",
+                        help="skip the task families' page (demos/families.py)")
     parser.add_argument("--alice-seeds", type=int_option, default=2, help="seeds of the ALICE section")
     parser.add_argument("--alice-exposures", type=int_option, default=5,
                         help="exposures of the ALICE section")
