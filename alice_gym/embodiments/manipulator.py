@@ -68,6 +68,7 @@ from alice_gym.embodiments.base import (
     Embodiment,
     ScriptedController,
     check_range,
+    finite_array,
     snapshot_array,
     snapshot_int,
     snapshot_keys,
@@ -275,6 +276,10 @@ class ManipulatorEmbodiment(Embodiment):
         self._blk_qpos_list = [int(a) for a in self._blk_qpos]
         self._blk_quat_idx = self._blk_qpos[:, None] + np.arange(3, 7)
         self._eq = [int(m.equality(f"suction_{o}").id) for o in objs]
+        self._blk_geom = [int(m.geom(f"block_{o}").id) for o in objs]
+        # the visual arrow on each block's top face: the block body's second geom
+        self._arrow_geom = [int(m.body_geomadr[b]) + 1 for b in self._blk_body]
+        self._table_geom = int(m.geom("table").id)
         self._tool_body = int(m.body("tool").id)
         self._tip_site = int(m.site("tip").id)
         self._half = np.column_stack([fp * 0.5, np.full(len(objs), _BLOCK_HEIGHT * 0.5)])
@@ -374,6 +379,105 @@ class ManipulatorEmbodiment(Embodiment):
                 solref=[max(0.004, 2 * timestep), 1.0],
             )
         return spec.compile()
+
+    # -- physical properties (the environments' TestFootprint and TestDynamics variants) --
+    #: Keys of :meth:`physical_properties`.
+    PROPERTY_KEYS = ("footprints", "masses", "block_friction", "table_friction")
+
+    def physical_properties(self) -> dict[str, NDArray[np.float64]]:
+        """The blocks' physical properties (new arrays).
+
+        ``footprints`` ``(N, 2)``: (length, width) in metres (the height stays
+        :attr:`block_height`); ``masses`` ``(N,)`` in kg (default: beech,
+        700 kg/m^3); ``block_friction`` ``(N,)``: each block's MuJoCo sliding
+        friction (default 0.45); ``table_friction`` (shape ``()``): the table's
+        (default 0.5).  A contact uses the larger of its two geoms' frictions.
+        """
+        m = self.model
+        return {"footprints": np.array(self.footprints, dtype=np.float64),
+                "masses": np.array(m.body_mass[self._blk_body], dtype=np.float64),
+                "block_friction": np.array(m.geom_friction[self._blk_geom, 0], dtype=np.float64),
+                "table_friction": np.array(m.geom_friction[self._table_geom, 0],
+                                           dtype=np.float64)}
+
+    def check_physical_properties(self, properties: Any, argument: str = "properties"
+                                  ) -> dict[str, NDArray[np.float64]]:
+        """``properties`` (as :meth:`physical_properties` gives them) checked, as new arrays.
+
+        Valid: footprint sides in ``(0, 0.3]`` m, masses in ``(0, 100]`` kg,
+        frictions in ``[0, 10]``.
+
+        Raises:
+            InputError: naming ``argument``: a missing key, another shape, a
+                non-finite value or one out of range.
+        """
+        what = "manipulator's physical properties"
+        snapshot_keys(properties, self.PROPERTY_KEYS, what, argument)
+        n = len(self.objects)
+        shapes = {"footprints": (n, 2), "masses": (n,), "block_friction": (n,),
+                  "table_friction": ()}
+        out = {key: finite_array(properties[key], shapes[key], argument, prefix=f"{key!r} ")
+               for key in self.PROPERTY_KEYS}
+        fp = out["footprints"]
+        if not np.all((fp > 0.0) & (fp <= MAX_BLOCK_SIZE)):
+            raise InputError(f"'footprints' sides must be in (0, {fmt(MAX_BLOCK_SIZE)}] m, got "
+                             f"{fp.tolist()}", argument=argument)
+        if not np.all((out["masses"] > 0.0) & (out["masses"] <= 100.0)):
+            raise InputError(f"'masses' must be in (0, 100] kg, got {out['masses'].tolist()}",
+                             argument=argument)
+        for key in ("block_friction", "table_friction"):
+            if not np.all((out[key] >= 0.0) & (out[key] <= 10.0)):
+                raise InputError(f"{key!r} must be in [0, 10], got {np.ravel(out[key]).tolist()}",
+                                 argument=argument)
+        return out
+
+    def set_physical_properties(self, properties: Any) -> None:
+        """Give the blocks ``properties`` (see :meth:`physical_properties`), keeping the state.
+
+        Edits the compiled model in place: each block geom's size, bounding
+        sphere and box, its visual arrow, the body's mass and (box) inertia, the
+        sliding frictions; then ``mj_setConst`` recomputes the derived constants
+        (subtree masses, inverse weights).  The simulation state (including the
+        time, controls and warning counters) is kept; equal properties change
+        nothing.
+
+        Raises:
+            InputError: see :meth:`check_physical_properties`; nothing changes then.
+        """
+        p = self.check_physical_properties(properties)
+        current = self.physical_properties()
+        if all(np.array_equal(p[k], current[k]) for k in self.PROPERTY_KEYS):
+            return
+        m, d = self.model, self.data
+        buf = np.empty(self._state_size, dtype=np.float64)
+        mujoco.mj_getState(m, d, buf, self._state_sig)
+        warnings = np.asarray(d.warning.number).copy()
+        fp = p["footprints"]
+        hz = self.block_height * 0.5
+        for i in range(len(self.objects)):
+            g, a, b = self._blk_geom[i], self._arrow_geom[i], int(self._blk_body[i])
+            hx, hy = 0.5 * float(fp[i, 0]), 0.5 * float(fp[i, 1])
+            m.geom_size[g] = (hx, hy, hz)
+            m.geom_rbound[g] = math.sqrt(hx * hx + hy * hy + hz * hz)
+            m.geom_aabb[g] = (0.0, 0.0, 0.0, hx, hy, hz)
+            m.geom_size[a, 0] = 0.4 * hx  # length * 0.2, as _build_model places it
+            m.geom_pos[a, 0] = 0.4 * hx
+            ax, ay, az = m.geom_size[a]
+            m.geom_rbound[a] = math.sqrt(ax * ax + ay * ay + az * az)
+            m.geom_aabb[a, 3:] = (ax, ay, az)
+            mass = float(p["masses"][i])
+            lx, ly, lz = 2.0 * hx, 2.0 * hy, 2.0 * hz
+            m.body_mass[b] = mass
+            m.body_inertia[b] = (mass / 12.0 * (ly * ly + lz * lz), mass / 12.0 * (lx * lx + lz * lz),
+                                 mass / 12.0 * (lx * lx + ly * ly))
+            m.geom_friction[g, 0] = float(p["block_friction"][i])
+        m.geom_friction[self._table_geom, 0] = float(p["table_friction"])
+        mujoco.mj_setConst(m, d)  # overwrites the state: restored next
+        mujoco.mj_setState(m, d, buf, self._state_sig)
+        d.warning.number[:] = warnings
+        mujoco.mj_forward(m, d)
+        self.footprints = fp.copy()
+        self._half = np.column_stack([fp * 0.5, np.full(len(self.objects), hz)])
 
     # -- kinematics ------------------------------------------------------------
     @staticmethod

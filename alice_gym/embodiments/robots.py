@@ -66,6 +66,7 @@ from alice_gym.embodiments.base import (
     ScriptedController,
     check_flag,
     check_range,
+    finite_array,
     snapshot_array,
     snapshot_int,
     snapshot_keys,
@@ -283,7 +284,11 @@ class RobotsEmbodiment(Embodiment):
         self._n = len(objs)
         self._omega_scale = self.max_wheel_speed / self.wheel_base
         self._max_omega = 2.0 * self._omega_scale
-        self._traction = WHEEL_FRICTION * ROBOT_MASS * GRAVITY
+        #: per-robot physical properties (see :meth:`physical_properties`)
+        self._masses = [ROBOT_MASS] * self._n
+        self._wheel_friction = [WHEEL_FRICTION] * self._n
+        self._body_friction = [BODY_FRICTION] * self._n
+        self._update_drive()
         # per-substep heading offsets (see module docstring): middle of the substep
         # in which the velocity set before substep j acts.
         self._phase = [(j + 1.5) * self._h for j in range(substeps)]
@@ -341,13 +346,13 @@ class RobotsEmbodiment(Embodiment):
         bodies: list[pymunk.Body] = []
         size = (self.robot_size, self.robot_size)
         for i in range(self._n):
-            body = pymunk.Body(ROBOT_MASS, math.inf)
+            body = pymunk.Body(self._masses[i], math.inf)
             body.position = (float(positions[i, 0]), float(positions[i, 1]))
             body.angle = float(angles[i])
             body.velocity = (float(velocities[i, 0]), float(velocities[i, 1]))
             body.angular_velocity = float(angular_velocities[i])
             shape = pymunk.Poly.create_box(body, size, 0.0)
-            shape.friction = BODY_FRICTION
+            shape.friction = self._body_friction[i]
             shape.elasticity = 0.0
             space.add(body, shape)
             bodies.append(body)
@@ -410,6 +415,85 @@ class RobotsEmbodiment(Embodiment):
     def bodies(self) -> tuple[pymunk.Body, ...]:
         """The robots' pymunk bodies (for inspection; rebuilt by reset and set_state)."""
         return tuple(self._bodies)
+
+    # -- physical properties (the environments' TestFootprint and TestDynamics variants) --
+    #: Keys of :meth:`physical_properties`.
+    PROPERTY_KEYS = ("size", "masses", "wheel_friction", "body_friction")
+
+    def _update_drive(self) -> None:
+        """Per-robot drive constants of :meth:`step` from the masses and wheel frictions."""
+        h = self._h
+        self._gains = [m / h for m in self._masses]
+        self._dv_max = [(mu * m * GRAVITY) / (m / h)
+                        for m, mu in zip(self._masses, self._wheel_friction)]
+        self._dv_max2 = [d * d for d in self._dv_max]
+
+    def physical_properties(self) -> dict[str, NDArray[np.float64]]:
+        """The robots' physical properties (new arrays).
+
+        ``size`` (shape ``()``): the side of every robot (m); ``masses``
+        ``(N,)`` (kg, default 0.1); ``wheel_friction`` ``(N,)``: the wheels'
+        grip ``mu`` (traction ``mu m g``, default 0.8); ``body_friction``
+        ``(N,)``: Coulomb friction of the robot's body against other robots and
+        the table's edges (pymunk multiplies the two shapes', default 0.3).
+        """
+        return {"size": np.array(self.robot_size, dtype=np.float64),
+                "masses": np.array(self._masses, dtype=np.float64),
+                "wheel_friction": np.array(self._wheel_friction, dtype=np.float64),
+                "body_friction": np.array(self._body_friction, dtype=np.float64)}
+
+    def check_physical_properties(self, properties: Any, argument: str = "properties"
+                                  ) -> dict[str, NDArray[np.float64]]:
+        """``properties`` (as :meth:`physical_properties` gives them) checked, as new arrays.
+
+        Valid: ``size`` in ``[0.01, 0.25]`` m, at most half the table's shorter
+        side and at least four times one substep's travel at full speed (no
+        tunnelling); masses in ``(0, 100]`` kg; frictions in ``[0, 10]``.
+
+        Raises:
+            InputError: naming ``argument``: a missing key, another shape, a
+                non-finite value or one out of range.
+        """
+        what = "robots' physical properties"
+        snapshot_keys(properties, self.PROPERTY_KEYS, what, argument)
+        n = self._n
+        out = {key: finite_array(properties[key], () if key == "size" else (n,), argument,
+                                 prefix=f"{key!r} ") for key in self.PROPERTY_KEYS}
+        size = float(out["size"])
+        w, h = self.workspace.width, self.workspace.height
+        lowest = max(0.01, 4.0 * self.max_wheel_speed * self._h)
+        highest = min(0.25, 0.5 * min(w, h))
+        if not lowest <= size <= highest:
+            raise InputError(f"'size' must be in [{lowest:g}, {highest:g}] m (on this table, "
+                             f"without tunnelling), got {size:g}", argument=argument)
+        if not np.all((out["masses"] > 0.0) & (out["masses"] <= 100.0)):
+            raise InputError(f"'masses' must be in (0, 100] kg, got {out['masses'].tolist()}",
+                             argument=argument)
+        for key in ("wheel_friction", "body_friction"):
+            if not np.all((out[key] >= 0.0) & (out[key] <= 10.0)):
+                raise InputError(f"{key!r} must be in [0, 10], got {out[key].tolist()}",
+                                 argument=argument)
+        return out
+
+    def set_physical_properties(self, properties: Any) -> None:
+        """Give the robots ``properties`` (see :meth:`physical_properties`), keeping their state.
+
+        The space is rebuilt from the current body states when anything
+        changes (as :meth:`set_state` does); equal properties change nothing.
+
+        Raises:
+            InputError: see :meth:`check_physical_properties`; nothing changes then.
+        """
+        p = self.check_physical_properties(properties)
+        current = self.physical_properties()
+        if all(np.array_equal(p[k], current[k]) for k in self.PROPERTY_KEYS):
+            return
+        self.robot_size = float(p["size"])
+        self._masses = p["masses"].tolist()
+        self._wheel_friction = p["wheel_friction"].tolist()
+        self._body_friction = p["body_friction"].tolist()
+        self._update_drive()
+        self._restore_bodies(self._body_arrays())
 
     # -- Embodiment interface ------------------------------------------
     @property
@@ -505,9 +589,9 @@ class RobotsEmbodiment(Embodiment):
         cos, sin = math.cos, math.sin
         space_step, sp = self._f_step, self._sp
         h = self._h
-        gain = ROBOT_MASS / h  # force that changes the velocity by dv in one substep: m dv / h
-        dv_max = self._traction / gain
-        dv_max2 = dv_max * dv_max
+        # per robot: the force that changes the velocity by dv in one substep is m dv / h
+        # (gains); traction mu m g caps dv at dv_max (see _update_drive)
+        gains, dv_maxs, dv_max2s = self._gains, self._dv_max, self._dv_max2
         sqrt = math.sqrt
         bases = [pose[3 * i + 2] for i in range(n)]
         for phase in self._phase:
@@ -526,10 +610,11 @@ class RobotsEmbodiment(Embodiment):
                 d2 = dx * dx + dy * dy
                 if d2 == 0.0:
                     continue
-                if d2 > dv_max2:
-                    scale = dv_max / sqrt(d2)
+                if d2 > dv_max2s[i]:
+                    scale = dv_maxs[i] / sqrt(d2)
                     dx *= scale
                     dy *= scale
+                gain = gains[i]
                 set_f(ptr, (dx * gain, dy * gain))
             space_step(sp, h)
         self.step_count += 1

@@ -41,9 +41,23 @@ from alice_gym.embodiments.base import (
     snapshot_keys,
 )
 from alice_gym.envs.command_control import CommandLayer, make_command_layer
+from alice_gym.envs.pixels import (
+    DEFAULT_PIXEL_SIZE,
+    PixelObserver,
+    check_obs_mode,
+    check_pixel_size,
+    observation_space,
+)
+from alice_gym.envs.variants import (
+    VARIANT_ASPECTS,
+    check_variant,
+    jitter_bounds,
+    variant_start_mode,
+)
 from alice_gym.errors import ConfigurationError, InputError, choices_text
 from alice_gym.metrics import MetricSpec, parse_metrics
 from alice_gym.numeric import pose_range_problem
+from alice_gym.score import episode_score
 from alice_gym.solver import ideal_targets, solve_order
 from alice_gym.subgoals import GRANULARITIES, extract_subgoals
 from alice_gym.taxonomy import classify
@@ -101,26 +115,137 @@ def _total_reward(pos_err: list[float], ang_err: list[float], angle_weight: floa
     return -total
 
 
-def _resolve_scenario(scenario: Any) -> tuple[str, Any, NDArray[np.float64], Workspace, tuple[str, ...], str]:
+#: scenarios whose default metric stays the environment's own (the report's runs, section 10)
+REPORT_RUNS = ("report-run1", "report-run2")
+
+
+def _resolve_scenario(scenario: Any) -> tuple[str, Any, NDArray[np.float64], Workspace, str | None, str]:
+    """``(name, demonstration, imitator start, workspace, default spec, granularity)``.
+
+    The default spec is a task family's ``intended_metrics`` (what its demonstrator
+    means), None for the report's runs and demonstration files: the environment's
+    ``default_metrics`` then apply, as before the families existed.
+    """
     from alice_gym import scenarios
     from alice_gym.demonstration import Demonstration
 
     if isinstance(scenario, Scenario) or (isinstance(scenario, str) and scenarios.is_spec(scenario)):
         sc = scenario if isinstance(scenario, Scenario) else scenarios.load(scenario)
+        family = getattr(sc, "family", None) or sc.name
+        intended = getattr(sc, "intended_metrics", "") or None
         return (sc.name, sc.demonstration, np.asarray(sc.imitator_start, dtype=np.float64),
-                sc.workspace, tuple(sc.metrics), sc.granularity)
+                sc.workspace, None if family in REPORT_RUNS else intended, sc.granularity)
     if isinstance(scenario, (str, Path)) and (not str(scenario).strip() or Path(scenario).is_dir()):
         raise ConfigurationError(
             f"{scenario!r:.80} is neither a bundled scenario ({choices_text(scenarios.names())}) "
             "nor a demonstration file", argument="scenario")
     if isinstance(scenario, (str, Path)) and Path(scenario).exists():
         demo = Demonstration.load(scenario)
-        return (Path(scenario).stem, demo, demo.poses[0].copy(), demo.workspace, (), "fine")
+        return (Path(scenario).stem, demo, demo.poses[0].copy(), demo.workspace, None, "fine")
     raise ConfigurationError(
         f"{scenario!r} is neither a bundled scenario ({choices_text(scenarios.names())}) "
         "nor an existing demonstration file",
         argument="scenario",
     )
+
+
+def _infer_scenario_metrics(scenario: Any, granularity: str) -> Any:
+    """``metrics="infer"``: :func:`alice_gym.inference.infer_metrics` on the scenario's
+    demonstrations (issue 17); a :class:`ConfigurationError` (argument ``metrics``) when
+    it holds fewer than two or they cannot be compared."""
+    from alice_gym import scenarios
+    from alice_gym.inference import infer_metrics
+
+    sc = scenarios.load(scenario) if isinstance(scenario, str) and scenarios.is_spec(scenario) \
+        else scenario
+    demos = tuple(getattr(sc, "demonstrations", ()) or ())
+    if len(demos) < 2:
+        raise ConfigurationError(
+            f"'infer' needs a scenario with several demonstrations of the task (e.g. "
+            f"'line-up:demonstrations=3'); {getattr(sc, 'name', scenario)!r:.60} has "
+            f"{max(1, len(demos))}", argument="metrics")
+    try:
+        return infer_metrics(demos, granularity)
+    except InputError as exc:
+        raise ConfigurationError(f"'infer': {exc.reason}", argument="metrics") from exc
+
+
+def displacement_spec(spec: MetricSpec, objects: tuple[str, ...]) -> str:
+    """``spec`` with its angular terms left out, per object (``none`` where nothing is left):
+    the spec an embodiment that cannot match orientation imitates (the report's robots, 10.2)."""
+    parts = []
+    for name, m in zip(objects, spec.per_object):
+        terms = "+".join(t.to_string() for t in m.displacement_terms) or "none"
+        parts.append(f"{name}={terms}")
+    return ",".join(parts)
+
+
+def _matches_angles(embodiment: Any) -> bool:
+    """Whether ``embodiment`` accepts metrics with an angular aspect (see ``_check_aspects``)."""
+    check = getattr(embodiment, "check_metrics_aspects", None)
+    try:
+        if check is not None:
+            check(True)
+    except ConfigurationError:
+        return False
+    return "orientation" in embodiment.aspects
+
+
+def _count_range(info: Any) -> tuple[int, int] | None:
+    """``(low, high)`` block counts a family allows, from :func:`alice_gym.scenarios.family_info`.
+
+    Accepts an ``n_objects`` attribute or key holding a ``(low, high)`` pair, a
+    ``range`` or a sequence of counts; None when ``info`` gives none.
+    """
+    value = info.get("n_objects") if isinstance(info, dict) else getattr(info, "n_objects", None)
+    if value is None:
+        return None
+    if isinstance(value, (int, np.integer)):
+        return int(value), int(value)
+    counts = [int(v) for v in (value if not isinstance(value, range) else (value[0], value[-1]))]
+    return (min(counts), max(counts)) if counts else None
+
+
+def _count_scenario(scenario: Any, *, required: bool) -> Any:
+    """TestCount: ``scenario``'s task family at another block count, or None where it has none.
+
+    The count is the scenario's plus one, or minus one at the family's
+    maximum, drawn with the same family parameters (:func:`alice_gym.scenarios.load`
+    with ``n_objects``); so a TestCount environment has one block count and
+    fixed spaces.
+
+    Raises:
+        ConfigurationError: ``required`` (TestCount itself) and the scenario is
+            not from a family that allows another count.
+    """
+    from alice_gym import scenarios
+
+    sc = scenario
+    if isinstance(scenario, str) and scenarios.is_spec(scenario):
+        sc = scenarios.load(scenario)
+    family = getattr(sc, "family", None) if isinstance(sc, Scenario) else None
+    info_fn = getattr(scenarios, "family_info", None)
+    span = _count_range(info_fn(family)) if family is not None and info_fn is not None else None
+    n = len(sc.demonstration.objects) if isinstance(sc, Scenario) else None  # type: ignore[attr-defined]
+    count = None
+    if span is not None and n is not None:
+        count = n + 1 if n + 1 <= span[1] else n - 1
+        if not span[0] <= count <= span[1]:
+            count = None
+    if count is None:
+        if not required:
+            return None
+        where = (f"scenario {getattr(sc, 'name', scenario)!r:.60} ({n} blocks)" if n is not None
+                 else f"{scenario!r:.60}")
+        allowed = (f"allows {span[0]}..{span[1]}" if span is not None and span[1] > span[0]
+                   else "has a fixed count")
+        raise ConfigurationError(
+            f"variant='TestCount' needs a task family that allows another number of blocks; "
+            f"{where} {allowed}", argument="variant")
+    params = dict(getattr(sc, "params", None) or {})
+    params.pop("n_objects", None)
+    loader: Any = scenarios.load  # families: load(family, seed=..., n_objects=...)
+    return loader(str(family), n_objects=count, **params)
 
 
 class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]]):
@@ -143,7 +268,7 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
         scenario: str | Path | Scenario = "report-run1",
         metrics: str | MetricSpec | None = None,
         granularity: str | None = None,
-        imitator_start: str | NDArray[np.floating[Any]] = "scenario",
+        imitator_start: str | NDArray[np.floating[Any]] | None = None,
         position_tolerance: float = 0.01,
         angle_tolerance: float = math.radians(5.0),
         max_episode_steps: int | None = None,
@@ -153,7 +278,15 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
         angle_weight: float | None = None,
         start_margin: float = 0.02,
         commands: bool = False,
+        variant: str | None = None,
+        obs_mode: str = "state",
+        pixel_size: int | tuple[int, int] = DEFAULT_PIXEL_SIZE,
     ) -> None:
+        #: ``"state"``, ``"pixels"`` or ``"state+pixels"`` (:mod:`alice_gym.envs.pixels`)
+        self.obs_mode = check_obs_mode(obs_mode)
+        #: ``(height, width)`` of the pixel observation
+        self.pixel_size = check_pixel_size(pixel_size)
+        self._pixels: PixelObserver | None = None
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ConfigurationError(
                 f"unknown render_mode {render_mode!r}; valid: "
@@ -171,7 +304,16 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
             if angle_weight is not None else self.position_tolerance / self.angle_tolerance
         )
 
-        name, demo, start, workspace, _specs, default_granularity = _resolve_scenario(scenario)
+        name, demo, start, workspace, intended, default_granularity = _resolve_scenario(scenario)
+        variant = check_variant(variant)
+        #: what the variant changes per episode (:data:`alice_gym.envs.variants.VARIANT_ASPECTS`)
+        self.variant_aspects: frozenset[str] = VARIANT_ASPECTS[variant or "Demo"]
+        imitator_start = variant_start_mode(variant, imitator_start)  # a conflict raises
+        if "count" in self.variant_aspects:  # TestCount: the family at another block count
+            counted = _count_scenario(scenario, required=variant == "TestCount")
+            if counted is not None:
+                name, demo, start, workspace, intended, default_granularity = (
+                    _resolve_scenario(counted))
         self.scenario_name = name
         self.demonstration = demo
         self.workspace = workspace
@@ -190,11 +332,26 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
         self.granularity = granularity
         self.subgoals: Subgoals = extract_subgoals(demo, granularity=granularity)
         self._n_subgoals = len(self.subgoals)
-        self.metric_spec: MetricSpec = parse_metrics(metrics if metrics is not None else self.default_metrics,
-                                              self.objects)
+        #: metrics="infer": the alice_gym.inference.MetricInference behind metric_spec, else None
+        self.inferred_metrics: Any = None
+        if isinstance(metrics, str) and metrics.strip() == "infer":
+            source = counted if "count" in self.variant_aspects and counted is not None \
+                else scenario
+            self.inferred_metrics = _infer_scenario_metrics(source, granularity)
+            metrics = self.inferred_metrics.spec
+        #: the spec came from the scenario (inferred, or a family's intended one): on a body
+        #: that cannot match orientation only its displacement terms are kept (below)
+        self._spec_from_scenario = metrics is None and intended is not None or \
+            self.inferred_metrics is not None
+        if metrics is None:
+            metrics = intended if intended is not None else self.default_metrics
+        self.metric_spec: MetricSpec = parse_metrics(metrics, self.objects)
         self.correspondence_class = classify(self.metric_spec, granularity)
         self._order = solve_order(self.metric_spec)
 
+        jitter = variant == "TestJitter"  # the scenario's start, perturbed per episode
+        if jitter:
+            imitator_start = "scenario"
         if isinstance(imitator_start, str):
             if imitator_start not in START_MODES:
                 raise ConfigurationError(
@@ -202,7 +359,8 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
                     "or an (N, 3) array",
                     argument="imitator_start",
                 )
-            self.start_mode = imitator_start
+            #: ``"scenario"``, ``"random"``, ``"fixed"`` (an array) or ``"jitter"`` (TestJitter)
+            self.start_mode = "jitter" if jitter else imitator_start
             self._fixed_start = start
         else:
             self.start_mode = "fixed"
@@ -214,6 +372,10 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
                                         unit="m")
         #: random starts must admit an unobstructed imitation (see _sample_start)
         self.require_feasible_start = True
+        #: the variant's name: ``variant`` itself, else ``"Demo"`` or ``"TestStart"`` for the
+        #: scenario's or random starts (None for a given start array)
+        self.variant: str | None = variant if variant is not None else (
+            {"scenario": "Demo", "random": "TestStart"}.get(self.start_mode))
 
         self._commands = bool(commands)
         if max_episode_steps is None:
@@ -222,7 +384,23 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
                                              MAX_EPISODE_STEPS, integer=True)
 
         self.embodiment = embodiment_factory(self.objects, self.footprints, workspace)
+        if self._spec_from_scenario and self.metric_spec.uses_angle and \
+                not _matches_angles(self.embodiment):  # keep the displacement terms
+            self.metric_spec = parse_metrics(displacement_spec(self.metric_spec, self.objects),
+                                             self.objects)
+            self.correspondence_class = classify(self.metric_spec, granularity)
+            self._order = solve_order(self.metric_spec)
         self._check_aspects()
+        props = getattr(self.embodiment, "physical_properties", None)
+        #: the embodiment's default physical properties (TestFootprint and TestDynamics draw
+        #: around them) and this episode's; empty for a body without them
+        self._default_properties: dict[str, NDArray[np.float64]] = {} if props is None else props()
+        self._properties = {k: v.copy() for k, v in self._default_properties.items()}
+        self._demo_footprints = self.footprints.copy()
+        if self.variant_aspects & {"footprint", "dynamics"} and not self._default_properties:
+            raise ConfigurationError(
+                f"variant={variant!r} needs an embodiment with physical properties; the "
+                f"{self.embodiment.name} platform has none", argument="variant")
 
         #: the command layer at ``control="commands"`` (one command per step), else None
         self.command_layer: CommandLayer | None = None
@@ -245,13 +423,15 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
                                    np.tile(np.array([1.0, 1.0, 1.0, 1.0], np.float32), n),
                                    np.ones(1, np.float32)])
         self._obs_low, self._obs_high = obs_low, obs_high
-        self.observation_space = spaces.Dict(
+        self.observation_space = observation_space(spaces.Dict(
             {
                 "observation": spaces.Box(obs_low, obs_high, dtype=np.float32),
                 "achieved_goal": spaces.Box(goal_low, goal_high, dtype=np.float32),
                 "desired_goal": spaces.Box(goal_low, goal_high, dtype=np.float32),
             }
-        )
+        ), self.obs_mode, self.pixel_size)
+        if self.obs_mode != "state":  # the renderer itself is made at the first observation
+            self._pixels = PixelObserver(self.embodiment, self.obs_mode, self.pixel_size)
         self._err_fn = self.metric_spec.error_function()
         self._action_shape = self.action_space.shape
         self._action_low = self.action_space.low
@@ -485,13 +665,103 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
             for k in range(self._n_subgoals)
         )
 
+    # ------------------------------------------------------------- variants
+    def _jitter_start(self, base: NDArray[np.float64]) -> NDArray[np.float64]:
+        """TestJitter: ``base`` with each coordinate perturbed uniformly by at most
+        :data:`~alice_gym.envs.variants.JITTER_FRACTION` of its range, from ``self.np_random``.
+
+        The result is collision-free, and feasible (see :meth:`_sample_start`)
+        whenever ``base`` itself is and ``require_feasible_start`` is set.
+        """
+        n = self.n_objects
+        bounds = np.array(jitter_bounds(self.workspace.width, self.workspace.height))
+        need_feasible = self.require_feasible_start and self._feasible(base)
+        rng = self.np_random
+        for _ in range(10_000):
+            poses = base + rng.uniform(-1.0, 1.0, (n, 3)) * bounds
+            poses[:, 2] = wrap_angle(poses[:, 2])
+            if configuration_problems(poses, self.footprints, self.objects, self.workspace):
+                continue
+            if not need_feasible or self._feasible(poses):
+                return poses
+        raise ConfigurationError(
+            "could not perturb the start into a collision-free, feasible one in 10,000 tries",
+            argument="variant")
+
+    def _draw_properties(self, footprint: bool, dynamics: bool) -> dict[str, NDArray[np.float64]]:
+        """Hook: physical properties drawn from ``self.np_random`` for TestFootprint
+        (``footprint``) and TestDynamics (``dynamics``), as the embodiment's
+        ``physical_properties`` gives them; the platforms' environments define it."""
+        raise ConfigurationError(f"{type(self).__name__} has no footprint or dynamics variants",
+                                 argument="variant")
+
+    def _draw_variant(self, base: NDArray[np.float64] | None) -> None:
+        """Draw and apply this episode's physical properties (TestFootprint, TestDynamics).
+
+        With a fixed ``base`` start, footprints are redrawn (up to 1,000
+        times) until ``base`` is collision-free with them, and feasible when it
+        is feasible with the demonstration's footprints.
+        """
+        footprint = "footprint" in self.variant_aspects
+        dynamics = "dynamics" in self.variant_aspects
+        if not (footprint or dynamics):
+            return
+        need_feasible = False
+        if footprint and base is not None:
+            self.footprints = self._demo_footprints.copy()
+            need_feasible = self.require_feasible_start and self._feasible(base)
+        for _ in range(1000):
+            props = self._draw_properties(footprint, dynamics)
+            self.footprints = np.asarray(props.get("footprints", self._demo_footprints),
+                                         dtype=np.float64).copy()
+            if not footprint or base is None or not (
+                    configuration_problems(base, self.footprints, self.objects, self.workspace)
+                    or (need_feasible and not self._feasible(base))):
+                self._apply_properties(props)
+                return
+        raise ConfigurationError("could not draw block footprints that keep the start "
+                                 "collision-free and feasible in 1,000 tries", argument="variant")
+
+    def _apply_properties(self, props: dict[str, NDArray[np.float64]]) -> None:
+        """Give the embodiment ``props`` (checked there) and keep them as this episode's."""
+        self.embodiment.set_physical_properties(props)
+        self._properties = {k: np.array(v, dtype=np.float64) for k, v in props.items()}
+        self.footprints = np.asarray(self._properties.get("footprints", self._demo_footprints),
+                                     dtype=np.float64).copy()
+
+    @property
+    def variant_properties(self) -> dict[str, NDArray[np.float64]]:
+        """This episode's physical properties of the embodiment (new arrays; the
+        embodiment's ``physical_properties`` keys): the defaults unless the
+        variant draws footprints or dynamics."""
+        return {k: v.copy() for k, v in self._properties.items()}
+
+    @property
+    def default_properties(self) -> dict[str, NDArray[np.float64]]:
+        """The embodiment's default physical properties (new arrays), which
+        TestFootprint and TestDynamics scale."""
+        return {k: v.copy() for k, v in self._default_properties.items()}
+
+    @property
+    def episode_start(self) -> NDArray[np.float64]:
+        """``(N, 3)`` this episode's imitator start (after any variant draw)."""
+        return self._start.copy()
+
+    @property
+    def scenario_start(self) -> NDArray[np.float64]:
+        """``(N, 3)`` the start the Demo variant uses (the scenario's, or the given array)."""
+        return np.array(self._fixed_start, dtype=np.float64)
+
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, NDArray[np.float32]], dict[str, Any]]:
         """Start a new episode: place the imitator, make sub-goal 0 current.
 
         ``options`` may hold ``imitator_start``, an ``(N, 3)`` start for this
-        episode.
+        episode (it replaces the variant's start; footprints and dynamics are
+        still drawn).  The variant's draws (:mod:`alice_gym.envs.variants`)
+        come from ``np_random``, which ``seed`` seeds: footprints, dynamics,
+        then the start.
 
         Raises:
             ConfigurationError: ``options`` is not None or a dict of the known
@@ -507,14 +777,22 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
                 f"must be None or a dict with keys {choices_text(RESET_OPTIONS)}, got {unknown}",
                 argument="options",
             )
+        given = None
         if "imitator_start" in options:
-            start = check_poses_array(options["imitator_start"], self.n_objects, ndim=2,
+            given = check_poses_array(options["imitator_start"], self.n_objects, ndim=2,
                                       argument="options['imitator_start']")
+        if self.variant_aspects & {"footprint", "dynamics"}:  # drawn before the start
+            self._draw_variant(given if given is not None
+                               else None if self.start_mode == "random" else self._fixed_start)
+        if given is not None:
+            start = given
             problems = configuration_problems(start, self.footprints, self.objects, self.workspace)
             if problems:
                 raise ConfigurationError("; ".join(problems), argument="options['imitator_start']")
         elif self.start_mode == "random":
             start = self._sample_start()
+        elif self.start_mode == "jitter":
+            start = self._jitter_start(self._fixed_start)
         else:
             start = self._fixed_start.copy()
         self._start = start.copy()
@@ -589,6 +867,8 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
         info = self._info()
         info["invalid_action"] = False
         info["sim_steps"] = sim_steps
+        if terminated or truncated:  # the episode's score (alice_gym.score), at every end
+            info["score"] = episode_score(self._k, self._n_subgoals)
         return obs, _total_reward(*self._last_errors, self.angle_weight), terminated, truncated, info
 
     def _action_error(self, action: Any, a: NDArray[Any]) -> InputError:
@@ -613,6 +893,7 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
         info["fault"] = fault
         info["invalid_action"] = invalid
         info["sim_steps"] = sim_steps
+        info["score"] = episode_score(self._k, self._n_subgoals)  # a fault ends the episode
         return obs, _total_reward(*errors, self.angle_weight), not truncated, truncated, info
 
     def _safe_poses(self) -> NDArray[np.float64]:
@@ -692,7 +973,8 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
         if not np.isfinite(buf).all():  # only after a fault
             np.nan_to_num(buf, copy=False)
             np.clip(buf, self._obs_low, self._obs_high, out=buf)
-        return {"observation": buf, "achieved_goal": achieved, "desired_goal": self._desired.copy()}
+        obs = {"observation": buf, "achieved_goal": achieved, "desired_goal": self._desired.copy()}
+        return obs if self._pixels is None else self._pixels.assemble(obs, poses)
 
     def _info(self, errors: tuple[list[float], list[float]] | None = None) -> dict[str, Any]:
         pos_err, ang_err = self._last_errors if errors is None else errors
@@ -714,6 +996,9 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
 
         After a physics fault that left NaN or infinite values in the body's
         state, the snapshot holds them and :meth:`set_state` rejects it.
+        ``"variant"`` holds the variant's name and this episode's physical
+        properties (:attr:`variant_properties`), which :meth:`set_state` gives
+        the embodiment back.
         """
         return {
             "embodiment": self.embodiment.get_state(),
@@ -725,10 +1010,11 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
             "start": self._start.copy(),
             "fault": self._fault,
             "achievements": [dict(a) for a in self.achievements],
+            "variant": {"name": self.variant, "properties": self.variant_properties},
         }
 
     _STATE_KEYS = ("embodiment", "k", "steps", "targets", "chain", "subgoal_start", "start",
-                   "fault", "achievements")
+                   "fault", "achievements", "variant")
     _ACHIEVEMENT_KEYS = ("k", "step", "poses", "targets", "values")
 
     def set_state(self, state: dict[str, Any]) -> None:
@@ -745,7 +1031,8 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
                 :meth:`get_state`; a pose array has another shape or a NaN or
                 infinite entry; ``k`` or ``steps`` is not an integer in range;
                 ``fault`` is not None or a string; ``achievements`` is not a list
-                of records.
+                of records; ``variant`` names another variant or holds invalid
+                physical properties.
         """
         what = "environment"
         n, k_count = self.n_objects, self._n_subgoals
@@ -773,12 +1060,33 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
         for j, record in enumerate(raw):
             snapshot_keys(record, self._ACHIEVEMENT_KEYS, f"{what} (achievement {j})")
         achievements = [dict(a) for a in raw]
-        self.embodiment.set_state(state["embodiment"])
+        props = self._snapshot_properties(state["variant"], what)
+        before = self._properties
+        if props is not None:
+            self._apply_properties(props)  # a no-op when they are this episode's already
+        try:
+            self.embodiment.set_state(state["embodiment"])
+        except Exception:
+            if props is not None:
+                self._apply_properties(before)
+            raise
         self._k, self._steps, self._chain = k, steps, chain
         self._set_targets(targets)
         self._subgoal_start, self._start, self._fault = subgoal_start, start, fault
         self.achievements = achievements
         self._last_errors = self._goal_errors(encode_poses(self._safe_poses()))
+
+    def _snapshot_properties(self, raw: Any, what: str) -> dict[str, NDArray[np.float64]] | None:
+        """The checked physical properties of a snapshot's ``"variant"`` (None: the body has none)."""
+        snapshot_keys(raw, ("name", "properties"), f"{what} (variant)")
+        if raw["name"] != self.variant:
+            raise InputError(f"not a snapshot of this {what}: it is of variant {raw['name']!r:.40}, "
+                             f"this environment's is {self.variant!r}", argument="state")
+        if not self._default_properties:
+            return None
+        checked: dict[str, NDArray[np.float64]] = self.embodiment.check_physical_properties(
+            raw["properties"], argument="state")
+        return checked
 
     def begin_subgoal(self, k: int, targets: ArrayLike,
                       subgoal_start: ArrayLike | None = None) -> None:
@@ -838,6 +1146,9 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
     def close(self) -> None:
         """Free renderers and windows."""
         self.embodiment.close()
+        pixels = getattr(self, "_pixels", None)
+        if pixels is not None:
+            pixels.close()
         if self._human_figure is not None:
             import matplotlib.pyplot as plt
 

@@ -9,8 +9,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from alice_gym.embodiments.manipulator import CONTROL_MODES, ManipulatorEmbodiment
+from alice_gym.embodiments.manipulator import CONTROL_MODES, MAX_BLOCK_SIZE, ManipulatorEmbodiment
 from alice_gym.envs.base import JabberwockyEnv
+from alice_gym.envs.pixels import DEFAULT_PIXEL_SIZE
+from alice_gym.envs.variants import DYNAMICS_RANGES, FOOTPRINT_SCALE, MASS_SCALE
 from alice_gym.errors import ConfigurationError, choices_text
 from alice_gym.metrics import MetricSpec
 from alice_gym.workspace import Workspace
@@ -61,6 +63,21 @@ class ManipulatorEnv(JabberwockyEnv):
     | ``achieved_goal`` | ``(4N,)`` | current block poses ``(x, y, cos theta, sin theta)`` |
     | ``desired_goal`` | ``(4N,)`` | the current sub-goal's metric targets, same encoding |
 
+    With ``obs_mode`` (:mod:`alice_gym.envs.pixels`) the goals stay these state
+    vectors, so ``compute_reward`` and HER work unchanged; the image is an
+    orthographic top-down RGB view of the table (``x`` right, ``y`` up, 2 cm
+    margin), ``pixel_size = (H, W)``:
+
+    | ``obs_mode`` | ``observation`` | extra key |
+    |---|---|---|
+    | ``"state"`` (default) | the state vector above; nothing is rendered | |
+    | ``"pixels"`` | ``Box(0, 255, (H, W, 3), uint8)`` image | |
+    | ``"state+pixels"`` | the state vector above | ``pixels``: the image |
+
+    The manipulator's image comes from one ``mujoco.Renderer`` per environment
+    (no shadows or multisampling, the arm's links translucent), about 2-3 ms
+    per 96 x 96 frame on a CPU (EGL/Mesa) renderer.
+
     ## Rewards
     Minus the current sub-goal's weighted effect metric, summed over blocks:
     position error in metres plus ``angle_weight`` (default
@@ -71,7 +88,7 @@ class ManipulatorEnv(JabberwockyEnv):
     ## Starting state
     Blocks rest on the table at the scenario's imitator start (``"scenario"``),
     at a given ``(N, 3)`` configuration, or at a collision-free configuration
-    drawn from ``reset(seed=...)`` (``"random"``); the arm is at home above the
+    drawn from ``reset(seed=...)`` (``"random"``), or as the variant says (see Variants); the arm is at home above the
     table's upper-left corner with suction off.
 
     ## Episode end
@@ -84,19 +101,46 @@ class ManipulatorEnv(JabberwockyEnv):
     ``"non-finite action"``, ``info["invalid_action"]`` is True; the arm does
     not move).  :meth:`set_state` of a snapshot taken before a fault clears it.
 
+    ## Variants
+    ``variant=`` (default None, the same as ``"Demo"``) names what changes from
+    episode to episode (:mod:`alice_gym.envs.variants`); every draw comes from
+    ``reset(seed=...)`` and is part of :meth:`get_state`
+    (``state["variant"]``, also :attr:`variant_properties`):
+
+    | variant | per episode | range |
+    |---|---|---|
+    | ``"Demo"`` | nothing: the scenario's imitator start | - |
+    | ``"TestStart"`` | a random collision-free, feasible start (``imitator_start="random"``) | the table, 2 cm from its edges |
+    | ``"TestFootprint"`` | each side of each block (the mass follows at the same density) | x [0.75, 1.25] (uniform) of the scenario's sides, redrawn until the start is collision-free (and feasible) |
+    | ``"TestDynamics"`` | per block: mass and sliding friction; the table's friction (a contact uses the larger of its two geoms') | mass x [0.5, 2] (log-uniform); frictions in [0.3, 0.9] (defaults 0.45 and 0.5) |
+    | ``"TestJitter"`` | the scenario's start perturbed, kept collision-free (and feasible) | x, y, theta each by at most 5% of its range: +-2.5 cm on the 0.5 m table, +-18 degrees |
+    | ``"TestCount"`` | nothing per episode: the scenario's task family at N + 1 blocks (N - 1 at its maximum), chosen at construction (so the spaces are fixed for the environment) | the family's ``n_objects`` range; the report's runs have a fixed count (a ConfigurationError) |
+    | ``"TestAll"`` | TestStart, TestFootprint, TestDynamics, and TestCount where the family allows it | as above |
+
+    Draw order: footprints, dynamics, then the start.  ``imitator_start``
+    (default None: the variant's) may be given with ``TestFootprint``,
+    ``TestDynamics`` and ``TestCount``; with the variants that set the start
+    (``Demo``: ``"scenario"``, ``TestStart`` and ``TestAll``: ``"random"``,
+    ``TestJitter``: the perturbed scenario start) any other value is a
+    :class:`~alice_gym.errors.ConfigurationError` naming both arguments.
+
     ## Arguments
     ``scenario`` (bundled name or demonstration path, default ``"report-run1"``),
     ``metrics`` (spec string, default ``"relative_displacement+rotation"``),
     ``granularity`` (``"fine"``, ``"coarse"``, ``"end"``; default the scenario's),
-    ``imitator_start``, ``control`` (``"cartesian"``, ``"joint"`` or ``"commands"``),
+    ``imitator_start`` (``"scenario"``, ``"random"``, an ``(N, 3)`` array, or None: the
+    variant's), ``variant`` (see Variants), ``control`` (``"cartesian"``, ``"joint"`` or ``"commands"``),
     ``position_tolerance`` (m, in ``(0, 1]``, default 0.01), ``angle_tolerance``
     (rad, in ``(0, pi]``, default 5 degrees), ``max_episode_steps`` (an integer
     in ``[1, 10^9]``, default 600 per sub-goal, or 2N commands per sub-goal at
     ``control="commands"``), ``render_mode``
     (``"rgb_array"``, ``"human"``), ``frame_skip`` (an integer in ``[1, 100]``,
     default 10 physics steps of 2 ms), ``angle_weight`` (m/rad, in
-    ``[0, 1000]``).  A value of the wrong type or outside its range raises
-    :class:`~alice_gym.errors.ConfigurationError` naming the argument.
+    ``[0, 1000]``), ``obs_mode`` (``"state"``, ``"pixels"`` or ``"state+pixels"``,
+    default ``"state"``), ``pixel_size`` (``(height, width)`` or one integer, each
+    an integer in ``[16, 1024]``, default ``(96, 96)``).  A value of the wrong type
+    or outside its range raises :class:`~alice_gym.errors.ConfigurationError`
+    naming the argument.
 
     ``info`` carries ``subgoal``, ``n_subgoals``, per-block ``metric_values``,
     ``position_errors`` and ``angle_errors``, ``is_success`` and the
@@ -112,7 +156,7 @@ class ManipulatorEnv(JabberwockyEnv):
         scenario: str | Path = "report-run1",
         metrics: str | MetricSpec | None = None,
         granularity: str | None = None,
-        imitator_start: str | NDArray[np.floating[Any]] = "scenario",
+        imitator_start: str | NDArray[np.floating[Any]] | None = None,
         control: str = "cartesian",
         position_tolerance: float = 0.01,
         angle_tolerance: float = math.radians(5.0),
@@ -120,13 +164,17 @@ class ManipulatorEnv(JabberwockyEnv):
         render_mode: str | None = None,
         frame_skip: int = 10,
         angle_weight: float | None = None,
+        obs_mode: str = "state",
+        pixel_size: int | tuple[int, int] = DEFAULT_PIXEL_SIZE,
+        variant: str | None = None,
     ) -> None:
         self._init_kwargs = dict(
             scenario=scenario, metrics=metrics, granularity=granularity,
             imitator_start=imitator_start, control=control,
             position_tolerance=position_tolerance, angle_tolerance=angle_tolerance,
             max_episode_steps=max_episode_steps, render_mode=render_mode, frame_skip=frame_skip,
-            angle_weight=angle_weight,
+            angle_weight=angle_weight, obs_mode=obs_mode, pixel_size=pixel_size,
+            variant=variant,
         )
         if control not in CONTROLS:
             raise ConfigurationError(
@@ -146,10 +194,32 @@ class ManipulatorEnv(JabberwockyEnv):
             imitator_start=imitator_start, position_tolerance=position_tolerance,
             angle_tolerance=angle_tolerance, max_episode_steps=max_episode_steps,
             render_mode=render_mode, embodiment_factory=factory, angle_weight=angle_weight,
-            commands=control == "commands",
+            commands=control == "commands", obs_mode=obs_mode, pixel_size=pixel_size,
+            variant=variant,
         )
         self.metadata = dict(self.metadata)
         self.metadata["render_fps"] = int(round(1.0 / self.embodiment.control_dt))
+
+    def _draw_properties(self, footprint: bool, dynamics: bool) -> dict[str, NDArray[np.float64]]:
+        """TestFootprint: each side of each block times a uniform factor in
+        :data:`~alice_gym.envs.variants.FOOTPRINT_SCALE` (the mass follows at the
+        same density); TestDynamics: each mass times a log-uniform factor in
+        :data:`~alice_gym.envs.variants.MASS_SCALE`, block and table frictions of
+        :data:`~alice_gym.envs.variants.DYNAMICS_RANGES` (uniform), from ``np_random``."""
+        rng, n = self.np_random, self.n_objects
+        props = self.default_properties
+        if footprint:
+            scale = rng.uniform(*FOOTPRINT_SCALE, (n, 2))
+            props["footprints"] = np.minimum(props["footprints"] * scale, MAX_BLOCK_SIZE)
+            props["masses"] = props["masses"] * (props["footprints"].prod(axis=1)
+                                                 / self._default_properties["footprints"].prod(axis=1))
+        if dynamics:
+            lo, hi = MASS_SCALE
+            props["masses"] = props["masses"] * np.exp(rng.uniform(math.log(lo), math.log(hi), n))
+            ranges = DYNAMICS_RANGES["manipulator"]
+            props["block_friction"] = rng.uniform(*ranges["block_friction"], n)
+            props["table_friction"] = np.array(rng.uniform(*ranges["table_friction"]))
+        return props
 
     def _commands_per_subgoal(self) -> int:
         """Two pick-and-places per block and sub-goal (one to place it, one to correct)."""

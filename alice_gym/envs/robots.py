@@ -11,6 +11,9 @@ from numpy.typing import NDArray
 
 from alice_gym.embodiments.robots import RobotsEmbodiment
 from alice_gym.envs.base import JabberwockyEnv
+from alice_gym.envs.command_control import make_command_layer
+from alice_gym.envs.pixels import DEFAULT_PIXEL_SIZE
+from alice_gym.envs.variants import DYNAMICS_RANGES, MASS_SCALE, ROBOT_SIZE
 from alice_gym.errors import ConfigurationError, choices_text
 from alice_gym.metrics import MetricSpec
 from alice_gym.workspace import Workspace
@@ -56,6 +59,21 @@ class RobotsEnv(JabberwockyEnv):
     | ``achieved_goal`` | ``(4N,)`` | current robot poses ``(x, y, cos theta, sin theta)`` |
     | ``desired_goal`` | ``(4N,)`` | the current sub-goal's metric targets, same encoding |
 
+    With ``obs_mode`` (:mod:`alice_gym.envs.pixels`) the goals stay these state
+    vectors, so ``compute_reward`` and HER work unchanged; the image is an
+    orthographic top-down RGB view of the table (``x`` right, ``y`` up, 2 cm
+    margin), ``pixel_size = (H, W)``:
+
+    | ``obs_mode`` | ``observation`` | extra key |
+    |---|---|---|
+    | ``"state"`` (default) | the state vector above; nothing is rendered | |
+    | ``"pixels"`` | ``Box(0, 255, (H, W, 3), uint8)`` image | |
+    | ``"state+pixels"`` | the state vector above | ``pixels``: the image |
+
+    The robots are drawn with numpy (each a square of its colour with a white
+    stripe from its centre to its front; no trails), about 0.1 ms per 96 x 96
+    frame.
+
     ## Rewards
     Minus the current sub-goal's effect metric summed over robots: position
     error in metres (plus ``angle_weight`` times the angle error when
@@ -65,7 +83,7 @@ class RobotsEnv(JabberwockyEnv):
     ## Starting state
     Robots at the scenario's imitator start (``"scenario"``), a given ``(N, 3)``
     configuration, or a collision-free configuration drawn from
-    ``reset(seed=...)`` (``"random"``), at rest.
+    ``reset(seed=...)`` (``"random"``), or as the variant says (see Variants), at rest.
 
     ## Episode end
     A sub-goal is achieved when every robot is within ``position_tolerance`` (and
@@ -78,9 +96,33 @@ class RobotsEnv(JabberwockyEnv):
     ``info["invalid_action"]`` is True; no robot moves).  :meth:`set_state` of
     a snapshot taken before a fault clears it.
 
+    ## Variants
+    ``variant=`` (default None, the same as ``"Demo"``) names what changes from
+    episode to episode (:mod:`alice_gym.envs.variants`); every draw comes from
+    ``reset(seed=...)`` and is part of :meth:`get_state`
+    (``state["variant"]``, also :attr:`variant_properties`):
+
+    | variant | per episode | range |
+    |---|---|---|
+    | ``"Demo"`` | nothing: the scenario's imitator start | - |
+    | ``"TestStart"`` | a random collision-free, feasible start (``imitator_start="random"``) | the table, 2 cm from its edges |
+    | ``"TestFootprint"`` | the side of all robots (square) | uniform in [0.03, 0.05] m (default 0.04) |
+    | ``"TestDynamics"`` | per robot: mass, wheel grip ``mu`` (traction ``mu m g``), body friction | mass 0.1 kg x [0.5, 2] (log-uniform); ``mu`` in [0.5, 1.0] (default 0.8); body friction in [0.1, 0.6] (default 0.3) |
+    | ``"TestJitter"`` | the scenario's start perturbed, kept collision-free (and feasible) | x, y, theta each by at most 5% of its range: +-2.5 cm on the 0.5 m table, +-18 degrees |
+    | ``"TestCount"`` | nothing per episode: the scenario's task family at N + 1 blocks (N - 1 at its maximum), chosen at construction (so the spaces are fixed for the environment) | the family's ``n_objects`` range; the report's runs have a fixed count (a ConfigurationError) |
+    | ``"TestAll"`` | TestStart, TestFootprint, TestDynamics, and TestCount where the family allows it | as above |
+
+    Draw order: footprints, dynamics, then the start.  ``imitator_start``
+    (default None: the variant's) may be given with ``TestFootprint``,
+    ``TestDynamics`` and ``TestCount``; with the variants that set the start
+    (``Demo``: ``"scenario"``, ``TestStart`` and ``TestAll``: ``"random"``,
+    ``TestJitter``: the perturbed scenario start) any other value is a
+    :class:`~alice_gym.errors.ConfigurationError` naming both arguments.
+
     ## Arguments
     ``scenario`` (default ``"report-run1"``), ``metrics`` (default
-    ``"relative_displacement"``), ``granularity``, ``imitator_start``,
+    ``"relative_displacement"``), ``granularity``, ``imitator_start`` (``"scenario"``,
+    ``"random"``, an ``(N, 3)`` array, or None: the variant's), ``variant`` (see Variants),
     ``position_tolerance`` (m, in ``(0, 1]``, default 0.01), ``angle_tolerance``
     (rad, in ``(0, pi]``, default 5 degrees), ``max_episode_steps`` (an integer
     in ``[1, 10^9]``, default 100 per sub-goal, or 4 commands per sub-goal at
@@ -90,7 +132,9 @@ class RobotsEnv(JabberwockyEnv):
     the report's figure 3), ``match_orientation`` (False), ``synchronised``
     (True: the scripted controller makes all robots wait for each other at every
     sub-goal, as in the report's experiments), ``control`` (``"wheels"`` or
-    ``"commands"``).  ``match_orientation`` and
+    ``"commands"``), ``obs_mode`` (``"state"``, ``"pixels"`` or ``"state+pixels"``,
+    default ``"state"``), ``pixel_size`` (``(height, width)`` or one integer, each
+    an integer in ``[16, 1024]``, default ``(96, 96)``).  ``match_orientation`` and
     ``synchronised`` must be booleans.  A value of the wrong type or outside
     its range raises :class:`~alice_gym.errors.ConfigurationError` naming the
     argument.
@@ -109,7 +153,7 @@ class RobotsEnv(JabberwockyEnv):
         scenario: str | Path = "report-run1",
         metrics: str | MetricSpec | None = None,
         granularity: str | None = None,
-        imitator_start: str | NDArray[np.floating[Any]] = "scenario",
+        imitator_start: str | NDArray[np.floating[Any]] | None = None,
         position_tolerance: float = 0.01,
         angle_tolerance: float = math.radians(5.0),
         max_episode_steps: int | None = None,
@@ -118,6 +162,9 @@ class RobotsEnv(JabberwockyEnv):
         synchronised: bool = True,
         angle_weight: float | None = None,
         control: str = "wheels",
+        obs_mode: str = "state",
+        pixel_size: int | tuple[int, int] = DEFAULT_PIXEL_SIZE,
+        variant: str | None = None,
     ) -> None:
         if control not in CONTROLS:
             raise ConfigurationError(
@@ -130,6 +177,8 @@ class RobotsEnv(JabberwockyEnv):
             angle_tolerance=angle_tolerance, max_episode_steps=max_episode_steps,
             render_mode=render_mode, match_orientation=match_orientation,
             synchronised=synchronised, angle_weight=angle_weight, control=control,
+            obs_mode=obs_mode, pixel_size=pixel_size,
+            variant=variant,
         )
 
         def factory(objects: tuple[str, ...], footprints: NDArray[np.float64],
@@ -143,12 +192,42 @@ class RobotsEnv(JabberwockyEnv):
             imitator_start=imitator_start, position_tolerance=position_tolerance,
             angle_tolerance=angle_tolerance, max_episode_steps=max_episode_steps,
             render_mode=render_mode, embodiment_factory=factory, angle_weight=angle_weight,
-            commands=control == "commands",
+            commands=control == "commands", obs_mode=obs_mode, pixel_size=pixel_size,
+            variant=variant,
         )
         self.settle_speed = 0.02  # m/s: a sub-goal counts once every robot is this slow
         size = self.embodiment.robot_size
         #: footprints of the captured imitation (the robots' own 4 x 4 cm)
         self.embodiment.imitation_footprints = np.full((self.n_objects, 2), size)
+
+    def _draw_properties(self, footprint: bool, dynamics: bool) -> dict[str, NDArray[np.float64]]:
+        """TestFootprint: one robot side for all robots, uniform in
+        :data:`~alice_gym.envs.variants.ROBOT_SIZE`; TestDynamics: per robot the
+        mass times a log-uniform factor in :data:`~alice_gym.envs.variants.MASS_SCALE`,
+        and the wheel and body frictions of
+        :data:`~alice_gym.envs.variants.DYNAMICS_RANGES` (uniform), from ``np_random``."""
+        rng, n = self.np_random, self.n_objects
+        props = self.default_properties
+        if footprint:
+            props["size"] = np.array(rng.uniform(*ROBOT_SIZE))
+        if dynamics:
+            lo, hi = MASS_SCALE
+            props["masses"] = props["masses"] * np.exp(rng.uniform(math.log(lo), math.log(hi), n))
+            ranges = DYNAMICS_RANGES["robots"]
+            props["wheel_friction"] = rng.uniform(*ranges["wheel_friction"], n)
+            props["body_friction"] = rng.uniform(*ranges["body_friction"], n)
+        return props
+
+    def _apply_properties(self, props: dict[str, NDArray[np.float64]]) -> None:
+        """As the base class; a new robot size also resizes the captured imitation's
+        footprints and the command layer's table margins."""
+        size = self.embodiment.robot_size
+        super()._apply_properties(props)
+        if self.embodiment.robot_size != size:
+            self.embodiment.imitation_footprints = np.full((self.n_objects, 2),
+                                                           self.embodiment.robot_size)
+            if self.command_layer is not None:
+                self.command_layer = make_command_layer(self.embodiment)
 
     def _settled(self) -> bool:
         """A sub-goal counts only once every robot has (nearly) stopped."""
