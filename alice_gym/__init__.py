@@ -25,6 +25,8 @@ _LAZY = {
     "Workspace": ("alice_gym.workspace", "Workspace"),
     "parse_metrics": ("alice_gym.metrics", "parse_metrics"),
     "AliceGymError": ("alice_gym.errors", "AliceGymError"),
+    "evaluate": ("alice_gym.evaluation", "evaluate"),
+    "infer_metrics": ("alice_gym.inference", "infer_metrics"),
 }
 _SUBMODULES = {"scenarios", "metrics", "taxonomy", "workspace", "subgoals", "solver", "alice", "envs"}
 

@@ -97,7 +97,7 @@ def resolve_source(spec: str, start: str | None = None, *,
     check_path_argument(spec, argument, "a demonstration file or a bundled scenario "
                         f"({choices_text(scenarios.names())})")
     check_path_argument(start, "--start", "a start configuration CSV (object,x,y,theta)")
-    if spec in scenarios.names():
+    if spec in scenarios.names() or scenarios.is_spec(spec):  # a bundled name or family spec
         sc = scenarios.load(spec)
         demo = sc.demonstration
         src = Source(spec, demo, np.asarray(sc.imitator_start), sc.workspace, tuple(sc.metrics),
@@ -178,12 +178,9 @@ def _cmd_plot(args: argparse.Namespace) -> int:
 
 
 def _cmd_scenarios(args: argparse.Namespace) -> int:
-    from alice_gym import scenarios
+    from alice_gym.cli_scenarios import print_families
 
-    for name in scenarios.names():
-        sc = scenarios.load(name)
-        print(f"{name}\t{sc.description}")
-    return 0
+    return print_families()
 
 
 class _Parser(argparse.ArgumentParser):
@@ -240,7 +237,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, metavar="DIR")
     p.set_defaults(func=_cmd_plot)
 
-    p = sub.add_parser("scenarios", help="list the bundled scenarios")
+    p = sub.add_parser("scenarios", help="list the scenario families and their parameters")
     p.set_defaults(func=_cmd_scenarios)
 
     _register_extensions(sub)
@@ -252,7 +249,8 @@ def _register_extensions(sub: Any) -> None:
     import importlib
     import importlib.util
 
-    for module in ("alice_gym.cli_imitate", "alice_gym.alice.cli"):
+    for module in ("alice_gym.cli_imitate", "alice_gym.alice.cli", "alice_gym.cli_evaluate",
+                   "alice_gym.cli_dataset", "alice_gym.cli_infer"):
         if importlib.util.find_spec(module) is not None:
             importlib.import_module(module).register(sub)
 

@@ -5,7 +5,7 @@
     alice-gym alice run SCENARIO --platform robots|manipulator --generator NAME --metrics SPEC
                     --exposures N [--seed S] [--no-history] [--random-starts]
                     [--threshold T] [--granularity G] [--max-steps L]
-                    [--control C] [--library FILE] --out DIR
+                    [--control C] [--variant V] [--library FILE] --out DIR
     alice-gym alice plot DIR [DIR ...] [--out PNG]
 
 ``run`` writes ``record.csv`` (one row per exposure), ``library.json`` and
@@ -27,6 +27,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+from alice_gym.envs.variants import VARIANTS
 from alice_gym.numeric import float_option, int_option
 from alice_gym.subgoals import GRANULARITIES
 
@@ -98,6 +99,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
         check_path_argument(args.library, "--library", "a library.json or .npz file")
         library = CorrespondenceLibrary.load(args.library)
     env_kwargs: dict[str, Any] = {"control": args.control} if args.control else {}
+    if args.variant is not None:
+        env_kwargs["variant"] = args.variant
     env = make_env(args.platform, scenario=args.scenario, metrics=args.metrics,
                    granularity=args.granularity, **env_kwargs)  # fmt: skip
     check = getattr(mechanism, "check", None)  # a learned mechanism: its spaces fit this env?
@@ -116,6 +119,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
         env.close()
     config = dict(record.config)
     config["generator_kwargs"] = gen_kwargs
+    config["variant"] = env.variant
+    inferred = getattr(env.unwrapped, "inferred_metrics", None)
+    if inferred is not None:  # --metrics infer (issue 17): config["metrics"] is the inferred spec
+        config["metrics_inferred"] = {"spec": inferred.spec, "ambiguous": inferred.ambiguous,
+                                      "n_demonstrations": inferred.n_demonstrations}
     assert record.library is not None
     with staged_output_dir(out) as scratch:  # all three files or none
         record.to_csv(scratch / "record.csv")
@@ -174,6 +182,9 @@ def register(sub: Any) -> None:
     r.add_argument("--control", default=None, metavar="C",
                    help="the environment's control level: commands (the body's own commands) "
                         "or a low-level mode (default: the environment's)")
+    r.add_argument("--variant", choices=VARIANTS, default=None,
+                   help="the environment's test variant (alice_gym.envs.variants; default: "
+                        "Demo); with --random-starts the loop still draws every start")
     r.add_argument("--library", default=None, metavar="FILE",
                    help="start from a library saved by an earlier run (its hits count from "
                         "the first exposure)")
