@@ -21,7 +21,7 @@ Output in ``--out``:
 * ``results.md`` -- a table in the style of the RL Baselines3 Zoo benchmark:
   per platform, control level, metrics, generator and history, mean +- std
   over seeds of the success rate (fraction of exposures imitating every
-  sub-goal), the final metric of the last exposure, environment steps,
+  sub-goal), the mean metric per sub-goal at the last exposure, environment steps,
   ``sim_steps`` (low-level control steps), wall time and library size; and a
   learning table: the first exposure at which the success rate over seeds
   reaches 50% and 90% (or "not reached"), the area under the success curve
@@ -78,7 +78,8 @@ PLATFORMS = {"robots": "Jabberwocky-Robots-v0", "manipulator": "Jabberwocky-Mani
 DEFAULT_METRICS = {"robots": "relative_displacement", "manipulator": "relative_displacement+rotation"}
 BACKENDS = ("local", "ray", "serial")
 #: columns of results.csv: the task, then the loop's record (without wall time first)
-TASK_COLUMNS = ("platform", "control", "metrics", "generator", "history", "seed")
+TASK_COLUMNS = ("platform", "scenario", "variant", "control", "metrics", "generator", "history",
+                "seed")
 RECORD_COLUMNS = ("exposure", "library_size", "created", "modified", "history_updates", "hits",
                   "mean_metric", "final_metric", "actions", "generator_calls", "success",
                   "env_steps", "sim_steps", "wall_time")
@@ -90,7 +91,7 @@ QUICK = {"platforms": "robots,manipulator", "generators": "analytic,random", "se
          "exposures": 2}
 
 
-__all__ = ["Task", "build_tasks", "run_benchmark", "run_task", "summarise", "main",
+__all__ = ["Task", "Grid", "build_tasks", "run_benchmark", "run_task", "summarise", "main",
            "deterministic_view", "BenchmarkConfigurationError"]
 
 
@@ -113,11 +114,12 @@ class Task:
     max_steps_per_subgoal: int | None = None
     random_starts: bool = False
     control: str = "low"
+    variant: str | None = None
 
     def sort_key(self) -> tuple[Any, ...]:
         """The deterministic order of tasks and of their rows."""
-        return (self.platform, self.control, self.metrics, self.generator, not self.history,
-                self.seed)
+        return (self.platform, self.scenario, self.variant or "", self.control, self.metrics,
+                self.generator, not self.history, self.seed)
 
 
 # --------------------------------------------------------------------------- one task
@@ -204,13 +206,16 @@ def run_task(task: Task) -> list[dict[str, Any]]:
                               "control": _env_control(task.platform, task.control)}
     if task.granularity is not None:
         kwargs["granularity"] = task.granularity
+    if task.variant is not None:
+        kwargs["variant"] = task.variant
     env = gym.make(PLATFORMS[task.platform], **kwargs)
     generator = make_generator(task.generator)
     record = loop.run(env, generator, exposures=task.exposures, history=task.history,
                       seed=task.seed, max_steps_per_subgoal=task.max_steps_per_subgoal,
                       random_starts=task.random_starts, progress=False)
     env.close()
-    head = {"platform": task.platform, "control": task.control, "metrics": task.metrics,
+    head = {"platform": task.platform, "scenario": task.scenario, "variant": task.variant or "",
+            "control": task.control, "metrics": task.metrics,
             "generator": task.generator, "history": bool(task.history), "seed": task.seed}
     return [{**head, **{c: _plain(row[c]) for c in RECORD_COLUMNS}} for row in record.rows]
 
@@ -273,50 +278,115 @@ def run_ray(tasks: list[Task], address: str | None,
 
 
 # --------------------------------------------------------------------------- grid
-def build_tasks(platforms: Iterable[str], generators: Iterable[str], metrics: list[str] | None,
-                seeds: int, exposures: int, granularity: str | None = None,
-                max_steps_per_subgoal: int | None = None,
-                random_starts: bool = False,
-                controls: Iterable[str] = ("low",)) -> tuple[list[Task], list[str]]:
-    """The grid of tasks, sorted; also the notes on skipped (platform, metrics) pairs."""
-    import alice_gym  # noqa: F401
-    from alice_gym.metrics import parse_metrics
+@dataclass(frozen=True)
+class Grid:
+    """The benchmark's grid: every combination of its lists is one :class:`Task` per seed.
 
-    tasks, notes = [], []
-    for platform in platforms:
-        if platform not in PLATFORMS:
-            raise BenchmarkConfigurationError(
-                f"unknown platform {platform!r}; valid: {choices_text(PLATFORMS)}",
-                argument="--platforms")
-        for spec in metrics or [DEFAULT_METRICS[platform]]:
+    ``metrics=None`` takes one spec per platform and scenario: :data:`DEFAULT_METRICS`
+    for the report's runs, the scenario's ``intended_metrics`` for a task family.
+    ``variants`` holds ``None`` for the environments' default (the scenario's start,
+    or random starts with ``random_starts``).
+    """
+
+    platforms: tuple[str, ...]
+    generators: tuple[str, ...]
+    metrics: tuple[str, ...] | None = None
+    seeds: int = 1
+    exposures: int = 1
+    granularity: str | None = None
+    max_steps_per_subgoal: int | None = None
+    random_starts: bool = False
+    controls: tuple[str, ...] = ("low",)
+    scenarios: tuple[str, ...] = ("report-run1",)
+    variants: tuple[str | None, ...] = (None,)
+
+    def tasks(self) -> tuple[list[Task], list[str]]:
+        """The grid's tasks, sorted; also the notes on what was skipped and why."""
+        import alice_gym  # noqa: F401
+
+        tasks: list[Task] = []
+        notes: list[str] = []
+        for platform in self.platforms:
+            if platform not in PLATFORMS:
+                raise BenchmarkConfigurationError(
+                    f"unknown platform {platform!r}; valid: {choices_text(PLATFORMS)}",
+                    argument="--platforms")
+            for scenario in self.scenarios:
+                for spec in self._specs(platform, scenario, notes):
+                    tasks += self._cell(platform, scenario, spec, notes)
+        return sorted(tasks, key=Task.sort_key), notes
+
+    def _specs(self, platform: str, scenario: str, notes: list[str]) -> list[str]:
+        """The metric specs to run on ``platform`` for ``scenario`` (unmatchable ones noted)."""
+        from alice_gym.metrics import parse_metrics
+
+        specs = list(self.metrics) if self.metrics is not None else [
+            _default_metrics(platform, scenario)]
+        kept = []
+        for spec in specs:
             try:
                 parsed = parse_metrics(spec, ("red", "green", "blue"))
             except AliceGymError as exc:
                 raise BenchmarkConfigurationError(f"bad metric spec {spec!r}: {exc}",
                                                   argument="--metrics") from exc
             if platform == "robots" and parsed.uses_angle:
-                notes.append(f"robots: skipped {spec!r} (the robots cannot match orientation)")
+                notes.append(f"robots, {scenario}: skipped {spec!r} (the robots cannot match "
+                             "orientation)")
                 continue
-            for control in controls:
-                if control not in CONTROLS[platform]:
-                    raise BenchmarkConfigurationError(
-                        f"{platform} has no control level {control!r}; valid: "
-                        f"{choices_text(CONTROLS[platform])}", argument="--control")
-                for gen in generators:
-                    if gen == "sb3":  # the model shipped for this platform and level
-                        shipped = _shipped(platform, control)
-                        if shipped is None:
-                            notes.append(f"{platform}, {control}: skipped sb3 (no model shipped "
-                                         "in agents/trained; name one with sb3:PATH)")
-                            continue
-                        gen = shipped
+            kept.append(spec)
+        return kept
+
+    def _cell(self, platform: str, scenario: str, spec: str, notes: list[str]) -> list[Task]:
+        """Every control level, generator, history setting, variant and seed of one cell."""
+        out = []
+        for control in self.controls:
+            if control not in CONTROLS[platform]:
+                raise BenchmarkConfigurationError(
+                    f"{platform} has no control level {control!r}; valid: "
+                    f"{choices_text(CONTROLS[platform])}", argument="--control")
+            for gen in self.generators:
+                if gen == "sb3":  # the model shipped for this platform and level
+                    shipped = _shipped(platform, control)
+                    if shipped is None:
+                        note = (f"{platform}, {control}: skipped sb3 (no model shipped in "
+                                "agents/trained; name one with sb3:PATH)")
+                        if note not in notes:
+                            notes.append(note)
+                        continue
+                    gen = shipped
+                for variant in self.variants:
                     for history in (True, False):
-                        for seed in range(seeds):
-                            tasks.append(Task(platform, spec, gen, history, seed, exposures,
-                                              granularity=granularity,
-                                              max_steps_per_subgoal=max_steps_per_subgoal,
-                                              random_starts=random_starts, control=control))
-    return sorted(tasks, key=Task.sort_key), notes
+                        out += [Task(platform, spec, gen, history, seed, self.exposures,
+                                     scenario=scenario, granularity=self.granularity,
+                                     max_steps_per_subgoal=self.max_steps_per_subgoal,
+                                     random_starts=self.random_starts, control=control,
+                                     variant=variant)
+                                for seed in range(self.seeds)]
+        return out
+
+
+def _default_metrics(platform: str, scenario: str) -> str:
+    """The report's spec per platform for its runs; a family's intended spec otherwise."""
+    from alice_gym import scenarios
+
+    if scenario in ("report-run1", "report-run2"):
+        return DEFAULT_METRICS[platform]
+    try:
+        sc = scenarios.load(scenario)
+    except AliceGymError as exc:
+        raise BenchmarkConfigurationError(str(exc), argument="--scenarios") from exc
+    return str(getattr(sc, "intended_metrics", "") or DEFAULT_METRICS[platform])
+
+
+def build_tasks(platforms: Iterable[str], generators: Iterable[str],
+                metrics: list[str] | None = None, seeds: int = 1, exposures: int = 1,
+                **options: Any) -> tuple[list[Task], list[str]]:
+    """The tasks of a :class:`Grid` (``options``: its other fields), sorted, and the notes."""
+    for key in ("controls", "scenarios", "variants"):
+        if key in options:
+            options[key] = tuple(options[key])
+    return Grid(tuple(platforms), tuple(generators), None if metrics is None else tuple(metrics),
+                seeds, exposures, **options).tasks()
 
 
 def run_benchmark(tasks: list[Task], backend: str = "local", workers: int | None = None,
@@ -343,14 +413,16 @@ def deterministic_view(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 # --------------------------------------------------------------------------- outputs
-GROUP_COLUMNS = ("platform", "control", "metrics", "generator", "history")
+GROUP_COLUMNS = ("platform", "scenario", "variant", "control", "metrics", "generator", "history")
+#: the value of a column that rows of an older results.csv lack
+GROUP_DEFAULTS = {"control": "low", "scenario": "report-run1", "variant": ""}
 
 
 def _groups(rows: list[dict[str, Any]]) -> dict[tuple[Any, ...], dict[int, list[dict[str, Any]]]]:
     """Rows by configuration (:data:`GROUP_COLUMNS`), then by seed, each sorted by exposure."""
     groups: dict[tuple[Any, ...], dict[int, list[dict[str, Any]]]] = {}
     for r in rows:
-        key = tuple(r.get(c, "low") if c == "control" else r[c] for c in GROUP_COLUMNS)
+        key = tuple(r.get(c, GROUP_DEFAULTS.get(c)) for c in GROUP_COLUMNS)
         groups.setdefault(key, {}).setdefault(r["seed"], []).append(r)
     for seeds in groups.values():
         for seed_rows in seeds.values():
@@ -380,12 +452,12 @@ def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """
     out = []
     for key, seeds in _groups(rows).items():
-        per_seed: dict[str, list[float]] = {"success_rate": [], "final_metric": [],
+        per_seed: dict[str, list[float]] = {"success_rate": [], "last_metric": [],
                                             "env_steps": [], "sim_steps": [], "wall_time": [],
                                             "library_size": []}
         for seed_rows in seeds.values():
             per_seed["success_rate"].append(float(np.mean([bool(r["success"]) for r in seed_rows])))
-            per_seed["final_metric"].append(float(seed_rows[-1]["final_metric"]))
+            per_seed["last_metric"].append(float(seed_rows[-1]["mean_metric"]))
             per_seed["env_steps"].append(float(sum(r["env_steps"] for r in seed_rows)))
             per_seed["sim_steps"].append(float(sum(r.get("sim_steps", r["env_steps"])
                                                    for r in seed_rows)))
@@ -408,15 +480,16 @@ def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
 def markdown_table(summary: list[dict[str, Any]], notes: list[str], header: str) -> str:
     """The RL-Zoo-style Markdown tables of :func:`summarise`: results, then learning."""
     lines = [f"# ALICE generating mechanisms benchmark\n\n{header}\n",
-             "| platform | control | metrics | generator | history | success rate "
-             "| final metric (m) | env steps | sim steps | wall time (s) | library size | seeds |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| platform | scenario | variant | control | metrics | generator | history "
+             "| success rate | last exposure's mean metric (m) | env steps | sim steps | wall time (s) "
+             "| library size | seeds |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for e in summary:
         lines.append(
-            f"| {e['platform']} | {e['control']} | {e['metrics']} | {e['generator']} | "
+            f"| {_cells(e)} | {e['metrics']} | {e['generator']} | "
             f"{'yes' if e['history'] else 'no'} | "
             f"{e['success_rate_mean']:.2f} +/- {e['success_rate_std']:.2f} | "
-            f"{e['final_metric_mean']:.4f} +/- {e['final_metric_std']:.4f} | "
+            f"{e['last_metric_mean']:.4f} +/- {e['last_metric_std']:.4f} | "
             f"{e['env_steps_mean']:.0f} +/- {e['env_steps_std']:.0f} | "
             f"{e['sim_steps_mean']:.0f} +/- {e['sim_steps_std']:.0f} | "
             f"{e['wall_time_mean']:.1f} +/- {e['wall_time_std']:.1f} | "
@@ -424,19 +497,26 @@ def markdown_table(summary: list[dict[str, Any]], notes: list[str], header: str)
     lines += ["", "## Learning over exposures", "",
               "Success curve = fraction of seeds succeeding at each exposure; exposures count "
               "from 1.", "",
-              "| platform | control | metrics | generator | history | 50% success at | "
-              "90% success at | area under success curve | mean metric, first -> last (m) |",
-              "|---|---|---|---|---|---|---|---|---|"]
+              "| platform | scenario | variant | control | metrics | generator | history "
+              "| 50% success at | 90% success at | area under success curve "
+              "| mean metric, first -> last (m) |",
+              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for e in summary:
         def at(v: int | None) -> str:
             return "not reached" if v is None else f"exposure {v}"
         lines.append(
-            f"| {e['platform']} | {e['control']} | {e['metrics']} | {e['generator']} | "
+            f"| {_cells(e)} | {e['metrics']} | {e['generator']} | "
             f"{'yes' if e['history'] else 'no'} | {at(e['first_50'])} | {at(e['first_90'])} | "
             f"{e['success_auc']:.3f} | {e['metric_first']:.4f} -> {e['metric_last']:.4f} |")
     if notes:
         lines += ["", *[f"- {n}" for n in notes]]
     return "\n".join(lines) + "\n"
+
+
+def _cells(e: dict[str, Any]) -> str:
+    """The platform, scenario, variant and control cells of a summary row."""
+    return " | ".join(str(e[c] or "default") for c in ("platform", "scenario", "variant",
+                                                         "control"))
 
 
 def rows_csv_text(rows: list[dict[str, Any]]) -> str:
@@ -451,8 +531,25 @@ def rows_csv_text(rows: list[dict[str, Any]]) -> str:
     return buf.getvalue()
 
 
-def _panels(rows: list[dict[str, Any]]) -> list[tuple[str, str]]:
-    return sorted({(r["platform"], r.get("control", "low")) for r in rows})
+#: what one figure panel shows: a platform, scenario, variant and control level
+PANEL_COLUMNS = ("platform", "scenario", "variant", "control")
+
+
+def _panels(rows: list[dict[str, Any]]) -> list[tuple[str, ...]]:
+    """The panels of a figure: one per platform, scenario, variant and level in ``rows``."""
+    return sorted({tuple(str(r.get(c, GROUP_DEFAULTS.get(c, ""))) for c in PANEL_COLUMNS)
+                   for r in rows})
+
+
+def _panel_title(panel: tuple[str, ...], panels: list[tuple[str, ...]]) -> str:
+    """``platform, level``, with the scenario and variant where the panels differ in them."""
+    platform, scenario, variant, control = panel
+    parts = [platform]
+    if len({p[1] for p in panels}) > 1 or scenario != "report-run1":
+        parts.append(scenario)
+    if variant:
+        parts.append(variant)
+    return ", ".join([*parts, control])
 
 
 def _label(spec: str, gen: str, hist: bool, specs: int) -> str:
@@ -470,15 +567,16 @@ def plot_growth(rows: list[dict[str, Any]], path: Path) -> None:
     fig, axes = plt.subplots(1, max(1, len(panels)), figsize=(5.5 * max(1, len(panels)), 4),
                              squeeze=False)
     groups = _groups(rows)
-    specs = len({k[2] for k in groups})
-    for ax, (platform, control) in zip(axes[0], panels):
-        for (plat, ctrl, spec, gen, hist), seeds in sorted(groups.items()):
-            if (plat, ctrl) != (platform, control):
+    specs = len({k[4] for k in groups})
+    for ax, panel in zip(axes[0], panels):
+        for (*where, spec, gen, hist), seeds in sorted(groups.items()):
+            if tuple(where) != panel:
                 continue
             size = learning_curve(seeds, "library_size").mean(axis=0)
             ax.plot(np.arange(1, len(size) + 1), size, "-" if hist else "--", marker="o",
                     markersize=3, label=_label(spec, gen, hist, specs))
-        ax.set(title=f"{platform}, {control}", xlabel="exposure", ylabel="library size (entries)")
+        ax.set(title=_panel_title(panel, panels), xlabel="exposure",
+               ylabel="library size (entries)")
         ax.legend(fontsize=7)
     fig.tight_layout()
     save_figure(fig, path, dpi=110)
@@ -496,10 +594,10 @@ def plot_learning(rows: list[dict[str, Any]], path: Path) -> None:
     cols = max(1, len(panels))
     fig, axes = plt.subplots(2, cols, figsize=(5.0 * cols, 7), squeeze=False, sharex="col")
     groups = _groups(rows)
-    specs = len({k[2] for k in groups})
-    for c, (platform, control) in enumerate(panels):
-        for (plat, ctrl, spec, gen, hist), seeds in sorted(groups.items()):
-            if (plat, ctrl) != (platform, control):
+    specs = len({k[4] for k in groups})
+    for c, panel in enumerate(panels):
+        for (*where, spec, gen, hist), seeds in sorted(groups.items()):
+            if tuple(where) != panel:
                 continue
             label = _label(spec, gen, hist, specs)
             for r, column in enumerate(("success", "mean_metric")):
@@ -510,7 +608,8 @@ def plot_learning(rows: list[dict[str, Any]], path: Path) -> None:
                 if values.shape[0] > 1:
                     axes[r][c].fill_between(x, values.min(axis=0), values.max(axis=0),
                                             color=line.get_color(), alpha=0.15, linewidth=0)
-        axes[0][c].set(title=f"{platform}, {control}", ylabel="success rate", ylim=(-0.05, 1.05))
+        axes[0][c].set(title=_panel_title(panel, panels), ylabel="success rate",
+                       ylim=(-0.05, 1.05))
         axes[1][c].set(xlabel="exposure", ylabel="mean metric per sub-goal (m)", yscale="log")
         axes[0][c].legend(fontsize=7)
     fig.tight_layout()
@@ -567,6 +666,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--exposures", type=int_option, default=None,
                    help=f"in [1, {MAX_EXPOSURES}] (default {FULL['exposures']})")
     p.add_argument("--granularity", default=None, choices=("fine", "coarse", "end"))
+    p.add_argument("--scenarios", default="report-run1",
+                   help="comma-separated scenarios or task families (alice-gym scenarios lists "
+                        "them; default: report-run1)")
+    p.add_argument("--variants", default=None,
+                   help="comma-separated environment variants (Demo, TestStart, TestFootprint, "
+                        "TestDynamics, TestJitter, TestCount, TestAll; default: the "
+                        "environments' default)")
     p.add_argument("--control", default="low",
                    help="comma-separated control levels: low (each platform's default low-level "
                         "actions), commands (its command layer), or a named mode (wheels; "
@@ -624,12 +730,15 @@ def benchmark_command(args: argparse.Namespace,
                       runner: Callable[..., list[dict[str, Any]]] | None = None) -> int:
     """Run the parsed command line: the grid, then its outputs (all or nothing)."""
     out = check_args(args)
-    tasks, notes = build_tasks(_split(args.platforms, ",", "--platforms"),
-                               _split(args.generators, ",", "--generators"),
-                               None if args.metrics is None else _split(args.metrics, ";", "--metrics"),
-                               args.seeds, args.exposures, args.granularity,
-                               args.max_steps_per_subgoal, args.random_starts,
-                               _split(args.control, ",", "--control"))
+    grid = Grid(tuple(_split(args.platforms, ",", "--platforms")),
+                tuple(_split(args.generators, ",", "--generators")),
+                None if args.metrics is None else tuple(_split(args.metrics, ";", "--metrics")),
+                args.seeds, args.exposures, args.granularity, args.max_steps_per_subgoal,
+                args.random_starts, tuple(_split(args.control, ",", "--control")),
+                tuple(_split(args.scenarios, ",", "--scenarios")),
+                (None,) if args.variants is None else tuple(_split(args.variants, ",",
+                                                                   "--variants")))
+    tasks, notes = grid.tasks()
     if not tasks:
         raise BenchmarkConfigurationError(f"nothing to run: {'; '.join(notes)}", argument="--metrics")
     t0 = time.perf_counter()
@@ -638,7 +747,8 @@ def benchmark_command(args: argparse.Namespace,
     elapsed = time.perf_counter() - t0
     header = (f"{len(tasks)} tasks ({args.seeds} seeds x {args.exposures} exposures), backend "
               f"{args.backend}, {elapsed:.1f} s in total; success rate = fraction of exposures "
-              "imitating every sub-goal; final metric = the last exposure's summed metric.")
+              "imitating every sub-goal; last exposure's mean metric = its metric per sub-goal, "
+              "averaged over sub-goals.")
     with staged_output_dir(out) as staging:
         write_outputs(rows, notes, staging, header)
     print(markdown_table(summarise(rows), notes, header))

@@ -81,7 +81,8 @@ def test_benchmark_cli_writes_outputs_and_rejects_bad_generator(tmp_path: Path,
     for name in ("results.csv", "results.md", "library_growth.png"):
         assert (tmp_path / name).is_file()
     md = (tmp_path / "results.md").read_text()
-    assert "| robots | low | relative_displacement | analytic | yes |" in md and "skipped" in md
+    assert ("| robots | report-run1 | default | low | relative_displacement | analytic | yes |"
+            in md and "skipped" in md)
     with open(tmp_path / "results.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
     assert len(rows) == 2 and {"library_size", "success", "env_steps"} <= set(rows[0])
@@ -166,8 +167,8 @@ def test_benchmark_control_levels_learning_table_and_curves(tmp_path):
     assert {p.name for p in out.iterdir()} == {"results.csv", "results.md",
                                                "library_growth.png", "learning_curves.png"}
     md = (out / "results.md").read_text()
-    assert "| robots | commands | relative_displacement | analytic | yes |" in md
-    assert "| robots | low | relative_displacement | analytic | yes |" in md
+    assert "| robots | report-run1 | default | commands | relative_displacement | analytic | yes |" in md
+    assert "| robots | report-run1 | default | low | relative_displacement | analytic | yes |" in md
     assert "50% success at" in md and "area under success curve" in md and "sim steps" in md
     header = (out / "results.csv").read_text().splitlines()[0].split(",")
     assert "control" in header and "sim_steps" in header
