@@ -840,6 +840,12 @@ def _turn(rng: np.random.Generator, low_deg: float = 30.0, high_deg: float = 90.
     return float(math.radians(rng.uniform(low_deg, high_deg)) * rng.choice([-1, 1]))
 
 
+def _fraction(poses: NDArray[np.float64]) -> float:
+    """A number in ``[0, 1)`` that is a fixed function of ``poses`` (a task's plan must give
+    the same moves for the same start every time it is asked, so it cannot draw)."""
+    return float(np.modf(abs(float(np.sum(poses[:, :2]))) * 1000.0)[0])
+
+
 def _row_slots(order: list[int], n: int, fps: NDArray[np.float64], axis: str, offset: float,
                across: float) -> dict[int, NDArray[np.float64]]:
     """Poses of a row of ``n`` blocks (across the row) at even spacing along ``axis``.
@@ -1053,7 +1059,11 @@ def _task_line_up(rng: np.random.Generator, n: int, params: dict[str, Any]) -> _
     order: list[int] = []
 
     def plan(s: NDArray[np.float64]) -> list[tuple[int, NDArray[np.float64]]]:
-        slots = _row_slots(order, n, fps, "x", offset, across)
+        # the row's place varies with the demonstrator start (up to 2 cm across it): what
+        # the demonstrator keeps is the row's shape, so that K demonstrations tell
+        # relative_position from absolute_displacement (alice_gym.inference)
+        shift = 0.02 * (2.0 * _fraction(s) - 1.0)
+        slots = _row_slots(order, n, fps, "x", offset, across + shift)
         return [(i, slots[i]) for i in order]
 
     def start(r: np.random.Generator, k: int, first: NDArray[np.float64] | None
