@@ -304,6 +304,7 @@ class Grid:
         """The grid's tasks, sorted; also the notes on what was skipped and why."""
         import alice_gym  # noqa: F401
 
+        self._check_scenarios_and_variants()
         tasks: list[Task] = []
         notes: list[str] = []
         for platform in self.platforms:
@@ -315,6 +316,25 @@ class Grid:
                 for spec in self._specs(platform, scenario, notes):
                     tasks += self._cell(platform, scenario, spec, notes)
         return sorted(tasks, key=Task.sort_key), notes
+
+    def _check_scenarios_and_variants(self) -> None:
+        """Every scenario names a bundled run or a family, every variant is one the
+        environments know: checked here, before any task runs."""
+        from alice_gym import scenarios
+        from alice_gym.envs.variants import check_variant
+
+        for scenario in self.scenarios:
+            if not scenarios.is_spec(scenario):
+                raise BenchmarkConfigurationError(
+                    f"unknown scenario {scenario!r}; valid: {choices_text(list(scenarios.families()))} "
+                    "(alice-gym scenarios lists the families and their parameters)",
+                    argument="--scenarios")
+        for variant in self.variants:
+            try:
+                check_variant(variant)
+            except AliceGymError as exc:
+                reason = exc.reason if isinstance(exc, ConfigurationError) else str(exc)
+                raise BenchmarkConfigurationError(reason, argument="--variants") from exc
 
     def _specs(self, platform: str, scenario: str, notes: list[str]) -> list[str]:
         """The metric specs to run on ``platform`` for ``scenario`` (unmatchable ones noted)."""

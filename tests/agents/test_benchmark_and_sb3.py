@@ -192,3 +192,26 @@ def test_learning_figures_from_rows():
     assert entry["success_auc"] == pytest.approx((0 + 0.5 + 1 + 1) / 4)
     assert entry["metric_first"] == pytest.approx(0.1) and entry["metric_last"] == pytest.approx(0.025)
     assert first_reaching(np.array([0.2, 0.4]), 0.5) is None
+
+
+def test_scenario_and_variant_sweep(tmp_path: Path) -> None:
+    """``--scenarios`` and ``--variants`` multiply the grid; a family's default spec is its
+    intended one (displacement terms on the robots); the rows carry both columns."""
+    tasks, notes = benchmark.build_tasks(["robots", "manipulator"], ["analytic"], None, 1, 1,
+                                         scenarios=["report-run1", "debug"],
+                                         variants=[None, "TestJitter"], controls=["commands"])
+    assert len(tasks) == 2 * 2 * 2 * 2 and not notes  # platforms x scenarios x variants x history
+    assert {(t.scenario, t.variant) for t in tasks} == {
+        ("report-run1", None), ("report-run1", "TestJitter"), ("debug", None), ("debug", "TestJitter")}
+    assert {t.metrics for t in tasks if t.scenario == "debug"} == {"relative_displacement"}
+    argv = ["--platforms", "robots", "--generators", "analytic", "--seeds", "1", "--exposures", "1",
+            "--control", "commands", "--scenarios", "debug", "--variants", "TestJitter,TestDynamics",
+            "--backend", "serial", "--out", str(tmp_path / "b")]
+    assert benchmark.main(argv) == 0
+    md = (tmp_path / "b" / "results.md").read_text()
+    for variant in ("TestJitter", "TestDynamics"):
+        assert f"| robots | debug | {variant} | commands | relative_displacement | analytic | yes |" in md
+    rows = (tmp_path / "b" / "results.csv").read_text().splitlines()
+    assert rows[0].startswith("platform,scenario,variant,control") and len(rows) == 1 + 4
+    assert benchmark.main([*argv[:-2], "--variants", "Nope", "--out", str(tmp_path / "c")]) == 2
+    assert not (tmp_path / "c").exists()
