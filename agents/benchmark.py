@@ -21,7 +21,10 @@ Output in ``--out``:
 * ``results.md`` -- a table in the style of the RL Baselines3 Zoo benchmark:
   per platform, control level, metrics, generator and history, mean +- std
   over seeds of the success rate (fraction of exposures imitating every
-  sub-goal), the mean metric per sub-goal at the last exposure, environment steps,
+  sub-goal), its Wilson 95% interval over all the configuration's exposures and
+  the mean score (``alice_gym.score.episode_score`` of each exposure: the
+  evaluation protocol's definitions, :mod:`alice_gym.evaluation`), the mean
+  metric per sub-goal at the last exposure, environment steps,
   ``sim_steps`` (low-level control steps), wall time and library size; and a
   learning table: the first exposure at which the success rate over seeds
   reaches 50% and 90% (or "not reached"), the area under the success curve
@@ -70,6 +73,7 @@ from numpy.typing import NDArray
 
 from agents import CliParser
 from alice_gym.errors import AliceGymError, ConfigurationError, choices_text
+from alice_gym.evaluation import wilson_interval
 from alice_gym.io import atomic_write_text, staged_output_dir
 from alice_gym.numeric import int_option
 from alice_gym.viz import save_figure
@@ -82,7 +86,7 @@ TASK_COLUMNS = ("platform", "scenario", "variant", "control", "metrics", "genera
                 "seed")
 RECORD_COLUMNS = ("exposure", "library_size", "created", "modified", "history_updates", "hits",
                   "mean_metric", "final_metric", "actions", "generator_calls", "success",
-                  "env_steps", "sim_steps", "wall_time")
+                  "env_steps", "sim_steps", "score", "wall_time")
 #: ``--control`` levels: ``low`` is each platform's default low-level mode
 LOW_LEVEL = {"robots": "wheels", "manipulator": "cartesian"}
 CONTROLS = {"robots": ("low", "wheels", "commands"),
@@ -217,7 +221,11 @@ def run_task(task: Task) -> list[dict[str, Any]]:
     head = {"platform": task.platform, "scenario": task.scenario, "variant": task.variant or "",
             "control": task.control, "metrics": task.metrics,
             "generator": task.generator, "history": bool(task.history), "seed": task.seed}
-    return [{**head, **{c: _plain(row[c]) for c in RECORD_COLUMNS}} for row in record.rows]
+    from alice_gym.score import episode_score
+
+    return [{**head, **{c: _plain(row[c]) for c in RECORD_COLUMNS if c != "score"},
+             "score": episode_score(row["subgoals_achieved"], len(row["subgoal_success"]))}
+            for row in record.rows]
 
 
 def _plain(value: Any) -> Any:
@@ -485,6 +493,10 @@ def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
             per_seed["library_size"].append(float(seed_rows[-1]["library_size"]))
         entry: dict[str, Any] = dict(zip(GROUP_COLUMNS, key))
         entry["seeds"] = len(seeds)
+        outcomes = [bool(r["success"]) for v in seeds.values() for r in v]
+        entry["success_ci"] = wilson_interval(sum(outcomes), len(outcomes))
+        scores = [float(r["score"]) for v in seeds.values() for r in v if "score" in r]
+        entry["score_mean"] = float(np.mean(scores)) if scores else float("nan")
         for name, values in per_seed.items():
             entry[f"{name}_mean"] = float(np.mean(values))
             entry[f"{name}_std"] = float(np.std(values))
@@ -501,14 +513,15 @@ def markdown_table(summary: list[dict[str, Any]], notes: list[str], header: str)
     """The RL-Zoo-style Markdown tables of :func:`summarise`: results, then learning."""
     lines = [f"# ALICE generating mechanisms benchmark\n\n{header}\n",
              "| platform | scenario | variant | control | metrics | generator | history "
-             "| success rate | last exposure's mean metric (m) | env steps | sim steps | wall time (s) "
+             "| success rate | 95% interval | score | last exposure's mean metric (m) | env steps | sim steps | wall time (s) "
              "| library size | seeds |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for e in summary:
         lines.append(
             f"| {_cells(e)} | {e['metrics']} | {e['generator']} | "
             f"{'yes' if e['history'] else 'no'} | "
             f"{e['success_rate_mean']:.2f} +/- {e['success_rate_std']:.2f} | "
+            f"[{e['success_ci'][0]:.2f}, {e['success_ci'][1]:.2f}] | {e['score_mean']:.3f} | "
             f"{e['last_metric_mean']:.4f} +/- {e['last_metric_std']:.4f} | "
             f"{e['env_steps_mean']:.0f} +/- {e['env_steps_std']:.0f} | "
             f"{e['sim_steps_mean']:.0f} +/- {e['sim_steps_std']:.0f} | "
