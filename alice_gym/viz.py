@@ -52,7 +52,10 @@ __all__ = [
     "compact_spec",
 ]
 
-_NAMED = {"red": "#d62728", "green": "#2ca02c", "blue": "#1f77b4"}
+#: the generated families' block names (alice_gym.scenarios.OBJECT_NAMES) drawn in their own
+#: colour, the same hue in both simulators (``sort`` orders blocks by colour)
+_NAMED = {"red": "#d62728", "green": "#2ca02c", "blue": "#1f77b4", "yellow": "#e6c619",
+          "orange": "#f07f0e", "purple": "#9050c0"}
 _CYCLE = ["#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf"]
 
 
@@ -65,7 +68,8 @@ def compact_spec(text: str) -> str:
 
 
 def object_color(name: str, index: int = 0) -> str:
-    """Display colour of an object: its own name if it is red/green/blue, else a cycle."""
+    """Display colour of an object: its own name if it names a colour (red, green, blue,
+    yellow, orange, purple), else a cycle."""
     return _NAMED.get(name, _CYCLE[index % len(_CYCLE)])
 
 

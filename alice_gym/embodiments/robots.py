@@ -106,11 +106,15 @@ MAX_SUBSTEPS = 1000
 #: Largest ``trail_length`` (steps of trail kept per robot).
 MAX_TRAIL_LENGTH = 1_000_000
 
-#: Colours of the robots named after the report's objects; others use :data:`_PALETTE`.
+#: Colours of the robots named after a colour (the report's objects, the families' blocks);
+#: others use :data:`_PALETTE`.
 ROBOT_COLOURS: dict[str, tuple[int, int, int]] = {
     "red": (220, 40, 40),
     "green": (30, 160, 60),
     "blue": (40, 80, 220),
+    "yellow": (230, 198, 25),
+    "orange": (240, 127, 14),
+    "purple": (144, 80, 192),
 }
 _PALETTE = [(230, 150, 20), (150, 60, 190), (20, 170, 170), (120, 120, 120), (200, 90, 140)]
 

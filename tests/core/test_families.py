@@ -284,3 +284,28 @@ def test_the_cli_lists_every_family_with_its_parameters(capsys: pytest.CaptureFi
         assert f"\n{name}" in "\n" + out
     assert "n_objects" in out and "[3, 5]" in out and "relative_position+rotation" in out
     assert "shape" in out and "'equilateral'" in out
+
+
+def test_every_block_name_has_its_own_colour_everywhere() -> None:
+    """The families' blocks are drawn in the colour they are named after, in the figures and in
+    both simulators (``sort`` orders them by colour): each simulator's shade is nearest in hue
+    to the figures' colour of its own name, and the six names have six different hues."""
+    import matplotlib.colors as mcolors
+
+    from alice_gym.embodiments import manipulator, robots
+    from alice_gym.viz import object_color
+
+    def hue(rgb: object) -> float:
+        return float(mcolors.rgb_to_hsv(np.asarray(rgb, dtype=float))[0])
+
+    def apart(a: float, b: float) -> float:  # on the hue circle
+        return min(abs(a - b), 1.0 - abs(a - b))
+
+    names = scenarios.OBJECT_NAMES
+    reference = {n: hue(mcolors.to_rgb(object_color(n, i))) for i, n in enumerate(names)}
+    assert min(apart(reference[a], reference[b]) for a in names for b in names if a != b) > 0.05
+    for name in names:
+        for shade in (np.array(robots.ROBOT_COLOURS[name]) / 255.0,
+                      np.array(manipulator._COLOURS[name][:3])):
+            nearest = min(names, key=lambda n: apart(reference[n], hue(shade)))
+            assert nearest == name, (name, shade)
