@@ -47,7 +47,8 @@ def rate(fn: Callable[[], None], steps: int, repeats: int = 3) -> float:
 
 
 def env_rate(env: gym.Env, steps: int, seed: int = 0) -> float:
-    """Steps per second with pre-drawn random actions (resets excluded from the loop cost)."""
+    """Steps per second with pre-drawn random actions (resets, when an episode ends, are in
+    the timed loop)."""
     env.reset(seed=seed)
     env.action_space.seed(seed)
     actions = [env.action_space.sample() for _ in range(256)]

@@ -17,8 +17,8 @@ from __future__ import annotations
 
 import argparse
 import os
-import time
-from collections.abc import Callable
+import sys
+from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -28,35 +28,10 @@ import numpy as np  # noqa: E402
 import alice_gym  # noqa: E402,F401  (registers the ids)
 from alice_gym.envs.pixels import check_pixel_size  # noqa: E402
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from envs import env_rate, rate  # noqa: E402  (benchmarks/envs.py: one timing loop for both)
+
 ENVS = ("Jabberwocky-Robots-v0", "Jabberwocky-Manipulator-v0")
-
-
-def rate(fn: Callable[[], None], steps: int, repeats: int = 3) -> float:
-    """Best-of-``repeats`` calls per second of ``fn`` over ``steps`` calls."""
-    best = 0.0
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        for _ in range(steps):
-            fn()
-        best = max(best, steps / (time.perf_counter() - t0))
-    return best
-
-
-def env_rate(env: gym.Env, steps: int, seed: int = 0) -> float:
-    """Steps per second with pre-drawn random actions (resets kept in the loop: they render too)."""
-    env.reset(seed=seed)
-    env.action_space.seed(seed)
-    actions = [env.action_space.sample() for _ in range(256)]
-    i = 0
-
-    def one() -> None:
-        nonlocal i
-        _, _, term, trunc, _ = env.step(actions[i & 255])
-        i += 1
-        if term or trunc:
-            env.reset()
-
-    return rate(one, steps)
 
 
 def rows_for(env_id: str, steps: int, sizes: list[tuple[int, int]]
