@@ -66,6 +66,7 @@ import shutil
 import tempfile
 import warnings
 from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, replace
 from os import PathLike
 from pathlib import Path
 from typing import Any
@@ -341,6 +342,170 @@ def _check_count(value: Any, argument: str, low: int, high: int) -> int:
     return int(value)
 
 
+@dataclass(frozen=True)
+class DatasetRequest:
+    """What a dataset is made of: the keyword arguments of :func:`create_dataset`.
+
+    The fields are :func:`create_dataset`'s arguments of the same names
+    (``progress`` aside, which changes nothing in the dataset).
+    """
+
+    scenario: str = "report-run1"
+    platform: str = "robots"
+    control: str | None = None
+    episodes: int = 10
+    generators: Sequence[str] = ("analytic",)
+    seed: int = 0
+    metrics: str | None = None
+    granularity: str | None = None
+    variant: str | None = None
+    attempts: int = 3
+    env_kwargs: dict[str, Any] | None = None
+    description: str | None = None
+
+    def checked(self) -> DatasetRequest:
+        """This request with its platform, scenario and counts checked (ConfigurationError)."""
+        from alice_gym import scenarios
+        from alice_gym.evaluation import MAX_SEED
+        from alice_gym.imitate import PLATFORMS
+
+        if self.platform not in PLATFORMS:
+            raise ConfigurationError(f"unknown platform {self.platform!r}; valid: "
+                                     f"{choices_text(PLATFORMS)}", argument="platform")
+        if not isinstance(self.scenario, str) or not scenarios.is_spec(self.scenario):
+            raise ConfigurationError(f"unknown scenario {self.scenario!r:.80}; valid: "
+                                     f"{choices_text(scenarios.names())}", argument="scenario")
+        episodes = _check_count(self.episodes, "episodes", 1, MAX_EPISODES)
+        seed = _check_count(self.seed, "seed", 0, MAX_SEED - episodes + 1)
+        attempts = _check_count(self.attempts, "attempts", 1, MAX_ATTEMPTS)
+        return replace(self, episodes=episodes, seed=seed, attempts=attempts)
+
+    def mechanisms(self) -> list[Any]:
+        """The generating mechanisms of ``generators`` (ConfigurationError if bad)."""
+        from alice_gym.alice.generators import from_spec
+
+        if isinstance(self.generators, str) or not self.generators:
+            raise ConfigurationError("must be a non-empty list of generating mechanism specs",
+                                     argument="generators")
+        mechanisms = []
+        for spec in self.generators:
+            if not isinstance(spec, str) or not spec.strip():
+                raise ConfigurationError(f"must be a generating mechanism spec, got {spec!r:.60}",
+                                         argument="generators")
+            mechanisms.append(from_spec(spec))
+        return mechanisms
+
+    def make_env_kwargs(self) -> dict[str, Any]:
+        """The environment's constructor arguments (checked to be JSON values)."""
+        kwargs: dict[str, Any] = dict(self.env_kwargs or {})
+        for key, value in (("control", self.control), ("metrics", self.metrics),
+                           ("granularity", self.granularity)):
+            if value is not None:
+                kwargs[key] = value
+        if self.variant is None and "imitator_start" not in kwargs:
+            kwargs["imitator_start"] = "random"
+        try:
+            json.dumps(kwargs, allow_nan=False)
+        except (TypeError, ValueError) as exc:
+            raise ConfigurationError(f"must hold JSON values only (they are stored in the "
+                                     f"dataset's environment spec): {exc}",
+                                     argument="env_kwargs") from exc
+        return kwargs
+
+
+@dataclass(frozen=True)
+class _Collection:
+    """The collected episodes and what the environment tells of the dataset."""
+
+    episodes: list[dict[str, Any]]
+    env_spec: Any
+    demonstration_csv: str
+    config: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class _Contents:
+    """Everything :func:`_write` stores."""
+
+    buffers: list[Any]
+    env_spec: Any
+    metadata: dict[str, Any]
+    description: str
+    algorithm: str
+
+
+def _check_target(dataset_id: str, out: str | PathLike[str]) -> tuple[Path, Path]:
+    """The checked datasets root and the dataset's folder under it (which must not exist)."""
+    from alice_gym.io import check_output_path
+
+    parse_dataset_id(dataset_id)
+    root = check_output_path(out, argument="out", kind="dir")
+    target = root / dataset_id
+    if target.exists() or target.is_symlink():
+        raise ConfigurationError(f"a dataset {dataset_id!r} already exists under {str(out)!r} "
+                                 "(Minari datasets are never overwritten: use another version)",
+                                 argument="dataset_id")
+    return root, target
+
+
+def _run(request: DatasetRequest, mechanisms: list[Any], kwargs: dict[str, Any],
+         progress: bool) -> _Collection:
+    """Make the environment, collect every mechanism's episodes in it, and close it."""
+    from alice_gym.evaluation import make_evaluation_env
+
+    env = make_evaluation_env(request.platform, scenario=request.scenario,
+                              variant=request.variant, **kwargs)
+    try:
+        u = env.unwrapped
+        for mechanism in mechanisms:
+            check = getattr(mechanism, "check", None)
+            if check is not None:
+                check(u)
+        collected = _collect(env, mechanisms, list(request.generators), request.episodes,
+                             request.seed, request.attempts, progress)
+        env_spec = env.spec
+        demo_csv = _demonstration_csv(u.demonstration)
+        config = {
+            "format": DATASET_FORMAT, "version": DATASET_VERSION,
+            "scenario": request.scenario, "platform": request.platform,
+            "control": getattr(u, "control", request.control),
+            "env_id": env_spec.id if env_spec is not None else None, "env_kwargs": kwargs,
+            "variant": request.variant, "metrics": u.metric_spec.to_string(),
+            "granularity": u.granularity, "generators": list(request.generators),
+            "episodes_per_generator": request.episodes, "seed": request.seed,
+            "attempts": request.attempts,
+        }  # fmt: skip
+    finally:
+        env.close()
+    return _Collection(collected, env_spec, demo_csv, config)
+
+
+def _contents(request: DatasetRequest, collection: _Collection) -> _Contents:
+    """The episode buffers, metadata and description of the collected episodes."""
+    from minari.data_collector import EpisodeBuffer
+
+    from alice_gym.score import SCORE_VERSION
+
+    collected, config = collection.episodes, collection.config
+    infos_all = [info for ep in collected for info in ep["infos"]]
+    schema = _schema(infos_all)
+    dropped = sorted(_dropped(schema))
+    metadata = {**config, "score_version": SCORE_VERSION, "dropped_info_keys": dropped,
+                "demonstration_csv": collection.demonstration_csv,
+                "episodes": [ep["record"] for ep in collected]}
+    buffers = [EpisodeBuffer(
+        id=j, seed=ep["record"]["seed"], observations=_stack_observations(ep["observations"]),
+        actions=ep["actions"], rewards=ep["rewards"], terminations=ep["terminations"],
+        truncations=ep["truncations"], infos=_columns(ep["infos"], schema),
+    ) for j, ep in enumerate(collected)]  # fmt: skip
+    generators = request.generators
+    text = request.description or (
+        f"alice-gym: {', '.join(generators)} imitating {request.scenario!r} on the "
+        f"{request.platform} platform ({config['control']} control), "
+        f"{request.episodes} episodes each")
+    return _Contents(buffers, collection.env_spec, metadata, text, "+".join(generators))
+
+
 def create_dataset(
     dataset_id: str,
     out: str | PathLike[str],
@@ -392,90 +557,17 @@ def create_dataset(
             left under ``out`` on any error: the dataset is built in a hidden
             staging folder there and moved into place when complete.
     """
-    from alice_gym import scenarios
-    from alice_gym.alice.generators import from_spec
-    from alice_gym.evaluation import MAX_SEED, make_evaluation_env
-    from alice_gym.imitate import PLATFORMS
-    from alice_gym.io import check_output_path
-
-    parse_dataset_id(dataset_id)
-    root = check_output_path(out, argument="out", kind="dir")
-    target = root / dataset_id
-    if target.exists() or target.is_symlink():
-        raise ConfigurationError(f"a dataset {dataset_id!r} already exists under {str(out)!r} "
-                                 "(Minari datasets are never overwritten: use another version)",
-                                 argument="dataset_id")
+    request = DatasetRequest(
+        scenario=scenario, platform=platform, control=control, episodes=episodes,
+        generators=generators, seed=seed, metrics=metrics, granularity=granularity,
+        variant=variant, attempts=attempts, env_kwargs=env_kwargs, description=description)
+    root, target = _check_target(dataset_id, out)
     minari = _minari()
-    if platform not in PLATFORMS:
-        raise ConfigurationError(f"unknown platform {platform!r}; valid: "
-                                 f"{choices_text(PLATFORMS)}", argument="platform")
-    if not isinstance(scenario, str) or not scenarios.is_spec(scenario):
-        raise ConfigurationError(f"unknown scenario {scenario!r:.80}; valid: "
-                                 f"{choices_text(scenarios.names())}", argument="scenario")
-    episodes = _check_count(episodes, "episodes", 1, MAX_EPISODES)
-    seed = _check_count(seed, "seed", 0, MAX_SEED - episodes + 1)
-    attempts = _check_count(attempts, "attempts", 1, MAX_ATTEMPTS)
-    if isinstance(generators, str) or not generators:
-        raise ConfigurationError("must be a non-empty list of generating mechanism specs",
-                                 argument="generators")
-    mechanisms = []
-    for spec in generators:
-        if not isinstance(spec, str) or not spec.strip():
-            raise ConfigurationError(f"must be a generating mechanism spec, got {spec!r:.60}",
-                                     argument="generators")
-        mechanisms.append(from_spec(spec))
-    kwargs: dict[str, Any] = dict(env_kwargs or {})
-    for key, value in (("control", control), ("metrics", metrics), ("granularity", granularity)):
-        if value is not None:
-            kwargs[key] = value
-    if variant is None and "imitator_start" not in kwargs:
-        kwargs["imitator_start"] = "random"
-    try:
-        json.dumps(kwargs, allow_nan=False)
-    except (TypeError, ValueError) as exc:
-        raise ConfigurationError(f"must hold JSON values only (they are stored in the dataset's "
-                                 f"environment spec): {exc}", argument="env_kwargs") from exc
-    env = make_evaluation_env(platform, scenario=scenario, variant=variant, **kwargs)
-    try:
-        u = env.unwrapped
-        for mechanism in mechanisms:
-            check = getattr(mechanism, "check", None)
-            if check is not None:
-                check(u)
-        collected = _collect(env, mechanisms, list(generators), episodes, seed, attempts,
-                             progress)
-        env_spec = env.spec
-        demo_csv = _demonstration_csv(u.demonstration)
-        config = {
-            "format": DATASET_FORMAT, "version": DATASET_VERSION,
-            "scenario": scenario, "platform": platform, "control": getattr(u, "control", control),
-            "env_id": env_spec.id if env_spec is not None else None, "env_kwargs": kwargs,
-            "variant": variant, "metrics": u.metric_spec.to_string(),
-            "granularity": u.granularity, "generators": list(generators),
-            "episodes_per_generator": episodes, "seed": seed, "attempts": attempts,
-        }  # fmt: skip
-    finally:
-        env.close()
-    from alice_gym.score import SCORE_VERSION
-
-    infos_all = [info for ep in collected for info in ep["infos"]]
-    schema = _schema(infos_all)
-    dropped = sorted(_dropped(schema))
-    metadata = {**config, "score_version": SCORE_VERSION, "dropped_info_keys": dropped,
-                "demonstration_csv": demo_csv,
-                "episodes": [ep["record"] for ep in collected]}
-    from minari.data_collector import EpisodeBuffer
-
-    buffers = [EpisodeBuffer(
-        id=j, seed=ep["record"]["seed"], observations=_stack_observations(ep["observations"]),
-        actions=ep["actions"], rewards=ep["rewards"], terminations=ep["terminations"],
-        truncations=ep["truncations"], infos=_columns(ep["infos"], schema),
-    ) for j, ep in enumerate(collected)]  # fmt: skip
-    text = description or (f"alice-gym: {', '.join(generators)} imitating {scenario!r} on the "
-                           f"{platform} platform ({config['control']} control), "
-                           f"{episodes} episodes each")
-    return _write(minari, dataset_id, root, target, buffers, env_spec, metadata, text,
-                  "+".join(generators))
+    request = request.checked()
+    mechanisms = request.mechanisms()
+    kwargs = request.make_env_kwargs()
+    collection = _run(request, mechanisms, kwargs, progress)
+    return _write(minari, dataset_id, root, target, _contents(request, collection))
 
 
 def _demonstration_csv(demo: Any) -> str:
@@ -504,8 +596,7 @@ def _collect(env: Any, mechanisms: list[Any], names: list[str], episodes: int, s
     return collected
 
 
-def _write(minari: Any, dataset_id: str, root: Path, target: Path, buffers: list[Any],
-           env_spec: Any, metadata: dict[str, Any], description: str, algorithm: str) -> Path:
+def _write(minari: Any, dataset_id: str, root: Path, target: Path, contents: _Contents) -> Path:
     """Write the dataset in a hidden staging root under ``root``, then move it into place."""
     from alice_gym import __version__
 
@@ -516,10 +607,10 @@ def _write(minari: Any, dataset_id: str, root: Path, target: Path, buffers: list
             # (author, e-mail, code permalink and eval_env are left unset on purpose)
             warnings.filterwarnings("ignore", module=r"minari(\..*)?")
             dataset = minari.create_dataset_from_buffers(
-                dataset_id, buffers, env=env_spec, algorithm_name=algorithm,
-                description=description, requirements=[f"alice-gym>={__version__}"],
-                jpeg_encoding=False)
-            dataset.storage.update_metadata({"alice_gym": metadata})
+                dataset_id, contents.buffers, env=contents.env_spec,
+                algorithm_name=contents.algorithm, description=contents.description,
+                requirements=[f"alice-gym>={__version__}"], jpeg_encoding=False)
+            dataset.storage.update_metadata({"alice_gym": contents.metadata})
         target.parent.mkdir(parents=True, exist_ok=True)
         os.rename(staging / dataset_id, target)  # fails rather than merge into an existing one
         parts = parse_dataset_id(dataset_id)[0].split("/")

@@ -573,6 +573,222 @@ def _softmax(ll: FloatArray) -> FloatArray:
     return np.asarray(e / np.sum(e), dtype=np.float64)
 
 
+@dataclass(frozen=True)
+class _Options:
+    """The checked tuning arguments of :func:`infer_metrics`."""
+
+    confidence: float
+    position_noise: float
+    angle_noise: float
+    fit_p_value: float
+    rests: bool
+
+
+def _check_options(confidence: object, position_noise: object, angle_noise: object,
+                   fit_p_value: object, rests: object) -> _Options:
+    conf = _check_number(confidence, "confidence", 0.5, 1.0)
+    sig_p = _check_number(position_noise, "position_noise", 0.0, 1.0)
+    sig_a = _check_number(angle_noise, "angle_noise", 0.0, math.pi)
+    fit_p = _check_number(fit_p_value, "fit_p_value", 0.0, 1.0, open_low=False)
+    if not isinstance(rests, (bool, np.bool_)):
+        raise InputError(f"must be True or False, got {rests!r:.40}", argument="rests")
+    return _Options(conf, sig_p, sig_a, fit_p, bool(rests))
+
+
+def _effect_data(demos: list[Demonstration | Subgoals], objects: tuple[str, ...],
+                 granularity: str, rests: bool) -> FloatArray:
+    """Every demonstration's effect steps, objects in ``objects`` order: ``(K, S, N, 3)``."""
+    steps = []
+    for d in demos:
+        poses = effect_steps(d, granularity, rests)
+        order = [list(d.objects).index(o) for o in objects]
+        steps.append(poses[:, order])
+    counts = [s.shape[0] for s in steps]
+    if len(set(counts)) != 1:
+        raise InputError(
+            f"the demonstrations have different numbers of effect steps {counts} at "
+            f"granularity {granularity!r}: they do not show the same sequence of "
+            f"manipulations (try granularity='end' to compare only the whole effects)",
+            argument="demonstrations")
+    return np.stack(steps)
+
+
+def _moves(data: FloatArray) -> NDArray[np.bool_]:
+    """Informative (step, object): the object moves in at least one demonstration."""
+    k_demos, n_steps, n_obj = data.shape[:3]
+    moves = np.zeros((n_steps, n_obj), dtype=bool)
+    for k in range(1, n_steps):
+        for demo_k in range(k_demos):
+            moves[k] |= _moved(data[demo_k, k - 1], data[demo_k, k])
+    return moves
+
+
+@dataclass(frozen=True)
+class _Residuals:
+    """Per step, object and candidate: summed residuals over the ordered pairs.
+
+    ``chi`` holds the normalised squared residuals, ``sq_pos`` and ``sq_ang``
+    the raw squared position and angle residuals, all ``(S, N, C)``.
+    """
+
+    chi: FloatArray
+    sq_pos: FloatArray
+    sq_ang: FloatArray
+
+
+def _add_pair(res: _Residuals, data: FloatArray, k: int, pair: tuple[int, int],
+              movers: Sequence[int], metrics: Sequence[ObjectMetric],
+              variances: tuple[float, float]) -> None:
+    """Add step ``k``'s residuals of demonstration ``j`` predicted from ``i`` (``pair``)."""
+    (i, j), (var_p, var_a) = pair, variances
+    ctx = EffectContext(model_before=data[i, k - 1], model_after=data[i, k],
+                        imitator_before=data[j, k - 1], imitator_reference=data[j, k])
+    observed = data[j, k]
+    for o_ in movers:
+        for c, m in enumerate(metrics):
+            pred = m.target(ctx, o_)
+            dp2 = float((observed[o_, 0] - pred[0]) ** 2 + (observed[o_, 1] - pred[1]) ** 2)
+            da2 = float(angle_diff(observed[o_, 2], pred[2])) ** 2
+            c_pos, c_ang = residual_variance_factors(m, ctx.model_after, data[j, k], o_)
+            vp, va = c_pos * var_p, c_ang * var_a
+            res.chi[k, o_, c] += dp2 / vp + da2 / va
+            res.sq_pos[k, o_, c] += dp2
+            res.sq_ang[k, o_, c] += da2
+
+
+def _residuals(data: FloatArray, moves: NDArray[np.bool_], metrics: Sequence[ObjectMetric],
+               opts: _Options) -> _Residuals:
+    """Leave-one-out residuals of every candidate (module docstring, step 2)."""
+    k_demos, n_steps, n_obj = data.shape[:3]
+    shape = (n_steps, n_obj, len(metrics))
+    res = _Residuals(np.zeros(shape), np.zeros(shape), np.zeros(shape))
+    variances = (opts.position_noise**2, opts.angle_noise**2)
+    for k in range(1, n_steps):
+        if not moves[k].any():
+            continue
+        movers = [int(oi) for oi in np.nonzero(moves[k])[0]]
+        for i in range(k_demos):
+            for j in range(k_demos):
+                if i != j:
+                    _add_pair(res, data, k, (i, j), movers, metrics, variances)
+    return res
+
+
+@dataclass(frozen=True)
+class _Evidence:
+    """What the residuals say, shared by the per-object and per-step tables."""
+
+    names: tuple[str, ...]
+    disp_keys: list[str]
+    ang_keys: list[str]
+    moves: NDArray[np.bool_]
+    residuals: _Residuals
+    ll_steps: FloatArray  # (S, N, C)
+    k_demos: int
+
+
+@dataclass(frozen=True)
+class _ObjectResult:
+    """One object's whole-demonstration tables (see :class:`MetricInference`)."""
+
+    informative: tuple[int, ...]
+    scores: tuple[CandidateScore, ...]
+    best: int
+    explained: bool
+    ambiguous: tuple[str, ...] | None
+    displacement: dict[str, float]
+    angle: dict[str, float]
+
+
+def _aspect_marginals(keys: Sequence[str], post: FloatArray) -> dict[str, float]:
+    """Posterior summed per aspect term, most probable first."""
+    marg: dict[str, float] = {}
+    for c, key in enumerate(keys):
+        marg[key] = marg.get(key, 0.0) + float(post[c])
+    return dict(sorted(marg.items(), key=lambda kv: -kv[1]))
+
+
+def _object_result(ev: _Evidence, o: int, opts: _Options) -> _ObjectResult:
+    """Score table, fit, ambiguity and aspect marginals of object ``o`` over all steps."""
+    from scipy.stats import chi2 as chi2_dist
+
+    res, names, k_demos = ev.residuals, ev.names, ev.k_demos
+    inf_steps = tuple(int(k) for k in np.nonzero(ev.moves[:, o])[0])
+    ll = ev.ll_steps[:, o, :].sum(axis=0)
+    post = _softmax(ll)
+    n_inf = len(inf_steps)
+    dof = 3 * (k_demos - 1) * n_inf
+    count = max(1, k_demos * (k_demos - 1) * n_inf)
+    rows = tuple(CandidateScore(
+        names[c], float(ll[c]), float(post[c]),
+        math.sqrt(float(res.sq_pos[:, o, c].sum()) / count),
+        math.sqrt(float(res.sq_ang[:, o, c].sum()) / count),
+        float(res.chi[:, o, c].sum()) / k_demos, dof) for c in _ranking(ll))
+    best_c = _choose(ll)
+    fit_ok = n_inf == 0 or float(chi2_dist.sf(rows[0].chi2, dof)) >= opts.fit_p_value
+    cred = _credible(names, post, opts.confidence)
+    ambiguous = None
+    if len(cred) > 1 or not fit_ok:
+        ambiguous = tuple([names[best_c]] + [c for c in cred if c != names[best_c]])
+    return _ObjectResult(inf_steps, rows, best_c, bool(fit_ok), ambiguous,
+                         _aspect_marginals(ev.disp_keys, post),
+                         _aspect_marginals(ev.ang_keys, post))
+
+
+def _step_inference(ev: _Evidence, k: int, objects: tuple[str, ...], confidence: float,
+                    identified: dict[tuple[str, str], set[str]]) -> StepInference:
+    """Step ``k``'s table; adds the terms it identifies on its own to ``identified``."""
+    names, n_cand = ev.names, len(ev.names)
+    best: dict[str, str] = {}
+    pk: dict[str, float] = {}
+    cred_k: dict[str, tuple[str, ...]] = {}
+    aspects_k: dict[str, dict[str, tuple[str, ...]]] = {}
+    for o, obj in enumerate(objects):
+        if not ev.moves[k, o]:
+            continue
+        post = _softmax(ev.ll_steps[k, o])
+        c = _choose(ev.ll_steps[k, o])
+        best[obj], pk[obj] = names[c], float(post[c])
+        cred_k[obj] = _credible(names, post, confidence)
+        aspects_k[obj] = {}
+        for kind, keys in (("displacement", ev.disp_keys), ("angle", ev.ang_keys)):
+            terms = list(dict.fromkeys(keys))
+            marg = np.array([sum(float(post[c2]) for c2 in range(n_cand)
+                                 if keys[c2] == t) for t in terms])
+            aspects_k[obj][kind] = _credible(terms, marg, confidence)
+            if len(aspects_k[obj][kind]) == 1:
+                identified.setdefault((obj, kind), set()).add(aspects_k[obj][kind][0])
+    return StepInference(k, best, pk, cred_k, aspects_k)
+
+
+def _per_step(ev: _Evidence, objects: tuple[str, ...], confidence: float
+              ) -> tuple[tuple[StepInference, ...], tuple[str, ...]]:
+    """The per-step tables and the objects whose identified terms vary between steps."""
+    # the terms a step identifies on its own, per object and aspect
+    identified: dict[tuple[str, str], set[str]] = {}
+    per_step = tuple(_step_inference(ev, k, objects, confidence, identified)
+                     for k in range(1, ev.moves.shape[0]))
+    varying = tuple(o for o in objects
+                    if any(len(identified.get((o, kind), ())) > 1
+                           for kind in ("displacement", "angle")))
+    return per_step, varying
+
+
+def _choice(names: tuple[str, ...], objects: tuple[str, ...],
+            results: dict[str, _ObjectResult]) -> dict[str, str]:
+    """Each object's chosen candidate; uninformative objects take the common one."""
+    spec_map = {obj: names[results[obj].best] for obj in objects}
+    # an object no demonstration moves says nothing: it takes the candidate most of the
+    # informative objects got (a bystander of an arrangement stays part of it)
+    told = [spec_map[name] for name in objects if results[name].informative]
+    if told:
+        common = max(names, key=lambda c: (told.count(c), -names.index(c)))
+        for name in objects:
+            if not results[name].informative:
+                spec_map[name] = common
+    return spec_map
+
+
 def infer_metrics(
     demonstrations: Sequence[Demonstration | Subgoals],
     granularity: str = "coarse",
@@ -612,158 +828,32 @@ def infer_metrics(
             objects or with different numbers of steps (argument
             ``demonstrations``), a bad candidate (``candidates``) or number.
     """
-    from scipy.stats import chi2 as chi2_dist
-
     demos = _check_demonstrations(demonstrations)
     objects = tuple(demos[0].objects)
-    confidence = _check_number(confidence, "confidence", 0.5, 1.0)
-    sig_p = _check_number(position_noise, "position_noise", 0.0, 1.0)
-    sig_a = _check_number(angle_noise, "angle_noise", 0.0, math.pi)
-    fit_p = _check_number(fit_p_value, "fit_p_value", 0.0, 1.0, open_low=False)
-    if not isinstance(rests, (bool, np.bool_)):
-        raise InputError(f"must be True or False, got {rests!r:.40}", argument="rests")
+    opts = _check_options(confidence, position_noise, angle_noise, fit_p_value, rests)
     names, metrics = _parse_candidates(candidates, objects)
-    steps = []
-    for d in demos:
-        poses = effect_steps(d, granularity, bool(rests))
-        order = [list(d.objects).index(o) for o in objects]
-        steps.append(poses[:, order])
-    counts = [s.shape[0] for s in steps]
-    if len(set(counts)) != 1:
-        raise InputError(
-            f"the demonstrations have different numbers of effect steps {counts} at "
-            f"granularity {granularity!r}: they do not show the same sequence of "
-            f"manipulations (try granularity='end' to compare only the whole effects)",
-            argument="demonstrations")
-    k_demos, n_steps, n_obj, n_cand = len(demos), counts[0], len(objects), len(names)
-    data = np.stack(steps)  # (K, S, N, 3)
-
-    # informative (object, step): the object moves in at least one demonstration
-    moves = np.zeros((n_steps, n_obj), dtype=bool)
-    for k in range(1, n_steps):
-        for demo_k in range(k_demos):
-            moves[k] |= _moved(data[demo_k, k - 1], data[demo_k, k])
-
-    # per step, object and candidate: summed normalised and raw squared residuals over
-    # the ordered pairs
-    chi = np.zeros((n_steps, n_obj, n_cand))
-    sq_pos = np.zeros((n_steps, n_obj, n_cand))
-    sq_ang = np.zeros((n_steps, n_obj, n_cand))
-    var_p, var_a = sig_p**2, sig_a**2
-    for k in range(1, n_steps):
-        if not moves[k].any():
-            continue
-        for i in range(k_demos):
-            for j in range(k_demos):
-                if i == j:
-                    continue
-                ctx = EffectContext(model_before=data[i, k - 1], model_after=data[i, k],
-                                    imitator_before=data[j, k - 1],
-                                    imitator_reference=data[j, k])
-                observed = data[j, k]
-                for oi in np.nonzero(moves[k])[0]:
-                    o_ = int(oi)
-                    for c, m in enumerate(metrics):
-                        pred = m.target(ctx, o_)
-                        dp2 = float((observed[o_, 0] - pred[0]) ** 2
-                                    + (observed[o_, 1] - pred[1]) ** 2)
-                        da2 = float(angle_diff(observed[o_, 2], pred[2])) ** 2
-                        c_pos, c_ang = residual_variance_factors(m, ctx.model_after,
-                                                                 data[j, k], o_)
-                        vp, va = c_pos * var_p, c_ang * var_a
-                        chi[k, o_, c] += dp2 / vp + da2 / va
-                        sq_pos[k, o_, c] += dp2
-                        sq_ang[k, o_, c] += da2
-    ll_steps = -0.5 * chi / k_demos  # (S, N, C)
-    n_pairs = k_demos * (k_demos - 1)
-
-    scores: dict[str, tuple[CandidateScore, ...]] = {}
-    ambiguous: dict[str, tuple[str, ...]] = {}
-    explained: dict[str, bool] = {}
-    disp_marg: dict[str, dict[str, float]] = {}
-    ang_marg: dict[str, dict[str, float]] = {}
-    informative: dict[str, tuple[int, ...]] = {}
-    best_index: list[int] = []
-    disp_keys = [_aspect_key(m, "displacement") for m in metrics]
-    ang_keys = [_aspect_key(m, "angle") for m in metrics]
-    for o, obj in enumerate(objects):
-        inf_steps = tuple(int(k) for k in np.nonzero(moves[:, o])[0])
-        informative[obj] = inf_steps
-        ll = ll_steps[:, o, :].sum(axis=0)
-        post = _softmax(ll)
-        rank = _ranking(ll)
-        n_inf = len(inf_steps)
-        dof = 3 * (k_demos - 1) * n_inf
-        count = max(1, n_pairs * n_inf)
-        rows = []
-        for c in rank:
-            x2 = float(chi[:, o, c].sum()) / k_demos
-            rows.append(CandidateScore(
-                names[c], float(ll[c]), float(post[c]),
-                math.sqrt(float(sq_pos[:, o, c].sum()) / count),
-                math.sqrt(float(sq_ang[:, o, c].sum()) / count), x2, dof))
-        scores[obj] = tuple(rows)
-        best_c = _choose(ll)
-        best_index.append(best_c)
-        fit_ok = n_inf == 0 or float(chi2_dist.sf(rows[0].chi2, dof)) >= fit_p
-        explained[obj] = bool(fit_ok)
-        cred = _credible(names, post, confidence)
-        if len(cred) > 1 or not fit_ok:
-            first = [names[best_c]] + [c for c in cred if c != names[best_c]]
-            ambiguous[obj] = tuple(first)
-        dm: dict[str, float] = {}
-        am: dict[str, float] = {}
-        for c in range(n_cand):
-            dm[disp_keys[c]] = dm.get(disp_keys[c], 0.0) + float(post[c])
-            am[ang_keys[c]] = am.get(ang_keys[c], 0.0) + float(post[c])
-        disp_marg[obj] = dict(sorted(dm.items(), key=lambda kv: -kv[1]))
-        ang_marg[obj] = dict(sorted(am.items(), key=lambda kv: -kv[1]))
-
-    per_step: list[StepInference] = []
-    # the terms a step identifies on its own, per object and aspect
-    identified: dict[tuple[str, str], set[str]] = {}
-    for k in range(1, n_steps):
-        best: dict[str, str] = {}
-        pk: dict[str, float] = {}
-        cred_k: dict[str, tuple[str, ...]] = {}
-        aspects_k: dict[str, dict[str, tuple[str, ...]]] = {}
-        for o, obj in enumerate(objects):
-            if not moves[k, o]:
-                continue
-            post = _softmax(ll_steps[k, o])
-            c = _choose(ll_steps[k, o])
-            best[obj], pk[obj] = names[c], float(post[c])
-            cred_k[obj] = _credible(names, post, confidence)
-            aspects_k[obj] = {}
-            for kind, keys in (("displacement", disp_keys), ("angle", ang_keys)):
-                terms = list(dict.fromkeys(keys))
-                marg = np.array([sum(float(post[c2]) for c2 in range(n_cand)
-                                     if keys[c2] == t) for t in terms])
-                aspects_k[obj][kind] = _credible(terms, marg, confidence)
-                if len(aspects_k[obj][kind]) == 1:
-                    identified.setdefault((obj, kind), set()).add(aspects_k[obj][kind][0])
-        per_step.append(StepInference(k, best, pk, cred_k, aspects_k))
-    varying = tuple(o for o in objects
-                    if any(len(identified.get((o, kind), ())) > 1
-                           for kind in ("displacement", "angle")))
-
-    spec_map = {obj: names[best_index[o]] for o, obj in enumerate(objects)}
-    # an object no demonstration moves says nothing: it takes the candidate most of the
-    # informative objects got (a bystander of an arrangement stays part of it)
-    told = [spec_map[name] for name in objects if informative[name]]
-    if told:
-        common = max(names, key=lambda c: (told.count(c), -names.index(c)))
-        for name in objects:
-            if not informative[name]:
-                spec_map[name] = common
-    spec = parse_metrics(spec_map, objects).to_string()
+    data = _effect_data(demos, objects, granularity, opts.rests)  # (K, S, N, 3)
+    moves = _moves(data)
+    residuals = _residuals(data, moves, metrics, opts)
+    k_demos = len(demos)
+    ev = _Evidence(names, [_aspect_key(m, "displacement") for m in metrics],
+                   [_aspect_key(m, "angle") for m in metrics], moves, residuals,
+                   -0.5 * residuals.chi / k_demos, k_demos)
+    results = {obj: _object_result(ev, o, opts) for o, obj in enumerate(objects)}
+    per_step, varying = _per_step(ev, objects, opts.confidence)
+    spec_map = _choice(names, objects, results)
     return MetricInference(
-        spec=spec, objects=objects, ambiguous=ambiguous, scores=scores,
-        displacement=disp_marg, angle=ang_marg, explained=explained,
-        informative_steps=informative, per_step=tuple(per_step), varying=varying,
-        n_demonstrations=k_demos, n_steps=n_steps, granularity=str(granularity),
-        position_noise=sig_p, angle_noise=sig_a, confidence=confidence,
-        candidates=names, choice=spec_map)
+        spec=parse_metrics(spec_map, objects).to_string(), objects=objects,
+        ambiguous={obj: r.ambiguous for obj, r in results.items() if r.ambiguous is not None},
+        scores={obj: r.scores for obj, r in results.items()},
+        displacement={obj: r.displacement for obj, r in results.items()},
+        angle={obj: r.angle for obj, r in results.items()},
+        explained={obj: r.explained for obj, r in results.items()},
+        informative_steps={obj: r.informative for obj, r in results.items()},
+        per_step=per_step, varying=varying, n_demonstrations=k_demos,
+        n_steps=int(data.shape[1]), granularity=str(granularity),
+        position_noise=opts.position_noise, angle_noise=opts.angle_noise,
+        confidence=opts.confidence, candidates=names, choice=spec_map)
 
 
 def aspect_ambiguity(result: MetricInference, obj: str,
