@@ -115,11 +115,15 @@ def _total_reward(pos_err: list[float], ang_err: list[float], angle_weight: floa
     return -total
 
 
+#: what :func:`_resolve_scenario` returns: ``(name, demonstration, imitator start, workspace,
+#: default spec, granularity)``
+_Resolved = tuple[str, Any, NDArray[np.float64], Workspace, str | None, str]
+
 #: scenarios whose default metric stays the environment's own (the report's runs, section 10)
 REPORT_RUNS = ("report-run1", "report-run2")
 
 
-def _resolve_scenario(scenario: Any) -> tuple[str, Any, NDArray[np.float64], Workspace, str | None, str]:
+def _resolve_scenario(scenario: Any) -> _Resolved:
     """``(name, demonstration, imitator start, workspace, default spec, granularity)``.
 
     The default spec is a task family's ``intended_metrics`` (what its demonstrator
@@ -282,6 +286,29 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
         obs_mode: str = "state",
         pixel_size: int | tuple[int, int] = DEFAULT_PIXEL_SIZE,
     ) -> None:
+        # Each step checks its own arguments, in this order, and sets its attributes.
+        self._setup_rendering(obs_mode, pixel_size, render_mode)
+        self._setup_tolerances(position_tolerance, angle_tolerance, angle_weight)
+        resolved = _resolve_scenario(scenario)
+        variant = check_variant(variant)
+        imitator_start = self._setup_variant(variant, imitator_start)  # a conflict raises
+        source, resolved = self._count_variant(scenario, variant, resolved)
+        start, intended, default_granularity = self._setup_demonstration(resolved)
+        self._setup_subgoals(granularity, default_granularity)
+        self._setup_metrics(metrics, intended, source)
+        self._setup_start(variant, imitator_start, start, start_margin)
+        self._setup_episode_length(commands, max_episode_steps)
+        self._setup_embodiment(embodiment_factory)
+        self._setup_properties(variant)
+        self._setup_action_space()
+        n_prop = self._setup_observation_space()
+        self._setup_step_caches(n_prop)
+        self._setup_episode_state()
+
+    # ---------------------------------------------------------- construction
+    def _setup_rendering(self, obs_mode: str, pixel_size: int | tuple[int, int],
+                         render_mode: str | None) -> None:
+        """The observation mode, pixel size and render mode."""
         #: ``"state"``, ``"pixels"`` or ``"state+pixels"`` (:mod:`alice_gym.envs.pixels`)
         self.obs_mode = check_obs_mode(obs_mode)
         #: ``(height, width)`` of the pixel observation
@@ -294,6 +321,10 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
                 argument="render_mode",
             )
         self.render_mode = render_mode
+
+    def _setup_tolerances(self, position_tolerance: float, angle_tolerance: float,
+                          angle_weight: float | None) -> None:
+        """The sub-goal tolerances and the reward's angle weight (metres per radian)."""
         self.position_tolerance = check_range(position_tolerance, "position_tolerance", 0.0,
                                               MAX_POSITION_TOLERANCE, unit="m", low_open=True)
         self.angle_tolerance = check_range(angle_tolerance, "angle_tolerance", 0.0, math.pi,
@@ -304,24 +335,39 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
             if angle_weight is not None else self.position_tolerance / self.angle_tolerance
         )
 
-        name, demo, start, workspace, intended, default_granularity = _resolve_scenario(scenario)
-        variant = check_variant(variant)
+    def _setup_variant(self, variant: str | None,
+                       imitator_start: str | NDArray[np.floating[Any]] | None
+                       ) -> str | NDArray[np.floating[Any]] | None:
+        """The (checked) variant's aspects; returns the imitator start it implies."""
         #: what the variant changes per episode (:data:`alice_gym.envs.variants.VARIANT_ASPECTS`)
         self.variant_aspects: frozenset[str] = VARIANT_ASPECTS[variant or "Demo"]
-        imitator_start = variant_start_mode(variant, imitator_start)  # a conflict raises
+        return variant_start_mode(variant, imitator_start)
+
+    def _count_variant(self, scenario: Any, variant: str | None, resolved: _Resolved
+                       ) -> tuple[Any, _Resolved]:
+        """``(source, resolved)``: at TestCount, the family at another block count where it
+        has one, else ``scenario`` itself and its resolution unchanged."""
         if "count" in self.variant_aspects:  # TestCount: the family at another block count
             counted = _count_scenario(scenario, required=variant == "TestCount")
             if counted is not None:
-                name, demo, start, workspace, intended, default_granularity = (
-                    _resolve_scenario(counted))
+                return counted, _resolve_scenario(counted)
+        return scenario, resolved
+
+    def _setup_demonstration(self, resolved: _Resolved
+                             ) -> tuple[NDArray[np.float64], str | None, str]:
+        """The scenario's demonstration and objects; returns its imitator start, intended
+        spec and default granularity."""
+        name, demo, start, workspace, intended, default_granularity = resolved
         self.scenario_name = name
         self.demonstration = demo
         self.workspace = workspace
         self.objects: tuple[str, ...] = tuple(demo.objects)
         self.footprints = np.asarray(demo.footprints, dtype=np.float64)
-        n = len(self.objects)
-        self.n_objects = n
+        self.n_objects = len(self.objects)
+        return start, intended, default_granularity
 
+    def _setup_subgoals(self, granularity: str | None, default_granularity: str) -> None:
+        """The granularity and the demonstration's sub-goals at it."""
         if granularity is None:
             granularity = default_granularity
         if granularity not in GRANULARITIES:
@@ -330,25 +376,32 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
                 argument="granularity",
             )
         self.granularity = granularity
-        self.subgoals: Subgoals = extract_subgoals(demo, granularity=granularity)
+        self.subgoals: Subgoals = extract_subgoals(self.demonstration, granularity=granularity)
         self._n_subgoals = len(self.subgoals)
+
+    def _setup_metrics(self, metrics: str | MetricSpec | None, intended: str | None,
+                       source: Any) -> None:
+        """The metric spec (given, inferred from ``source``'s demonstrations, the scenario's
+        intended one or :attr:`default_metrics`), its correspondence class and order."""
         #: metrics="infer": the alice_gym.inference.MetricInference behind metric_spec, else None
         self.inferred_metrics: Any = None
         if isinstance(metrics, str) and metrics.strip() == "infer":
-            source = counted if "count" in self.variant_aspects and counted is not None \
-                else scenario
-            self.inferred_metrics = _infer_scenario_metrics(source, granularity)
+            self.inferred_metrics = _infer_scenario_metrics(source, self.granularity)
             metrics = self.inferred_metrics.spec
         #: the spec came from the scenario (inferred, or a family's intended one): on a body
-        #: that cannot match orientation only its displacement terms are kept (below)
+        #: that cannot match orientation only its displacement terms are kept (_setup_embodiment)
         self._spec_from_scenario = metrics is None and intended is not None or \
             self.inferred_metrics is not None
         if metrics is None:
             metrics = intended if intended is not None else self.default_metrics
         self.metric_spec: MetricSpec = parse_metrics(metrics, self.objects)
-        self.correspondence_class = classify(self.metric_spec, granularity)
+        self.correspondence_class = classify(self.metric_spec, self.granularity)
         self._order = solve_order(self.metric_spec)
 
+    def _setup_start(self, variant: str | None,
+                     imitator_start: str | NDArray[np.floating[Any]] | None,
+                     start: NDArray[np.float64], start_margin: float) -> None:
+        """The start mode and fixed start, the random starts' margin and the variant's name."""
         jitter = variant == "TestJitter"  # the scenario's start, perturbed per episode
         if jitter:
             imitator_start = "scenario"
@@ -364,8 +417,10 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
             self._fixed_start = start
         else:
             self.start_mode = "fixed"
-            self._fixed_start = check_poses_array(imitator_start, n, ndim=2, argument="imitator_start")
-            problems = configuration_problems(self._fixed_start, self.footprints, self.objects, workspace)
+            self._fixed_start = check_poses_array(imitator_start, self.n_objects, ndim=2,
+                                                  argument="imitator_start")
+            problems = configuration_problems(self._fixed_start, self.footprints, self.objects,
+                                              self.workspace)
             if problems:
                 raise ConfigurationError("; ".join(problems), argument="imitator_start")
         self.start_margin = check_range(start_margin, "start_margin", 0.0, MAX_START_MARGIN,
@@ -377,20 +432,28 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
         self.variant: str | None = variant if variant is not None else (
             {"scenario": "Demo", "random": "TestStart"}.get(self.start_mode))
 
+    def _setup_episode_length(self, commands: bool, max_episode_steps: int | None) -> None:
+        """The control level and the episode's step limit (default per sub-goal)."""
         self._commands = bool(commands)
         if max_episode_steps is None:
             max_episode_steps = self.default_sequence_length * max(1, self._n_subgoals)
         self.max_episode_steps = check_range(max_episode_steps, "max_episode_steps", 1,
                                              MAX_EPISODE_STEPS, integer=True)
 
-        self.embodiment = embodiment_factory(self.objects, self.footprints, workspace)
+    def _setup_embodiment(self, embodiment_factory: Callable[
+            [tuple[str, ...], NDArray[np.float64], Workspace], Embodiment]) -> None:
+        """The embodiment, with the scenario's spec reduced to what it can match."""
+        self.embodiment = embodiment_factory(self.objects, self.footprints, self.workspace)
         if self._spec_from_scenario and self.metric_spec.uses_angle and \
                 not _matches_angles(self.embodiment):  # keep the displacement terms
             self.metric_spec = parse_metrics(displacement_spec(self.metric_spec, self.objects),
                                              self.objects)
-            self.correspondence_class = classify(self.metric_spec, granularity)
+            self.correspondence_class = classify(self.metric_spec, self.granularity)
             self._order = solve_order(self.metric_spec)
         self._check_aspects()
+
+    def _setup_properties(self, variant: str | None) -> None:
+        """The embodiment's default physical properties, which the variant may need."""
         props = getattr(self.embodiment, "physical_properties", None)
         #: the embodiment's default physical properties (TestFootprint and TestDynamics draw
         #: around them) and this episode's; empty for a body without them
@@ -402,6 +465,8 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
                 f"variant={variant!r} needs an embodiment with physical properties; the "
                 f"{self.embodiment.name} platform has none", argument="variant")
 
+    def _setup_action_space(self) -> None:
+        """The command layer (at ``control="commands"``) and the action space."""
         #: the command layer at ``control="commands"`` (one command per step), else None
         self.command_layer: CommandLayer | None = None
         if self._commands:
@@ -411,6 +476,10 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
             low = np.asarray(self.embodiment.action_low, dtype=np.float32)
             high = np.asarray(self.embodiment.action_high, dtype=np.float32)
         self.action_space = spaces.Box(low=low, high=high, dtype=np.float32)
+
+    def _setup_observation_space(self) -> int:
+        """The observation space (and the pixel observer); returns the proprioception size."""
+        n = self.n_objects
         goal_low = np.tile(np.array([_XY_LOW, _XY_LOW, -1.0, -1.0], dtype=np.float32), n)
         goal_high = np.tile(np.array([_XY_HIGH, _XY_HIGH, 1.0, 1.0], dtype=np.float32), n)
         p_low, p_high = self.embodiment.proprioception_bounds
@@ -432,12 +501,18 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
         ), self.obs_mode, self.pixel_size)
         if self.obs_mode != "state":  # the renderer itself is made at the first observation
             self._pixels = PixelObserver(self.embodiment, self.obs_mode, self.pixel_size)
+        return len(p_low)
+
+    def _setup_step_caches(self, n_prop: int) -> None:
+        """What step and the observations look up: the error function, the action bounds,
+        the observation's sizes and the model's effect per sub-goal."""
+        n = self.n_objects
         self._err_fn = self.metric_spec.error_function()
         self._action_shape = self.action_space.shape
         self._action_low = self.action_space.low
         self._action_high = self.action_space.high
-        self._n_prop = len(p_low)
-        self._obs_size = len(obs_low)
+        self._n_prop = n_prop
+        self._obs_size = len(self._obs_low)
         model = self.subgoals.poses
         previous = np.concatenate([model[:1], model[:-1]])
         dtheta = model[..., 2] - previous[..., 2]
@@ -449,6 +524,10 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
         self._aspects = list(zip(*(m.tolist() for m in self.metric_spec.aspect_masks())))
         self._desired = np.zeros(4 * n, dtype=np.float32)
         self._desired_list = self._desired.tolist()
+
+    def _setup_episode_state(self) -> None:
+        """The episode's state before the first reset."""
+        n = self.n_objects
         self._k = 0
         self._steps = 0
         self._targets = np.zeros((n, 3))
