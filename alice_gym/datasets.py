@@ -73,6 +73,7 @@ from typing import Any
 
 import numpy as np
 
+from alice_gym.alice.generators import MechanismPolicy
 from alice_gym.errors import AliceGymError, ConfigurationError, choices_text
 
 __all__ = ["create_dataset", "load_dataset", "parse_dataset_id", "dataset_path",
@@ -243,43 +244,6 @@ def _columns(infos: Sequence[dict[str, Any]], schema: dict[str, Any]) -> dict[st
 # ------------------------------------------------------------------- episodes
 
 
-class _Proposer:
-    """Actions from a mechanism for the environment's own episode (see the module docs)."""
-
-    def __init__(self, mechanism: Any, env: Any, rng: np.random.Generator, attempts: int) -> None:
-        self.mechanism = mechanism
-        self.env = env
-        self.rng = rng
-        self.attempts = attempts
-        self._k = -1
-        self._tries = 0
-        self._queue: list[Any] = []
-
-    def next_action(self) -> Any:
-        """The next action, or None when the mechanism has used up its attempts."""
-        from alice_gym.alice.generators import Situation
-
-        u = self.env
-        k = u.subgoal_index
-        if k >= len(u.subgoals):
-            return None
-        if k != self._k:
-            self._k, self._tries, self._queue = k, 0, []
-        if not self._queue:
-            if self._tries >= self.attempts:
-                return None
-            self._tries += 1
-            situation = Situation(observation=u.observe(), snapshot=u.get_state(), subgoal=k,
-                                  targets=u.targets, rng=self.rng,
-                                  max_steps=int(u.default_sequence_length))
-            seq = np.asarray(self.mechanism.propose(u, situation), dtype=np.float32)
-            u.set_state(situation.snapshot)
-            self._queue = list(seq)
-            if not self._queue:
-                return None
-        return self._queue.pop(0)
-
-
 def _episode(env: Any, mechanism: Any, seed: int, attempts: int) -> dict[str, Any]:
     """Collect one episode: the step data and what the metadata records of it."""
     from alice_gym.score import episode_score
@@ -294,7 +258,7 @@ def _episode(env: Any, mechanism: Any, seed: int, attempts: int) -> dict[str, An
     observations = [obs]
     infos = [info]
     actions, rewards, terminations, truncations = [], [], [], []
-    proposer = _Proposer(mechanism, u, np.random.default_rng(seed), attempts)
+    proposer = MechanismPolicy(u, mechanism, np.random.default_rng(seed), attempts)
     gave_up = False
     while True:
         action = proposer.next_action()

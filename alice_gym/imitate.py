@@ -82,38 +82,17 @@ def resample(times: NDArray[np.float64], poses: NDArray[np.float64], rate_hz: fl
 
 
 class _MechanismController:
-    """Drives an environment with a generating mechanism, one sub-goal at a time."""
+    """Drives an environment with a generating mechanism, one sub-goal at a time
+    (:class:`alice_gym.alice.generators.MechanismPolicy` behind the controllers' ``act``)."""
 
     def __init__(self, env: Any, mechanism: Any, *, attempts: int = 3, seed: int = 0) -> None:
-        self.env = env
-        self.mechanism = mechanism
-        self.attempts = attempts
-        self.rng = np.random.default_rng(seed)
-        self.max_steps = int(getattr(env, "steps_per_subgoal", 200))
-        self._k = -1
-        self._tries = 0
-        self._queue: list[NDArray[np.float32]] = []
+        from alice_gym.alice.generators import MechanismPolicy
+
+        self.policy = MechanismPolicy(env, mechanism, np.random.default_rng(seed), attempts)
 
     def act(self, embodiment: Any) -> NDArray[np.float32] | None:
         """The next action, or None when every sub-goal is done or attempts ran out."""
-        from alice_gym.alice.generators import Situation
-
-        env = self.env
-        k = env.subgoal_index
-        if k >= len(env.subgoals):
-            return None
-        if k != self._k:
-            self._k, self._tries, self._queue = k, 0, []
-        if not self._queue:
-            if self._tries >= self.attempts:
-                return None
-            self._tries += 1
-            situation = Situation(observation=env.observe(), snapshot=env.get_state(), subgoal=k,
-                                  targets=env.targets, rng=self.rng, max_steps=self.max_steps)
-            self._queue = list(np.asarray(self.mechanism.propose(env, situation), np.float32))
-            if not self._queue:
-                return None
-        return self._queue.pop(0)
+        return self.policy.next_action()
 
 
 def _capture(objects: tuple[str, ...], times: NDArray[np.float64], poses: NDArray[np.float64],

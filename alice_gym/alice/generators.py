@@ -46,6 +46,7 @@ from alice_gym.errors import ConfigurationError, WorkspaceError, choices_text
 
 __all__ = [
     "GeneratingMechanism",
+    "MechanismPolicy",
     "Situation",
     "AnalyticMechanism",
     "RandomMechanism",
@@ -517,6 +518,50 @@ class RandomSearchMechanism:
             if not chosen or warm_value <= value:
                 result = np.asarray(warm, dtype=np.float64)
         return _as_sequence(env, result)
+
+
+class MechanismPolicy:
+    """A generating mechanism as a step-by-step policy in the environment's own episode.
+
+    At each new sub-goal it asks the mechanism for a sequence from the current
+    state (at most ``env.default_sequence_length`` actions), restores the
+    snapshot the proposal started from, and plays the sequence; a sequence that
+    runs out before the environment moves on to the next sub-goal is proposed
+    again from where it ended, up to ``attempts`` times per sub-goal.  Used by
+    ``alice-gym imitate --controller NAME`` and by the datasets' episodes.
+    """
+
+    def __init__(self, env: Any, mechanism: GeneratingMechanism, rng: np.random.Generator,
+                 attempts: int = 3) -> None:
+        self.env = env
+        self.mechanism = mechanism
+        self.rng = rng
+        self.attempts = attempts
+        self._k = -1
+        self._tries = 0
+        self._queue: list[NDArray[np.float32]] = []
+
+    def next_action(self) -> NDArray[np.float32] | None:
+        """The next action, or None once every sub-goal is done or the attempts ran out."""
+        env = self.env
+        k = env.subgoal_index
+        if k >= len(env.subgoals):
+            return None
+        if k != self._k:
+            self._k, self._tries, self._queue = k, 0, []
+        if not self._queue:
+            if self._tries >= self.attempts:
+                return None
+            self._tries += 1
+            situation = Situation(observation=env.observe(), snapshot=env.get_state(), subgoal=k,
+                                  targets=env.targets, rng=self.rng,
+                                  max_steps=int(env.default_sequence_length))
+            seq = np.asarray(self.mechanism.propose(env, situation), dtype=np.float32)
+            env.set_state(situation.snapshot)
+            self._queue = list(seq)
+            if not self._queue:
+                return None
+        return self._queue.pop(0)
 
 
 class AnalyticMechanism:
