@@ -29,6 +29,7 @@ __all__ = [
     "snapshot_array",
     "snapshot_int",
     "finite_array",
+    "check_masses_and_frictions",
 ]
 
 #: Effect aspects an embodiment may be able to match.
@@ -97,6 +98,29 @@ def snapshot_keys(state: Any, keys: Sequence[str], what: str, argument: str = "s
         raise InputError(f"not a snapshot of this {what}: missing key(s) "
                          f"{', '.join(repr(k) for k in missing)} (expected {listed})",
                          argument=argument)
+
+
+#: the range of a body's mass (kg) and of a friction coefficient that physical properties accept
+MAX_MASS = 100.0
+MAX_FRICTION = 10.0
+
+
+def check_masses_and_frictions(properties: dict[str, NDArray[np.float64]],
+                               frictions: Sequence[str], argument: str) -> None:
+    """``properties["masses"]`` in ``(0, 100]`` kg and each of ``frictions`` in ``[0, 10]``
+    (the variants' physical properties, :mod:`alice_gym.envs.variants`).
+
+    Raises:
+        InputError: naming ``argument``, the key, its range and the values given.
+    """
+    masses = properties["masses"]
+    if not np.all((masses > 0.0) & (masses <= MAX_MASS)):
+        raise InputError(f"'masses' must be in (0, {MAX_MASS:g}] kg, got {masses.tolist()}",
+                         argument=argument)
+    for key in frictions:
+        if not np.all((properties[key] >= 0.0) & (properties[key] <= MAX_FRICTION)):
+            raise InputError(f"{key!r} must be in [0, {MAX_FRICTION:g}], got "
+                             f"{np.ravel(properties[key]).tolist()}", argument=argument)
 
 
 def finite_array(value: Any, shape: tuple[int, ...], argument: str, *, prefix: str = "",

@@ -67,6 +67,7 @@ from alice_gym.angles import wrap_angle
 from alice_gym.embodiments.base import (
     Embodiment,
     ScriptedController,
+    check_masses_and_frictions,
     check_range,
     finite_array,
     snapshot_array,
@@ -425,13 +426,7 @@ class ManipulatorEmbodiment(Embodiment):
         if not np.all((fp > 0.0) & (fp <= MAX_BLOCK_SIZE)):
             raise InputError(f"'footprints' sides must be in (0, {fmt(MAX_BLOCK_SIZE)}] m, got "
                              f"{fp.tolist()}", argument=argument)
-        if not np.all((out["masses"] > 0.0) & (out["masses"] <= 100.0)):
-            raise InputError(f"'masses' must be in (0, 100] kg, got {out['masses'].tolist()}",
-                             argument=argument)
-        for key in ("block_friction", "table_friction"):
-            if not np.all((out[key] >= 0.0) & (out[key] <= 10.0)):
-                raise InputError(f"{key!r} must be in [0, 10], got {np.ravel(out[key]).tolist()}",
-                                 argument=argument)
+        check_masses_and_frictions(out, ("block_friction", "table_friction"), argument)
         return out
 
     def set_physical_properties(self, properties: Any) -> None:

@@ -65,6 +65,7 @@ from alice_gym.embodiments.base import (
     Embodiment,
     ScriptedController,
     check_flag,
+    check_masses_and_frictions,
     check_range,
     finite_array,
     snapshot_array,
@@ -470,13 +471,7 @@ class RobotsEmbodiment(Embodiment):
         if not lowest <= size <= highest:
             raise InputError(f"'size' must be in [{lowest:g}, {highest:g}] m (on this table, "
                              f"without tunnelling), got {size:g}", argument=argument)
-        if not np.all((out["masses"] > 0.0) & (out["masses"] <= 100.0)):
-            raise InputError(f"'masses' must be in (0, 100] kg, got {out['masses'].tolist()}",
-                             argument=argument)
-        for key in ("wheel_friction", "body_friction"):
-            if not np.all((out[key] >= 0.0) & (out[key] <= 10.0)):
-                raise InputError(f"{key!r} must be in [0, 10], got {out[key].tolist()}",
-                                 argument=argument)
+        check_masses_and_frictions(out, ("wheel_friction", "body_friction"), argument)
         return out
 
     def set_physical_properties(self, properties: Any) -> None:
