@@ -747,7 +747,8 @@ class PerBlockVecEnv(VecEnv):
                                                                           env_done)
         out: dict[str, Any] = {"reach": reach, "disturb": disturb, "held": bool(held),
                                "fault": fault, "is_success": bool(block_done),
-                               "env_is_success": bool(info.get("is_success", False))}
+                               "env_is_success": bool(info.get("is_success", False)),
+                               "sim_steps": int(info.get("sim_steps", 1))}
         done = sub_terminated or sub_truncated
         if done:
             out["TimeLimit.truncated"] = bool(sub_truncated)

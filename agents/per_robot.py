@@ -110,7 +110,8 @@ class PerRobotVecEnv(VecEnv):
         done = bool(terminated or truncated)
         infos: list[dict[str, Any]] = [
             {"is_success": bool(info.get("is_success", False)),
-             "TimeLimit.truncated": bool(truncated and not terminated)} for _ in range(self.n)]
+             "TimeLimit.truncated": bool(truncated and not terminated),
+             "sim_steps": int(info.get("sim_steps", 1))} for _ in range(self.n)]
         if done:
             for i in range(self.n):
                 infos[i]["terminal_observation"] = {k: v[i] for k, v in split.items()}

@@ -71,3 +71,22 @@ def test_per_robot_rejected_on_the_manipulator(tmp_path: Path,
     assert train.main(["--env", "Jabberwocky-Manipulator-v0", "--algo", "sac", "--out",
                        str(tmp_path), "--timesteps", "10", "--hyperparams", "per_robot=true"]) == 2
     assert "per_robot applies to Jabberwocky-Robots-v0 only" in capsys.readouterr().err
+
+
+def test_per_robot_view_counts_the_physics_steps_of_commands(tmp_path: Path) -> None:
+    """At command level one environment step runs many physics steps: the per-robot view
+    passes ``info["sim_steps"]`` on, so eval.csv counts them (not one per step)."""
+    from agents import train
+
+    out = tmp_path / "run"
+    argv = ["--env", "Jabberwocky-Robots-v0", "--algo", "sac", "--her", "--timesteps", "40",
+            "--out", str(out), "--env-kwargs", json.dumps({"control": "commands",
+                                                           "imitator_start": "random"}),
+            "--eval-freq", "20", "--eval-episodes", "1", "--final-eval-episodes", "1",
+            "--no-progress", "--hyperparams", "per_robot=true", "learning_starts=30",
+            "batch_size=8", "buffer_size=500", "policy_kwargs={net_arch: [8]}"]
+    assert train.main(argv) == 0
+    rows = (out / "eval.csv").read_text().splitlines()
+    steps = [int(r.split(",")[0]) for r in rows[1:3]]
+    sim = [int(r.split(",")[1]) for r in rows[1:3]]
+    assert steps == [20, 40] and sim[0] > 5 * steps[0] and sim[1] > sim[0]
