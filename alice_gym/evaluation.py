@@ -203,6 +203,9 @@ class EvaluationReport:
         episodes: one :class:`EpisodeResult` per episode, in order.
         wall_time: seconds the evaluation took (the only figure that varies
             between identical runs).
+        confidence: the level of the success rate's Wilson interval.
+        metrics: the spec the environment imitated, as a spec string (for
+            ``metrics="infer"`` the inferred spec, not the word).
     """
 
     agent: str
@@ -216,6 +219,8 @@ class EvaluationReport:
     episodes: tuple[EpisodeResult, ...]
     wall_time: float = 0.0
     confidence: float = field(default=CONFIDENCE)
+    #: the metric spec the environment imitated (with ``metrics="infer"``: the inferred one)
+    metrics: str = ""
 
     def __post_init__(self) -> None:
         if not self.episodes:
@@ -329,6 +334,7 @@ class EvaluationReport:
             "format": EVALUATION_FORMAT, "version": EVALUATION_VERSION,
             "agent": self.agent, "agent_kind": self.agent_kind, "env_id": self.env_id,
             "env_kwargs": self.env_kwargs, "scenario": self.scenario, "variant": self.variant,
+            "metrics": self.metrics,
             "episodes": self.n_episodes, "seed": self.seed, "deterministic": self.deterministic,
             **self.summary(),
             "wall_time": round(self.wall_time, 3),
@@ -648,7 +654,8 @@ def evaluate_env(agent: Any, env: Any, *, episodes: int = 10, seed: int = 0,
         agent=resolved.name, agent_kind=resolved.kind, env_id=env_id,
         env_kwargs=_jsonable(kwargs), scenario=getattr(u, "scenario_name", None),
         variant=variant, seed=seed, deterministic=bool(deterministic),
-        episodes=tuple(results), wall_time=time.perf_counter() - t0)  # fmt: skip
+        episodes=tuple(results), wall_time=time.perf_counter() - t0,
+        metrics=u.metric_spec.to_string())  # fmt: skip
 
 
 def resolve_env_id(env_id: str) -> str:

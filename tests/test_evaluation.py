@@ -307,3 +307,12 @@ def test_report_figures_from_episodes():
     with pytest.raises(ConfigurationError):
         EvaluationReport(agent="a", agent_kind="policy", env_id=ROBOTS, env_kwargs={},
                          scenario=None, variant=None, seed=0, deterministic=True, episodes=())
+
+
+def test_the_report_names_the_spec_imitated_even_when_inferred() -> None:
+    """``metrics="infer"``: the report (and its JSON) holds the inferred spec, not the word."""
+    report = alice_gym.evaluate("analytic", "robots", scenario="swap:demonstrations=3",
+                                episodes=1, seed=0, metrics="infer", control="commands")
+    env = gym.make("Jabberwocky-Robots-v0", scenario="swap:demonstrations=3", metrics="infer")
+    assert report.metrics == env.unwrapped.metric_spec.to_string() != "infer"
+    assert report.to_dict()["metrics"] == report.metrics
