@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import warnings
 
 import gymnasium as gym
 import numpy as np
@@ -24,13 +23,9 @@ def make(env_id: str, **kw):
 
 
 @pytest.mark.parametrize("env_id", IDS)
-def test_both_checkers_pass(env_id):
+def test_both_checkers_pass(env_id, sb3_check):
     gym_check_env(make(env_id), skip_render_check=True)
-    checker = pytest.importorskip("stable_baselines3.common.env_checker")
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        checker.check_env(make(env_id), warn=True)
-    assert not [w for w in caught if "stable_baselines3" in (w.filename or "")]
+    sb3_check(make(env_id))
 
 
 @pytest.mark.parametrize("env_id", IDS)

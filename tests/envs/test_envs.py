@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 import pickle
-import warnings
 
 import gymnasium as gym
 import numpy as np
@@ -16,9 +15,6 @@ from alice_gym.envs import ENV_IDS
 from alice_gym.errors import ConfigurationError, InputError
 
 IDS = sorted(ENV_IDS)
-# Warnings SB3's checker may raise that are deliberate here (documented allow-list):
-#  - none so far: Box spaces are symmetric [-1, 1] actions and float32 observations.
-SB3_ALLOWED: tuple[str, ...] = ()
 
 
 def _make(env_id: str, **kw):
@@ -33,16 +29,9 @@ def test_gymnasium_check_env(env_id):
 
 
 @pytest.mark.parametrize("env_id", IDS)
-def test_sb3_check_env(env_id):
-    sb3_env_checker = pytest.importorskip("stable_baselines3.common.env_checker")
+def test_sb3_check_env(env_id, sb3_check):
     env = _make(env_id).unwrapped
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        sb3_env_checker.check_env(env, warn=True)
-    unexpected = [str(w.message) for w in caught
-                  if not any(a in str(w.message) for a in SB3_ALLOWED)
-                  and "stable_baselines3" in (w.filename or "")]
-    assert not unexpected, unexpected
+    sb3_check(env)
     env.close()
 
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import pickle
-import warnings
 
 import gymnasium as gym
 import numpy as np
@@ -18,9 +17,6 @@ from alice_gym.errors import ConfigurationError
 
 IDS = sorted(ENV_IDS)
 PIXEL_MODES = ("pixels", "state+pixels")
-# Warnings SB3's checker may raise that are deliberate here: none (the images
-# are 96 x 96 uint8 in [0, 255], the Dict is flat).
-SB3_ALLOWED: tuple[str, ...] = ()
 # A start away from the arm's home corner: x, y, theta per object (report order).
 START = np.array([[0.40, 0.40, 0.3], [0.40, 0.10, 0.0], [0.25, 0.25, 1.0]])
 
@@ -97,16 +93,9 @@ def test_gymnasium_check_env(env_id, mode):
 
 @pytest.mark.parametrize("env_id", IDS)
 @pytest.mark.parametrize("mode", PIXEL_MODES)
-def test_sb3_check_env(env_id, mode):
-    sb3_env_checker = pytest.importorskip("stable_baselines3.common.env_checker")
+def test_sb3_check_env(env_id, mode, sb3_check):
     env = _make(env_id, obs_mode=mode)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        sb3_env_checker.check_env(env, warn=True)
-    unexpected = [str(w.message) for w in caught
-                  if not any(a in str(w.message) for a in SB3_ALLOWED)
-                  and "stable_baselines3" in (w.filename or "")]
-    assert not unexpected, unexpected
+    sb3_check(env)
     env.close()
 
 

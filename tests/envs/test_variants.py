@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import math
-import warnings
 
 import gymnasium as gym
 import numpy as np
@@ -56,16 +55,11 @@ def _same(a, b):
 @pytest.mark.parametrize("control", [None, "commands"])
 @pytest.mark.parametrize("variant", REPORT_VARIANTS)
 @pytest.mark.parametrize("env_id", IDS)
-def test_both_checkers_pass(env_id, variant, control):
-    sb3_env_checker = pytest.importorskip("stable_baselines3.common.env_checker")
+def test_both_checkers_pass(env_id, variant, control, sb3_check):
     kw = {"variant": variant} if control is None else {"variant": variant, "control": control}
     env = _make(env_id, **kw)
     gym_check_env(env, skip_render_check=True)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        sb3_env_checker.check_env(env, warn=True)
-    unexpected = [str(w.message) for w in caught if "stable_baselines3" in (w.filename or "")]
-    assert not unexpected, unexpected
+    sb3_check(env)
     env.close()
 
 
