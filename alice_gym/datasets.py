@@ -74,6 +74,7 @@ from typing import Any
 import numpy as np
 
 from alice_gym.alice.generators import MechanismPolicy
+from alice_gym.embodiments.base import check_range
 from alice_gym.errors import AliceGymError, ConfigurationError, choices_text
 
 __all__ = ["create_dataset", "load_dataset", "parse_dataset_id", "dataset_path",
@@ -298,12 +299,6 @@ def _stack_observations(observations: list[Any]) -> Any:
 # ------------------------------------------------------------------- create
 
 
-def _check_count(value: Any, argument: str, low: int, high: int) -> int:
-    if (isinstance(value, bool) or not isinstance(value, (int, np.integer))
-            or not low <= value <= high):
-        raise ConfigurationError(f"must be an integer in {low}..{high}, got {value!r}",
-                                 argument=argument)
-    return int(value)
 
 
 @dataclass(frozen=True)
@@ -339,9 +334,9 @@ class DatasetRequest:
         if not isinstance(self.scenario, str) or not scenarios.is_spec(self.scenario):
             raise ConfigurationError(f"unknown scenario {self.scenario!r:.80}; valid: "
                                      f"{choices_text(scenarios.names())}", argument="scenario")
-        episodes = _check_count(self.episodes, "episodes", 1, MAX_EPISODES)
-        seed = _check_count(self.seed, "seed", 0, MAX_SEED - episodes + 1)
-        attempts = _check_count(self.attempts, "attempts", 1, MAX_ATTEMPTS)
+        episodes = check_range(self.episodes, "episodes", 1, MAX_EPISODES, integer=True)
+        seed = check_range(self.seed, "seed", 0, MAX_SEED - episodes + 1, integer=True)
+        attempts = check_range(self.attempts, "attempts", 1, MAX_ATTEMPTS, integer=True)
         return replace(self, episodes=episodes, seed=seed, attempts=attempts)
 
     def mechanisms(self) -> list[Any]:

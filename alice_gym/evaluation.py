@@ -66,6 +66,7 @@ from typing import Any
 
 import numpy as np
 
+from alice_gym.embodiments.base import check_range
 from alice_gym.errors import AliceGymError, ConfigurationError, choices_text
 from alice_gym.score import SCORE_VERSION, episode_score
 
@@ -108,8 +109,8 @@ def wilson_interval(successes: int, trials: int, confidence: float = CONFIDENCE
         ConfigurationError: ``trials`` not an integer >= 1, ``successes`` not an
             integer in ``0..trials``, ``confidence`` not in (0, 1).
     """
-    n = _integer(trials, "trials", 1)
-    k = _integer(successes, "successes", 0, n)
+    n = check_range(trials, "trials", 1, math.inf, integer=True)
+    k = check_range(successes, "successes", 0, n, integer=True)
     if (isinstance(confidence, bool) or not isinstance(confidence, (int, float))
             or not 0.0 < float(confidence) < 1.0):
         raise ConfigurationError(f"must be a number in (0, 1), got {confidence!r}",
@@ -124,13 +125,6 @@ def wilson_interval(successes: int, trials: int, confidence: float = CONFIDENCE
     return lo, hi
 
 
-def _integer(value: Any, argument: str, low: int, high: int | None = None) -> int:
-    """``value`` as an int in ``[low, high]`` (numpy integers accepted, booleans not)."""
-    if (isinstance(value, bool) or not isinstance(value, (int, np.integer))
-            or value < low or (high is not None and value > high)):
-        where = f">= {low}" if high is None else f"in {low}..{high}"
-        raise ConfigurationError(f"must be an integer {where}, got {value!r}", argument=argument)
-    return int(value)
 
 
 # --------------------------------------------------------------------- results
@@ -610,8 +604,8 @@ def evaluate_env(agent: Any, env: Any, *, episodes: int = 10, seed: int = 0,
         ConfigurationError: a bad argument (named), or a mechanism that cannot
             act on ``env`` (its ``check(env)`` fails).
     """
-    episodes = _integer(episodes, "episodes", 1, MAX_EPISODES)
-    seed = _integer(seed, "seed", 0, MAX_SEED)
+    episodes = check_range(episodes, "episodes", 1, MAX_EPISODES, integer=True)
+    seed = check_range(seed, "seed", 0, MAX_SEED, integer=True)
     resolved = _resolve_agent(agent)
     u = _check_env(env)
     if resolved.kind == "mechanism":
@@ -729,8 +723,8 @@ def evaluate(agent: Any, env_id: str, *, scenario: Any = None, variant: str | No
         ConfigurationError: a bad argument, named, with the valid choices where
             there is a fixed set (checked before the environment is made).
     """
-    episodes = _integer(episodes, "episodes", 1, MAX_EPISODES)
-    seed = _integer(seed, "seed", 0, MAX_SEED)
+    episodes = check_range(episodes, "episodes", 1, MAX_EPISODES, integer=True)
+    seed = check_range(seed, "seed", 0, MAX_SEED, integer=True)
     resolved = _resolve_agent(agent)
     env = make_evaluation_env(env_id, scenario=scenario, variant=variant, **env_kwargs)
     try:
