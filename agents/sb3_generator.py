@@ -198,6 +198,25 @@ def model_policy(model: Any, path: Path, env: Any, config: dict[str, Any]) -> An
         except (TypeError, ValueError) as exc:
             raise ConfigurationError(f"bad per_block_kwargs: {exc}",
                                      path=path.parent / "config.json") from exc
+    if config.get("per_block_commands"):
+        from agents.per_block_commands import (
+            DEFAULT_DEAD_ZONE,
+            DEFAULT_SCALE,
+            PerBlockCommandPolicy,
+            command_block_spaces,
+        )
+
+        if platform != "manipulator":
+            raise ConfigurationError(f"the per-block command model {str(path)!r} acts on the "
+                                     f"manipulator platform, not {platform!r}", argument="path")
+        kwargs = config.get("per_block_commands_kwargs") or {}
+        if not isinstance(kwargs, dict):
+            raise ConfigurationError("bad per_block_commands_kwargs: must be an object, got "
+                                     f"{kwargs!r:.60}", path=path.parent / "config.json")
+        _require_view(model, path, command_block_spaces(n)[0], "blocks", n)
+        scale = config_number(kwargs, "scale", DEFAULT_SCALE, path)
+        dead_zone = config_number(kwargs, "dead_zone", DEFAULT_DEAD_ZONE, path)
+        return PerBlockCommandPolicy(model, env, scale, dead_zone)
     model_obs, env_obs = model.observation_space, env.observation_space
     for key, space in model_obs.spaces.items():
         if key not in env_obs.spaces or env_obs.spaces[key].shape != space.shape:

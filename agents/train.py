@@ -82,7 +82,7 @@ ZOO_KEYS = ("n_timesteps", "policy", "env_kwargs", "n_envs", "env_wrapper", "vec
 #: ... and agents.train's shorthands for them, for ``--hyperparams KEY=VALUE`` (plus
 #: ``per_block_<option>``, :data:`PER_BLOCK_SHORTHANDS`); the shipped YAML files use the Zoo's form
 SHORTHAND_KEYS = ("her_kwargs", "feasible_starts", "per_robot", "per_robot_scale", "per_block",
-                  "scripted_episodes", "action_noise")
+                  "per_block_commands", "scripted_episodes", "action_noise")
 
 
 class TrainConfigurationError(ConfigurationError):
@@ -534,11 +534,12 @@ def make_callbacks(model_env_steps: int, args: argparse.Namespace, eval_env: gym
 
         fields = ("timesteps", "sim_steps", "success_rate", "mean_final_metric",
                   "mean_episode_length", "feasible_fraction", "success_rate_feasible",
-                  "mean_objects_within_tolerance", "wall_time")
+                  "mean_objects_within_tolerance", "wall_time", "env_steps")
 
         def _on_training_start(self) -> None:
             self.t0 = time.perf_counter()
             self.sim_steps = 0.0  # physics control steps of the learner's environment steps
+            self.env_steps = 0.0  # the real environment's steps (a view's step may take several)
             self.next_eval = args.eval_freq
             self.best = -1.0
             with open(out / "eval.csv", "w", newline="") as fh:
@@ -547,6 +548,7 @@ def make_callbacks(model_env_steps: int, args: argparse.Namespace, eval_env: gym
         def record(self, episodes: int) -> dict[str, float]:
             policy = wrap(self.model) if wrap is not None else self.model
             row = {"timesteps": self.num_timesteps // factor + offset + hidden(),
+                   "env_steps": int(round(self.env_steps)) + offset + hidden(),
                    "sim_steps": int(round(self.sim_steps)),
                    **evaluate(policy, eval_env, episodes, args.eval_seed),
                    "wall_time": round(time.perf_counter() - self.t0, 1)}
@@ -565,6 +567,7 @@ def make_callbacks(model_env_steps: int, args: argparse.Namespace, eval_env: gym
         def _on_step(self) -> bool:
             infos = self.locals.get("infos") or ()  # one per learner transition
             self.sim_steps += sum(float(i.get("sim_steps", 1)) for i in infos) / factor
+            self.env_steps += sum(float(i.get("env_steps", 1)) for i in infos) / factor
             if (args.eval_freq > 0
                     and self.num_timesteps // factor + offset + hidden() >= self.next_eval):
                 self.next_eval += args.eval_freq
@@ -594,6 +597,8 @@ def plot_learning_curve(out: Path, title: str) -> None:
     if not rows:
         return
     steps = [int(r["timesteps"]) for r in rows]
+    if all(r.get("env_steps") not in (None, "") for r in rows):  # older eval.csv files lack it
+        steps = [int(r["env_steps"]) for r in rows]  # a view's step may take several
     fig, (ax1, ax2, ax3) = plt.subplots(1, 3, figsize=(14, 3.8))
     ax1.plot(steps, [float(r["success_rate"]) for r in rows], "o-", label="all random starts")
     ax1.plot(steps, [float(r["success_rate_feasible"]) for r in rows], "s--", label="feasible starts")
@@ -696,7 +701,8 @@ def check_args(args: argparse.Namespace) -> Path:
 # --------------------------------------------------------------------------- the views (Zoo form)
 #: the classes agents.train understands in an entry's Zoo keys (agents/zoo.py), per key
 ZOO_CLASSES = {"env_wrapper": ("agents.zoo.FeasibleStarts",),
-               "vec_env_wrapper": ("agents.zoo.PerRobotView", "agents.zoo.PerBlockView"),
+               "vec_env_wrapper": ("agents.zoo.PerRobotView", "agents.zoo.PerBlockView",
+                                   "agents.zoo.PerBlockCommandView"),
                "callback": ("agents.zoo.ScriptedPrefill",)}
 HEIGHT = "a height in [0, 0.2] m"
 #: the per-block view's options as ``per_block_<name>`` shorthands: (default, check_number limits
@@ -769,6 +775,7 @@ def _read_views(hp: dict[str, Any], overrides: dict[str, Any], env_id: str) -> d
     prefill = dict(_zoo_specs(hp.pop("callback", None), "callback"))
     robot_kw = views.get("agents.zoo.PerRobotView")
     block_kw = views.get("agents.zoo.PerBlockView")
+    commands = _read_command_view(hp, views.get("agents.zoo.PerBlockCommandView"), env_id)
     per_robot = _flag(hp, "per_robot") if "per_robot" in hp else robot_kw is not None
     scale = dict(robot_kw or {}).get("scale", 1.0)
     per_robot_scale = _number(hp, "per_robot_scale", scale, positive=True)
@@ -812,7 +819,30 @@ def _read_views(hp: dict[str, Any], overrides: dict[str, Any], env_id: str) -> d
             raise TrainConfigurationError(f"per_block_{exc}", argument="--hyperparams") from exc
     return {"feasible_starts": feasible, "per_robot": per_robot, "per_robot_scale": per_robot_scale,
             "per_block": per_block, "per_block_kwargs": options if per_block else None,
-            "scripted_episodes": scripted if per_block else 0}
+            "scripted_episodes": scripted if per_block else 0, **commands}
+
+
+def _read_command_view(hp: dict[str, Any], kwargs: dict[str, Any] | None,
+                       env_id: str) -> dict[str, Any]:
+    """The per-block command view (``agents.zoo.PerBlockCommandView`` with its ``scale`` and
+    ``dead_zone``, or the shorthand ``per_block_commands``; agents/per_block_commands.py):
+    ``{"per_block_commands": bool, "per_block_commands_kwargs": dict or None}``."""
+    from agents.per_block_commands import DEFAULT_DEAD_ZONE, DEFAULT_SCALE
+
+    on = _flag(hp, "per_block_commands") if "per_block_commands" in hp else kwargs is not None
+    options = {"scale": DEFAULT_SCALE, "dead_zone": DEFAULT_DEAD_ZONE}
+    unknown = sorted(set(kwargs or {}) - set(options))
+    if unknown:
+        raise TrainConfigurationError(f"unknown agents.zoo.PerBlockCommandView option "
+                                      f"{unknown[0]!r}; valid: {choices_text(options)}",
+                                      argument="--hyperparams")
+    for key, value in dict(kwargs or {}).items():
+        options[key] = check_number(key, value, **({"positive": True} if key == "scale"
+                                                   else {"low": 0, "high": 1}))
+    if on and env_id != "Jabberwocky-Manipulator-v0":
+        raise TrainConfigurationError("per_block_commands applies to Jabberwocky-Manipulator-v0 "
+                                      "only", argument="--hyperparams")
+    return {"per_block_commands": on, "per_block_commands_kwargs": options if on else None}
 
 
 def _read_her(hp: dict[str, Any], overrides: dict[str, Any], her: bool) -> dict[str, Any] | None:
@@ -874,7 +904,7 @@ def resolve_run(args: argparse.Namespace) -> dict[str, Any]:
     her_kwargs = _read_her(hp, overrides, bool(args.her))
     n_envs = _number(hp, "n_envs", 1, integer=True, low=1, high=MAX_N_ENVS)
     views = _read_views(hp, overrides, env_id)
-    if views["per_robot"] or views["per_block"]:  # the views run one environment
+    if views["per_robot"] or views["per_block"] or views["per_block_commands"]:
         if args.n_envs not in (None, 1) or overrides.get("n_envs", 1) != 1:
             raise TrainConfigurationError(f"the {'per-robot' if views['per_robot'] else 'per-block'}"
                                           " view runs one environment", argument="--n-envs")
@@ -925,6 +955,11 @@ def build_envs(run: dict[str, Any]) -> tuple[Any, gym.Env[Any, Any]]:
 
             made.append(make_env(env_id, env_kwargs, feasible))
             train_env = PerBlockVecEnv(made[-1], **run["per_block_kwargs"])
+        elif run["per_block_commands"]:  # every block its own goal (agents/per_block_commands.py)
+            from agents.per_block_commands import PerBlockCommandVecEnv
+
+            made.append(make_env(env_id, env_kwargs, feasible))
+            train_env = PerBlockCommandVecEnv(made[-1], **run["per_block_commands_kwargs"])
         else:
             train_env = DummyVecEnv([lambda: make_env(env_id, env_kwargs, feasible)] * run["n_envs"])
         made[:] = [train_env]
@@ -1018,6 +1053,12 @@ def _learn(run: dict[str, Any], args: argparse.Namespace, out: Path, model: Any,
         from agents.per_block import PerBlockPolicy
 
         wrap = lambda m: PerBlockPolicy.from_kwargs(m, eval_env, run["per_block_kwargs"])  # noqa: E731
+    elif run["per_block_commands"]:
+        from agents.per_block_commands import PerBlockCommandPolicy
+
+        factor = train_env.num_envs
+        view = run["per_block_commands_kwargs"]
+        wrap = lambda m: PerBlockCommandPolicy(m, eval_env, view["scale"], view["dead_zone"])  # noqa: E731
     t0 = time.perf_counter()
     scripted_steps = 0
     if run["scripted_episodes"]:  # demonstrations of the scripted controller in the replay buffer

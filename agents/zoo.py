@@ -31,11 +31,13 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
 from agents.per_block import PerBlockOptions, PerBlockVecEnv, prefill_with_scripted
+from agents.per_block_commands import DEFAULT_DEAD_ZONE, DEFAULT_SCALE, PerBlockCommandVecEnv
 from agents.per_robot import PerRobotVecEnv
 from agents.train import FeasibleStarts
 from alice_gym.errors import ConfigurationError
 
-__all__ = ["PerRobotView", "TogetherDones", "PerBlockView", "ScriptedPrefill", "FeasibleStarts"]
+__all__ = ["PerRobotView", "TogetherDones", "PerBlockView", "PerBlockCommandView",
+           "ScriptedPrefill", "FeasibleStarts"]
 
 
 def _only_env(venv: VecEnv, view: str) -> Any:
@@ -83,6 +85,27 @@ class PerBlockView(PerBlockVecEnv):
 
     def __init__(self, venv: VecEnv, **options: Any) -> None:
         super().__init__(_only_env(venv, "per-block"), PerBlockOptions.from_mapping(options))
+
+
+class PerBlockCommandView(PerBlockCommandVecEnv):
+    """``vec_env_wrapper``: the command-level manipulator, every block its own goal
+    (:mod:`agents.per_block_commands`).
+
+    Args:
+        venv: the Zoo's vectorised environment (one ``Jabberwocky-Manipulator-v0`` with
+            ``env_kwargs: {control: commands}``).
+        scale: position scale of the per-block inputs.
+        dead_zone: moves within this fraction of the tolerances are stays.
+    """
+
+    def __init__(self, venv: VecEnv, scale: float = DEFAULT_SCALE,
+                 dead_zone: float = DEFAULT_DEAD_ZONE) -> None:
+        super().__init__(_only_env(venv, "per-block command"), scale, dead_zone)
+
+    def step_wait(self) -> Any:
+        """:meth:`PerBlockCommandVecEnv.step_wait`, its ``dones`` a :class:`TogetherDones`."""
+        obs, rewards, dones, infos = super().step_wait()
+        return obs, rewards, np.asarray(dones).view(TogetherDones), infos
 
 
 def find_view(env: Any) -> PerBlockVecEnv:

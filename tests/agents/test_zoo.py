@@ -22,7 +22,7 @@ import alice_gym  # noqa: E402,F401  (registers the ids)
 from agents import train  # noqa: E402
 from agents.per_block import PerBlockVecEnv  # noqa: E402
 from agents.per_robot import PerRobotVecEnv  # noqa: E402
-from agents.zoo import PerBlockView, PerRobotView, ScriptedPrefill  # noqa: E402
+from agents.zoo import PerBlockCommandView, PerBlockView, PerRobotView, ScriptedPrefill  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 ENV_IDS = ("Jabberwocky-Robots-v0", "Jabberwocky-Manipulator-v0")
@@ -31,10 +31,11 @@ ZOO_POPPED = {"n_timesteps", "n_envs", "env_kwargs", "normalize", "monitor_kwarg
               "env_wrapper", "vec_env_wrapper", "callback", "noise_type", "noise_std"}
 
 
-def _entries(algo: str) -> dict[str, dict]:
+def _entries(algo: str, folder: str = "") -> dict[str, dict]:
     """The entries as the Zoo reads them: the env id's own entry alone (YAML merge keys
-    resolved), no merging with ``default``."""
-    return yaml.safe_load((ROOT / "agents" / "hyperparams" / f"{algo}.yml").read_text())
+    resolved), no merging with ``default``.  ``folder``: ``commands`` for the command-level
+    file."""
+    return yaml.safe_load((ROOT / "agents" / "hyperparams" / folder / f"{algo}.yml").read_text())
 
 
 def _view(entry: dict, env_id: str) -> tuple[object, int]:
@@ -48,19 +49,20 @@ def _view(entry: dict, env_id: str) -> tuple[object, int]:
     for item in entry.get("vec_env_wrapper") or []:
         (name, kwargs), = item.items()
         venv = {"agents.zoo.PerRobotView": PerRobotView,
-                "agents.zoo.PerBlockView": PerBlockView}[name](venv, **kwargs)
+                "agents.zoo.PerBlockView": PerBlockView,
+                "agents.zoo.PerBlockCommandView": PerBlockCommandView}[name](venv, **kwargs)
     if isinstance(venv, PerBlockVecEnv):  # the learner's episodes are the sub-episodes
         episode = min(episode, venv.max_steps)
     return venv, episode
 
 
-@pytest.mark.parametrize("algo", train.ALGOS)
-def test_every_entry_is_complete_and_zoo_clean(algo: str) -> None:
+@pytest.mark.parametrize("algo,folder", [(a, "") for a in train.ALGOS] + [("sac", "commands")])
+def test_every_entry_is_complete_and_zoo_clean(algo: str, folder: str) -> None:
     """Each env id's entry alone has what the Zoo needs, and after the Zoo's own keys only
     constructor arguments of the algorithm remain (the Zoo passes them on as they are)."""
     accepted = set(inspect.signature(train.algo_class(algo).__init__).parameters) - {"self", "env"}
     for env_id in ENV_IDS:
-        entry = _entries(algo)[env_id]
+        entry = _entries(algo, folder)[env_id]
         assert {"policy", "n_timesteps"} <= set(entry), (algo, env_id)
         rest = set(entry) - ZOO_POPPED
         assert rest <= accepted, (algo, env_id, sorted(rest - accepted))
@@ -73,9 +75,9 @@ def test_her_learning_starts_exceed_every_entrys_episode_length() -> None:
     episode"): learning_starts, in learner transitions, must exceed one episode of every
     environment the learner sees."""
     checked = []
-    for algo in ("sac", "td3"):
+    for algo, folder in (("sac", ""), ("td3", ""), ("sac", "commands")):
         for env_id in ENV_IDS:
-            entry = _entries(algo)[env_id]
+            entry = _entries(algo, folder)[env_id]
             if entry.get("replay_buffer_class") != "HerReplayBuffer":
                 continue
             venv, episode = _view(entry, env_id)
@@ -83,8 +85,9 @@ def test_her_learning_starts_exceed_every_entrys_episode_length() -> None:
             venv.close()
             assert entry["learning_starts"] > transitions, (algo, env_id, transitions)
             checked.append((algo, env_id, transitions))
-    assert len(checked) == 4, checked
+    assert len(checked) == 6, checked
     assert ("sac", "Jabberwocky-Robots-v0", 600) in checked  # 200 steps x 3 robots
+    assert ("sac", "Jabberwocky-Manipulator-v0", 198) in checked  # 66 commands x 3 blocks
 
 
 def test_agents_train_reads_the_zoo_form_of_the_views() -> None:
@@ -186,6 +189,15 @@ def test_rl_zoo_trains_and_replays_both_platforms_with_our_yaml(tmp_path: Path) 
         out, _ = proc.communicate(timeout=300)
         assert proc.returncode == 0, out[-3000:]
         assert (tmp_path / "sac" / f"{env_id}_1" / f"{env_id}.zip").is_file(), out[-2000:]
+    commands = _zoo("rl_zoo3.train", "--env", "Jabberwocky-Manipulator-v0", "--conf-file",
+                    "agents/hyperparams/commands/sac.yml", "-f", str(tmp_path / "commands"),
+                    "--eval-freq", "-1", "-n", "60", "--hyperparams", "learning_starts:30",
+                    # the Zoo's --env-kwargs replace the entry's: 6 commands, 18 transitions
+                    "--env-kwargs", "control:'commands'", "granularity:'fine'",
+                    "imitator_start:'random'", "max_episode_steps:6")
+    out, _ = commands.communicate(timeout=300)
+    assert commands.returncode == 0, out[-3000:]
+    assert (tmp_path / "commands" / "sac" / "Jabberwocky-Manipulator-v0_1").is_dir(), out[-2000:]
     enjoy = _zoo("rl_zoo3.enjoy", "--env", "Jabberwocky-Robots-v0", "-f", str(tmp_path),
                  "--exp-id", "1", "--no-render", "-n", "210")
     out, _ = enjoy.communicate(timeout=300)

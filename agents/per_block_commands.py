@@ -1,0 +1,303 @@
+"""The manipulator at command level, one block at a time: a shared pick-and-place policy.
+
+``Jabberwocky-Manipulator-v0`` with ``control="commands"`` takes one
+``(select, dx, dy, dtheta)`` pick-and-place per step: one policy must both
+choose the block (a binned ``select``) and place it, with a ``4N``-number goal.
+:class:`PerBlockCommandVecEnv` presents the environment to stable-baselines3 as
+``N`` goal-conditioned single-block environments that step together, as
+:mod:`agents.per_robot` does for the robots: every block has its own goal (its
+target of the current sub-goal), and one policy, shared by every block,
+decides for each block whether to move it and where to put it.
+
+| key | shape | content |
+|---|---|---|
+| ``observation`` | ``(5 + 2 (N - 1),)`` | own ``x, y, cos theta, sin theta``; progress ``k / K``; the other blocks' ``x, y`` |
+| ``achieved_goal`` | ``(4,)`` | own ``x, y, cos theta, sin theta`` |
+| ``desired_goal`` | ``(4,)`` | own target of the current sub-goal, same encoding |
+
+Positions are ``(p - 0.25 m) * scale``.  ``observation`` holds nothing derived
+from the goal (no block-to-target offset, no "within tolerance" flag):
+hindsight relabelling replaces ``desired_goal`` only, and such a feature would
+then contradict it.  The network sees both goals and forms their difference.
+
+Action ``(3,)`` per block: ``dx, dy, dtheta``, the place pose relative to the
+block's pose, in the command layer's units (``reach`` metres and pi radians at
+1.0; :class:`~alice_gym.envs.command_control.ManipulatorCommandLayer`).  A block
+*stays* when its move lies inside the *dead zone*, ``dead_zone`` (default 0.5)
+times the environment's position and angle tolerances (0.5 cm and 2.5 degrees
+by default): such a move could not take a block from outside the tolerances to
+inside.  Staying is therefore "put it where it is", which the same linear map
+from goal offset to action gives, and no separate decision is learned.
+
+One step of the view executes, in report order, one pick-and-place for every
+block that does not stay (one environment step each), stopping early only when
+the environment's episode ends; if every block stays, one no-op command passes
+a step of the environment (no simulation step), so that a policy that never
+moves runs into the environment's step limit.  Every block's ``info`` carries
+the step's ``sim_steps`` (physics control steps), ``env_steps`` (commands) and
+whether the block ``moved``.
+
+Reward per block: minus its term of the environment's reward against the goal
+the action was chosen for (metres, ``position error + angle_weight * angle
+error``; aspects the block's metric does not use count zero).
+
+What did not work (agents/NOTES.md): a fourth action dimension gating the move
+(``move > 0``) with a cost per pick-and-place.  The learner settled on never
+moving (0% at 2k-6k steps, every block left where it was): early moves are
+random and make things worse, and hindsight relabelling mostly rewards a block
+for staying where it already is.
+
+:class:`PerBlockCommandPolicy` puts a trained model back on the real
+environment, one command per step: it scores every block from the current
+observation and executes the first block (report order) the model moves, or
+a no-op.  It recomputes after every command, where the view executes the
+commands chosen at the start of its step; with one block to move per
+sub-goal (``granularity="fine"``) the two agree.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from numpy.typing import NDArray
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv
+
+from agents.per_block import BlockView
+from alice_gym.errors import ConfigurationError
+
+__all__ = ["PerBlockCommandVecEnv", "PerBlockCommandPolicy", "command_block_spaces",
+           "DEFAULT_SCALE", "DEFAULT_DEAD_ZONE"]
+
+#: position scale about the table centre (unit-variance inputs on the 0.5 m table)
+DEFAULT_SCALE = 6.67
+#: the dead zone as a fraction of the environment's tolerances (see the module doc)
+DEFAULT_DEAD_ZONE = 0.5
+_CENTER = 0.25
+
+
+def command_block_spaces(n: int) -> tuple[spaces.Dict, spaces.Box]:
+    """The single-block observation and action spaces for ``n`` blocks."""
+    obs = spaces.Dict({
+        "observation": spaces.Box(-10.0, 10.0, (5 + 2 * (n - 1),), np.float32),
+        "achieved_goal": spaces.Box(-10.0, 10.0, (4,), np.float32),
+        "desired_goal": spaces.Box(-10.0, 10.0, (4,), np.float32),
+    })
+    return obs, spaces.Box(-1.0, 1.0, (3,), np.float32)
+
+
+def _check_view_env(env: Any) -> Any:
+    """The unwrapped manipulator environment at command level, or a ConfigurationError."""
+    u = env.unwrapped
+    if getattr(getattr(u, "embodiment", None), "name", None) != "manipulator" or \
+            getattr(u, "command_layer", None) is None:
+        raise ConfigurationError("the per-block command view needs Jabberwocky-Manipulator-v0 "
+                                 "with control='commands'", argument="env")
+    return u
+
+
+class BlockCommands:
+    """Per-block observations, rewards and commands of one command-level manipulator.
+
+    Args:
+        env: the (unwrapped) manipulator environment at ``control="commands"``.
+        scale: position scale of the learner's inputs.
+        dead_zone: moves within this fraction of the tolerances are stays, in [0, 1].
+    """
+
+    def __init__(self, env: Any, scale: float = DEFAULT_SCALE,
+                 dead_zone: float = DEFAULT_DEAD_ZONE) -> None:
+        u = _check_view_env(env)
+        if not scale > 0:
+            raise ConfigurationError(f"scale must be > 0, got {scale!r}", argument="scale")
+        if not 0.0 <= dead_zone <= 1.0:
+            raise ConfigurationError(f"dead_zone must be in [0, 1], got {dead_zone!r}",
+                                     argument="dead_zone")
+        self.scale = float(scale)
+        self.dead_zone = float(dead_zone)
+        self.blocks = BlockView(u, self.scale)
+        self.layer = u.command_layer
+        self.n = self.blocks.n
+        if len({a[:2] for a in self.blocks.aspects}) != 1:
+            raise ConfigurationError("the per-block command view needs a metric whose blocks all "
+                                     "constrain the same aspects (position, angle)",
+                                     argument="metrics")
+
+    def observe(self, obs: dict[str, NDArray[Any]]) -> dict[str, NDArray[np.float32]]:
+        """The environment's observation -> ``(N, ...)`` per-block observations."""
+        parts = self.blocks.parts(obs)
+        ach, des = parts["achieved"], parts["desired"]
+        s, c = self.scale, _CENTER
+
+        def scaled(p: NDArray[np.float64]) -> NDArray[np.float64]:
+            return np.column_stack([(p[:, 0] - c) * s, (p[:, 1] - c) * s, p[:, 2], p[:, 3]])
+
+        a, d = scaled(ach), scaled(des)
+        rows = [np.concatenate([a[i], [parts["progress"]], np.delete(a[:, :2], i, axis=0).ravel()])
+                for i in range(self.n)]
+        return {"observation": np.clip(np.array(rows), -10.0, 10.0).astype(np.float32),
+                "achieved_goal": a.astype(np.float32), "desired_goal": d.astype(np.float32)}
+
+    def moves(self, action: NDArray[Any]) -> bool:
+        """Whether a block's ``(3,)`` action leaves the dead zone (a pick-and-place)."""
+        a = np.clip(np.asarray(action, np.float64).reshape(3), -1.0, 1.0)
+        b = self.blocks
+        return bool(np.hypot(a[0], a[1]) * self.layer.reach > self.dead_zone * b.position_tolerance
+                    or abs(a[2]) * np.pi > self.dead_zone * b.angle_tolerance)
+
+    def command(self, i: int, action: NDArray[Any]) -> NDArray[np.float32]:
+        """The environment's action that picks block ``i`` and places it as ``action``'s
+        ``dx, dy, dtheta`` say."""
+        a = np.clip(np.asarray(action, np.float32).reshape(3), -1.0, 1.0)
+        return np.array([self.layer.select_value(i), a[0], a[1], a[2]], np.float32)
+
+    def noop(self) -> NDArray[np.float32]:
+        """A command that moves nothing (block 0, zero displacement): no simulation step."""
+        return np.array([self.layer.select_value(0), 0.0, 0.0, 0.0], np.float32)
+
+    def reward(self, achieved: NDArray[Any], desired: NDArray[Any]) -> NDArray[np.float64]:
+        """Minus the goal error between ``(..., 4)`` scaled goals (m)."""
+        return np.asarray(self.blocks.goal_reward(achieved, desired))
+
+
+class PerBlockCommandVecEnv(VecEnv):
+    """One command-level manipulator seen as ``N`` single-block goal environments (module doc).
+
+    Args:
+        env: a ``Jabberwocky-Manipulator-v0`` environment with ``control="commands"``
+            (wrappers such as ``Monitor`` are kept for stepping).
+        scale: position scale of the per-block inputs (rewards stay in metres).
+        dead_zone: moves within this fraction of the tolerances are stays, in [0, 1].
+    """
+
+    def __init__(self, env: Any, scale: float = DEFAULT_SCALE,
+                 dead_zone: float = DEFAULT_DEAD_ZONE) -> None:
+        self.env = env
+        self.view = BlockCommands(env, scale, dead_zone)
+        self.n = self.view.n
+        obs_space, act_space = command_block_spaces(self.n)
+        super().__init__(self.n, obs_space, act_space)
+        self._actions = np.zeros((self.n, 3), np.float32)
+        self._obs: dict[str, NDArray[np.float32]] | None = None
+        self._seed: int | None = None
+        #: environment steps (commands, no-ops included) of the view's steps so far
+        self.commands = 0
+
+    # ----------------------------------------------------------- VecEnv API
+    def reset(self) -> dict[str, NDArray[np.float32]]:  # type: ignore[override]
+        """Reset the environment (seeded once by :meth:`seed`)."""
+        obs, _ = self.env.reset(seed=self._seed)
+        self._seed = None
+        self._obs = self.view.observe(obs)
+        return self._obs
+
+    def step_async(self, actions: NDArray[Any]) -> None:
+        """Store the ``(N, 3)`` actions."""
+        self._actions = np.asarray(actions, dtype=np.float32).reshape(self.n, 3)
+
+    def step_wait(self) -> Any:
+        """Execute the moved blocks' commands in report order (see the module doc)."""
+        if self._obs is None:
+            self.reset()
+        assert self._obs is not None
+        before = self._obs
+        moved = [self.view.moves(a) for a in self._actions]
+        commands = [self.view.command(i, self._actions[i]) for i in range(self.n) if moved[i]]
+        sim_steps, taken, terminated, truncated, info = 0, 0, False, False, {}
+        for command in commands or [self.view.noop()]:
+            obs, _, terminated, truncated, info = self.env.step(command)
+            taken += 1
+            sim_steps += int(info.get("sim_steps", 0))
+            if terminated or truncated:
+                break
+        split = self.view.observe(obs)
+        rewards = self.view.reward(split["achieved_goal"], before["desired_goal"])
+        done = bool(terminated or truncated)
+        infos: list[dict[str, Any]] = [
+            {"is_success": bool(info.get("is_success", False)), "moved": bool(moved[i]),
+             "TimeLimit.truncated": bool(truncated and not terminated),
+             "sim_steps": sim_steps, "env_steps": taken} for i in range(self.n)]
+        self.commands += taken
+        if done:
+            for i in range(self.n):
+                infos[i]["terminal_observation"] = {k: v[i] for k, v in split.items()}
+            if "episode" in info:
+                infos[0]["episode"] = info["episode"]
+            split = self.reset()
+        self._obs = split
+        return split, rewards.astype(np.float32), np.full(self.n, done), infos
+
+    def compute_reward(self, achieved_goal: NDArray[Any], desired_goal: NDArray[Any],
+                       info: Any) -> NDArray[np.float64]:
+        """The per-block reward for ``(..., 4)`` scaled goals (vectorised, for HER)."""
+        return self.view.reward(achieved_goal, desired_goal)
+
+    def close(self) -> None:
+        """Close the real environment."""
+        self.env.close()
+
+    def seed(self, seed: int | None = None) -> list[int | None]:  # type: ignore[override]
+        """Seed the next reset."""
+        self._seed = seed
+        return [seed] * self.n
+
+    def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
+        """An attribute of the real environment, once per block."""
+        return [getattr(self.env, attr_name)] * len(self._indices(indices))
+
+    def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
+        """Set an attribute on the real environment."""
+        setattr(self.env, attr_name, value)
+
+    def env_method(self, method_name: str, *method_args: Any, indices: Any = None,
+                   **method_kwargs: Any) -> list[Any]:
+        """``compute_reward`` is the per-block one (HER); others go to the real environment."""
+        if method_name == "compute_reward":
+            return [self.compute_reward(*method_args, **method_kwargs)] * len(self._indices(indices))
+        return [getattr(self.env, method_name)(*method_args, **method_kwargs)] * len(
+            self._indices(indices))
+
+    def env_is_wrapped(self, wrapper_class: Any, indices: Any = None) -> list[bool]:
+        """Never reported as wrapped (the view is not a gym wrapper)."""
+        return [False] * len(self._indices(indices))
+
+    def get_images(self) -> Any:
+        """No images."""
+        return [None] * self.n
+
+    def _indices(self, indices: Any) -> list[int]:
+        if indices is None:
+            return list(range(self.n))
+        if isinstance(indices, int):
+            return [indices]
+        return list(indices)
+
+
+class PerBlockCommandPolicy:
+    """A shared single-block command model acting on the real environment (module doc).
+
+    ``predict(obs)`` takes the environment's observation and returns one
+    ``(4,)`` command, like an SB3 model's ``predict``.
+
+    Args:
+        model: the trained SB3 model (single-block spaces).
+        env: the environment it acts on (its command layer names the blocks).
+        scale: the position scale the model was trained with.
+        dead_zone: the dead zone it was trained with.
+    """
+
+    def __init__(self, model: Any, env: Any, scale: float = DEFAULT_SCALE,
+                 dead_zone: float = DEFAULT_DEAD_ZONE) -> None:
+        self.model = model
+        self.view = BlockCommands(env, scale, dead_zone)
+        self.action_space = spaces.Box(-1.0, 1.0, (4,), np.float32)
+
+    def predict(self, obs: dict[str, NDArray[Any]], deterministic: bool = True) -> tuple[Any, None]:
+        """The first moved block's command (report order), or a no-op."""
+        actions, _ = self.model.predict(self.view.observe(obs), deterministic=deterministic)
+        actions = np.asarray(actions, dtype=np.float32).reshape(self.view.n, 3)
+        for i in range(self.view.n):
+            if self.view.moves(actions[i]):
+                return self.view.command(i, actions[i]), None
+        return self.view.noop(), None

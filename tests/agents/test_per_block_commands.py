@@ -1,0 +1,165 @@
+"""agents.per_block_commands: the command-level manipulator, every block its own goal."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+import gymnasium as gym  # noqa: E402
+
+from agents import train  # noqa: E402
+from agents.per_block_commands import (  # noqa: E402
+    PerBlockCommandPolicy,
+    PerBlockCommandVecEnv,
+    command_block_spaces,
+)
+from alice_gym.errors import ConfigurationError  # noqa: E402
+
+KWARGS = {"control": "commands", "granularity": "fine", "imitator_start": "random"}
+
+
+class Oracle:
+    """A stand-in model: every block's exact correction (inside the dead zone: a stay)."""
+
+    def __init__(self, scale: float = 6.67, reach: float = 0.25) -> None:
+        self.scale, self.reach = scale, reach
+
+    def predict(self, obs, deterministic=True):
+        a = np.asarray(obs["achieved_goal"], float)
+        d = np.asarray(obs["desired_goal"], float)
+        out = []
+        for ai, di in zip(a, d):
+            dx, dy = (di[:2] - ai[:2]) / self.scale
+            dth = math.atan2(di[3] * ai[2] - di[2] * ai[3], di[2] * ai[2] + di[3] * ai[3])
+            out.append([dx / self.reach, dy / self.reach, dth / math.pi])
+        return np.array(out, np.float32), None
+
+
+def _view(seed: int = 3) -> tuple[PerBlockCommandVecEnv, dict]:
+    vec = PerBlockCommandVecEnv(gym.make("Jabberwocky-Manipulator-v0", **KWARGS))
+    vec.seed(seed)
+    return vec, vec.reset()
+
+
+def test_spaces_and_a_step_that_moves_nothing() -> None:
+    vec, obs = _view()
+    space, action = command_block_spaces(3)
+    assert vec.observation_space == space and vec.action_space == action
+    assert obs["observation"].shape == (3, 9) and obs["desired_goal"].shape == (3, 4)
+    for key in space.spaces:
+        assert space[key].contains(obs[key][0]), key
+    env = vec.env.unwrapped
+    full = env.observe()
+    # inside the dead zone (half the tolerances: 0.5 cm, 2.5 degrees): every block stays
+    stay = [0.015, 0.0, 0.01]  # 0.375 cm, 1.8 degrees
+    assert not vec.view.moves(stay) and vec.view.moves([0.03, 0.0, 0.0])
+    assert vec.view.moves([0.0, 0.0, 0.02])  # 3.6 degrees
+    _, rewards, dones, infos = vec.step(np.tile(stay, (3, 1)).astype(np.float32))
+    # nothing moved: one no-op command, no physics, the blocks' terms sum to the env's reward
+    assert not dones.any() and infos[0]["env_steps"] == 1 and infos[0]["sim_steps"] == 0
+    assert env._steps == 1 and not any(i["moved"] for i in infos)
+    np.testing.assert_allclose(rewards.sum(), env.compute_reward(full["achieved_goal"],
+                                                                 full["desired_goal"], None),
+                               atol=1e-5)
+    vec.close()
+
+
+def test_moved_blocks_are_placed_in_turn() -> None:
+    vec, obs = _view()
+    actions = np.array([[0.2, 0.0, 0.0], [0.0, 0, 0], [0.0, -0.2, 0.0]], np.float32)
+    before = obs["achieved_goal"].copy()
+    after, rewards, _, infos = vec.step(actions)
+    assert infos[0]["env_steps"] == 2 and infos[0]["sim_steps"] > 100
+    assert [i["moved"] for i in infos] == [True, False, True]
+    moved = np.linalg.norm(after["achieved_goal"][:, :2] - before[:, :2], axis=1) / 6.67
+    assert moved[0] > 0.02 and moved[1] < 0.005 and moved[2] > 0.02  # 5 cm, unless clamped
+    # the reward is against the goal the actions were chosen for
+    expected = vec.view.reward(after["achieved_goal"], obs["desired_goal"])
+    np.testing.assert_allclose(rewards, expected, atol=1e-5)
+    # HER's vectorised call on relabelled goals
+    batch = vec.env_method("compute_reward", after["achieved_goal"], after["achieved_goal"],
+                           np.array(infos, dtype=object), indices=[0])[0]
+    np.testing.assert_allclose(batch, 0.0, atol=1e-6)
+    vec.close()
+
+
+def test_an_oracle_through_the_view_and_through_the_policy_succeeds() -> None:
+    """The view's step and the policy's one command per step both execute a correct
+    per-block model to success: what the learner must find exists in these spaces."""
+    vec, obs = _view(seed=5)
+    oracle = Oracle()
+    for _ in range(40):
+        obs, _, dones, infos = vec.step(oracle.predict(obs)[0])
+        if dones[0]:
+            break
+    assert dones[0] and infos[0]["is_success"]
+    vec.close()
+    env = gym.make("Jabberwocky-Manipulator-v0", **KWARGS)
+    policy = PerBlockCommandPolicy(oracle, env.unwrapped)
+    wins = 0
+    for seed in range(3):
+        obs, _ = env.reset(seed=seed)
+        done = False
+        while not done:
+            command, _ = policy.predict(obs)
+            assert command.shape == (4,)
+            obs, _, terminated, truncated, info = env.step(command)
+            done = terminated or truncated
+        wins += bool(info["is_success"])
+    assert wins == 3
+    env.close()
+
+
+def test_the_view_refuses_the_low_level_and_other_platforms() -> None:
+    with pytest.raises(ConfigurationError, match="control='commands'"):
+        PerBlockCommandVecEnv(gym.make("Jabberwocky-Manipulator-v0"))
+    with pytest.raises(ConfigurationError, match="control='commands'"):
+        PerBlockCommandVecEnv(gym.make("Jabberwocky-Robots-v0", control="commands"))
+    with pytest.raises(ConfigurationError, match="dead_zone"):
+        PerBlockCommandVecEnv(gym.make("Jabberwocky-Manipulator-v0", control="commands"),
+                              dead_zone=1.5)
+
+
+def test_training_through_agents_train_and_the_sb3_mechanism(tmp_path: Path) -> None:
+    from agents.sb3_generator import SB3Generator
+    from alice_gym.alice.generators import Situation
+
+    out = tmp_path / "run"
+    argv = ["--env", "Jabberwocky-Manipulator-v0", "--algo", "sac", "--her", "--timesteps", "40",
+            "--out", str(out), "--env-kwargs", json.dumps({**KWARGS, "max_episode_steps": 12}),
+            "--eval-freq", "20", "--eval-episodes", "1", "--final-eval-episodes", "1",
+            "--no-progress", "--hyperparams", "per_block=false", "scripted_episodes=0",
+            "per_block_commands=true", "learning_starts=30", "batch_size=8", "buffer_size=500",
+            "policy_kwargs={net_arch: [8]}"]
+    assert train.main(argv) == 0
+    config = json.loads((out / "config.json").read_text())
+    assert config["per_block_commands"] is True
+    assert config["per_block_commands_kwargs"] == {"scale": 6.67, "dead_zone": 0.5}
+    header, *rows = [r.split(",") for r in (out / "eval.csv").read_text().splitlines()]
+    row = dict(zip(header, rows[-1]))
+    # a view step takes one environment step per moved block (at least one)
+    assert int(row["timesteps"]) == 40 and int(row["env_steps"]) >= 40
+    assert int(row["sim_steps"]) > int(row["env_steps"])
+    env = gym.make("Jabberwocky-Manipulator-v0", control="commands").unwrapped
+    env.reset(seed=0)
+    mech = SB3Generator(out / "model.zip")
+    sit = Situation(observation=env.observe(), snapshot=env.get_state(), subgoal=env.subgoal_index,
+                    targets=env.targets, rng=np.random.default_rng(0), max_steps=4)
+    actions = mech.propose(env, sit)
+    assert actions.shape[1] == 4 and 1 <= len(actions) <= 4
+    with pytest.raises(ConfigurationError, match="control level"):
+        SB3Generator(out / "model.zip").check(gym.make("Jabberwocky-Manipulator-v0").unwrapped)
+
+
+def test_per_block_commands_needs_the_manipulator(capsys: pytest.CaptureFixture[str],
+                                                  tmp_path: Path) -> None:
+    assert train.main(["--env", "Jabberwocky-Robots-v0", "--algo", "sac", "--out", str(tmp_path),
+                       "--timesteps", "10", "--hyperparams", "per_robot=false",
+                       "per_block_commands=true"]) == 2
+    assert "per_block_commands applies to Jabberwocky-Manipulator-v0" in capsys.readouterr().err
