@@ -6,7 +6,7 @@
         [--env-kwargs '{"granularity": "fine"}'] [--stochastic] [--out runs/NAME/eval-50000.json]
 
 The environment id, its constructor arguments and the policy's view
-(``per_robot`` / ``per_block``) come from the ``config.json`` that
+(``per_robot`` / ``per_block`` / ``per_block_commands``) come from the ``config.json`` that
 ``agents.train`` wrote beside the zip; ``--env-kwargs`` overrides single
 arguments (e.g. another granularity).  Prints (and with ``--out`` writes
 atomically) a JSON object: ``success_rate``, ``mean_final_metric``,

@@ -31,7 +31,7 @@ from alice_gym.errors import ConfigurationError, choices_text
 __all__ = ["SB3Generator", "register_sb3", "load_model", "model_policy", "config_number",
            "shipped_models", "resolve_model_path", "TRAINED_DIR"]
 
-_ALGOS = ("sac", "td3", "ppo", "a2c", "ddpg", "dqn")
+_ALGOS = ("sac", "td3", "ppo", "a2c", "ddpg", "dqn", "tqc")
 #: The models shipped with the repository: ``agents/trained/<platform>-<control>/model.zip``.
 TRAINED_DIR = Path(__file__).resolve().parent / "trained"
 
@@ -130,11 +130,18 @@ def load_model(path: str | Path, algo: str | None = None) -> Any:
     if not zipfile.is_zipfile(p):
         raise ConfigurationError("not a zip file; expected a model zip written by agents.train "
                                  "(stable-baselines3)", path=p)
-    import stable_baselines3 as sb3
+    if name == "tqc":
+        try:
+            import sb3_contrib as module
+        except ImportError as exc:
+            raise ConfigurationError("a tqc model needs sb3-contrib (pip install -e '.[rl]')",
+                                     argument="algo") from exc
+    else:
+        import stable_baselines3 as module
 
-    cls = getattr(sb3, name.upper())
+    cls = getattr(module, name.upper())
     custom: dict[str, Any] = {}
-    if name in ("sac", "td3", "ddpg", "dqn"):
+    if name in ("sac", "td3", "ddpg", "dqn", "tqc"):
         # only the policy is used: no (HER) replay buffer, which would need the training env
         custom = {"replay_buffer_class": None, "replay_buffer_kwargs": {}, "buffer_size": 1}
     try:
@@ -237,7 +244,9 @@ class SB3Generator:
     The policy acts on ``env.observe()`` and then on each step's observation
     (a model trained with ``per_robot: true`` -- see :mod:`agents.per_robot` --
     acts per robot, one trained with ``per_block: true`` -- :mod:`agents.per_block`
-    -- one block at a time, as recorded in the ``config.json`` beside it);
+    -- one block at a time, one trained with ``per_block_commands: true`` --
+    :mod:`agents.per_block_commands` -- one pick-and-place of the first block it
+    would move, as recorded in the ``config.json`` beside it);
     the rollout stops when ``env.subgoal_index`` passes ``situation.subgoal``,
     the episode ends (termination, truncation or a fault), or after
     ``situation.max_steps`` actions.  The snapshot is restored before returning.

@@ -72,8 +72,8 @@ MAX_N_ENVS = 256
 MAX_THREADS = 256
 _FLOAT = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?")
 _EXPONENT = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+")
-ALGOS = ("sac", "td3", "ppo")
-OFF_POLICY = ("sac", "td3")
+ALGOS = ("sac", "td3", "ppo", "tqc")
+OFF_POLICY = ("sac", "td3", "tqc")
 #: keys of a hyperparameter entry that are not constructor arguments of the algorithm: the
 #: RL Baselines3 Zoo's own (rl_zoo3's ExperimentManager pops them; agents.train reads them too) ...
 ZOO_KEYS = ("n_timesteps", "policy", "env_kwargs", "n_envs", "env_wrapper", "vec_env_wrapper",
@@ -91,10 +91,18 @@ class TrainConfigurationError(ConfigurationError):
 
 # --------------------------------------------------------------------------- configuration
 def algo_class(algo: str) -> Any:
-    """The stable-baselines3 class of ``algo`` (``sac``, ``td3``, ``ppo``)."""
+    """The stable-baselines3 class of ``algo`` (``sac``, ``td3``, ``ppo``; ``tqc`` from
+    sb3-contrib, in the ``rl`` extra)."""
     if algo not in ALGOS:
         raise TrainConfigurationError(f"unknown algorithm {algo!r}; valid: {choices_text(ALGOS)}",
                                       argument="--algo")
+    if algo == "tqc":
+        try:
+            from sb3_contrib import TQC
+        except ImportError as exc:
+            raise TrainConfigurationError("tqc needs sb3-contrib (pip install -e '.[rl]')",
+                                          argument="--algo") from exc
+        return TQC
     import stable_baselines3 as sb3
 
     return {"sac": sb3.SAC, "td3": sb3.TD3, "ppo": sb3.PPO}[algo]

@@ -163,3 +163,21 @@ def test_per_block_commands_needs_the_manipulator(capsys: pytest.CaptureFixture[
                        "--timesteps", "10", "--hyperparams", "per_robot=false",
                        "per_block_commands=true"]) == 2
     assert "per_block_commands applies to Jabberwocky-Manipulator-v0" in capsys.readouterr().err
+
+
+def test_tqc_trains_through_the_view_and_loads_for_evaluation(tmp_path: Path) -> None:
+    """TQC (sb3-contrib) is one more --algo: it trains through the view and its model zip
+    loads back (config.json names the algorithm) for agents.evaluate."""
+    from agents.evaluate import evaluate_model
+
+    out = tmp_path / "tqc"
+    argv = ["--env", "Jabberwocky-Manipulator-v0", "--algo", "tqc", "--her", "--timesteps", "40",
+            "--out", str(out), "--hyperparams-dir", str(Path(train.__file__).parent / "hyperparams" / "commands"),
+            "--env-kwargs", json.dumps({**KWARGS, "max_episode_steps": 12}),
+            "--eval-freq", "off", "--final-eval-episodes", "1", "--no-progress",
+            "--hyperparams", "learning_starts=30", "batch_size=8", "buffer_size=500",
+            "policy_kwargs={net_arch: [8], n_critics: 2}"]
+    assert train.main(argv) == 0
+    assert json.loads((out / "config.json").read_text())["algo"] == "tqc"
+    result = evaluate_model(out / "model.zip", episodes=1, seed=0)
+    assert result["episodes"] == 1 and 0.0 <= result["success_rate"] <= 1.0

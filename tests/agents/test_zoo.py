@@ -56,7 +56,8 @@ def _view(entry: dict, env_id: str) -> tuple[object, int]:
     return venv, episode
 
 
-@pytest.mark.parametrize("algo,folder", [(a, "") for a in train.ALGOS] + [("sac", "commands")])
+@pytest.mark.parametrize("algo,folder", [(a, "") for a in train.ALGOS]
+                         + [("sac", "commands"), ("tqc", "commands")])
 def test_every_entry_is_complete_and_zoo_clean(algo: str, folder: str) -> None:
     """Each env id's entry alone has what the Zoo needs, and after the Zoo's own keys only
     constructor arguments of the algorithm remain (the Zoo passes them on as they are)."""
@@ -75,7 +76,8 @@ def test_her_learning_starts_exceed_every_entrys_episode_length() -> None:
     episode"): learning_starts, in learner transitions, must exceed one episode of every
     environment the learner sees."""
     checked = []
-    for algo, folder in (("sac", ""), ("td3", ""), ("sac", "commands")):
+    for algo, folder in (("sac", ""), ("td3", ""), ("tqc", ""), ("sac", "commands"),
+                         ("tqc", "commands")):
         for env_id in ENV_IDS:
             entry = _entries(algo, folder)[env_id]
             if entry.get("replay_buffer_class") != "HerReplayBuffer":
@@ -85,7 +87,7 @@ def test_her_learning_starts_exceed_every_entrys_episode_length() -> None:
             venv.close()
             assert entry["learning_starts"] > transitions, (algo, env_id, transitions)
             checked.append((algo, env_id, transitions))
-    assert len(checked) == 6, checked
+    assert len(checked) == 10, checked
     assert ("sac", "Jabberwocky-Robots-v0", 600) in checked  # 200 steps x 3 robots
     assert ("sac", "Jabberwocky-Manipulator-v0", 198) in checked  # 66 commands x 3 blocks
 
