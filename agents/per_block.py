@@ -80,8 +80,8 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
-from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
+from agents.views import OneEnvVecEnv
 from alice_gym.embodiments.manipulator import ManipulatorEmbodiment
 from alice_gym.envs.command_control import ManipulatorCommandLayer
 from alice_gym.workspace import OVERLAP_AREA_TOLERANCE, overlap_area
@@ -573,7 +573,7 @@ def select_block(view: BlockView, parts: dict[str, Any]) -> int:
 
 
 
-class PerBlockVecEnv(VecEnv):
+class PerBlockVecEnv(OneEnvVecEnv):
     """The manipulator environment as a chain of single-block goal episodes (module doc).
 
     Args:
@@ -781,39 +781,12 @@ class PerBlockVecEnv(VecEnv):
             r = r + self.success_bonus * (self.view.within(achieved_goal, desired_goal) & released)
         return r
 
-    def close(self) -> None:
-        """Close the real environment."""
-        self.env.close()
-
     def seed(self, seed: int | None = None) -> list[int | None]:  # type: ignore[override]
         """Seed the next environment reset (and the scripted prefixes' draws)."""
         self._seed = seed
         if seed is not None:
             self._prefix_rng = np.random.default_rng([int(seed), 7])
         return [seed]
-
-    def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
-        """An attribute of the real environment."""
-        return [getattr(self.env, attr_name)]
-
-    def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
-        """Set an attribute on the real environment."""
-        setattr(self.env, attr_name, value)
-
-    def env_method(self, method_name: str, *method_args: Any, indices: Any = None,
-                   **method_kwargs: Any) -> list[Any]:
-        """``compute_reward`` is the single-block one (HER); others go to the real environment."""
-        if method_name == "compute_reward":
-            return [self.compute_reward(*method_args, **method_kwargs)]
-        return [getattr(self.env, method_name)(*method_args, **method_kwargs)]
-
-    def env_is_wrapped(self, wrapper_class: Any, indices: Any = None) -> list[bool]:
-        """Never reported as wrapped (the single-block view is not a gym wrapper)."""
-        return [False]
-
-    def get_images(self) -> Any:
-        """No images."""
-        return [None]
 
 
 #: the options :class:`PerBlockPolicy` reads from a run's ``per_block_kwargs``

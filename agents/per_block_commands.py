@@ -62,9 +62,9 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
-from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from agents.per_block import BlockView
+from agents.views import OneEnvVecEnv
 from alice_gym.errors import ConfigurationError
 
 __all__ = ["PerBlockCommandVecEnv", "PerBlockCommandPolicy", "command_block_spaces",
@@ -161,7 +161,7 @@ class BlockCommands:
         return np.asarray(self.blocks.goal_reward(achieved, desired))
 
 
-class PerBlockCommandVecEnv(VecEnv):
+class PerBlockCommandVecEnv(OneEnvVecEnv):
     """One command-level manipulator seen as ``N`` single-block goal environments (module doc).
 
     Args:
@@ -233,45 +233,6 @@ class PerBlockCommandVecEnv(VecEnv):
         """The per-block reward for ``(..., 4)`` scaled goals (vectorised, for HER)."""
         return self.view.reward(achieved_goal, desired_goal)
 
-    def close(self) -> None:
-        """Close the real environment."""
-        self.env.close()
-
-    def seed(self, seed: int | None = None) -> list[int | None]:  # type: ignore[override]
-        """Seed the next reset."""
-        self._seed = seed
-        return [seed] * self.n
-
-    def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
-        """An attribute of the real environment, once per block."""
-        return [getattr(self.env, attr_name)] * len(self._indices(indices))
-
-    def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
-        """Set an attribute on the real environment."""
-        setattr(self.env, attr_name, value)
-
-    def env_method(self, method_name: str, *method_args: Any, indices: Any = None,
-                   **method_kwargs: Any) -> list[Any]:
-        """``compute_reward`` is the per-block one (HER); others go to the real environment."""
-        if method_name == "compute_reward":
-            return [self.compute_reward(*method_args, **method_kwargs)] * len(self._indices(indices))
-        return [getattr(self.env, method_name)(*method_args, **method_kwargs)] * len(
-            self._indices(indices))
-
-    def env_is_wrapped(self, wrapper_class: Any, indices: Any = None) -> list[bool]:
-        """Never reported as wrapped (the view is not a gym wrapper)."""
-        return [False] * len(self._indices(indices))
-
-    def get_images(self) -> Any:
-        """No images."""
-        return [None] * self.n
-
-    def _indices(self, indices: Any) -> list[int]:
-        if indices is None:
-            return list(range(self.n))
-        if isinstance(indices, int):
-            return [indices]
-        return list(indices)
 
 
 class PerBlockCommandPolicy:

@@ -32,7 +32,8 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
-from stable_baselines3.common.vec_env.base_vec_env import VecEnv
+
+from agents.views import OneEnvVecEnv
 
 __all__ = ["PerRobotVecEnv", "PerRobotPolicy", "split_observation", "robot_spaces"]
 
@@ -73,7 +74,7 @@ def split_observation(obs: dict[str, NDArray[Any]], n: int, scale: float = 1.0,
     }
 
 
-class PerRobotVecEnv(VecEnv):
+class PerRobotVecEnv(OneEnvVecEnv):
     """One robots environment seen as ``N`` single-robot goal environments (see module doc).
 
     Args:
@@ -126,45 +127,6 @@ class PerRobotVecEnv(VecEnv):
         diff = np.asarray(achieved_goal, np.float64) - np.asarray(desired_goal, np.float64)
         return -np.linalg.norm(diff, axis=-1) / self.scale
 
-    def close(self) -> None:
-        """Close the real environment."""
-        self.env.close()
-
-    def seed(self, seed: int | None = None) -> list[int | None]:  # type: ignore[override]
-        """Seed the next reset."""
-        self._seed = seed
-        return [seed] * self.n
-
-    def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
-        """An attribute of the real environment, once per robot."""
-        return [getattr(self.env, attr_name)] * len(self._indices(indices))
-
-    def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
-        """Set an attribute on the real environment."""
-        setattr(self.env, attr_name, value)
-
-    def env_method(self, method_name: str, *method_args: Any, indices: Any = None,
-                   **method_kwargs: Any) -> list[Any]:
-        """``compute_reward`` is the per-robot one (HER); others go to the real environment."""
-        if method_name == "compute_reward":
-            return [self.compute_reward(*method_args, **method_kwargs)] * len(self._indices(indices))
-        return [getattr(self.env, method_name)(*method_args, **method_kwargs)] * len(
-            self._indices(indices))
-
-    def env_is_wrapped(self, wrapper_class: Any, indices: Any = None) -> list[bool]:
-        """Never reported as wrapped (the per-robot view is not a gym wrapper)."""
-        return [False] * len(self._indices(indices))
-
-    def get_images(self) -> Any:
-        """No images."""
-        return [None] * self.n
-
-    def _indices(self, indices: Any) -> list[int]:
-        if indices is None:
-            return list(range(self.n))
-        if isinstance(indices, int):
-            return [indices]
-        return list(indices)
 
 
 class PerRobotPolicy:
