@@ -220,11 +220,7 @@ class PerBlockCommandVecEnv(OneEnvVecEnv):
              "sim_steps": sim_steps, "env_steps": taken} for i in range(self.n)]
         self.commands += taken
         if done:
-            for i in range(self.n):
-                infos[i]["terminal_observation"] = {k: v[i] for k, v in split.items()}
-            if "episode" in info:
-                infos[0]["episode"] = info["episode"]
-            split = self.reset()
+            split = self._end_episode(split, infos, info)
         self._obs = split
         return split, rewards.astype(np.float32), np.full(self.n, done), infos
 

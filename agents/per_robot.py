@@ -114,11 +114,7 @@ class PerRobotVecEnv(OneEnvVecEnv):
              "TimeLimit.truncated": bool(truncated and not terminated),
              "sim_steps": int(info.get("sim_steps", 1))} for _ in range(self.n)]
         if done:
-            for i in range(self.n):
-                infos[i]["terminal_observation"] = {k: v[i] for k, v in split.items()}
-            if "episode" in info:
-                infos[0]["episode"] = info["episode"]
-            split = self.reset()
+            split = self._end_episode(split, infos, info)
         return split, rewards.astype(np.float32), np.full(self.n, done), infos
 
     def compute_reward(self, achieved_goal: NDArray[Any], desired_goal: NDArray[Any],

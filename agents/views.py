@@ -34,6 +34,21 @@ class OneEnvVecEnv(VecEnv):
         """The view's reward for ``(achieved_goal, desired_goal)`` (vectorised, for HER)."""
         raise NotImplementedError
 
+    def reset(self) -> Any:  # type: ignore[override]
+        """Reset the real environment (implemented by the view)."""
+        raise NotImplementedError
+
+    def _end_episode(self, last: dict[str, Any], infos: list[dict[str, Any]],
+                     info: dict[str, Any]) -> Any:
+        """At the real environment's episode end: every learner environment's
+        ``terminal_observation`` from ``last`` (``(num_envs, ...)`` per key), the Monitor's
+        ``episode`` record on the first, then the reset's observation."""
+        for i in range(self.num_envs):
+            infos[i]["terminal_observation"] = {k: v[i] for k, v in last.items()}
+        if "episode" in info:
+            infos[0]["episode"] = info["episode"]
+        return self.reset()
+
     def close(self) -> None:
         """Close the real environment."""
         self.env.close()
