@@ -181,8 +181,6 @@ class PerBlockCommandVecEnv(OneEnvVecEnv):
         self._actions = np.zeros((self.n, 3), np.float32)
         self._obs: dict[str, NDArray[np.float32]] | None = None
         self._seed: int | None = None
-        #: environment steps (commands, no-ops included) of the view's steps so far
-        self.commands = 0
 
     # ----------------------------------------------------------- VecEnv API
     def reset(self) -> dict[str, NDArray[np.float32]]:  # type: ignore[override]
@@ -218,7 +216,6 @@ class PerBlockCommandVecEnv(OneEnvVecEnv):
             {"is_success": bool(info.get("is_success", False)), "moved": bool(moved[i]),
              "TimeLimit.truncated": bool(truncated and not terminated),
              "sim_steps": sim_steps, "env_steps": taken} for i in range(self.n)]
-        self.commands += taken
         if done:
             split = self._end_episode(split, infos, info)
         self._obs = split

@@ -815,6 +815,10 @@ def _read_views(hp: dict[str, Any], overrides: dict[str, Any], env_id: str) -> d
     if per_robot and env_id != "Jabberwocky-Robots-v0":
         raise TrainConfigurationError("per_robot applies to Jabberwocky-Robots-v0 only",
                                       argument="--hyperparams")
+    if per_block and commands["per_block_commands"]:
+        raise TrainConfigurationError("per_block and per_block_commands are two views of the "
+                                      "manipulator; turn one off (per_block=false)",
+                                      argument="--hyperparams")
     if per_block and env_id != "Jabberwocky-Manipulator-v0":
         raise TrainConfigurationError("per_block applies to Jabberwocky-Manipulator-v0 only",
                                       argument="--hyperparams")

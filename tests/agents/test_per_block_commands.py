@@ -181,3 +181,14 @@ def test_tqc_trains_through_the_view_and_loads_for_evaluation(tmp_path: Path) ->
     assert json.loads((out / "config.json").read_text())["algo"] == "tqc"
     result = evaluate_model(out / "model.zip", episodes=1, seed=0)
     assert result["episodes"] == 1 and 0.0 <= result["success_rate"] <= 1.0
+
+
+def test_two_manipulator_views_at_once_are_refused(capsys: pytest.CaptureFixture[str],
+                                                   tmp_path: Path) -> None:
+    """sac.yml's manipulator entry has the per-block view: turning the command view on
+    beside it is an error, not a silent choice of one."""
+    assert train.main(["--env", "Jabberwocky-Manipulator-v0", "--algo", "sac", "--out",
+                       str(tmp_path / "x"), "--timesteps", "10", "--hyperparams",
+                       "per_block_commands=true"]) == 2
+    assert "turn one off" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
