@@ -222,7 +222,11 @@ def model_policy(model: Any, path: Path, env: Any, config: dict[str, Any]) -> An
                                      f"{kwargs!r:.60}", path=path.parent / "config.json")
         _require_view(model, path, command_block_spaces(n)[0], "blocks", n)
         scale = config_number(kwargs, "scale", DEFAULT_SCALE, path)
-        dead_zone = config_number(kwargs, "dead_zone", DEFAULT_DEAD_ZONE, path)
+        dead_zone = kwargs.get("dead_zone", DEFAULT_DEAD_ZONE)  # 0 allowed, as in training
+        if (isinstance(dead_zone, bool) or not isinstance(dead_zone, (int, float))
+                or not 0.0 <= dead_zone <= 1.0):
+            raise ConfigurationError(f"dead_zone must be a number in [0, 1], got {dead_zone!r}",
+                                     path=path.parent / "config.json")
         return PerBlockCommandPolicy(model, env, scale, dead_zone)
     model_obs, env_obs = model.observation_space, env.observation_space
     for key, space in model_obs.spaces.items():

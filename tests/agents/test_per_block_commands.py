@@ -155,6 +155,16 @@ def test_training_through_agents_train_and_the_sb3_mechanism(tmp_path: Path) -> 
     assert actions.shape[1] == 4 and 1 <= len(actions) <= 4
     with pytest.raises(ConfigurationError, match="control level"):
         SB3Generator(out / "model.zip").check(gym.make("Jabberwocky-Manipulator-v0").unwrapped)
+    # a dead zone of 0 trains (every move executes) and so must load; outside [0, 1] it names
+    # the config.json
+    for dead_zone, ok in ((0.0, True), (1.5, False)):
+        config["per_block_commands_kwargs"]["dead_zone"] = dead_zone
+        (out / "config.json").write_text(json.dumps(config))
+        if ok:
+            SB3Generator(out / "model.zip").check(env)
+        else:
+            with pytest.raises(ConfigurationError, match="config.json"):
+                SB3Generator(out / "model.zip").check(env)
 
 
 def test_per_block_commands_needs_the_manipulator(capsys: pytest.CaptureFixture[str],
