@@ -28,8 +28,8 @@ from numpy.typing import NDArray
 
 from alice_gym.errors import ConfigurationError, choices_text
 
-__all__ = ["SB3Generator", "register_sb3", "load_model", "model_policy", "config_number",
-           "shipped_models", "resolve_model_path", "TRAINED_DIR"]
+__all__ = ["SB3Generator", "register_sb3", "load_model", "algorithm_class", "model_policy",
+           "config_number", "shipped_models", "resolve_model_path", "TRAINED_DIR"]
 
 _ALGOS = ("sac", "td3", "ppo", "a2c", "ddpg", "dqn", "tqc")
 #: The models shipped with the repository: ``agents/trained/<platform>-<control>/model.zip``.
@@ -103,6 +103,23 @@ def _algo_from_config(path: Path) -> str | None:
     return str(algo).lower() if algo else None
 
 
+def algorithm_class(name: str, argument: str = "algo") -> Any:
+    """The class of algorithm ``name`` (stable-baselines3's; ``tqc`` from sb3-contrib, in the
+    ``rl`` extra), else a ConfigurationError naming ``argument``."""
+    if name not in _ALGOS:
+        raise ConfigurationError(f"unknown algorithm {name!r}; valid: {choices_text(_ALGOS)}",
+                                 argument=argument)
+    if name == "tqc":
+        try:
+            import sb3_contrib as module
+        except ImportError as exc:
+            raise ConfigurationError("tqc needs sb3-contrib (pip install -e '.[rl]')",
+                                     argument=argument) from exc
+    else:
+        import stable_baselines3 as module
+    return getattr(module, name.upper())
+
+
 def load_model(path: str | Path, algo: str | None = None) -> Any:
     """Load the SB3 model zip at ``path`` (which runs pickled code: trust the file).
 
@@ -130,16 +147,7 @@ def load_model(path: str | Path, algo: str | None = None) -> Any:
     if not zipfile.is_zipfile(p):
         raise ConfigurationError("not a zip file; expected a model zip written by agents.train "
                                  "(stable-baselines3)", path=p)
-    if name == "tqc":
-        try:
-            import sb3_contrib as module
-        except ImportError as exc:
-            raise ConfigurationError("a tqc model needs sb3-contrib (pip install -e '.[rl]')",
-                                     argument="algo") from exc
-    else:
-        import stable_baselines3 as module
-
-    cls = getattr(module, name.upper())
+    cls = algorithm_class(name)
     custom: dict[str, Any] = {}
     if name in ("sac", "td3", "ddpg", "dqn", "tqc"):
         # only the policy is used: no (HER) replay buffer, which would need the training env

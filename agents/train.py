@@ -96,16 +96,12 @@ def algo_class(algo: str) -> Any:
     if algo not in ALGOS:
         raise TrainConfigurationError(f"unknown algorithm {algo!r}; valid: {choices_text(ALGOS)}",
                                       argument="--algo")
-    if algo == "tqc":
-        try:
-            from sb3_contrib import TQC
-        except ImportError as exc:
-            raise TrainConfigurationError("tqc needs sb3-contrib (pip install -e '.[rl]')",
-                                          argument="--algo") from exc
-        return TQC
-    import stable_baselines3 as sb3
+    from agents.sb3_generator import algorithm_class
 
-    return {"sac": sb3.SAC, "td3": sb3.TD3, "ppo": sb3.PPO}[algo]
+    try:
+        return algorithm_class(algo, "--algo")
+    except ConfigurationError as exc:
+        raise TrainConfigurationError(exc.reason, argument="--algo") from exc
 
 
 def check_env_id(env_id: str) -> str:

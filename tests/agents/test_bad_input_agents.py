@@ -443,3 +443,21 @@ def test_sb3_check_rejects_another_platform_before_the_loop(files: dict[str, Pat
     robots = gym.make("Jabberwocky-Robots-v0")
     mechanism.check(robots)  # the platform it was trained on
     robots.close()
+
+
+def test_tqc_without_sb3_contrib_names_the_extra_for_training_and_loading(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """One helper (sb3_generator.algorithm_class) serves agents.train and load_model: without
+    sb3-contrib, tqc is a configuration error that names the argument and the extra."""
+    from agents.sb3_generator import algorithm_class
+
+    monkeypatch.setitem(sys.modules, "sb3_contrib", None)  # import fails
+    with pytest.raises(train.TrainConfigurationError, match=r"sb3-contrib.*\[rl\]") as exc:
+        train.algo_class("tqc")
+    assert exc.value.argument == "--algo"
+    with pytest.raises(ConfigurationError, match="sb3-contrib") as exc2:
+        algorithm_class("tqc")
+    assert exc2.value.argument == "algo"
+    with pytest.raises(ConfigurationError, match="unknown algorithm 'her'; valid: 'sac'"):
+        algorithm_class("her")
+    assert algorithm_class("sac").__name__ == "SAC"
