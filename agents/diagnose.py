@@ -24,13 +24,35 @@ These are the measurements behind the manipulator entry of
 ``agents/hyperparams/sac.yml``: a policy that carries a block to its target
 and then holds it shows ``held_in_tolerance_steps`` in the hundreds and no
 releases; ``q_release`` below ``q_hold`` says the critic, not exploration,
-keeps it holding.  Loading a model zip unpickles code: name only files you
-trust.  Exit status 2 with one line on a bad argument.
+keeps it holding.
+
+A per-block *command* model (``per_block_commands``: the manipulator at
+``control="commands"``) is asked where its commands go instead, per episode and
+summed:
+
+* ``commands`` (pick-and-places), ``noops`` (steps where it moves no block);
+* ``on_target_moves``: commands for a block already within both tolerances of
+  the target the command was chosen for, and ``knocked_out``: those that left
+  it outside;
+* for commands to a block outside the tolerances: the commanded place pose's
+  position error (m) and angle error (rad) against the block's target
+  (``command_position_error``, ``command_angle_error``: median and 90th
+  percentile) and the share of them whose block then lay within both
+  (``placed_within_tolerance``);
+* at the end, every block's position and angle error (``final_errors``) and
+  the sub-goal reached.
+
+These are the measurements behind the command-level entries of
+``agents/NOTES.md``: the commanded pose's error is the policy's own
+imprecision (an exact correction places within a millimetre).  Loading a model
+zip unpickles code: name only files you trust.  Exit status 2 with one line on
+a bad argument.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 from typing import Any
@@ -40,7 +62,7 @@ import numpy as np
 import alice_gym  # noqa: F401  (registers the environment ids)
 from alice_gym.errors import ConfigurationError
 
-__all__ = ["diagnose_model", "main"]
+__all__ = ["diagnose_model", "diagnose_commands", "main"]
 
 
 def _actor_critic(model: Any, single: dict[str, Any], action: Any) -> tuple[float, float, float,
@@ -74,9 +96,19 @@ def diagnose_model(path: str | Path, episodes: int = 5, seed: int = 50_000,
     p = Path(path)
     if not p.is_file():
         raise ConfigurationError(f"no model file at {str(p)!r}", argument="path")
-    if not _config(p).get("per_block"):
+    config = _config(p)
+    if config.get("per_block_commands") and not view_kwargs:
+        _, _, _, env, _, policy = load_run_policy(p, episodes, env_kwargs)
+        try:
+            return {"model": str(p), "seed": seed,
+                    **diagnose_commands(policy, env, episodes, seed),
+                    "format": "alice-gym-diagnose", "version": 1}
+        finally:
+            env.close()
+    if not config.get("per_block"):
         raise ConfigurationError(f"{str(p)!r} is not a per-block manipulator model (no config.json "
-                                 "with per_block: true beside it)", argument="path")
+                                 "with per_block: true or per_block_commands: true beside it; "
+                                 "--per-block-kwargs needs per_block)", argument="path")
     _, _, _, env, model, policy = load_run_policy(p, episodes, env_kwargs, view_kwargs)
     view = policy.view
     rows = []
@@ -130,6 +162,92 @@ def diagnose_model(path: str | Path, episodes: int = 5, seed: int = 50_000,
     return {"model": str(p), "seed": seed, "summary": summary, "per_episode": rows,
             **({"per_block_kwargs": dict(view_kwargs)} if view_kwargs else {}),
             "format": "alice-gym-diagnose", "version": 1}
+
+
+class _CommandTally:
+    """What one episode's commands did (module doc, per-block command models)."""
+
+    def __init__(self, view: Any) -> None:
+        self.blocks, self.layer = view.blocks, view.layer
+        self.commands = self.noops = self.on_target = self.knocked_out = 0
+        self.errors: list[tuple[float, float]] = []  # commanded pose vs target, off-target blocks
+        self.placed: list[bool] = []
+
+    def within(self, achieved: Any, desired: Any, i: int) -> bool:
+        """Block ``i`` within both tolerances."""
+        pos, ang = self.blocks.block_errors(achieved, desired, i)
+        return bool(pos <= self.blocks.position_tolerance and ang <= self.blocks.angle_tolerance)
+
+    def add(self, command: Any, before: dict[str, Any], after: dict[str, Any]) -> None:
+        """Count one command, given the block poses before and after it."""
+        if not np.any(command[1:]):
+            self.noops += 1
+            return
+        self.commands += 1
+        i = self.layer.block(float(command[0]))
+        ach, des = before["achieved"], before["desired"]
+        if self.within(ach, des, i):
+            self.on_target += 1
+            self.knocked_out += not self.within(after["achieved"], des, i)
+            return
+        theta = math.atan2(ach[i, 3], ach[i, 2]) + float(command[3]) * math.pi
+        aim = ach.copy()
+        aim[i] = [ach[i, 0] + command[1] * self.layer.reach, ach[i, 1] + command[2] * self.layer.reach,
+                  math.cos(theta), math.sin(theta)]
+        self.errors.append(self.blocks.block_errors(aim, des, i))
+        self.placed.append(self.within(after["achieved"], des, i))
+
+    def merge(self, other: _CommandTally) -> None:
+        """Add another episode's counts to these."""
+        self.commands += other.commands
+        self.noops += other.noops
+        self.on_target += other.on_target
+        self.knocked_out += other.knocked_out
+        self.errors += other.errors
+        self.placed += other.placed
+
+    def row(self) -> dict[str, Any]:
+        """The counts and error percentiles."""
+        e = np.array(self.errors).reshape(-1, 2)
+
+        def pct(col: int) -> list[float] | None:
+            return [float(v) for v in np.percentile(e[:, col], [50, 90])] if len(e) else None
+
+        return {"commands": self.commands, "noops": self.noops,
+                "on_target_moves": self.on_target, "knocked_out": self.knocked_out,
+                "off_target_moves": len(self.errors),
+                "command_position_error": pct(0), "command_angle_error": pct(1),
+                "placed_within_tolerance": (float(np.mean(self.placed)) if self.placed else None)}
+
+
+def diagnose_commands(policy: Any, env: Any, episodes: int, seed: int) -> dict[str, Any]:
+    """The module doc's measurements of a per-block command ``policy``
+    (:class:`agents.per_block_commands.PerBlockCommandPolicy`) on ``episodes`` starts of
+    ``env`` seeded ``seed, seed + 1, ...``: ``{"summary": ..., "per_episode": [...]}``."""
+    view = policy.view
+    rows, tallies = [], []
+    for ep in range(episodes):
+        obs, info = env.reset(seed=seed + ep)
+        tally, done = _CommandTally(view), False
+        while not done:
+            command, _ = policy.predict(obs)
+            before = view.blocks.parts(obs)
+            obs, _, terminated, truncated, info = env.step(command)
+            done = bool(terminated or truncated)
+            tally.add(np.asarray(command, np.float64), before, view.blocks.parts(obs))
+        final = view.blocks.parts(obs)
+        errors = [view.blocks.block_errors(final["achieved"], final["desired"], i)
+                  for i in range(view.n)]
+        rows.append({"episode": ep, "seed": seed + ep,
+                     "success": bool(info.get("is_success", False)),
+                     "subgoal": int(info.get("subgoal", -1)), **tally.row(),
+                     "final_errors": [[float(p), float(a)] for p, a in errors]})
+        tallies.append(tally)
+    every = _CommandTally(view)
+    for t in tallies:
+        every.merge(t)
+    summary = {"episodes": episodes, "successes": sum(r["success"] for r in rows), **every.row()}
+    return {"summary": summary, "per_episode": rows}
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -116,6 +116,42 @@ def test_an_oracle_through_the_view_and_through_the_policy_succeeds() -> None:
     env.close()
 
 
+def test_diagnose_finds_an_exact_correction_exact_and_counts_its_commands() -> None:
+    """agents.diagnose at command level: the exact correction's commanded pose has no error,
+    every command places its block, none moves a block already on target."""
+    from agents.diagnose import diagnose_commands
+
+    env = gym.make("Jabberwocky-Manipulator-v0", **KWARGS)
+    out = diagnose_commands(PerBlockCommandPolicy(Oracle(), env.unwrapped), env, 2, 5)
+    s = out["summary"]
+    assert s["successes"] == 2 and s["on_target_moves"] == s["knocked_out"] == 0
+    assert s["commands"] == s["off_target_moves"] == sum(r["commands"] for r in out["per_episode"])
+    assert s["commands"] >= 2 * 3 and s["placed_within_tolerance"] == 1.0
+    assert s["command_position_error"][1] < 1e-6 and s["command_angle_error"][1] < 1e-6
+    assert all(r["subgoal"] == 11 for r in out["per_episode"])
+
+
+def test_diagnose_measures_a_biased_policy_3_cm_off() -> None:
+    """The exact correction plus 3 cm in x for every block: each command's place pose is
+    3 cm from the target, no block ends inside the tolerances, a block already on target is
+    moved out of them, and once every block lies 3 cm off its move is nil: a no-op."""
+    from agents.diagnose import diagnose_commands
+
+    class Biased(Oracle):
+        def predict(self, obs, deterministic=True):
+            a, _ = super().predict(obs)
+            a[:, 0] += 0.03 / 0.25
+            return a, None
+
+    env = gym.make("Jabberwocky-Manipulator-v0", **{**KWARGS, "max_episode_steps": 6})
+    s = diagnose_commands(PerBlockCommandPolicy(Biased(), env.unwrapped), env, 2, 5)["summary"]
+    assert s["successes"] == 0 and s["commands"] + s["noops"] == 12 and s["noops"] > 0
+    assert s["on_target_moves"] + s["off_target_moves"] == s["commands"]
+    assert s["on_target_moves"] == s["knocked_out"]
+    assert s["off_target_moves"] > 0 and s["placed_within_tolerance"] == 0.0
+    np.testing.assert_allclose(s["command_position_error"], [0.03, 0.03], atol=1e-6)
+
+
 def test_the_view_refuses_the_low_level_and_other_platforms() -> None:
     with pytest.raises(ConfigurationError, match="control='commands'"):
         PerBlockCommandVecEnv(gym.make("Jabberwocky-Manipulator-v0"))
@@ -155,6 +191,12 @@ def test_training_through_agents_train_and_the_sb3_mechanism(tmp_path: Path) -> 
     assert actions.shape[1] == 4 and 1 <= len(actions) <= 4
     with pytest.raises(ConfigurationError, match="control level"):
         SB3Generator(out / "model.zip").check(gym.make("Jabberwocky-Manipulator-v0").unwrapped)
+    from agents import diagnose
+
+    assert diagnose.main([str(out / "model.zip"), "--episodes", "1", "--seed", "3",
+                          "--out", str(tmp_path / "diag.json")]) == 0
+    diag = json.loads((tmp_path / "diag.json").read_text())
+    assert diag["summary"]["episodes"] == 1 and "command_position_error" in diag["summary"]
     # a dead zone of 0 trains (every move executes) and so must load; outside [0, 1] it names
     # the config.json
     for dead_zone, ok in ((0.0, True), (1.5, False)):
