@@ -174,9 +174,8 @@ class _CommandTally:
         self.placed: list[bool] = []
 
     def within(self, achieved: Any, desired: Any, i: int) -> bool:
-        """Block ``i`` within both tolerances."""
-        pos, ang = self.blocks.block_errors(achieved, desired, i)
-        return bool(pos <= self.blocks.position_tolerance and ang <= self.blocks.angle_tolerance)
+        """Block ``i`` within both tolerances (nothing is held between commands)."""
+        return bool(self.blocks.done({"achieved": achieved, "desired": desired, "held": -1}, i))
 
     def add(self, command: Any, before: dict[str, Any], after: dict[str, Any]) -> None:
         """Count one command, given the block poses before and after it."""
