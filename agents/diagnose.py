@@ -168,7 +168,7 @@ class _CommandTally:
     """What one episode's commands did (module doc, per-block command models)."""
 
     def __init__(self, view: Any) -> None:
-        self.blocks, self.layer = view.blocks, view.layer
+        self.view, self.blocks, self.layer = view, view.blocks, view.layer
         self.commands = self.noops = self.on_target = self.knocked_out = 0
         self.errors: list[tuple[float, float]] = []  # commanded pose vs target, off-target blocks
         self.placed: list[bool] = []
@@ -179,7 +179,7 @@ class _CommandTally:
 
     def add(self, command: Any, before: dict[str, Any], after: dict[str, Any]) -> None:
         """Count one command, given the block poses before and after it."""
-        if not np.any(command[1:]):
+        if not self.view.moves(command[1:]):  # the policy's no-op
             self.noops += 1
             return
         self.commands += 1
@@ -224,27 +224,25 @@ def diagnose_commands(policy: Any, env: Any, episodes: int, seed: int) -> dict[s
     (:class:`agents.per_block_commands.PerBlockCommandPolicy`) on ``episodes`` starts of
     ``env`` seeded ``seed, seed + 1, ...``: ``{"summary": ..., "per_episode": [...]}``."""
     view = policy.view
-    rows, tallies = [], []
+    rows, every = [], _CommandTally(view)
     for ep in range(episodes):
         obs, info = env.reset(seed=seed + ep)
         tally, done = _CommandTally(view), False
+        parts = view.blocks.parts(obs)
         while not done:
             command, _ = policy.predict(obs)
-            before = view.blocks.parts(obs)
             obs, _, terminated, truncated, info = env.step(command)
             done = bool(terminated or truncated)
-            tally.add(np.asarray(command, np.float64), before, view.blocks.parts(obs))
-        final = view.blocks.parts(obs)
-        errors = [view.blocks.block_errors(final["achieved"], final["desired"], i)
+            after = view.blocks.parts(obs)
+            tally.add(np.asarray(command, np.float64), parts, after)
+            parts = after
+        errors = [view.blocks.block_errors(parts["achieved"], parts["desired"], i)
                   for i in range(view.n)]
         rows.append({"episode": ep, "seed": seed + ep,
                      "success": bool(info.get("is_success", False)),
                      "subgoal": int(info.get("subgoal", -1)), **tally.row(),
                      "final_errors": [[float(p), float(a)] for p, a in errors]})
-        tallies.append(tally)
-    every = _CommandTally(view)
-    for t in tallies:
-        every.merge(t)
+        every.merge(tally)
     summary = {"episodes": episodes, "successes": sum(r["success"] for r in rows), **every.row()}
     return {"summary": summary, "per_episode": rows}
 
