@@ -1,0 +1,584 @@
+"""Step 1 of :mod:`agents.train`: read and check the training configuration.
+
+Everything here runs before anything is built or written: no environment, no model,
+no run folder.  :func:`resolve_run` turns the parsed command line into the run's
+configuration (the ``config.json`` entries and the algorithm's constructor
+arguments); a bad value is a :class:`TrainConfigurationError` (exit status 2 on the
+command line).  :mod:`agents.train` then builds the environments and the model and
+learns.
+
+The hyperparameters come from ``agents/hyperparams/<algo>.yml``, in the RL
+Baselines3 Zoo's own form (``python -m rl_zoo3.train`` reads the same files): the
+``default`` entry, updated by the entry of the environment id, updated by
+``--hyperparams KEY=VALUE`` (values parsed as YAML; :func:`resolve_hyperparams`).
+Besides the algorithm's constructor arguments (checked by
+:func:`check_algo_hyperparams`), an entry may hold the Zoo's own keys
+(:data:`ZOO_KEYS`) and agents.train's shorthands for them (:data:`SHORTHAND_KEYS`).
+The views are the Zoo's ``vec_env_wrapper`` / ``env_wrapper`` / ``callback``
+classes of ``agents/zoo.py`` (:func:`_read_views`); HER is on with ``--her``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import inspect
+import math
+import re
+import sys
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import yaml
+
+import alice_gym  # noqa: F401  (registers the environment ids)
+from alice_gym.errors import ConfigurationError, choices_text
+from alice_gym.io import parse_json_object
+
+__all__ = ["TrainConfigurationError", "algo_class", "check_env_id", "load_yaml", "parse_overrides",
+           "resolve_hyperparams", "check_number", "check_algo_hyperparams", "resolve_run",
+           "HYPERPARAMS_DIR", "MAX_N_ENVS", "MAX_THREADS", "ALGOS", "OFF_POLICY", "ZOO_KEYS",
+           "SHORTHAND_KEYS", "RESERVED", "ALGO_NUMBERS", "ZOO_CLASSES", "HEIGHT",
+           "PER_BLOCK_SHORTHANDS", "REMOVED_KEYS"]
+
+HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
+#: the most environments ``--n-envs`` (or ``n_envs``) and threads ``--threads`` accept
+MAX_N_ENVS = 256
+MAX_THREADS = 256
+_FLOAT = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?")
+_EXPONENT = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+")
+ALGOS = ("sac", "td3", "ppo", "tqc")
+OFF_POLICY = ("sac", "td3", "tqc")
+#: keys of a hyperparameter entry that are not constructor arguments of the algorithm: the
+#: RL Baselines3 Zoo's own (rl_zoo3's ExperimentManager pops them; agents.train reads them too) ...
+ZOO_KEYS = ("n_timesteps", "policy", "env_kwargs", "n_envs", "env_wrapper", "vec_env_wrapper",
+            "callback", "frame_stack", "normalize", "noise_type", "noise_std",
+            "replay_buffer_class", "replay_buffer_kwargs")
+#: ... and agents.train's shorthands for them, for ``--hyperparams KEY=VALUE`` (plus
+#: ``per_block_<option>``, :data:`PER_BLOCK_SHORTHANDS`); the shipped YAML files use the Zoo's form
+SHORTHAND_KEYS = ("her_kwargs", "feasible_starts", "per_robot", "per_robot_scale", "per_block",
+                  "per_block_commands", "scripted_episodes", "action_noise")
+
+
+class TrainConfigurationError(ConfigurationError):
+    """A bad training configuration (exit status 2 on the command line)."""
+
+
+# --------------------------------------------------------------------------- configuration
+def algo_class(algo: str) -> Any:
+    """The stable-baselines3 class of ``algo`` (``sac``, ``td3``, ``ppo``; ``tqc`` from
+    sb3-contrib, in the ``rl`` extra)."""
+    if algo not in ALGOS:
+        raise TrainConfigurationError(f"unknown algorithm {algo!r}; valid: {choices_text(ALGOS)}",
+                                      argument="--algo")
+    from agents.sb3_generator import algorithm_class
+
+    try:
+        return algorithm_class(algo, "--algo")
+    except ConfigurationError as exc:
+        raise TrainConfigurationError(exc.reason, argument="--algo") from exc
+
+
+def check_env_id(env_id: str) -> str:
+    """``env_id`` as registered by alice-gym with Gymnasium (an ``alice_gym:`` prefix is
+    accepted); any other id, even another suite's registered one, is an error."""
+    bare = env_id.split(":", 1)[1] if env_id.startswith("alice_gym:") else env_id
+    ours = sorted(k for k in gym.registry if k.startswith("Jabberwocky"))
+    if bare not in ours:  # another suite's environment has none of the goal-conditioned API
+        raise TrainConfigurationError(f"unknown environment {env_id!r}; valid: {choices_text(ours)}",
+                                      argument="--env")
+    return bare
+
+
+def load_yaml(path: Path) -> dict[str, Any]:
+    """A hyperparameter file as a dict of entries (an empty file: ``{}``).
+
+    Raises:
+        TrainConfigurationError: naming the file, when it is missing, unreadable,
+            malformed YAML or not a mapping of entries to mappings.
+    """
+    if not path.is_file():
+        raise TrainConfigurationError(f"no hyperparameter file {path.name} in {str(path.parent)!r}",
+                                      argument="--hyperparams-dir")
+    try:
+        data = yaml.safe_load(path.read_bytes())
+    except OSError as exc:
+        raise TrainConfigurationError(f"cannot read it: {exc.strerror or exc}", path=path) from exc
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        line = None if mark is None else mark.line + 1
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise TrainConfigurationError(f"malformed YAML: {problem}", path=path, line=line) from exc
+    except RecursionError as exc:
+        raise TrainConfigurationError("malformed YAML: nested too deeply", path=path) from exc
+    if data is None:
+        return {}
+    if not isinstance(data, dict) or not all(isinstance(v, dict) for v in data.values()):
+        raise TrainConfigurationError("expected a mapping of entries (env id or 'default') to "
+                                      "mappings of hyperparameters", path=path)
+    return data
+
+
+def parse_overrides(items: list[str]) -> dict[str, Any]:
+    """``["a=1", "policy_kwargs={net_arch: [64, 64]}"]`` -> dict, values parsed as YAML."""
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise TrainConfigurationError(f"expected KEY=VALUE, got {item!r}", argument="--hyperparams")
+        try:
+            out[key.strip()] = yaml.safe_load(value)
+        except (yaml.YAMLError, RecursionError) as exc:
+            raise TrainConfigurationError(f"value of {key!r} is not valid YAML: {value!r:.80}",
+                                          argument="--hyperparams") from exc
+    return out
+
+
+#: constructor arguments that agents.train sets itself (from the command line)
+RESERVED = {"seed": "--seed", "verbose": None, "tensorboard_log": None, "env": "--env",
+            "_init_setup_model": None}
+
+
+def resolve_hyperparams(algo: str, env_id: str, overrides: dict[str, Any],
+                        hyperparams_dir: Path = HYPERPARAMS_DIR) -> dict[str, Any]:
+    """``default`` entry, then the env id's entry, then the overrides; validated against SB3.
+
+    The Zoo reads the env id's entry alone (``default`` only for ids without one), so the
+    shipped entries merge the default with YAML's ``<<: *default``; merging it again here
+    changes nothing for them."""
+    if not Path(hyperparams_dir).is_dir():
+        what = "is not a folder" if Path(hyperparams_dir).exists() else "no such folder"
+        raise TrainConfigurationError(f"{what}: {str(hyperparams_dir)!r}",
+                                      argument="--hyperparams-dir")
+    path = Path(hyperparams_dir) / f"{algo}.yml"
+    entries = load_yaml(path)
+    params: dict[str, Any] = dict(entries.get("default", {}))
+    params.update(entries.get(env_id, {}))
+    params.update(overrides)
+    reserved = sorted(str(k) for k in params if k in RESERVED)
+    if reserved:
+        by = RESERVED[reserved[0]]
+        raise TrainConfigurationError(
+            f"{reserved[0]!r} is set by agents.train{f' ({by})' if by else ''}, not a "
+            "hyperparameter", argument="--hyperparams")
+    accepted = set(inspect.signature(algo_class(algo).__init__).parameters) - {"self", "env"}
+    special = {*ZOO_KEYS, *SHORTHAND_KEYS, *REMOVED_KEYS,
+               *(f"per_block_{k}" for k in PER_BLOCK_SHORTHANDS)}
+    unknown = sorted(str(k) for k in set(params) - accepted - special)
+    if unknown:
+        raise TrainConfigurationError(
+            f"unknown hyperparameter(s) {', '.join(map(repr, unknown))} for {algo}",
+            argument="--hyperparams")
+    return params
+
+
+def _flag(hp: dict[str, Any], key: str) -> bool:
+    """Pop the on/off hyperparameter ``key`` (default off); anything but true/false is an error
+    (so that a quoted ``"false"`` or a ``0.5`` is not silently read as on)."""
+    value = hp.pop(key, False)
+    if not isinstance(value, bool):
+        raise TrainConfigurationError(f"{key} must be true or false, got {value!r}",
+                                      argument="--hyperparams")
+    return value
+
+
+def _as_number(value: Any) -> Any:
+    """YAML 1.1 reads ``1e-3`` (no dot) as a string: such a string as the float it spells."""
+    if isinstance(value, str) and _EXPONENT.fullmatch(value.strip()):
+        return float(value)
+    return value
+
+
+def _range_text(integer: bool, low: float | None, high: float | None, positive: bool) -> str:
+    kind = "an integer" if integer else "a number"
+    if low is not None and high is not None:
+        return f"in [{low:g}, {high:g}]" if not integer else f"{kind} in [{low}, {high}]"
+    if positive:
+        return f"{kind} > 0"
+    return f"{kind} >= {low:g}" if low is not None else kind
+
+
+def check_number(key: str, value: Any, *, integer: bool = False, low: float | None = None,
+                 high: float | None = None, positive: bool = False,
+                 argument: str = "--hyperparams", what: str | None = None) -> float:
+    """``value`` (a hyperparameter ``key``) as a finite number in range, else a
+    :class:`TrainConfigurationError` naming ``argument``: ``abc``, ``.nan``, ``true`` or a
+    fractional integer are never read as some other value."""
+    value = _as_number(value)
+    ok = (not isinstance(value, bool) and isinstance(value, int if integer else (int, float))
+          and math.isfinite(value))
+    ok = ok and (low is None or value >= low) and (high is None or value <= high)
+    ok = ok and (not positive or value > 0)
+    if not ok:
+        what = what or _range_text(integer, low, high, positive)
+        raise TrainConfigurationError(f"{key} must be {what}, got {value!r}", argument=argument)
+    return int(value) if integer else float(value)
+
+
+def _number(hp: dict[str, Any], key: str, default: float, **limits: Any) -> Any:
+    """Pop the numeric hyperparameter ``key`` (``default`` if absent), checked."""
+    return check_number(key, hp.pop(key, default), **limits)
+
+
+def _choice(hp: dict[str, Any], key: str, default: str, valid: tuple[str, ...]) -> str:
+    """Pop the hyperparameter ``key`` (``default`` if absent): one of ``valid``."""
+    value = hp.pop(key, default)
+    if value not in valid:
+        raise TrainConfigurationError(f"{key} must be one of {', '.join(valid)}, got {value!r}",
+                                      argument="--hyperparams")
+    return str(value)
+
+
+def _mapping(hp: dict[str, Any], key: str, default: dict[str, Any]) -> dict[str, Any]:
+    """Pop the hyperparameter ``key`` (``default`` if absent): a mapping."""
+    value = hp.pop(key, default)
+    if value is None:
+        return dict(default)
+    if not isinstance(value, dict):
+        raise TrainConfigurationError(f"{key} must be a mapping ({{key: value, ...}}), got "
+                                      f"{value!r:.60}", argument="--hyperparams")
+    return dict(value)
+
+
+def _schedule(value: Any, key: str = "learning_rate") -> Any:
+    """Zoo-style ``"lin_3e-4"`` -> a linear schedule; a positive number passes through."""
+    if isinstance(value, str) and value.startswith("lin_"):
+        text = value[4:].strip()
+        start = check_number(key, float(text) if _FLOAT.fullmatch(text) else value, positive=True)
+        return lambda progress_remaining: progress_remaining * start
+    return check_number(key, value, positive=True)
+
+
+#: numeric constructor arguments of the algorithms: (integer, low, high, positive)
+ALGO_NUMBERS: dict[str, tuple[bool, float | None, float | None, bool]] = {
+    "buffer_size": (True, 1, None, False), "learning_starts": (True, 0, None, False),
+    "batch_size": (True, 1, None, False), "tau": (False, 0, 1, False),
+    "gamma": (False, 0, 1, False), "gae_lambda": (False, 0, 1, False),
+    "gradient_steps": (True, -1, None, False), "n_steps": (True, 1, None, False),
+    "n_epochs": (True, 1, None, False), "vf_coef": (False, 0, None, False),
+    "max_grad_norm": (False, None, None, True), "target_update_interval": (True, 1, None, False),
+    "policy_delay": (True, 1, None, False), "target_policy_noise": (False, 0, None, False),
+    "target_noise_clip": (False, 0, None, False), "sde_sample_freq": (True, -1, None, False),
+    "stats_window_size": (True, 1, None, False), "action_noise": (False, 0, None, False),
+}
+
+
+def check_algo_hyperparams(algo: str, params: dict[str, Any]) -> dict[str, Any]:
+    """The algorithm's constructor arguments among ``params``, type- and range-checked.
+
+    Numbers must be finite and in range (:data:`ALGO_NUMBERS`), ``learning_rate`` and
+    ``clip_range`` a positive number or ``lin_<number>``, ``train_freq`` an integer
+    >= 1 or ``[n, step|episode]``, ``policy_kwargs`` a mapping; any other argument
+    whose SB3 default is a bool, an integer or a float must be one too.
+    """
+    defaults = {k: v.default for k, v in
+                inspect.signature(algo_class(algo).__init__).parameters.items()}
+    out = dict(params)
+    for key, value in params.items():
+        if key in ("learning_rate", "clip_range") or (key == "clip_range_vf" and value is not None):
+            out[key] = _schedule(value, key)
+        elif key in ALGO_NUMBERS and not (value is None and defaults.get(key, 0) is None):
+            integer, low, high, positive = ALGO_NUMBERS[key]
+            out[key] = check_number(key, value, integer=integer, low=low, high=high,
+                                    positive=positive)
+        elif key == "train_freq":
+            out[key] = _train_freq(value)
+        elif key == "policy_kwargs":
+            out[key] = _policy_kwargs(value)
+        elif key in ("ent_coef", "target_entropy") and isinstance(value, str) and algo == "sac":
+            _auto(key, value)
+        elif key == "ent_coef":
+            out[key] = check_number(key, value, low=0)
+        elif key == "target_entropy":
+            out[key] = check_number(key, value)
+        elif key == "target_kl" and value is not None:
+            out[key] = check_number(key, value, positive=True)
+        elif key in defaults and isinstance(defaults[key], bool):
+            if not isinstance(value, bool):
+                raise TrainConfigurationError(f"{key} must be true or false, got {value!r}",
+                                              argument="--hyperparams")
+        elif key in defaults and isinstance(defaults[key], (int, float)):
+            out[key] = check_number(key, value, integer=isinstance(defaults[key], int))
+    return out
+
+
+def _auto(key: str, value: str) -> None:
+    """SAC's ``ent_coef`` (``auto`` or ``auto_<initial value>``) or ``target_entropy`` (``auto``)."""
+    text = value[5:].strip() if key == "ent_coef" and value.startswith("auto_") else None
+    if value == "auto" or (text is not None and _FLOAT.fullmatch(text) and float(text) > 0):
+        return
+    what = "a number >= 0, auto or auto_<initial value > 0>" if key == "ent_coef" else \
+        "a number or auto"
+    raise TrainConfigurationError(f"{key} must be {what}, got {value!r}", argument="--hyperparams")
+
+
+def _train_freq(value: Any) -> Any:
+    """``train_freq``: an integer >= 1, or ``[n, step|episode]`` (as a tuple for SB3)."""
+    if isinstance(value, (list, tuple)):
+        if len(value) != 2 or value[1] not in ("step", "episode"):
+            raise TrainConfigurationError(f"train_freq must be an integer or [n, step|episode], "
+                                          f"got {value!r}", argument="--hyperparams")
+        return (check_number("train_freq", value[0], integer=True, low=1), value[1])
+    return check_number("train_freq", value, integer=True, low=1)
+
+
+def _policy_kwargs(kwargs: Any) -> dict[str, Any] | None:
+    """A mapping (or nothing); turn ``activation_fn: relu`` (a name) into the torch class."""
+    if kwargs is None:
+        return None
+    if not isinstance(kwargs, dict):
+        raise TrainConfigurationError(f"policy_kwargs must be a mapping ({{net_arch: [64, 64]}}), "
+                                      f"got {kwargs!r:.60}", argument="--hyperparams")
+    out = dict(kwargs)
+    if isinstance(out.get("activation_fn"), str):
+        import torch.nn as nn
+
+        names = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU, "leaky_relu": nn.LeakyReLU}
+        if out["activation_fn"] not in names:
+            raise TrainConfigurationError(
+                f"unknown activation_fn {out['activation_fn']!r}; valid: {choices_text(names)}",
+                argument="policy_kwargs")
+        out["activation_fn"] = names[out["activation_fn"]]
+    return out or None
+
+
+# --------------------------------------------------------------------------- the views (Zoo form)
+#: the classes agents.train understands in an entry's Zoo keys (agents/zoo.py), per key
+ZOO_CLASSES = {"env_wrapper": ("agents.zoo.FeasibleStarts",),
+               "vec_env_wrapper": ("agents.zoo.PerRobotView", "agents.zoo.PerBlockView",
+                                   "agents.zoo.PerBlockCommandView"),
+               "callback": ("agents.zoo.ScriptedPrefill",)}
+HEIGHT = "a height in [0, 0.2] m"
+#: the per-block view's options as ``per_block_<name>`` shorthands: (default, check_number limits
+#: or "flag" or the valid choices); see :class:`agents.per_block.PerBlockOptions`
+PER_BLOCK_SHORTHANDS: dict[str, tuple[Any, Any]] = {
+    "scale": (6.67, {"positive": True}), "reach": (0.5, {"low": 0}),
+    "disturb": (0.0, {"low": 0}), "grip_offset": (0.0, {"low": 0}),
+    "success_bonus": (0.0, {"low": 0}), "max_steps": (150, {"integer": True, "low": 1}),
+    "fine": (False, "flag"), "prefix_starts": (0.0, {"low": 0, "high": 1}),
+    "prefix_max": (400, {"integer": True, "low": 1}), "success_truncates": (False, "flag"),
+    "fault_penalty": (0.0, {"low": 0, "high": 100}), "select": ("furthest", "select"),
+    "scripted_order": ("dependency", "order"), "no_regrip": (False, "flag"),
+    "auto_place": (0.0, {"low": 0, "high": 0.2, "what": HEIGHT}), "auto_grip": (False, "flag"),
+}
+#: removed per-block options (agents/NOTES.md records what they gave)
+REMOVED_KEYS = ("per_block_suction", "per_block_release_noise", "per_block_lift",
+                "per_block_auto_release", "bc_steps")
+
+
+def _zoo_specs(value: Any, key: str) -> list[tuple[str, dict[str, Any]]]:
+    """An entry's ``env_wrapper`` / ``vec_env_wrapper`` / ``callback`` in the Zoo's form (a dotted
+    name, ``{name: kwargs}``, or a list of them) as ``[(name, kwargs), ...]``, each name one of
+    :data:`ZOO_CLASSES`."""
+    valid = ZOO_CLASSES[key]
+    items = [] if value is None else value if isinstance(value, list) else [value]
+    out: list[tuple[str, dict[str, Any]]] = []
+    for item in items:
+        name, kwargs = item, {}
+        if isinstance(item, dict) and len(item) == 1:
+            name, kwargs = next(iter(item.items()))
+            kwargs = {} if kwargs is None else kwargs
+        if name not in valid or not isinstance(kwargs, dict):
+            raise TrainConfigurationError(
+                f"{key} must name one of {choices_text(valid)} (a dotted name, or "
+                f"{{name: {{kwargs}}}}), got {item!r:.80}", argument="--hyperparams")
+        out.append((str(name), dict(kwargs)))
+    return out
+
+
+def _per_block_shorthand(key: str, value: Any) -> Any:
+    """One per-block option (``key`` without its ``per_block_`` prefix), checked, with the
+    error naming ``per_block_<key>``."""
+    from agents.per_block import SELECT_RULES
+    from alice_gym.solver import SOLVE_ORDERS
+
+    name, (_, limits) = f"per_block_{key}", PER_BLOCK_SHORTHANDS[key]
+    if limits == "flag":
+        return _flag({name: value}, name)
+    if limits in ("select", "order"):
+        return _choice({name: value}, name, "", SELECT_RULES if limits == "select" else SOLVE_ORDERS)
+    return check_number(name, value, **limits)
+
+
+def _read_views(hp: dict[str, Any], overrides: dict[str, Any], env_id: str) -> dict[str, Any]:
+    """Pop the entry's views from ``hp``: its Zoo keys (``env_wrapper``, ``vec_env_wrapper``,
+    ``callback``; agents/zoo.py), then the shorthands (``per_robot``, ``per_robot_scale``,
+    ``per_block``, ``per_block_<option>``, ``scripted_episodes``, ``feasible_starts``), which
+    override them.  Options of a view that the command line turned off lapse with it; the
+    same options given on the command line without the view are an error."""
+    removed = sorted(k for k in hp if k in REMOVED_KEYS)
+    if removed:
+        raise TrainConfigurationError(f"{removed[0]} was removed (it measured no gain; "
+                                      "agents/NOTES.md records what it gave)",
+                                      argument="--hyperparams")
+    feasible = bool(_zoo_specs(hp.pop("env_wrapper", None), "env_wrapper"))
+    views = dict(_zoo_specs(hp.pop("vec_env_wrapper", None), "vec_env_wrapper"))
+    if len(views) > 1:
+        raise TrainConfigurationError("vec_env_wrapper: one view at a time (per-robot or "
+                                      "per-block)", argument="--hyperparams")
+    prefill = dict(_zoo_specs(hp.pop("callback", None), "callback"))
+    robot_kw = views.get("agents.zoo.PerRobotView")
+    block_kw = views.get("agents.zoo.PerBlockView")
+    commands = _read_command_view(hp, views.get("agents.zoo.PerBlockCommandView"), env_id)
+    per_robot = _flag(hp, "per_robot") if "per_robot" in hp else robot_kw is not None
+    scale = dict(robot_kw or {}).get("scale", 1.0)
+    per_robot_scale = _number(hp, "per_robot_scale", scale, positive=True)
+    if set(robot_kw or {}) - {"scale"}:
+        raise TrainConfigurationError(f"agents.zoo.PerRobotView takes scale only, got "
+                                      f"{sorted(robot_kw or {})}", argument="--hyperparams")
+    per_block = _flag(hp, "per_block") if "per_block" in hp else block_kw is not None
+    options: dict[str, Any] = {}
+    for key, value in dict(block_kw or {}).items():
+        if key not in PER_BLOCK_SHORTHANDS:
+            raise TrainConfigurationError(
+                f"unknown agents.zoo.PerBlockView option {key!r}; valid: "
+                f"{choices_text(PER_BLOCK_SHORTHANDS)}", argument="--hyperparams")
+        options[key] = _per_block_shorthand(key, value)
+    for key, (default, _) in PER_BLOCK_SHORTHANDS.items():
+        if f"per_block_{key}" in hp:
+            value = _per_block_shorthand(key, hp.pop(f"per_block_{key}"))
+            options[key] = value
+            if not per_block and value != default and f"per_block_{key}" in overrides:
+                raise TrainConfigurationError(f"per_block_{key} needs per_block=true",
+                                              argument="--hyperparams")
+    episodes = dict(prefill.get("agents.zoo.ScriptedPrefill") or {}).get("episodes", 0)
+    scripted = _number(hp, "scripted_episodes", episodes, integer=True, low=0)
+    if scripted and not per_block and ("scripted_episodes" in overrides or block_kw is None):
+        raise TrainConfigurationError("scripted_episodes needs per_block=true",
+                                      argument="--hyperparams")
+    if "feasible_starts" in hp:
+        feasible = _flag(hp, "feasible_starts")
+    if per_robot and env_id != "Jabberwocky-Robots-v0":
+        raise TrainConfigurationError("per_robot applies to Jabberwocky-Robots-v0 only",
+                                      argument="--hyperparams")
+    if per_block and commands["per_block_commands"]:
+        raise TrainConfigurationError("per_block and per_block_commands are two views of the "
+                                      "manipulator; turn one off (per_block=false)",
+                                      argument="--hyperparams")
+    if per_block and env_id != "Jabberwocky-Manipulator-v0":
+        raise TrainConfigurationError("per_block applies to Jabberwocky-Manipulator-v0 only",
+                                      argument="--hyperparams")
+    if per_block:
+        from agents.per_block import PerBlockOptions
+
+        try:
+            options = PerBlockOptions(**options).as_dict()
+        except (TypeError, ValueError) as exc:
+            raise TrainConfigurationError(f"per_block_{exc}", argument="--hyperparams") from exc
+    return {"feasible_starts": feasible, "per_robot": per_robot, "per_robot_scale": per_robot_scale,
+            "per_block": per_block, "per_block_kwargs": options if per_block else None,
+            "scripted_episodes": scripted if per_block else 0, **commands}
+
+
+def _read_command_view(hp: dict[str, Any], kwargs: dict[str, Any] | None,
+                       env_id: str) -> dict[str, Any]:
+    """The per-block command view (``agents.zoo.PerBlockCommandView`` with its ``scale``,
+    ``dead_zone`` and ``success_bonus``, or the shorthand ``per_block_commands``; agents/per_block_commands.py):
+    ``{"per_block_commands": bool, "per_block_commands_kwargs": dict or None}``."""
+    from agents.per_block_commands import DEFAULT_DEAD_ZONE, DEFAULT_SCALE
+
+    on = _flag(hp, "per_block_commands") if "per_block_commands" in hp else kwargs is not None
+    options = {"scale": DEFAULT_SCALE, "dead_zone": DEFAULT_DEAD_ZONE, "success_bonus": 0.0}
+    unknown = sorted(set(kwargs or {}) - set(options))
+    if unknown:
+        raise TrainConfigurationError(f"unknown agents.zoo.PerBlockCommandView option "
+                                      f"{unknown[0]!r}; valid: {choices_text(options)}",
+                                      argument="--hyperparams")
+    for key, value in dict(kwargs or {}).items():
+        bounds = {"scale": {"positive": True}, "dead_zone": {"low": 0, "high": 1},
+                  "success_bonus": {"low": 0}}[key]
+        options[key] = check_number(key, value, **bounds)
+    if on and env_id != "Jabberwocky-Manipulator-v0":
+        raise TrainConfigurationError("per_block_commands applies to Jabberwocky-Manipulator-v0 "
+                                      "only", argument="--hyperparams")
+    return {"per_block_commands": on, "per_block_commands_kwargs": options if on else None}
+
+
+def _read_her(hp: dict[str, Any], overrides: dict[str, Any], her: bool) -> dict[str, Any] | None:
+    """Pop the replay-buffer keys: the Zoo's ``replay_buffer_class: HerReplayBuffer`` and
+    ``replay_buffer_kwargs`` (``her_kwargs``, the shorthand, overrides them).  HER is on with
+    ``--her``; without it these keys are dropped.  Returns HER's kwargs, or None."""
+    cls = hp.pop("replay_buffer_class", None)
+    if cls not in (None, "HerReplayBuffer", "stable_baselines3.HerReplayBuffer"):
+        raise TrainConfigurationError(f"replay_buffer_class must be HerReplayBuffer (or absent), "
+                                      f"got {cls!r:.60}", argument="--hyperparams")
+    if "replay_buffer_class" in overrides and cls is not None and not her:
+        raise TrainConfigurationError("agents.train turns HER on with --her",
+                                      argument="--hyperparams")
+    default = {"n_sampled_goal": 4, "goal_selection_strategy": "future"}
+    kwargs = _mapping(hp, "replay_buffer_kwargs", default)
+    if "her_kwargs" in hp:
+        kwargs = _mapping(hp, "her_kwargs", default)
+    return kwargs if her else None
+
+
+def _read_noise(hp: dict[str, Any]) -> None:
+    """The Zoo's ``noise_type: normal`` and ``noise_std`` as ``action_noise`` (the std, as a
+    fraction of the action range), in place."""
+    kind, std = hp.pop("noise_type", None), hp.pop("noise_std", None)
+    if kind is None and std is None:
+        return
+    if kind != "normal":
+        raise TrainConfigurationError(f"noise_type must be normal (with noise_std), got {kind!r}",
+                                      argument="--hyperparams")
+    hp["action_noise"] = check_number("noise_std", std, low=0)
+
+
+# --------------------------------------------------------------------------- the run
+def resolve_run(args: argparse.Namespace) -> dict[str, Any]:
+    """Everything the run needs, resolved and checked before anything is built or written:
+    the ``config.json`` entries, plus ``"kwargs"`` (the algorithm's constructor arguments)."""
+    env_id = check_env_id(args.env)
+    algo = str(args.algo).lower()
+    algo_class(algo)
+    cli_env_kwargs = parse_json_object(args.env_kwargs, "--env-kwargs")
+    for flag in ("scenario", "variant"):
+        value = getattr(args, flag, None)
+        if value is None:
+            continue
+        if flag in cli_env_kwargs and cli_env_kwargs[flag] != value:
+            raise TrainConfigurationError(f"--{flag} {value!r} contradicts --env-kwargs' "
+                                          f"{flag!r}: {cli_env_kwargs[flag]!r}; give one",
+                                          argument=f"--{flag}")
+        cli_env_kwargs[flag] = value
+    if args.her and algo not in OFF_POLICY:
+        raise TrainConfigurationError(f"--her needs an off-policy algorithm ({choices_text(OFF_POLICY)})",
+                                      argument="--her")
+    overrides = parse_overrides(args.hyperparams)
+    hp = resolve_hyperparams(algo, env_id, overrides, Path(args.hyperparams_dir))
+    n_timesteps = _number(hp, "n_timesteps", 100_000, integer=True, low=1)
+    yaml_env_kwargs = _mapping(hp, "env_kwargs", {})
+    if "variant" in cli_env_kwargs:  # a variant chosen here sets the start, not the YAML's default
+        yaml_env_kwargs = {k: v for k, v in yaml_env_kwargs.items() if k != "imitator_start"}
+    env_kwargs = {**yaml_env_kwargs, **cli_env_kwargs}
+    her_kwargs = _read_her(hp, overrides, bool(args.her))
+    n_envs = _number(hp, "n_envs", 1, integer=True, low=1, high=MAX_N_ENVS)
+    views = _read_views(hp, overrides, env_id)
+    if views["per_robot"] or views["per_block"] or views["per_block_commands"]:
+        if args.n_envs not in (None, 1) or overrides.get("n_envs", 1) != 1:
+            raise TrainConfigurationError(f"the {'per-robot' if views['per_robot'] else 'per-block'}"
+                                          " view runs one environment", argument="--n-envs")
+        n_envs = 1
+    elif args.n_envs is not None:
+        n_envs = args.n_envs
+    _read_noise(hp)
+    for key in ("normalize", "frame_stack"):
+        if hp.pop(key, None) not in (None, False):
+            raise TrainConfigurationError(f"{key} is not supported by agents.train",
+                                          argument="--hyperparams")
+    policy = hp.pop("policy", "MultiInputPolicy")
+    if not isinstance(policy, str) or not policy:
+        raise TrainConfigurationError(f"policy must be a policy name, got {policy!r:.60}",
+                                      argument="--hyperparams")
+    kwargs = check_algo_hyperparams(algo, hp)
+    recorded = {k: (v if callable(kwargs[k]) or k == "policy_kwargs" else kwargs[k])
+                for k, v in hp.items()}
+    return {"format": "alice-gym-train-config", "version": 1, "env": env_id, "algo": algo,
+            "her": bool(args.her), "seed": args.seed,
+            "timesteps": args.timesteps if args.timesteps is not None else n_timesteps,
+            "n_envs": n_envs, "env_kwargs": env_kwargs, "policy": policy, "hyperparams": recorded,
+            "her_kwargs": her_kwargs, **views,
+            "eval": {"freq": args.eval_freq, "episodes": args.eval_episodes,
+                     "final_episodes": args.final_eval_episodes, "seed": args.eval_seed},
+            "init_model": None if args.init_model is None else str(args.init_model),
+            "command": " ".join(sys.argv), "kwargs": kwargs}
