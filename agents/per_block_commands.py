@@ -39,9 +39,7 @@ whether the block ``moved``.
 
 Reward per block: minus its term of the environment's reward against the goal
 the action was chosen for (metres, ``position error + angle_weight * angle
-error``; aspects the block's metric does not use count zero), plus
-``success_bonus`` (default 0) when the block ends the step within both
-tolerances of that goal.
+error``; aspects the block's metric does not use count zero).
 
 What did not work (agents/NOTES.md): a fourth action dimension gating the move
 (``move > 0``) with a cost per pick-and-place.  The learner settled on never
@@ -106,21 +104,16 @@ class BlockCommands:
         env: the (unwrapped) manipulator environment at ``control="commands"``.
         scale: position scale of the learner's inputs.
         dead_zone: moves within this fraction of the tolerances are stays, in [0, 1].
-        success_bonus: reward added when a block ends within both tolerances, >= 0.
     """
 
     def __init__(self, env: Any, scale: float = DEFAULT_SCALE,
-                 dead_zone: float = DEFAULT_DEAD_ZONE, success_bonus: float = 0.0) -> None:
+                 dead_zone: float = DEFAULT_DEAD_ZONE) -> None:
         u = _check_view_env(env)
         if not scale > 0:
             raise ConfigurationError(f"scale must be > 0, got {scale!r}", argument="scale")
         if not 0.0 <= dead_zone <= 1.0:
             raise ConfigurationError(f"dead_zone must be in [0, 1], got {dead_zone!r}",
                                      argument="dead_zone")
-        if not success_bonus >= 0:
-            raise ConfigurationError(f"success_bonus must be >= 0, got {success_bonus!r}",
-                                     argument="success_bonus")
-        self.success_bonus = float(success_bonus)
         self.scale = float(scale)
         self.dead_zone = float(dead_zone)
         self.blocks = BlockView(u, self.scale)
@@ -164,12 +157,8 @@ class BlockCommands:
         return np.array([self.layer.select_value(0), 0.0, 0.0, 0.0], np.float32)
 
     def reward(self, achieved: NDArray[Any], desired: NDArray[Any]) -> NDArray[np.float64]:
-        """Minus the goal error between ``(..., 4)`` scaled goals (m), plus the success bonus
-        where they lie within both tolerances."""
-        reward = np.asarray(self.blocks.goal_reward(achieved, desired))
-        if self.success_bonus:
-            reward = reward + self.success_bonus * self.blocks.within(achieved, desired)
-        return reward
+        """Minus the goal error between ``(..., 4)`` scaled goals (m)."""
+        return np.asarray(self.blocks.goal_reward(achieved, desired))
 
 
 class PerBlockCommandVecEnv(OneEnvVecEnv):
@@ -180,13 +169,12 @@ class PerBlockCommandVecEnv(OneEnvVecEnv):
             (wrappers such as ``Monitor`` are kept for stepping).
         scale: position scale of the per-block inputs (rewards stay in metres).
         dead_zone: moves within this fraction of the tolerances are stays, in [0, 1].
-        success_bonus: reward added when a block ends within both tolerances, >= 0.
     """
 
     def __init__(self, env: Any, scale: float = DEFAULT_SCALE,
-                 dead_zone: float = DEFAULT_DEAD_ZONE, success_bonus: float = 0.0) -> None:
+                 dead_zone: float = DEFAULT_DEAD_ZONE) -> None:
         self.env = env
-        self.view = BlockCommands(env, scale, dead_zone, success_bonus)
+        self.view = BlockCommands(env, scale, dead_zone)
         self.n = self.view.n
         obs_space, act_space = command_block_spaces(self.n)
         super().__init__(self.n, obs_space, act_space)

@@ -472,22 +472,21 @@ def _read_views(hp: dict[str, Any], overrides: dict[str, Any], env_id: str) -> d
 
 def _read_command_view(hp: dict[str, Any], kwargs: dict[str, Any] | None,
                        env_id: str) -> dict[str, Any]:
-    """The per-block command view (``agents.zoo.PerBlockCommandView`` with its ``scale``,
-    ``dead_zone`` and ``success_bonus``, or the shorthand ``per_block_commands``; agents/per_block_commands.py):
+    """The per-block command view (``agents.zoo.PerBlockCommandView`` with its ``scale`` and
+    ``dead_zone``, or the shorthand ``per_block_commands``; agents/per_block_commands.py):
     ``{"per_block_commands": bool, "per_block_commands_kwargs": dict or None}``."""
     from agents.per_block_commands import DEFAULT_DEAD_ZONE, DEFAULT_SCALE
 
     on = _flag(hp, "per_block_commands") if "per_block_commands" in hp else kwargs is not None
-    options = {"scale": DEFAULT_SCALE, "dead_zone": DEFAULT_DEAD_ZONE, "success_bonus": 0.0}
+    options = {"scale": DEFAULT_SCALE, "dead_zone": DEFAULT_DEAD_ZONE}
     unknown = sorted(set(kwargs or {}) - set(options))
     if unknown:
         raise TrainConfigurationError(f"unknown agents.zoo.PerBlockCommandView option "
                                       f"{unknown[0]!r}; valid: {choices_text(options)}",
                                       argument="--hyperparams")
     for key, value in dict(kwargs or {}).items():
-        bounds = {"scale": {"positive": True}, "dead_zone": {"low": 0, "high": 1},
-                  "success_bonus": {"low": 0}}[key]
-        options[key] = check_number(key, value, **bounds)
+        options[key] = check_number(key, value, **({"positive": True} if key == "scale"
+                                                   else {"low": 0, "high": 1}))
     if on and env_id != "Jabberwocky-Manipulator-v0":
         raise TrainConfigurationError("per_block_commands applies to Jabberwocky-Manipulator-v0 "
                                       "only", argument="--hyperparams")

@@ -96,12 +96,11 @@ class PerBlockCommandView(PerBlockCommandVecEnv):
             ``env_kwargs: {control: commands}``).
         scale: position scale of the per-block inputs.
         dead_zone: moves within this fraction of the tolerances are stays.
-        success_bonus: reward added when a block ends within both tolerances.
     """
 
     def __init__(self, venv: VecEnv, scale: float = DEFAULT_SCALE,
-                 dead_zone: float = DEFAULT_DEAD_ZONE, success_bonus: float = 0.0) -> None:
-        super().__init__(_only_env(venv, "per-block command"), scale, dead_zone, success_bonus)
+                 dead_zone: float = DEFAULT_DEAD_ZONE) -> None:
+        super().__init__(_only_env(venv, "per-block command"), scale, dead_zone)
 
     def step_wait(self) -> Any:
         """:meth:`PerBlockCommandVecEnv.step_wait`, its ``dones`` a :class:`TogetherDones`."""

@@ -89,24 +89,6 @@ def test_moved_blocks_are_placed_in_turn() -> None:
     vec.close()
 
 
-def test_the_success_bonus_rewards_exactly_the_blocks_within_both_tolerances() -> None:
-    plain, obs = _view()
-    bonus = PerBlockCommandVecEnv(gym.make("Jabberwocky-Manipulator-v0", **KWARGS),
-                                  success_bonus=0.25)
-    d = obs["desired_goal"]
-    near = d.copy()
-    near[:, 0] += np.array([0.009, 0.011, 0.0]) * 6.67  # 0.9 cm, 1.1 cm, on target
-    near[2, 2:] = [math.cos(0.1), math.sin(0.1)]  # ... but 5.7 degrees off (tolerance 5)
-    base = plain.view.reward(near, d)
-    np.testing.assert_allclose(bonus.view.reward(near, d) - base, [0.25, 0.0, 0.0], atol=1e-9)
-    # HER's vectorised call sees the same reward
-    np.testing.assert_allclose(bonus.compute_reward(near, d, None), bonus.view.reward(near, d))
-    with pytest.raises(ConfigurationError, match="success_bonus"):
-        PerBlockCommandVecEnv(gym.make("Jabberwocky-Manipulator-v0", **KWARGS), success_bonus=-1)
-    plain.close()
-    bonus.close()
-
-
 def test_an_oracle_through_the_view_and_through_the_policy_succeeds() -> None:
     """The view's step and the policy's one command per step both execute a correct
     per-block model to success: what the learner must find exists in these spaces."""
@@ -194,8 +176,7 @@ def test_training_through_agents_train_and_the_sb3_mechanism(tmp_path: Path) -> 
     assert train.main(argv) == 0
     config = json.loads((out / "config.json").read_text())
     assert config["per_block_commands"] is True
-    assert config["per_block_commands_kwargs"] == {"scale": 6.67, "dead_zone": 0.5,
-                                                   "success_bonus": 0.0}
+    assert config["per_block_commands_kwargs"] == {"scale": 6.67, "dead_zone": 0.5}
     header, *rows = [r.split(",") for r in (out / "eval.csv").read_text().splitlines()]
     row = dict(zip(header, rows[-1]))
     # a view step takes one environment step per moved block (at least one)
