@@ -30,6 +30,10 @@ Jabberwocky-Robots-v0:
   env_kwargs: {control: commands, granularity: fine, imitator_start: random}
   vec_env_wrapper:
     - agents.zoo.PerRobotView: {scale: 6.67}
+  # SAC's default target entropy (-2, minus the action's dimension) left the sampled way-point
+  # 2.1 cm wide (the policy's standard deviation per axis, trained model) against a 1 cm
+  # tolerance; -6 narrows it to 0.25 cm (agents/NOTES.md)
+  target_entropy: -6
 
 # report-run1, relative_displacement+rotation, random starts, granularity fine; one policy
 # shared by the three blocks says per block where to put it (a block "put where it is" stays)
@@ -47,3 +51,7 @@ Jabberwocky-Manipulator-v0:
   # (agents/NOTES.md)
   train_freq: 1
   gradient_steps: 4
+  # SAC's default target entropy (-3) left the sampled place pose 2.8 cm and 10 degrees wide
+  # (standard deviation per axis, the trained model) against 1 cm and 5 degrees of tolerance;
+  # -9 narrows it to 0.3 cm and 2.4 degrees, and learned 2-3 times faster (agents/NOTES.md)
+  target_entropy: -9
