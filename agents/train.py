@@ -17,7 +17,9 @@ Read it top to bottom, CleanRL-style::
    mean episode length at regular intervals, on fresh random imitator starts
    drawn from ``--eval-seed``, against environment steps and against
    ``sim_steps``, the physics control steps of the learner's environment steps,
-   from ``info["sim_steps"]``), ``learning_curve.png``, ``final_eval.json``
+   from ``info["sim_steps"]``; with the ``wall_time`` and this process's
+   ``cpu_time`` in seconds, which on a shared machine is the fairer clock),
+   ``learning_curve.png``, ``final_eval.json``
    (the last evaluation, over ``--final-eval-episodes``) and TensorBoard logs in
    ``tb/`` when TensorBoard is importable.
 
@@ -270,10 +272,11 @@ def make_callbacks(model_env_steps: int, args: argparse.Namespace, eval_env: gym
 
         fields = ("timesteps", "sim_steps", "success_rate", "mean_final_metric",
                   "mean_episode_length", "feasible_fraction", "success_rate_feasible",
-                  "mean_objects_within_tolerance", "wall_time", "env_steps")
+                  "mean_objects_within_tolerance", "wall_time", "env_steps", "cpu_time")
 
         def _on_training_start(self) -> None:
             self.t0 = time.perf_counter()
+            self.cpu0 = time.process_time()  # this process's CPU time (fair on a shared machine)
             self.sim_steps = 0.0  # physics control steps of the learner's environment steps
             self.env_steps = 0.0  # the real environment's steps (a view's step may take several)
             self.next_eval = args.eval_freq
@@ -287,7 +290,8 @@ def make_callbacks(model_env_steps: int, args: argparse.Namespace, eval_env: gym
                    "env_steps": int(round(self.env_steps)) + offset + hidden(),
                    "sim_steps": int(round(self.sim_steps)),
                    **evaluate(policy, eval_env, episodes, args.eval_seed),
-                   "wall_time": round(time.perf_counter() - self.t0, 1)}
+                   "wall_time": round(time.perf_counter() - self.t0, 1),
+                   "cpu_time": round(time.process_time() - self.cpu0, 1)}
             with open(out / "eval.csv", "a", newline="") as fh:
                 csv.writer(fh).writerow([row[f] for f in self.fields])
             if row["success_rate"] > self.best:
@@ -559,7 +563,7 @@ def _learn(run: dict[str, Any], args: argparse.Namespace, out: Path, model: Any,
         factor = train_env.num_envs
         view = run["per_block_commands_kwargs"]
         wrap = lambda m: PerBlockCommandPolicy(m, eval_env, view["scale"], view["dead_zone"])  # noqa: E731
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     scripted_steps = 0
     if run["scripted_episodes"]:  # demonstrations of the scripted controller in the replay buffer
         from agents.per_block import prefill_with_scripted
@@ -571,11 +575,12 @@ def _learn(run: dict[str, Any], args: argparse.Namespace, out: Path, model: Any,
     callbacks, evaluator = make_callbacks(learn_steps, args, eval_env, out, factor, wrap,
                                           offset=scripted_steps, unseen=unseen)
     model.learn(total_timesteps=learn_steps * factor, callback=callbacks)
-    train_time = time.perf_counter() - t0
+    train_time, train_cpu = time.perf_counter() - t0, time.process_time() - cpu0
     _save_model(model, out / "model.zip")
 
     final = evaluator.record(args.final_eval_episodes)
     final.update({"episodes": args.final_eval_episodes, "train_wall_time": round(train_time, 1),
+                  "train_cpu_time": round(train_cpu, 1),
                   "scripted_steps": scripted_steps,
                   "prefix_steps": int(train_env.prefix_steps) if per_block else 0,
                   "format": "alice-gym-final-eval", "version": 1})

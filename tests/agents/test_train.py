@@ -60,6 +60,12 @@ def test_smoke_training_writes_the_run(tmp_path: Path, env: str, algo: str, her:
                      "mean_episode_length"} <= set(rows[0])
     assert 0.0 <= float(rows[-1]["success_rate"]) <= 1.0
     assert int(rows[-1]["sim_steps"]) > 0  # the learner's physics control steps
+    # the process's CPU time grows with the run and cannot exceed wall time by more than
+    # the threads allow
+    cpu = [float(r["cpu_time"]) for r in rows]
+    assert cpu[0] > 0 and cpu == sorted(cpu)
+    final = json.loads((out / "final_eval.json").read_text())
+    assert 0 < final["train_cpu_time"] <= 4 * final["train_wall_time"] + 1
 
 
 def test_yaml_default_env_entry_and_overrides(tmp_path: Path) -> None:
