@@ -87,7 +87,7 @@ from alice_gym.envs.command_control import ManipulatorCommandLayer
 from alice_gym.workspace import OVERLAP_AREA_TOLERANCE, overlap_area
 
 __all__ = ["PerBlockVecEnv", "PerBlockPolicy", "PerBlockOptions", "HybridRules", "BlockView",
-           "select_block", "block_spaces", "prefill_with_scripted", "SELECT_RULES",
+           "select_block", "target_free", "block_spaces", "prefill_with_scripted", "SELECT_RULES",
            "REMOVED_OPTIONS"]
 
 #: the block-selection rules of :func:`select_block` (the view's ``select``)
@@ -525,7 +525,7 @@ class BlockView:
         return np.asarray(-(pos + self.angle_weight * ang))
 
 
-def _target_free(view: BlockView, parts: dict[str, Any], i: int) -> bool:
+def target_free(view: BlockView, parts: dict[str, Any], i: int) -> bool:
     """Block ``i``'s target footprint overlaps no other block's current footprint."""
     ach, des = parts["achieved"], parts["desired"]
     radius = view.half_diagonals
@@ -566,7 +566,7 @@ def select_block(view: BlockView, parts: dict[str, Any]) -> int:
     if not todo:
         return int(np.argmax(errors))
     if view.select == "free_target":
-        free = [i for i in todo if _target_free(view, parts, i)]
+        free = [i for i in todo if target_free(view, parts, i)]
         todo = free or todo
     return max(todo, key=lambda i: (errors[i], -i))
 

@@ -49,10 +49,15 @@ for staying where it already is.
 
 :class:`PerBlockCommandPolicy` puts a trained model back on the real
 environment, one command per step: it scores every block from the current
-observation and executes the first block (report order) the model moves, or
-a no-op.  It recomputes after every command, where the view executes the
-commands chosen at the start of its step; with one block to move per
-sub-goal (``granularity="fine"``) the two agree.
+observation and executes, among the blocks the model moves, the first (report
+order) whose target footprint no other block covers, else the first; with
+nothing moved, a no-op.  It recomputes after every command, where the view
+executes the commands chosen at the start of its step, in report order; with
+one block to move per sub-goal (``granularity="fine"``) the two agree.  The
+free-target preference matters where several blocks move in one sub-goal: the
+shipped model, trained at ``fine``, succeeds on 47 of 50 fresh starts at
+``granularity="end"`` with it and 42 without (and 49 of 50 at ``fine`` and
+``coarse`` either way; agents/NOTES.md).
 """
 
 from __future__ import annotations
@@ -63,7 +68,7 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
-from agents.per_block import BlockView
+from agents.per_block import BlockView, target_free
 from agents.views import OneEnvVecEnv
 from alice_gym.errors import ConfigurationError
 
@@ -248,10 +253,14 @@ class PerBlockCommandPolicy:
         self.action_space = spaces.Box(-1.0, 1.0, (4,), np.float32)
 
     def predict(self, obs: dict[str, NDArray[Any]], deterministic: bool = True) -> tuple[Any, None]:
-        """The first moved block's command (report order), or a no-op."""
+        """The command of the first moved block (report order) whose target is free, else of
+        the first moved block, or a no-op (module doc)."""
         actions, _ = self.model.predict(self.view.observe(obs), deterministic=deterministic)
         actions = np.asarray(actions, dtype=np.float32).reshape(self.view.n, 3)
-        for i in range(self.view.n):
-            if self.view.moves(actions[i]):
-                return self.view.command(i, actions[i]), None
-        return self.view.noop(), None
+        moved = [i for i in range(self.view.n) if self.view.moves(actions[i])]
+        if not moved:
+            return self.view.noop(), None
+        parts = self.view.blocks.parts(obs)
+        free = [i for i in moved if target_free(self.view.blocks, parts, i)]
+        i = (free or moved)[0]
+        return self.view.command(i, actions[i]), None

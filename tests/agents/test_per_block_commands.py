@@ -116,6 +116,31 @@ def test_an_oracle_through_the_view_and_through_the_policy_succeeds() -> None:
     env.close()
 
 
+def test_the_policy_places_a_block_whose_target_is_free_first() -> None:
+    """At granularity "end" every block moves in one sub-goal; where the first block's target
+    lies under another block the policy starts with a block whose target is free."""
+    from agents.per_block import target_free
+
+    env = gym.make("Jabberwocky-Manipulator-v0", **{**KWARGS, "granularity": "end"})
+    policy = PerBlockCommandPolicy(Oracle(), env.unwrapped)
+    view, cases = policy.view, 0
+    for seed in range(12):
+        obs, _ = env.reset(seed=seed)
+        moved = [i for i, a in enumerate(Oracle().predict(view.observe(obs))[0]) if view.moves(a)]
+        free = [i for i in moved if target_free(view.blocks, view.blocks.parts(obs), i)]
+        first = (free or moved)[0]
+        assert policy.predict(obs)[0][0] == pytest.approx(view.layer.select_value(first))
+        cases += bool(free) and free[0] != moved[0]
+    assert cases >= 1  # seeds 2 and 11: block 0's target is covered, block 1's free
+    obs, _ = env.reset(seed=2)
+    for _ in range(12):
+        obs, _, terminated, truncated, info = env.step(policy.predict(obs)[0])
+        if terminated or truncated:
+            break
+    assert info["is_success"]
+    env.close()
+
+
 def test_diagnose_finds_an_exact_correction_exact_and_counts_its_commands() -> None:
     """agents.diagnose at command level: the exact correction's commanded pose has no error,
     every command places its block, none moves a block already on target."""
