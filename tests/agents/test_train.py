@@ -60,12 +60,14 @@ def test_smoke_training_writes_the_run(tmp_path: Path, env: str, algo: str, her:
                      "mean_episode_length"} <= set(rows[0])
     assert 0.0 <= float(rows[-1]["success_rate"]) <= 1.0
     assert int(rows[-1]["sim_steps"]) > 0  # the learner's physics control steps
-    # the process's CPU time grows with the run and cannot exceed wall time by more than
-    # the threads allow
+    # the process's CPU time (0.1 s resolution: a smoke run's first rows may read 0) never
+    # decreases and cannot exceed wall time by more than the threads allow
     cpu = [float(r["cpu_time"]) for r in rows]
-    assert cpu[0] > 0 and cpu == sorted(cpu)
+    wall = [float(r["wall_time"]) for r in rows]
+    assert cpu[0] >= 0 and cpu == sorted(cpu)
+    assert all(c <= 4 * w + 0.2 for c, w in zip(cpu, wall))
     final = json.loads((out / "final_eval.json").read_text())
-    assert 0 < final["train_cpu_time"] <= 4 * final["train_wall_time"] + 1
+    assert 0 <= final["train_cpu_time"] <= 4 * final["train_wall_time"] + 0.2
 
 
 def test_yaml_default_env_entry_and_overrides(tmp_path: Path) -> None:
