@@ -9,7 +9,9 @@ the recipes on the manipulator and the three robots, with one video per run
 and platform.  Then an ALICE section: the learning curves of the ``analytic``,
 ``random`` and ``random_search`` generating mechanisms, with and without the
 history mechanism, on both platforms at command level (report-run1, fine
-granularity, random starts; ``agents.benchmark`` with a small grid).  Before it,
+granularity, random starts; ``agents.benchmark`` with a small grid), and the
+learned mechanisms' training curves over seeds (``agents/curves``, committed,
+plotted by :mod:`agents.curves`).  Before it,
 the task families' page (``demos/families.py``): every generated family's
 demonstration and its analytic imitation on both platforms.
 ``out/README.md`` indexes everything.
@@ -67,6 +69,8 @@ def _reproduce(args: argparse.Namespace, out: Path) -> None:
         index += _families_section(out / "families", platforms)
     if platforms and not args.no_alice:
         index += _alice_section(out / "alice", platforms, args.alice_seeds, args.alice_exposures)
+    if not args.no_alice:
+        index += _learned_section(out / "learned")
     index.append(f"_generated in {time.perf_counter() - t0:.1f} s_")
     atomic_write_text(out / "README.md", "\n".join(index) + "\n")
 
@@ -108,6 +112,21 @@ def _alice_section(out: Path, platforms: list[str], seeds: int, exposures: int) 
             "![library growth](alice/library_growth.png)", "", body, ""]
 
 
+def _learned_section(out: Path) -> list[str]:
+    """The learned mechanisms' training curves (``agents/curves``, committed) into ``out``."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # agents/ of the checkout
+    from agents import curves
+
+    committed = Path(__file__).resolve().parents[1] / "agents" / "curves"
+    curves.write_all(committed, out)
+    body = (out / "README.md").read_text().split("\n", 4)[4]  # without its title and intro
+    return ["## Learned generating mechanisms: training curves over seeds", "",
+            "The committed in-training evaluations of `agents.train` (`agents/curves/`, one "
+            "CSV per training seed), plotted by `python -m agents.curves plot --out "
+            "out/learned`; the shipped models are in `agents/trained/`.", "",
+            body.replace("](", "](learned/"), ""]
+
+
 def main(argv: list[str] | None = None) -> int:
     """Reproduce the experiments; bad input prints one line and returns 2, writing nothing."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -117,7 +136,7 @@ def main(argv: list[str] | None = None) -> int:
                         help="comma-separated simulated platforms, or 'none'")
     parser.add_argument("--no-video", action="store_true")
     parser.add_argument("--no-alice", action="store_true",
-                        help="skip the ALICE learning-curve section")
+                        help="skip the ALICE and learned-mechanism learning-curve sections")
     parser.add_argument("--no-families", action="store_true",
                         help="skip the task families' page (demos/families.py)")
     parser.add_argument("--alice-seeds", type=int_option, default=2, help="seeds of the ALICE section")
