@@ -67,6 +67,10 @@ def read_curve(path: Path, seed: int) -> SeedCurve:
         rows = list(csv.DictReader(fh))
     if not rows:
         raise ConfigurationError(f"{path}: no evaluation rows")
+    # agents.train appends its final evaluation (over --final-eval-episodes) as a second row
+    # at the last step; the curves compare the in-training evaluations, so the first is kept
+    if len(rows) > 1 and rows[-1].get("timesteps") == rows[-2].get("timesteps"):
+        rows = rows[:-1]
 
     def column(name: str, fallback: str | None = None) -> NDArray[np.float64]:
         """The column ``name`` (or ``fallback`` where a row lacks it) as floats."""
@@ -80,8 +84,12 @@ def read_curve(path: Path, seed: int) -> SeedCurve:
                                          f"{text!r}, expected a number") from None
         return np.asarray(out)
 
+    steps = column("timesteps")
+    if np.any(np.diff(steps) <= 0):
+        line = int(np.flatnonzero(np.diff(steps) <= 0)[0]) + 3
+        raise ConfigurationError(f"{path}, line {line}: 'timesteps' does not increase")
     cpu = column("cpu_time") if all(r.get("cpu_time") for r in rows) else None
-    return SeedCurve(seed, column("timesteps"), column("env_steps", "timesteps"),
+    return SeedCurve(seed, steps, column("env_steps", "timesteps"),
                      column("sim_steps"), column("success_rate"), cpu)
 
 

@@ -62,6 +62,15 @@ def test_seeds_are_compared_where_every_seed_evaluated(tmp_path: Path) -> None:
     assert "never reaches 95%" in text and "CPU seconds" not in text
 
 
+def test_the_final_evaluation_row_is_not_part_of_the_curve(tmp_path: Path) -> None:
+    run = make_run(tmp_path, "a", 0, [0.0, 1.0])
+    with open(run / "eval.csv", "a") as fh:  # agents.train's final evaluation, same step
+        fh.write("2000,200000,0.5,0.01,200,4000,100\n")
+    curve = curves.read_curve(run / "eval.csv", 0)
+    np.testing.assert_array_equal(curve.timesteps, [1000, 2000])
+    np.testing.assert_array_equal(curve.success, [0.0, 1.0])
+
+
 def test_a_never_reaching_seed_is_reported(tmp_path: Path) -> None:
     into = tmp_path / "curves"
     curves.add_runs("g", [make_run(tmp_path, "a", 0, [0.0, 0.5])], into)
@@ -70,7 +79,7 @@ def test_a_never_reaching_seed_is_reported(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("case", ["no_eval", "duplicate_seed", "bad_group", "bad_number",
-                                  "bad_seed"])
+                                  "bad_seed", "unordered"])
 def test_bad_input_is_refused_before_anything_is_written(tmp_path: Path, case: str,
                                                          capsys: pytest.CaptureFixture[str]) -> None:
     a = make_run(tmp_path, "a", 0, [0.0, 1.0])
@@ -80,6 +89,9 @@ def test_bad_input_is_refused_before_anything_is_written(tmp_path: Path, case: s
         (b / "eval.csv").unlink()
     if case == "bad_number":
         (b / "eval.csv").write_text(FIELDS + "\n1000,10,abc,0.1,1,2,3\n")
+    if case == "unordered":
+        (b / "eval.csv").write_text(FIELDS + "\n2000,1,0,0,1,2,3\n1000,1,0,0,1,2,3\n"
+                                    "3000,1,0,0,1,2,3\n")
     if case == "bad_seed":
         (b / "config.json").write_text(json.dumps({"seed": "one"}))
     into = tmp_path / "curves"
@@ -88,7 +100,8 @@ def test_bad_input_is_refused_before_anything_is_written(tmp_path: Path, case: s
     assert err.startswith("error: ") and len(err.strip().splitlines()) == 1
     expected = {"no_eval": "no eval.csv", "duplicate_seed": "both seed 0",
                 "bad_group": "not a group name", "bad_number": "line 2: column 'success_rate'",
-                "bad_seed": "'seed' is 'one'"}[case]
+                "bad_seed": "'seed' is 'one'",
+                "unordered": "line 3: 'timesteps' does not increase"}[case]
     assert expected in err
     assert not into.exists()
 
