@@ -119,7 +119,7 @@ def _learned_section(out: Path) -> list[str]:
 
     committed = Path(__file__).resolve().parents[1] / "agents" / "curves"
     curves.write_all(committed, out)
-    body = (out / "README.md").read_text().split("\n", 4)[4]  # without its title and intro
+    body = "### " + (out / "README.md").read_text().split("\n### ", 1)[1]  # from its first group
     return ["## Learned generating mechanisms: training curves over seeds", "",
             "The committed in-training evaluations of `agents.train` (`agents/curves/`, one "
             "CSV per training seed), plotted by `python -m agents.curves plot --out "
