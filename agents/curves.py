@@ -16,8 +16,10 @@ thin, the mean over seeds thick, a band of +- one standard deviation) and one
 ``README.md`` with a table per group: the seeds, the mean and spread of the
 success rate at the last evaluation, and where the mean first reaches 95 %.
 
-The seeds are compared at the learner steps every seed evaluated (the
-intersection of their ``timesteps``); there the x positions of the environment
+The curves are the in-training evaluations: the last row of an ``eval.csv``
+that repeats the last step (``agents.train``'s final evaluation, over more
+starts) is left out.  The seeds are compared at the learner steps every seed
+evaluated (the intersection of their ``timesteps``); there the x positions of the environment
 steps and ``sim_steps`` panels are the mean over seeds, since a command takes
 a different number of physics steps in each run.  Exit status 2 with one line
 on a bad argument (a run folder without ``eval.csv``, two runs of one seed, a
