@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["SeedCurve", "GroupCurves", "read_group", "add_runs", "plot_group", "summary_rows",
+__all__ = ["SeedCurve", "GroupCurves", "first_index", "read_group", "add_runs", "plot_group", "summary_rows",
            "write_all", "main"]
 
 #: the success rate whose first crossing the summary reports (the issue's aim)
@@ -125,8 +125,13 @@ class GroupCurves:
 
     def first_reaching(self, aim: float = AIM) -> int | None:
         """Index into :attr:`timesteps` where the mean success first reaches ``aim``."""
-        hits = np.flatnonzero(self.at_common("success").mean(axis=0) >= aim - 1e-9)
-        return int(hits[0]) if hits.size else None
+        return first_index(self.at_common("success").mean(axis=0), aim)
+
+
+def first_index(success: NDArray[np.float64], aim: float = AIM) -> int | None:
+    """The first index where ``success`` reaches ``aim`` (None if it never does)."""
+    hits = np.flatnonzero(success >= aim - 1e-9)
+    return int(hits[0]) if hits.size else None
 
 
 def read_group(folder: Path) -> GroupCurves:
@@ -224,28 +229,28 @@ def summary_rows(group: GroupCurves) -> list[str]:
     lines.append(f"| success at {group.timesteps[-1]:.0f} learner steps | "
                  + " | ".join(f"{v:.2f}" for v in final)
                  + f" | {final.mean():.2f} +- {final.std():.2f} |")
-    per_seed = []
-    for row in success:
-        hits = np.flatnonzero(row >= AIM - 1e-9)
-        per_seed.append(f"{group.timesteps[hits[0]]:.0f}" if hits.size else "never")
+    per_seed = ["never" if (i := first_index(row)) is None else f"{group.timesteps[i]:.0f}"
+                for row in success]
     lines.append(f"| learner steps at the seed's first {AIM:.0%} | " + " | ".join(per_seed) + " | |")
-    for field, label in (("env_steps", "environment steps"), ("sim_steps", "sim_steps"),
-                         ("cpu_time", "CPU seconds")):
-        if field == "cpu_time" and any(s.cpu_time is None for s in group.seeds):
-            continue
-        if first is None:
-            continue
+    if first is None:
+        lines.append(f"\nThe mean over seeds never reaches {AIM:.0%}.")
+        return lines + [""]
+    fields = [("env_steps", "environment steps"), ("sim_steps", "sim_steps")]
+    if all(s.cpu_time is not None for s in group.seeds):
+        fields.append(("cpu_time", "CPU seconds"))
+    for field, label in fields:
         values = group.at_common(field)[:, first]
         lines.append(f"| {label} at the mean's first {AIM:.0%} ({group.timesteps[first]:.0f} "
                      "learner steps) | " + " | ".join(f"{v:.0f}" for v in values)
                      + f" | {values.mean():.0f} +- {values.std():.0f} |")
-    if first is None:
-        lines.append(f"\nThe mean over seeds never reaches {AIM:.0%}.")
     return lines + [""]
 
 
-def write_all(into: Path, out: Path) -> list[str]:
-    """Plot every group folder of ``into`` into ``out`` and write ``out/README.md``."""
+def write_all(into: Path, out: Path) -> dict[str, list[str]]:
+    """Plot every group folder of ``into`` into ``out`` and write ``out/README.md``.
+
+    Returns each group's README section (its Markdown lines), by group name.
+    """
     from alice_gym.errors import ConfigurationError
     from alice_gym.io import atomic_write_text
 
@@ -256,12 +261,14 @@ def write_all(into: Path, out: Path) -> list[str]:
     lines = ["# Learning curves of the learned generating mechanisms", "",
              "In-training evaluations of `agents.train` (fresh random starts), every training "
              "seed of each configuration. Made by `python -m agents.curves plot`.", ""]
+    sections = {}
     for folder in groups:
         group = read_group(folder)
         plot_group(group, out / f"{group.name}.png")
-        lines += summary_rows(group)
+        sections[group.name] = summary_rows(group)
+        lines += sections[group.name]
     atomic_write_text(out / "README.md", "\n".join(lines))
-    return [g.name for g in groups]
+    return sections
 
 
 def build_parser() -> argparse.ArgumentParser:

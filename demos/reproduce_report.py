@@ -38,6 +38,9 @@ from alice_gym.io import atomic_write_text, check_output_path, staged_output_dir
 from alice_gym.numeric import int_option
 from alice_gym.reproduce import slug, write_core_figures
 
+#: the repository this demo belongs to (its agents/ is not an installed package)
+CHECKOUT = Path(__file__).resolve().parents[1]
+
 
 def _reproduce(args: argparse.Namespace, out: Path) -> None:
     """Write every figure (and video) and the index README.md into ``out``."""
@@ -90,7 +93,7 @@ def _families_section(out: Path, platforms: list[str]) -> list[str]:
 
 def _alice_section(out: Path, platforms: list[str], seeds: int, exposures: int) -> list[str]:
     """Run the ALICE benchmark grid at command level into ``out``; the README lines."""
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # agents/ of the checkout
+    sys.path.insert(0, str(CHECKOUT))  # agents/ of the checkout
     from agents import benchmark
 
     generators = ["analytic", "random", "random_search"]
@@ -114,12 +117,11 @@ def _alice_section(out: Path, platforms: list[str], seeds: int, exposures: int) 
 
 def _learned_section(out: Path) -> list[str]:
     """The learned mechanisms' training curves (``agents/curves``, committed) into ``out``."""
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # agents/ of the checkout
+    sys.path.insert(0, str(CHECKOUT))  # agents/ of the checkout
     from agents import curves
 
-    committed = Path(__file__).resolve().parents[1] / "agents" / "curves"
-    curves.write_all(committed, out)
-    body = "### " + (out / "README.md").read_text().split("\n### ", 1)[1]  # from its first group
+    sections = curves.write_all(CHECKOUT / "agents" / "curves", out)
+    body = "\n".join(line for lines in sections.values() for line in lines)
     return ["## Learned generating mechanisms: training curves over seeds", "",
             "The committed in-training evaluations of `agents.train` (`agents/curves/`, one "
             "CSV per training seed), plotted by `python -m agents.curves plot --out "
