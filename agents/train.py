@@ -268,7 +268,8 @@ def make_callbacks(model_env_steps: int, args: argparse.Namespace, eval_env: gym
             self.bar.close()
 
     class Evaluate(BaseCallback):
-        """Every ``--eval-freq`` environment steps: evaluate and append a row to eval.csv."""
+        """Every ``--eval-freq`` environment steps: evaluate, append a row to eval.csv, keep
+        the best and the latest model (and, with ``--checkpoints``, each one)."""
 
         fields = ("timesteps", "sim_steps", "success_rate", "mean_final_metric",
                   "mean_episode_length", "feasible_fraction", "success_rate_feasible",
@@ -298,6 +299,9 @@ def make_callbacks(model_env_steps: int, args: argparse.Namespace, eval_env: gym
                 self.best = row["success_rate"]
                 _save_model(self.model, out / "best_model.zip")
             _save_model(self.model, out / "model.zip")  # the latest, should the run stop early
+            if args.checkpoints:
+                (out / "checkpoints").mkdir(exist_ok=True)
+                _save_model(self.model, out / "checkpoints" / f"model-{row['timesteps']}.zip")
             tqdm.write(f"[eval] {row['timesteps']} steps: success {row['success_rate']:.2f} "
                        f"(feasible starts {row['success_rate_feasible']:.2f}), final metric "
                        f"{row['mean_final_metric']:.4f} m, objects within tolerance "
@@ -401,6 +405,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--init-model", default=None,
                    help="start from the parameters of this model zip (same algorithm and "
                         "spaces; its steps do not count here); unpickles code: trust the file")
+    p.add_argument("--checkpoints", action="store_true",
+                   help="also keep the model of every evaluation as checkpoints/model-<steps>.zip "
+                        "(to evaluate it again on more starts)")
     p.add_argument("--no-progress", action="store_true")
     return p
 

@@ -70,6 +70,23 @@ def test_smoke_training_writes_the_run(tmp_path: Path, env: str, algo: str, her:
     assert 0 <= final["train_cpu_time"] <= 4 * final["train_wall_time"] + 0.2
 
 
+def test_checkpoints_keep_the_model_of_every_evaluation(tmp_path: Path) -> None:
+    from stable_baselines3 import SAC
+
+    env = "Jabberwocky-Robots-v0"
+    assert train.main(_argv(tmp_path, env, "sac", False, steps=250) + ["--checkpoints"]) == 0
+    out = tmp_path / "run"
+    with open(out / "eval.csv", newline="") as fh:
+        steps = {int(r["timesteps"]) for r in csv.DictReader(fh)}
+    kept = {int(p.stem.removeprefix("model-")) for p in (out / "checkpoints").glob("model-*.zip")}
+    assert len(steps) >= 2 and kept == steps
+    # snapshots, not copies of the final model: the actor moved on after the first one
+    first = SAC.load(out / "checkpoints" / f"model-{min(steps)}.zip").policy.state_dict()
+    last = SAC.load(out / "model.zip").policy.state_dict()
+    assert any(not (first[k] == last[k]).all() for k in first if k.startswith("actor."))
+    assert not any(out.glob("**/*.partial.zip"))
+
+
 def test_yaml_default_env_entry_and_overrides(tmp_path: Path) -> None:
     (tmp_path / "sac.yml").write_text(
         "default:\n  batch_size: 64\n  gamma: 0.9\n"
