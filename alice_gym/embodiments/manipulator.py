@@ -76,7 +76,7 @@ from alice_gym.embodiments.base import (
 )
 from alice_gym.errors import ConfigurationError, InputError, choices_text
 from alice_gym.numeric import fmt
-from alice_gym.workspace import Workspace, default_footprint
+from alice_gym.workspace import Workspace, default_footprint, footprint_corners
 
 __all__ = [
     "ManipulatorEmbodiment",
@@ -919,7 +919,12 @@ class ManipulatorEmbodiment(Embodiment):
         """Commands for one pick-and-place of block ``i`` from where it rests to ``goal``.
 
         ``goal`` ``(x, y, theta)`` is first moved onto the table (the block's
-        footprint inside it) and into the arm's reach.  The path starts at the
+        footprint, in the goal's heading, inside it) and into the arm's reach.
+        Before 2026-12-17 the footprint's half diagonal was kept from the edges
+        in every heading, so that a target a feasible start allows (a block
+        lying along an edge) could not be reached: 2 of 100 fresh report-run2
+        episodes ended with a block stuck 1.5 cm from its target, the command
+        layer putting it back where it was.  The path starts at the
         tool's current set-point (no home entries): approach, descend,
         suction_on, lift, carry, rotate, place, suction_off, retreat.  The
         command layer (``control="commands"``) executes one such command per
@@ -927,9 +932,10 @@ class ManipulatorEmbodiment(Embodiment):
         """
         g = np.asarray(goal, dtype=np.float64).reshape(3)
         ws = self.workspace
-        half = 0.5 * float(np.hypot(*self.footprints[i]))
-        x = min(max(float(g[0]), half), ws.width - half)
-        y = min(max(float(g[1]), half), ws.height - half)
+        corners = footprint_corners((0.0, 0.0, float(g[2])), self.footprints[i])
+        hx, hy = (float(v) for v in np.abs(corners).max(axis=0))  # the rectangle's half extents
+        x = min(max(float(g[0]), hx), ws.width - hx)
+        y = min(max(float(g[1]), hy), ws.height - hy)
         reach = self.clamp_target([x, y, _TRAVEL_Z, 0.0])
         g = np.array([float(reach[0]), float(reach[1]), float(wrap_angle(g[2]))])
         start = self.object_poses()[i]

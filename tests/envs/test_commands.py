@@ -99,6 +99,39 @@ def test_manipulator_pick_and_place_is_relative_to_the_block():
         assert abs(math.remainder(after[2] - goal[2], math.tau)) < math.radians(2)
 
 
+def test_manipulator_places_a_block_along_an_edge():
+    """A place pose is clamped by the footprint in the goal's heading, not by its half diagonal:
+    a block lying along the table's edge, which feasible targets allow, can be put there."""
+    from alice_gym.workspace import configuration_problems
+
+    env = make("Jabberwocky-Manipulator-v0")
+    emb, layer = env.embodiment, env.command_layer
+    for seed in range(30):
+        env.reset(seed=seed)
+        poses = emb.object_poses().copy()
+        i = int(np.argmin(poses[:, 1]))  # the block nearest the lower edge
+        width = float(emb.footprints[i][1])
+        goal = np.array([poses[i, 0], 0.5 * width + 0.003, 0.0])  # 3 mm from the edge, along it
+        after = poses.copy()
+        after[i] = goal
+        if (not configuration_problems(after, emb.footprints, env.objects, env.workspace)
+                and abs(goal[1] - poses[i, 1]) < 0.9 * layer.reach):
+            break
+    else:
+        pytest.fail("no start in 30 seeds leaves room along the edge")
+    place = [e for e in emb.pick_and_place_commands(i, goal)["path"] if e["kind"] == "place"]
+    assert place and place[0]["object_pose"][1] == pytest.approx(goal[1])
+    diagonal = 0.5 * math.hypot(*emb.footprints[i])
+    assert diagonal > goal[1] + 0.01  # the old clamp would have kept it 1.5 cm further in
+    info = env.step(layer.action_for_move(i, goal))[4]
+    assert "fault" not in info
+    assert abs(emb.object_poses()[i, 1] - goal[1]) < 0.005
+    # beyond the edge: clamped onto it, the footprint just inside
+    far = emb.pick_and_place_commands(i, [goal[0], -0.05, 0.0])["path"]
+    assert [e for e in far if e["kind"] == "place"][0]["object_pose"][1] == pytest.approx(
+        0.5 * width)
+
+
 @pytest.mark.parametrize("env_id", IDS)
 def test_wrong_commands_are_physical_not_errors(env_id):
     env = make(env_id)
