@@ -50,8 +50,16 @@ for staying where it already is.
 :class:`PerBlockCommandPolicy` puts a trained model back on the real
 environment, one command per step: it scores every block from the current
 observation and executes, among the blocks the model moves, the first (report
-order) whose target footprint no other block covers, else the first; with
-nothing moved, a no-op.  It recomputes after every command, where the view
+order) whose target footprint no other block covers.  When every moved
+block's target is covered (a swap: on report-run2, where a
+``relative_position`` block's target follows another block, 4 of the shipped
+model's 8 failures on 100 fresh starts were a block put down on another), it
+*makes room*: the first block covering the first moved block's target gets a
+way-point goal, the nearest parking spot (:meth:`BlockCommands.parking_spot`)
+that keeps clear of every other block and every target, and the same model
+places it there (the goal is substituted, the placement is learned).  With no
+parking spot, or a model that would not move the block, it takes the first
+moved block as before; with nothing moved, a no-op.  It recomputes after every command, where the view
 executes the commands chosen at the start of its step, in report order; with
 one block to move per sub-goal (``granularity="fine"``) the two agree.  The
 free-target preference matters where several blocks move in one sub-goal: the
@@ -62,6 +70,7 @@ shipped model, trained at ``fine``, succeeds on 47 of 50 fresh starts at
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -71,14 +80,19 @@ from numpy.typing import NDArray
 from agents.per_block import BlockView, target_free
 from agents.views import OneEnvVecEnv
 from alice_gym.errors import ConfigurationError
+from alice_gym.workspace import OVERLAP_AREA_TOLERANCE, overlap_area
 
 __all__ = ["PerBlockCommandVecEnv", "PerBlockCommandPolicy", "command_block_spaces",
-           "DEFAULT_SCALE", "DEFAULT_DEAD_ZONE"]
+           "DEFAULT_SCALE", "DEFAULT_DEAD_ZONE", "PARK_CLEARANCE", "PARK_GRID"]
 
 #: position scale about the table centre (unit-variance inputs on the 0.5 m table)
 DEFAULT_SCALE = 6.67
 #: the dead zone as a fraction of the environment's tolerances (see the module doc)
 DEFAULT_DEAD_ZONE = 0.5
+#: a parking spot keeps this clearance (m) beyond the half diagonals of two footprints
+PARK_CLEARANCE = 0.01
+#: spacing (m) of the candidate parking spots on the table
+PARK_GRID = 0.01
 _CENTER = 0.25
 
 
@@ -123,6 +137,7 @@ class BlockCommands:
         self.dead_zone = float(dead_zone)
         self.blocks = BlockView(u, self.scale)
         self.layer = u.command_layer
+        self.workspace = u.workspace
         self.n = self.blocks.n
         if len({a[:2] for a in self.blocks.aspects}) != 1:
             raise ConfigurationError("the per-block command view needs a metric whose blocks all "
@@ -156,6 +171,40 @@ class BlockCommands:
         ``dx, dy, dtheta`` say."""
         a = np.clip(np.asarray(action, np.float32).reshape(3), -1.0, 1.0)
         return np.array([self.layer.select_value(i), a[0], a[1], a[2]], np.float32)
+
+    def parking_spot(self, parts: dict[str, Any], j: int) -> NDArray[np.float64] | None:
+        """The nearest place ``(x, y)`` (m) for block ``j`` that is out of everyone's way, or
+        None.
+
+        Candidates lie on a :data:`PARK_GRID` grid over the table, far enough from its edges
+        for ``j``'s footprint in any heading, within one command's reach of ``j``
+        (``|dx|, |dy| <= reach``) and inside the arm's reach.  A spot keeps the two
+        half diagonals plus :data:`PARK_CLEARANCE` from every other block where it lies and
+        from every target of the current sub-goal other than ``j``'s own: circles rather
+        than footprints, so the heading the block arrives in does not matter.
+        """
+        b = self.blocks
+        ach, des = parts["achieved"], parts["desired"]
+        r = b.half_diagonals
+        edge = r[j] + 0.5 * PARK_CLEARANCE
+        xs = np.arange(edge, self.workspace.width - edge + 1e-9, PARK_GRID)
+        ys = np.arange(edge, self.workspace.height - edge + 1e-9, PARK_GRID)
+        if not len(xs) or not len(ys):
+            return None
+        gx, gy = (g.ravel() for g in np.meshgrid(xs, ys))
+        here = ach[j, :2]
+        ok = (np.abs(gx - here[0]) <= self.layer.reach) & (np.abs(gy - here[1]) <= self.layer.reach)
+        others = [k for k in range(self.n) if k != j]
+        for centres in (ach[others, :2], des[others, :2]):
+            for (cx, cy), rk in zip(centres, r[others]):
+                ok &= np.hypot(gx - cx, gy - cy) >= r[j] + rk + PARK_CLEARANCE
+        emb = self.layer.embodiment
+        for idx in np.flatnonzero(ok)[np.argsort(np.hypot(gx[ok] - here[0], gy[ok] - here[1]),
+                                                 kind="stable")]:
+            spot = np.array([gx[idx], gy[idx]])
+            if np.allclose(emb.clamp_target([spot[0], spot[1], 0.1, 0.0])[:2], spot, atol=1e-6):
+                return spot
+        return None
 
     def noop(self) -> NDArray[np.float32]:
         """A command that moves nothing (block 0, zero displacement): no simulation step."""
@@ -262,5 +311,33 @@ class PerBlockCommandPolicy:
             return self.view.noop(), None
         parts = self.view.blocks.parts(obs)
         free = [i for i in moved if target_free(self.view.blocks, parts, i)]
+        if not free:
+            room = self.make_room(obs, parts, moved[0], deterministic)
+            if room is not None:
+                return room, None
         i = (free or moved)[0]
         return self.view.command(i, actions[i]), None
+
+    def make_room(self, obs: dict[str, NDArray[Any]], parts: dict[str, Any], i: int,
+                  deterministic: bool = True) -> NDArray[np.float32] | None:
+        """The command that parks the first block covering block ``i``'s target (module doc),
+        or None (no such block, no parking spot, or the model would not move it there)."""
+        b = self.view.blocks
+        ach, des = parts["achieved"], parts["desired"]
+        sizes = 2.0 * b.half_footprints
+        target = (des[i, 0], des[i, 1], math.atan2(des[i, 3], des[i, 2]))
+        cover = [j for j in range(self.view.n) if j != i and overlap_area(
+            target, sizes[i], (ach[j, 0], ach[j, 1], math.atan2(ach[j, 3], ach[j, 2])),
+            sizes[j]) > OVERLAP_AREA_TOLERANCE]
+        if not cover:
+            return None
+        j = cover[0]
+        spot = self.view.parking_spot(parts, j)
+        if spot is None:
+            return None
+        waypoint = {**obs, "desired_goal": np.array(obs["desired_goal"], np.float32, copy=True)}
+        goal = waypoint["desired_goal"].reshape(self.view.n, 4)
+        goal[j] = (spot[0], spot[1], ach[j, 2], ach[j, 3])  # there, in the heading it has
+        actions, _ = self.model.predict(self.view.observe(waypoint), deterministic=deterministic)
+        action = np.asarray(actions, dtype=np.float32).reshape(self.view.n, 3)[j]
+        return self.view.command(j, action) if self.view.moves(action) else None

@@ -128,8 +128,9 @@ def test_the_policy_places_a_block_whose_target_is_free_first() -> None:
         obs, _ = env.reset(seed=seed)
         moved = [i for i, a in enumerate(Oracle().predict(view.observe(obs))[0]) if view.moves(a)]
         free = [i for i in moved if target_free(view.blocks, view.blocks.parts(obs), i)]
-        first = (free or moved)[0]
-        assert policy.predict(obs)[0][0] == pytest.approx(view.layer.select_value(first))
+        if not free:
+            continue  # a swap: the policy makes room (the make_room test)
+        assert policy.predict(obs)[0][0] == pytest.approx(view.layer.select_value(free[0]))
         cases += bool(free) and free[0] != moved[0]
     assert cases >= 1  # seeds 2 and 11: block 0's target is covered, block 1's free
     obs, _ = env.reset(seed=2)
@@ -138,6 +139,71 @@ def test_the_policy_places_a_block_whose_target_is_free_first() -> None:
         if terminated or truncated:
             break
     assert info["is_success"]
+    env.close()
+
+
+RUN2 = {**KWARGS, "scenario": "report-run2",
+        "metrics": "red=absolute_displacement,green=relative_displacement,blue=relative_position"}
+
+
+class NoRoom(PerBlockCommandPolicy):
+    """The rule before make_room: with every target covered, the first moved block anyway."""
+
+    def make_room(self, *args, **kwargs):
+        return None
+
+
+def _swap_start(env, policy: PerBlockCommandPolicy) -> tuple[int, dict]:
+    """The first report-run2 start from seed 50000 on whose moved blocks all have covered targets."""
+    from agents.per_block import target_free
+
+    view = policy.view
+    for seed in range(50_000, 50_100):
+        obs, _ = env.reset(seed=seed)
+        parts = view.blocks.parts(obs)
+        moved = [i for i, a in enumerate(Oracle().predict(view.observe(obs))[0]) if view.moves(a)]
+        if len(moved) > 1 and not any(target_free(view.blocks, parts, i) for i in moved):
+            return seed, obs
+    pytest.fail("no swap among 100 report-run2 starts")
+
+
+def test_make_room_parks_the_block_on_a_covered_target_and_the_episode_succeeds() -> None:
+    """report-run2: a relative_position block's target follows another block, so a start can
+    have every moved block's target under another block.  The policy then gives the block on
+    the first target a parking spot clear of every block and target, and the episode
+    succeeds; the rule without it puts a block down on another and fails."""
+    from alice_gym.workspace import overlap_area
+
+    env = gym.make("Jabberwocky-Manipulator-v0", **RUN2)
+    u = env.unwrapped
+    policy = PerBlockCommandPolicy(Oracle(), u)
+    view = policy.view
+    seed, obs = _swap_start(u, policy)
+    parts = view.blocks.parts(obs)
+    moved = [i for i, a in enumerate(Oracle().predict(view.observe(obs))[0]) if view.moves(a)]
+    command, _ = policy.predict(obs)
+    j, place = view.layer.goal(command)
+    sizes = u.embodiment.footprints
+    des = parts["desired"]
+    covers = overlap_area((des[moved[0], 0], des[moved[0], 1], math.atan2(des[moved[0], 3],
+                                                                             des[moved[0], 2])),
+                          sizes[moved[0]], u.embodiment.object_poses()[j], sizes[j])
+    assert j != moved[0] and covers > 0  # the block on the first moved block's target
+    radius = 0.5 * np.hypot(sizes[:, 0], sizes[:, 1])
+    for k in range(u.n_objects):
+        if k != j:
+            for centre in (parts["achieved"][k, :2], des[k, :2]):
+                assert math.hypot(*(place[:2] - centre)) >= radius[j] + radius[k]
+    outcomes = []
+    for rule in (PerBlockCommandPolicy, NoRoom):
+        chooser = rule(Oracle(), u)
+        obs, _ = env.reset(seed=seed)
+        done = False
+        while not done:
+            obs, _, terminated, truncated, info = env.step(chooser.predict(obs)[0])
+            done = terminated or truncated
+        outcomes.append(bool(info["is_success"]))
+    assert outcomes == [True, False]
     env.close()
 
 
