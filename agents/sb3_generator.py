@@ -63,7 +63,8 @@ def resolve_model_path(path: str | Path) -> Path:
 
 
 def _config(path: Path) -> dict[str, Any]:
-    """The ``config.json`` that agents.train wrote beside the zip (``{}`` if there is none).
+    """The ``config.json`` that agents.train wrote beside the zip (``{}`` if there is none);
+    for a ``checkpoints/model-<steps>.zip`` (``agents.train --checkpoints``) the run's own.
 
     Raises:
         ConfigurationError: naming the file, when it exists but cannot be read
@@ -71,6 +72,8 @@ def _config(path: Path) -> dict[str, Any]:
             says how the policy sees the environment).
     """
     config = path.parent / "config.json"
+    if not config.is_file() and path.parent.name == "checkpoints":
+        config = path.parent.parent / "config.json"
     if not config.is_file():
         return {}
     try:

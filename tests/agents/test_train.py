@@ -84,6 +84,11 @@ def test_checkpoints_keep_the_model_of_every_evaluation(tmp_path: Path) -> None:
     first = SAC.load(out / "checkpoints" / f"model-{min(steps)}.zip").policy.state_dict()
     last = SAC.load(out / "model.zip").policy.state_dict()
     assert any(not (first[k] == last[k]).all() for k in first if k.startswith("actor."))
+    # a checkpoint evaluates with its run's config.json, from the run folder above it
+    from agents.evaluate import evaluate_model
+
+    report = evaluate_model(out / "checkpoints" / f"model-{min(steps)}.zip", episodes=1, seed=0)
+    assert report["env_kwargs"] == json.loads((out / "config.json").read_text())["env_kwargs"]
     assert not any(out.glob("**/*.partial.zip"))
 
 
