@@ -87,7 +87,7 @@ from alice_gym.envs.command_control import ManipulatorCommandLayer
 from alice_gym.workspace import OVERLAP_AREA_TOLERANCE, overlap_area
 
 __all__ = ["PerBlockVecEnv", "PerBlockPolicy", "PerBlockOptions", "HybridRules", "BlockView",
-           "select_block", "target_free", "block_spaces", "prefill_with_scripted", "SELECT_RULES",
+           "select_block", "target_free", "covering_blocks", "block_spaces", "prefill_with_scripted", "SELECT_RULES",
            "REMOVED_OPTIONS"]
 
 #: the block-selection rules of :func:`select_block` (the view's ``select``)
@@ -525,19 +525,25 @@ class BlockView:
         return np.asarray(-(pos + self.angle_weight * ang))
 
 
-def target_free(view: BlockView, parts: dict[str, Any], i: int) -> bool:
-    """Block ``i``'s target footprint overlaps no other block's current footprint."""
+def covering_blocks(view: BlockView, parts: dict[str, Any], i: int) -> list[int]:
+    """The other blocks whose current footprint overlaps block ``i``'s target footprint."""
     ach, des = parts["achieved"], parts["desired"]
     radius = view.half_diagonals
     sizes = 2.0 * view.half_footprints
     target = (des[i, 0], des[i, 1], math.atan2(des[i, 3], des[i, 2]))
+    cover = []
     for j in range(view.n):
         if j == i or math.hypot(ach[j, 0] - des[i, 0], ach[j, 1] - des[i, 1]) >= radius[i] + radius[j]:
             continue
         pose = (ach[j, 0], ach[j, 1], math.atan2(ach[j, 3], ach[j, 2]))
         if overlap_area(target, sizes[i], pose, sizes[j]) > OVERLAP_AREA_TOLERANCE:
-            return False
-    return True
+            cover.append(j)
+    return cover
+
+
+def target_free(view: BlockView, parts: dict[str, Any], i: int) -> bool:
+    """Block ``i``'s target footprint overlaps no other block's current footprint."""
+    return not covering_blocks(view, parts, i)
 
 
 def select_block(view: BlockView, parts: dict[str, Any]) -> int:

@@ -52,16 +52,17 @@ environment, one command per step: it scores every block from the current
 observation and executes, among the blocks the model moves, the first (report
 order) whose target footprint no other block covers.  When every moved
 block's target is covered (a swap: on report-run2, where a
-``relative_position`` block's target follows another block, 4 of the shipped
-model's 8 failures on 100 fresh starts were a block put down on another), it
-*makes room*: the first block covering the first moved block's target gets a
-way-point goal, the nearest parking spot (:meth:`BlockCommands.parking_spot`)
-that keeps clear of every other block and every target, and the same model
-places it there (the goal is substituted, the placement is learned).  With no
-parking spot, or a model that would not move the block, it takes the first
-moved block as before; with nothing moved, a no-op.  It recomputes after every command, where the view
-executes the commands chosen at the start of its step, in report order; with
-one block to move per sub-goal (``granularity="fine"``) the two agree.  The
+``relative_position`` block's target follows another block, 6 of the shipped
+model's 8 failures on 100 fresh starts began with a block put down on
+another), it *makes room*: the first block covering the first moved block's
+target gets a way-point goal, the nearest parking spot
+(:meth:`BlockCommands.parking_spot`) that keeps clear of every other block and
+every target, and the same model places it there (the goal is substituted,
+the placement is learned).  With no parking spot, or a model that would not
+move the block, it takes the first moved block as before; with nothing moved,
+a no-op.  It recomputes after every command, where the view executes the
+commands chosen at the start of its step, in report order; with one block to
+move per sub-goal (``granularity="fine"``) the two agree.  The
 free-target preference matters where several blocks move in one sub-goal: the
 shipped model, trained at ``fine``, succeeds on 47 of 50 fresh starts at
 ``granularity="end"`` with it and 42 without (and 49 of 50 at ``fine`` and
@@ -70,17 +71,15 @@ shipped model, trained at ``fine``, succeeds on 47 of 50 fresh starts at
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
-from agents.per_block import BlockView, target_free
+from agents.per_block import BlockView, covering_blocks, target_free
 from agents.views import OneEnvVecEnv
 from alice_gym.errors import ConfigurationError
-from alice_gym.workspace import OVERLAP_AREA_TOLERANCE, overlap_area
 
 __all__ = ["PerBlockCommandVecEnv", "PerBlockCommandPolicy", "command_block_spaces",
            "DEFAULT_SCALE", "DEFAULT_DEAD_ZONE", "PARK_CLEARANCE", "PARK_GRID"]
@@ -322,16 +321,11 @@ class PerBlockCommandPolicy:
                   deterministic: bool = True) -> NDArray[np.float32] | None:
         """The command that parks the first block covering block ``i``'s target (module doc),
         or None (no such block, no parking spot, or the model would not move it there)."""
-        b = self.view.blocks
-        ach, des = parts["achieved"], parts["desired"]
-        sizes = 2.0 * b.half_footprints
-        target = (des[i, 0], des[i, 1], math.atan2(des[i, 3], des[i, 2]))
-        cover = [j for j in range(self.view.n) if j != i and overlap_area(
-            target, sizes[i], (ach[j, 0], ach[j, 1], math.atan2(ach[j, 3], ach[j, 2])),
-            sizes[j]) > OVERLAP_AREA_TOLERANCE]
+        cover = covering_blocks(self.view.blocks, parts, i)
         if not cover:
             return None
         j = cover[0]
+        ach = parts["achieved"]
         spot = self.view.parking_spot(parts, j)
         if spot is None:
             return None
