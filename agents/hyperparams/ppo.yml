@@ -13,7 +13,8 @@ default: &default
   n_epochs: 10
   policy_kwargs: {net_arch: [128, 128]}
 
-# Not tuned (no measured run): only the smoke tests exercise it.
+# Not tuned: only the smoke tests exercise it.  One measured run at command level (per_robot,
+# gamma 0.95, net [256, 256], n_steps 512; agents/NOTES.md): 95% in training at 150k, 79% at 300k.
 Jabberwocky-Robots-v0:
   <<: *default
 

@@ -47,8 +47,9 @@ Jabberwocky-Robots-v0:
 #       --timesteps 600000 --out runs/manip-grip-V --eval-freq 50000 --eval-episodes 10
 # Over 100 fresh starts (agents.evaluate --episodes 100 --seed 50000), deterministic / sampled
 # actions: the 600k model 50% / 61% (2.05 / 2.28 blocks within tolerance), 50% from seed 60000;
-# the 550k snapshot 56% / 71%, 45% / 63% from seed 60000.  5708 s to 600k (one training seed;
-# seed 1, stopped at 350k: 3%, where seed 0 had 17% at 300k and 29% at 400k).
+# the 550k snapshot 56% / 71%, 45% / 63% from seed 60000.  5708 s to 600k.  Training seed 1
+# (2026-12-17, the same command with --seed 1): 24% at 600k (seed 50000; 5418 s of CPU), so over
+# the two seeds 37.0 +- 13.0%.
 # The learned policy alone (no scripted primitive): 0%.  agents/NOTES.md has the curve, the
 # ablations and the runs that led here.  The learner's episodes are its sub-episodes, at most
 # max_steps (150) steps, so learning_starts 1000 exceeds them.
