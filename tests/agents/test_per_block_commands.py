@@ -131,7 +131,7 @@ def test_the_policy_places_a_block_whose_target_is_free_first() -> None:
         if not free:
             continue  # a swap: the policy makes room (the make_room test)
         assert policy.predict(obs)[0][0] == pytest.approx(view.layer.select_value(free[0]))
-        cases += bool(free) and free[0] != moved[0]
+        cases += free[0] != moved[0]
     assert cases >= 1  # seeds 2 and 11: block 0's target is covered, block 1's free
     obs, _ = env.reset(seed=2)
     for _ in range(12):
