@@ -136,7 +136,6 @@ class BlockCommands:
         self.dead_zone = float(dead_zone)
         self.blocks = BlockView(u, self.scale)
         self.layer = u.command_layer
-        self.workspace = u.workspace
         self.n = self.blocks.n
         if len({a[:2] for a in self.blocks.aspects}) != 1:
             raise ConfigurationError("the per-block command view needs a metric whose blocks all "
@@ -182,12 +181,12 @@ class BlockCommands:
         from every target of the current sub-goal other than ``j``'s own: circles rather
         than footprints, so the heading the block arrives in does not matter.
         """
-        b = self.blocks
         ach, des = parts["achieved"], parts["desired"]
-        r = b.half_diagonals
+        r = self.blocks.half_diagonals
+        emb = self.layer.embodiment
         edge = r[j] + 0.5 * PARK_CLEARANCE
-        xs = np.arange(edge, self.workspace.width - edge + 1e-9, PARK_GRID)
-        ys = np.arange(edge, self.workspace.height - edge + 1e-9, PARK_GRID)
+        xs = np.arange(edge, emb.workspace.width - edge + 1e-9, PARK_GRID)
+        ys = np.arange(edge, emb.workspace.height - edge + 1e-9, PARK_GRID)
         if not len(xs) or not len(ys):
             return None
         gx, gy = (g.ravel() for g in np.meshgrid(xs, ys))
@@ -197,7 +196,6 @@ class BlockCommands:
         for centres in (ach[others, :2], des[others, :2]):
             for (cx, cy), rk in zip(centres, r[others]):
                 ok &= np.hypot(gx - cx, gy - cy) >= r[j] + rk + PARK_CLEARANCE
-        emb = self.layer.embodiment
         for idx in np.flatnonzero(ok)[np.argsort(np.hypot(gx[ok] - here[0], gy[ok] - here[1]),
                                                  kind="stable")]:
             spot = np.array([gx[idx], gy[idx]])
