@@ -1132,19 +1132,17 @@ class ManipulatorController(ScriptedController):
         dist = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
         n = max(dist / self.speed, abs(d[3]) / self.yaw_speed, 1.0)
         new = [sp[j] + d[j] / n for j in range(4)]
-        action = np.zeros(5, dtype=np.float32)
+        # plain floats, not numpy scalars: this runs at every control step of every command
         if emb.control == "cartesian":
-            cur = emb.ee_target
-            st = emb.ee_step
-            for j in range(4):
-                action[j] = np.clip((new[j] - cur[j]) / st[j], -1.0, 1.0)
+            cur, st = emb.ee_target.tolist(), emb.ee_step
+            out = [(new[j] - cur[j]) / st[j] for j in range(4)]
         else:
-            qn = emb.inverse_kinematics(new, wrist_ref=None)
-            qc = emb.joint_target
-            js = emb.joint_step
-            for j in range(4):
-                action[j] = np.clip((qn[j] - qc[j]) / js[j], -1.0, 1.0)
-        action[4] = 1.0 if self._suction else -1.0
+            qn = emb.inverse_kinematics(new, wrist_ref=None).tolist()
+            qc, js = emb.joint_target.tolist(), emb.joint_step
+            out = [(qn[j] - qc[j]) / js[j] for j in range(4)]
+        out = [-1.0 if v < -1.0 else (1.0 if v > 1.0 else v) for v in out]
+        out.append(1.0 if self._suction else -1.0)
+        action = np.array(out, dtype=np.float32)
         self._sp = new
         self._count += 1
         if n <= 1.0 + 1e-9:
