@@ -325,6 +325,13 @@ class ManipulatorCommandLayer(CommandLayer):
     """
 
     dim = 4
+    #: The pick-and-place's pace (:class:`~alice_gym.embodiments.manipulator.ManipulatorController`
+    #: arguments).  The low-level scripted controller's defaults (6 mm per step, 8-step settle
+    #: and suction waits) took 165 control steps per command; these take 131 (shipped model on
+    #: 100 fresh starts: 56,781 control steps instead of 75,765, 100 % either way; exact moves
+    #: to random places: 99.4 % within the tolerances either way, median error 0.01 mm).  At
+    #: 10 mm per step the same probe placed 98.3 % within them.  Set 2026-12-17.
+    controller_kwargs: dict[str, Any] = {"speed": 0.008, "settle_steps": 4, "suction_steps": 4}
 
     def __init__(self, embodiment: Any, reach: float = 0.25, max_sim_steps: int = 1500,
                  waypoint_steps: int = 150) -> None:
@@ -341,12 +348,14 @@ class ManipulatorCommandLayer(CommandLayer):
         return (2.0 * i + 1.0) / self.n - 1.0
 
     def _controller(self, commands: dict[str, Any]) -> Any:
-        """The arm's controller, giving up on a way-point after :attr:`waypoint_steps` steps
-        (an unreachable place pose should not use up the command's whole budget)."""
+        """The arm's controller at :attr:`controller_kwargs`' pace, giving up on a way-point
+        after :attr:`waypoint_steps` steps (an unreachable place pose should not use up the
+        command's whole budget)."""
         from alice_gym.embodiments.manipulator import ManipulatorController
 
         return ManipulatorController(commands, control=self.embodiment.control,
-                                     max_steps_per_waypoint=self.waypoint_steps)
+                                     max_steps_per_waypoint=self.waypoint_steps,
+                                     **self.controller_kwargs)
 
     def categorical(self) -> list[tuple[int, list[float]]]:
         """``select`` (dimension 0) names one of N blocks: the centres of their bins."""
