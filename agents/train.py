@@ -18,7 +18,9 @@ Read it top to bottom, CleanRL-style::
    drawn from ``--eval-seed``, against environment steps and against
    ``sim_steps``, the physics control steps of the learner's environment steps,
    from ``info["sim_steps"]``; with the ``wall_time`` and this process's
-   ``cpu_time`` in seconds, which on a shared machine is the fairer clock),
+   ``cpu_time`` in seconds, which on a shared machine is the fairer clock, and
+   ``cpu_time_excl_eval``, the same without these evaluations themselves: what training
+   to that step costs with ``--eval-freq off``),
    ``learning_curve.png``, ``final_eval.json``
    (the last evaluation, over ``--final-eval-episodes``) and TensorBoard logs in
    ``tb/`` when TensorBoard is importable.
@@ -273,11 +275,13 @@ def make_callbacks(model_env_steps: int, args: argparse.Namespace, eval_env: gym
 
         fields = ("timesteps", "sim_steps", "success_rate", "mean_final_metric",
                   "mean_episode_length", "feasible_fraction", "success_rate_feasible",
-                  "mean_objects_within_tolerance", "wall_time", "env_steps", "cpu_time")
+                  "mean_objects_within_tolerance", "wall_time", "env_steps", "cpu_time",
+                  "cpu_time_excl_eval")
 
         def _on_training_start(self) -> None:
             self.t0 = time.perf_counter()
             self.cpu0 = time.process_time()  # this process's CPU time (fair on a shared machine)
+            self.eval_cpu = 0.0  # of which spent in these evaluations
             self.sim_steps = 0.0  # physics control steps of the learner's environment steps
             self.env_steps = 0.0  # the real environment's steps (a view's step may take several)
             self.next_eval = args.eval_freq
@@ -287,12 +291,16 @@ def make_callbacks(model_env_steps: int, args: argparse.Namespace, eval_env: gym
 
         def record(self, episodes: int) -> dict[str, float]:
             policy = wrap(self.model) if wrap is not None else self.model
+            start = time.process_time()
             row = {"timesteps": self.num_timesteps // factor + offset + hidden(),
                    "env_steps": int(round(self.env_steps)) + offset + hidden(),
                    "sim_steps": int(round(self.sim_steps)),
-                   **evaluate(policy, eval_env, episodes, args.eval_seed),
-                   "wall_time": round(time.perf_counter() - self.t0, 1),
-                   "cpu_time": round(time.process_time() - self.cpu0, 1)}
+                   **evaluate(policy, eval_env, episodes, args.eval_seed)}
+            end = time.process_time()
+            self.eval_cpu += end - start
+            row.update(wall_time=round(time.perf_counter() - self.t0, 1),
+                       cpu_time=round(end - self.cpu0, 1),
+                       cpu_time_excl_eval=round(end - self.cpu0 - self.eval_cpu, 1))
             with open(out / "eval.csv", "a", newline="") as fh:
                 csv.writer(fh).writerow([row[f] for f in self.fields])
             if row["success_rate"] > self.best:

@@ -66,6 +66,9 @@ def test_smoke_training_writes_the_run(tmp_path: Path, env: str, algo: str, her:
     wall = [float(r["wall_time"]) for r in rows]
     assert cpu[0] >= 0 and cpu == sorted(cpu)
     assert all(c <= 4 * w + 0.2 for c, w in zip(cpu, wall))
+    # without the evaluations: never more than the whole, never decreasing (0.1 s rounding)
+    bare = [float(r["cpu_time_excl_eval"]) for r in rows]
+    assert bare == sorted(bare) and all(0 <= b <= c + 0.1 for b, c in zip(bare, cpu))
     final = json.loads((out / "final_eval.json").read_text())
     assert 0 <= final["train_cpu_time"] <= 4 * final["train_wall_time"] + 0.2
 
