@@ -14,7 +14,9 @@ group, ``<group>.png`` (success rate against the learner's steps, against
 environment steps and against physics control steps ``sim_steps``: every seed
 thin, the mean over seeds thick, a band of +- one standard deviation) and one
 ``README.md`` with a table per group: the seeds, the mean and spread of the
-success rate at the last evaluation, and where the mean first reaches 95 %.
+success rate at the last evaluation, and where the mean first reaches 95 % (in
+learner steps, environment steps, ``sim_steps`` and, where every seed's file has
+them, CPU seconds with and without the in-training evaluations).
 
 The curves are the in-training evaluations: the last row of an ``eval.csv``
 that repeats the last step (``agents.train``'s final evaluation, over more
@@ -59,6 +61,8 @@ class SeedCurve:
     sim_steps: NDArray[np.float64]
     success: NDArray[np.float64]
     cpu_time: NDArray[np.float64] | None  # older eval.csv files lack the column
+    #: CPU time without the in-training evaluations (eval.csv files since 2026-12-17)
+    cpu_time_excl_eval: NDArray[np.float64] | None = None
 
 
 def read_curve(path: Path, seed: int) -> SeedCurve:
@@ -90,9 +94,10 @@ def read_curve(path: Path, seed: int) -> SeedCurve:
     if np.any(np.diff(steps) <= 0):
         line = int(np.flatnonzero(np.diff(steps) <= 0)[0]) + 3
         raise ConfigurationError(f"{path}, line {line}: 'timesteps' does not increase")
-    cpu = column("cpu_time") if all(r.get("cpu_time") for r in rows) else None
+    cpu, bare = (column(name) if all(r.get(name) for r in rows) else None
+                 for name in ("cpu_time", "cpu_time_excl_eval"))
     return SeedCurve(seed, steps, column("env_steps", "timesteps"),
-                     column("sim_steps"), column("success_rate"), cpu)
+                     column("sim_steps"), column("success_rate"), cpu, bare)
 
 
 @dataclass(frozen=True)
@@ -238,6 +243,8 @@ def summary_rows(group: GroupCurves) -> list[str]:
     fields = [("env_steps", "environment steps"), ("sim_steps", "sim_steps")]
     if all(s.cpu_time is not None for s in group.seeds):
         fields.append(("cpu_time", "CPU seconds"))
+    if all(s.cpu_time_excl_eval is not None for s in group.seeds):
+        fields.append(("cpu_time_excl_eval", "CPU seconds without the evaluations"))
     for field, label in fields:
         values = group.at_common(field)[:, first]
         lines.append(f"| {label} at the mean's first {AIM:.0%} ({group.timesteps[first]:.0f} "

@@ -120,3 +120,30 @@ def test_the_committed_curves_and_their_readme_agree(tmp_path: Path) -> None:
     for name in names:
         assert len(curves.read_group(committed / name).seeds) >= 2, name
     assert (tmp_path / "README.md").read_text() == (committed / "README.md").read_text()
+
+
+def test_cpu_time_without_the_evaluations_is_summarised_when_every_seed_has_it(
+        tmp_path: Path) -> None:
+    runs = []
+    for seed, success in ((0, [0.0, 1.0]), (1, [0.5, 1.0])):
+        run = make_run(tmp_path, f"r{seed}", seed, success)
+        rows = (run / "eval.csv").read_text().splitlines()
+        # the evaluations' own CPU: 10 s each, so the bare CPU is cpu_time - 10 * evaluations
+        bare = [f"{float(r.split(',')[-1]) - 10 * i:.1f}" for i, r in enumerate(rows[1:], start=1)]
+        (run / "eval.csv").write_text("\n".join([rows[0] + ",cpu_time_excl_eval"]
+                                                + [f"{r},{b}" for r, b in zip(rows[1:], bare)])
+                                      + "\n")
+        runs.append(run)
+    into = tmp_path / "curves"
+    curves.add_runs("g", runs, into)
+    group = curves.read_group(into / "g")
+    assert group.first_reaching() == 1  # mean 1.0 at 2000 steps: cpu_time 100, without 80
+    text = "\n".join(curves.summary_rows(group))
+    assert "| CPU seconds at the mean's first 95% (2000 learner steps) | 100 | 100 |" in text
+    assert ("| CPU seconds without the evaluations at the mean's first 95% (2000 learner steps) "
+            "| 80 | 80 | 80 +- 0 |") in text
+    # a group whose runs predate the column: no such line
+    plain = [make_run(tmp_path, f"p{seed}", seed, [0.0, 1.0]) for seed in (0, 1)]
+    curves.add_runs("old", plain, into)
+    text = "\n".join(curves.summary_rows(curves.read_group(into / "old")))
+    assert "CPU seconds at the mean's first 95%" in text and "without the evaluations" not in text
