@@ -41,13 +41,16 @@ Jabberwocky-Robots-v0:
 # x 3 blocks = 198 transitions.
 Jabberwocky-Manipulator-v0:
   <<: *default
-  n_timesteps: 20000
+  # 11k view steps: 99 % of 100 fresh starts on each of three training seeds after about 20
+  # minutes of CPU here (run K, agents/NOTES.md); the shipped model ran 20k at the slower
+  # pick-and-place of before 2026-12-17
+  n_timesteps: 11000
   env_kwargs: {control: commands, granularity: fine, imitator_start: random}
   vec_env_wrapper:
     - agents.zoo.PerBlockCommandView: {scale: 6.67, dead_zone: 0.5}
   gamma: 0.5
   # a command is a pick-and-place, about 130 control steps and 20 ms of CPU (30 ms before
-  # 2026-12-17), three per view step while the policy still moves every block: four updates
+  # the pace change of 2026-12-17), three per view step while the policy still moves every block: four updates
   # per view step instead of one per two learned faster (agents/NOTES.md)
   train_freq: 1
   gradient_steps: 4
