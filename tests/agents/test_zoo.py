@@ -57,7 +57,7 @@ def _view(entry: dict, env_id: str) -> tuple[object, int]:
 
 
 @pytest.mark.parametrize("algo,folder", [(a, "") for a in train.ALGOS]
-                         + [("sac", "commands"), ("tqc", "commands")])
+                         + [("sac", "commands"), ("tqc", "commands"), ("ppo", "commands")])
 def test_every_entry_is_complete_and_zoo_clean(algo: str, folder: str) -> None:
     """Each env id's entry alone has what the Zoo needs, and after the Zoo's own keys only
     constructor arguments of the algorithm remain (the Zoo passes them on as they are)."""
