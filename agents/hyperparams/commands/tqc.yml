@@ -39,7 +39,7 @@ Jabberwocky-Manipulator-v0:
     - agents.zoo.PerBlockCommandView: {scale: 6.67, dead_zone: 0.5}
   gamma: 0.5
   # a command is a pick-and-place, about 130 control steps and 20 ms of CPU (30 ms before
-  # 2026-12-17), three per view step while the policy still moves every block: four updates
-  # per view step instead of one per two learned faster (agents/NOTES.md)
+  # the pace change of 2026-12-17), three per view step while the policy still moves every
+  # block: four updates per view step instead of one per two learned faster (agents/NOTES.md)
   train_freq: 1
   gradient_steps: 4
