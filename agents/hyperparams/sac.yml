@@ -47,9 +47,10 @@ Jabberwocky-Robots-v0:
 #       --timesteps 600000 --out runs/manip-grip-V --eval-freq 50000 --eval-episodes 10
 # Over 100 fresh starts (agents.evaluate --episodes 100 --seed 50000), deterministic / sampled
 # actions: the 600k model 50% / 61% (2.05 / 2.28 blocks within tolerance), 50% from seed 60000;
-# the 550k snapshot 56% / 71%, 45% / 63% from seed 60000.  5708 s to 600k.  Training seed 1
-# (2026-12-17, the same command with --seed 1): 24% at 600k (seed 50000; 5418 s of CPU), so over
-# the two seeds 37.0 +- 13.0%.
+# the 550k snapshot 56% / 71%, 45% / 63% from seed 60000.  5708 s to 600k.  Training seeds 1
+# and 2 (2026-12-17, the same command with --seed 1 / --seed 2): 24% and 1% at 600k (seed 50000;
+# 5418 s and 5358 s of CPU), so over the three seeds 25.0 +- 20.0%.  Seed 0, run again, gave 50%
+# again; it is shipped as agents/trained/manipulator-low.
 # The learned policy alone (no scripted primitive): 0%.  agents/NOTES.md has the curve, the
 # ablations and the runs that led here.  The learner's episodes are its sub-episodes, at most
 # max_steps (150) steps, so learning_starts 1000 exceeds them.

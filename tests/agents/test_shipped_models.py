@@ -26,8 +26,9 @@ from alice_gym.errors import ConfigurationError  # noqa: E402
 SHORT = 10  # episodes of the short evaluation, the first of the shipped evaluation's seed
 
 
-def test_models_are_shipped_for_the_robots_at_both_levels_and_the_manipulator_commands():
-    assert {"robots-commands", "robots-low", "manipulator-commands"} <= set(shipped_models())
+def test_models_are_shipped_for_both_platforms_at_both_levels():
+    assert {"robots-commands", "robots-low", "manipulator-commands",
+            "manipulator-low"} <= set(shipped_models())
 
 
 @pytest.mark.parametrize("name", shipped_models())
