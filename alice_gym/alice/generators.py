@@ -581,17 +581,25 @@ class AnalyticMechanism:
 
     Args:
         on_blocked: the solver's blocked-move policy (``"stop"``, ``"clamp"``
-            or ``"plan"``).
+            or ``"plan"``), or ``"auto"`` (the default): the embodiment's own
+            :attr:`~alice_gym.embodiments.base.Embodiment.blocked_move_policy`
+            (the manipulator lifts a block over the others, ``"clamp"``; the
+            robots drive around them, ``"plan"``).  The report's ``"stop"``
+            (section 9.3) leaves a move short whenever another block lies on
+            its straight line, though both bodies can get past: with it, 43 of
+            50 low-level manipulator exposures and 139 of 150 robots exposures
+            succeed, against 50 and 150 with ``"auto"`` (alice_gym/alice/NOTES.md).
         order: the solver's order (``"dependency"``, ``"objects"`` or ``"search"``,
             see :func:`alice_gym.solver.solve`).
     """
 
     name = "analytic"
 
-    def __init__(self, on_blocked: str = "stop", order: str = "dependency") -> None:
-        from alice_gym.motion import BLOCKED_POLICIES as choices
+    def __init__(self, on_blocked: str = "auto", order: str = "dependency") -> None:
+        from alice_gym.motion import BLOCKED_POLICIES
         from alice_gym.solver import SOLVE_ORDERS
 
+        choices = ("auto", *BLOCKED_POLICIES)
         if on_blocked not in choices:
             raise ConfigurationError(
                 f"unknown policy {on_blocked!r}; expected {choices_text(choices)}",
@@ -604,6 +612,13 @@ class AnalyticMechanism:
             )
         self.on_blocked = on_blocked
         self.order = order
+
+    def blocked_policy(self, embodiment: Any) -> str:
+        """The blocked-move policy the solver plans with for ``embodiment``: ``on_blocked``,
+        or for ``"auto"`` the embodiment's own (``"stop"`` if it declares none)."""
+        if self.on_blocked != "auto":
+            return self.on_blocked
+        return str(getattr(embodiment, "blocked_move_policy", "stop"))
 
     def propose(self, env: Any, situation: Situation) -> NDArray[np.float32]:
         """Record the scripted controller's actions for this sub-goal (restores the snapshot)."""
@@ -625,7 +640,7 @@ class AnalyticMechanism:
                 continue
             try:
                 recipe = solve(local, env.metric_spec, emb.object_poses(), env.workspace,
-                               on_blocked=self.on_blocked, footprints=footprints,
+                               on_blocked=self.blocked_policy(emb), footprints=footprints,
                                order=self.order)  # fmt: skip
                 break
             except WorkspaceError:

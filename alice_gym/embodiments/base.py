@@ -201,6 +201,11 @@ class Embodiment(ABC):
         workspace: the table.
         aspects: effect aspects it can match (a subset of :data:`ASPECTS`).
         control_dt: seconds of simulated time per :meth:`step`.
+        blocked_move_policy: how this body gets a block past others, as the solver's
+            blocked-move policy (:data:`alice_gym.motion.BLOCKED_POLICIES`): ``"stop"``
+            (the report's 9.3 simulation: it cannot), ``"clamp"`` (it lifts the block over
+            them), ``"plan"`` (it drives around them).  The analytic generating mechanism
+            plans with it (:class:`alice_gym.alice.generators.AnalyticMechanism`).
     """
 
     name: str = "embodiment"
@@ -208,6 +213,7 @@ class Embodiment(ABC):
     workspace: Workspace
     aspects: frozenset[str] = frozenset(ASPECTS)
     control_dt: float = 0.02
+    blocked_move_policy: str = "stop"
 
     @property
     @abstractmethod

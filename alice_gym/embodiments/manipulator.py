@@ -232,6 +232,8 @@ class ManipulatorEmbodiment(Embodiment):
 
     name = "manipulator"
     aspects = frozenset({"displacement", "orientation"})
+    #: the arm lifts a block over the others (:attr:`Embodiment.blocked_move_policy`)
+    blocked_move_policy = "clamp"
 
     def __init__(
         self,

@@ -222,6 +222,8 @@ class RobotsEmbodiment(Embodiment):
     """
 
     name = "robots"
+    #: the robots drive around one another (:attr:`Embodiment.blocked_move_policy`)
+    blocked_move_policy = "plan"
 
     def __init__(
         self,

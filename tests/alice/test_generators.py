@@ -187,3 +187,40 @@ def test_analytic_mechanism_order_search_unblocks_a_start():
     assert errors["dependency"][1] > 0.02 and np.all(errors["search"] < 0.01), errors
     with pytest.raises(ConfigurationError, match="'dependency', 'objects' or 'search'"):
         generators.AnalyticMechanism(order="random")
+
+
+def test_analytic_mechanism_plans_with_the_bodys_blocked_move_policy():
+    """"auto" takes the embodiment's policy (the arm lifts blocks over others, the robots drive
+    around them); an explicit policy wins."""
+    import gymnasium as gym
+
+    manip = gym.make("Jabberwocky-Manipulator-v0").unwrapped
+    robots = gym.make("Jabberwocky-Robots-v0").unwrapped
+    auto = generators.AnalyticMechanism()
+    assert auto.on_blocked == "auto"
+    assert auto.blocked_policy(manip.embodiment) == "clamp"
+    assert auto.blocked_policy(robots.embodiment) == "plan"
+    assert generators.AnalyticMechanism(on_blocked="stop").blocked_policy(manip.embodiment) == "stop"
+    with pytest.raises(ConfigurationError, match="'auto', 'stop', 'clamp' or 'plan'"):
+        generators.AnalyticMechanism(on_blocked="fly")
+
+
+@pytest.mark.parametrize("env_id", ["Jabberwocky-Robots-v0", "Jabberwocky-Manipulator-v0"])
+def test_analytic_mechanism_gets_past_a_block_in_the_way(env_id):
+    """Seed 0's second random start: sub-goal 9 moves a block along a line another block
+    crosses.  The report's "stop" leaves that move short (the exposure fails); the default
+    ("auto": the body's own policy) completes every sub-goal of both exposures."""
+    import gymnasium as gym
+
+    from alice_gym.alice import loop
+
+    kwargs = {"metrics": "relative_displacement+rotation"} if "Manipulator" in env_id else {}
+    results = {}
+    for policy in ("stop", "auto"):
+        env = gym.make(env_id, scenario="report-run1", granularity="fine", **kwargs)
+        record = loop.run(env, generators.AnalyticMechanism(on_blocked=policy), exposures=2,
+                          history=False, seed=0, random_starts=True, progress=False)
+        results[policy] = [r["subgoal_success"] for r in record.rows]
+        env.close()
+    assert all(results["stop"][0]) and not results["stop"][1][9], results["stop"]
+    assert all(all(row) for row in results["auto"]), results["auto"]
