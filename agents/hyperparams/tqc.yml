@@ -1,8 +1,13 @@
 # TQC (sb3-contrib; the RL Baselines3 Zoo's choice for the Fetch tasks) in the Zoo's own form,
 # the same entries as sac.yml with TQC's critics: python -m agents.train --algo tqc --her ...,
 # or python -m rl_zoo3.train --algo tqc --conf-file agents/hyperparams/tqc.yml.  Not tuned at
-# the low level and not measured there (a 1M-step run, as the Zoo trains Fetch, was not made);
-# the command-level comparison with SAC is in agents/NOTES.md.  The comments below are SAC's.
+# the low level.  The learned manipulator policy alone (the entry below without auto_place,
+# auto_grip, no_regrip) with the Zoo's Fetch settings (batch 2048, net [512, 512, 512],
+# gamma 0.95, train_freq 1) ran 1.3-1.5 steps/s on one core here, about 200 h for the Zoo's 1M
+# steps; with batch 256 and net [256, 256] 25-34 steps/s (8-11 h per 1M): 0 blocks within
+# tolerance at 50k-150k, and it holds a block in tolerance without releasing it, as SAC does
+# (agents/NOTES.md, 2026-12-23).  The command-level comparison with SAC is in agents/NOTES.md.
+# The comments below are SAC's.
 default: &default
   policy: MultiInputPolicy
   n_timesteps: 100000
