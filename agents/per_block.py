@@ -94,7 +94,8 @@ __all__ = ["PerBlockVecEnv", "PerBlockPolicy", "PerBlockOptions", "HybridRules",
 SELECT_RULES = ("furthest", "free_target")
 #: options that were removed because they measured no gain (agents/NOTES.md), with the value
 #: that meant "off": an old run's config.json that holds them at that value still loads
-REMOVED_OPTIONS: dict[str, Any] = {"suction": "threshold", "auto_release": 0.0, "lift": 0.0}
+REMOVED_OPTIONS: dict[str, Any] = {"suction": "threshold", "auto_release": 0.0, "lift": 0.0,
+                                   "release_goal": 0.0}
 _SUCTION = 4  # the manipulator action's suction component
 _CENTER = 0.25
 _FINE_FEATURES = 5
@@ -236,12 +237,6 @@ class PerBlockOptions:
             default one's moves are blocked) completes 92 of 100 random starts
             where ``"dependency"`` completes 67 (seeds 50000-50099).
         no_regrip, auto_place, auto_grip: the hybrid's rules (:class:`HybridRules`).
-        release_goal: with a weight ``w > 0``, the goal gains a fifth component, the
-            block's *rest flag* (1 while the cup does not hold it, 0 while it does;
-            the desired goal always says 1), and the reward costs ``w`` per step
-            while the flags differ (:class:`BlockView`).  A held block over its
-            target then no longer meets the goal, for the real goal and for
-            hindsight-relabelled ones alike.
     """
 
     scale: float = 6.67
@@ -260,15 +255,13 @@ class PerBlockOptions:
     no_regrip: bool = False
     auto_place: float = 0.0
     auto_grip: bool = False
-    release_goal: float = 0.0
 
     def __post_init__(self) -> None:
         from alice_gym.solver import SOLVE_ORDERS
 
         numbers = {"scale": (0.0, None), "reach": (0.0, None), "disturb": (0.0, None),
                    "grip_offset": (0.0, None), "success_bonus": (0.0, None),
-                   "prefix_starts": (0.0, 1.0), "fault_penalty": (0.0, 100.0),
-                   "release_goal": (0.0, None)}
+                   "prefix_starts": (0.0, 1.0), "fault_penalty": (0.0, 100.0)}
         for key, (low, high) in numbers.items():
             value = _check_in(key, getattr(self, key), low, high)
             if key == "scale" and value <= 0.0:
@@ -309,17 +302,14 @@ class PerBlockOptions:
         return dataclasses.asdict(self)
 
 
-def block_spaces(n: int, fine: bool = False, release_goal: bool = False
-                 ) -> tuple[spaces.Dict, int]:
+def block_spaces(n: int, fine: bool = False) -> tuple[spaces.Dict, int]:
     """The single-block observation space for ``n`` blocks and its observation size
-    (``fine`` adds the five fine-error features, ``release_goal`` the goals' rest flag; see
-    :class:`BlockView`)."""
+    (``fine`` adds the five fine-error features, see :class:`BlockView`)."""
     dim = 23 + 2 * (n - 1) + (_FINE_FEATURES if fine else 0)
-    goal = 5 if release_goal else 4
     obs = spaces.Dict({
         "observation": spaces.Box(-10.0, 10.0, (dim,), np.float32),
-        "achieved_goal": spaces.Box(-10.0, 10.0, (goal,), np.float32),
-        "desired_goal": spaces.Box(-10.0, 10.0, (goal,), np.float32),
+        "achieved_goal": spaces.Box(-10.0, 10.0, (4,), np.float32),
+        "desired_goal": spaces.Box(-10.0, 10.0, (4,), np.float32),
     })
     return obs, dim
 
@@ -341,18 +331,12 @@ class BlockView:
             far away.
         select: the block-selection rule of :func:`select_block`, one of
             :data:`SELECT_RULES`.
-        release_goal: with a weight ``w > 0``, goals carry a fifth component, the
-            rest flag (1: the cup does not hold the block; desired: always 1);
-            :meth:`goal_reward` costs ``w`` (m) for differing flags and
-            :meth:`within` requires equal ones.
     """
 
     def __init__(self, env: Any, scale: float = 6.67, fine: bool = False,
-                 select: str = "furthest", release_goal: float = 0.0) -> None:
+                 select: str = "furthest") -> None:
         if select not in SELECT_RULES:
             raise ValueError(f"select must be one of {', '.join(SELECT_RULES)}, got {select!r}")
-        #: the cost (m) of a differing rest flag; 0: goals have no rest flag
-        self.release_goal = _check_in("release_goal", release_goal, 0.0)
         #: the block-selection rule (:func:`select_block`)
         self.select = select
         u = env.unwrapped
@@ -492,15 +476,10 @@ class BlockView:
             obs = np.concatenate([obs, np.tanh([
                 k * (g[0] - b[0]), k * (g[1] - b[1]), _FINE_ANGLE_GAIN * dth,
                 k * (b[0] - tool[0]), k * (b[1] - tool[1])])])
-        achieved = [(b[0] - c) * s, (b[1] - c) * s, b[2], b[3]]
-        desired = [(g[0] - c) * s, (g[1] - c) * s, g[2], g[3]]
-        if self.release_goal:
-            achieved.append(0.0 if held == i else 1.0)
-            desired.append(1.0)
         return {
             "observation": np.clip(obs, -10.0, 10.0).astype(np.float32),
-            "achieved_goal": np.array(achieved, np.float32),
-            "desired_goal": np.array(desired, np.float32),
+            "achieved_goal": np.array([(b[0] - c) * s, (b[1] - c) * s, b[2], b[3]], np.float32),
+            "desired_goal": np.array([(g[0] - c) * s, (g[1] - c) * s, g[2], g[3]], np.float32),
         }
 
     def reach(self, parts: dict[str, Any], i: int, grip_offset: float = 0.0) -> float:
@@ -536,28 +515,15 @@ class BlockView:
                 ang = np.minimum(ang, np.pi - ang)
         return pos, ang
 
-    def _flag_mismatch(self, achieved: NDArray[Any], desired: NDArray[Any]
-                       ) -> NDArray[np.float64]:
-        """1 where the goals' rest flags differ (``release_goal``), else 0."""
-        a = np.asarray(achieved, np.float64)
-        if not self.release_goal:
-            return np.zeros(a.shape[:-1])
-        d = np.asarray(desired, np.float64)
-        return (np.abs(a[..., 4] - d[..., 4]) > 0.5).astype(np.float64)
-
     def within(self, achieved: NDArray[Any], desired: NDArray[Any]) -> NDArray[np.bool_]:
-        """Whether scaled goals (``(..., 4)``, ``(..., 5)`` with ``release_goal``) are within
-        both tolerances (and their rest flags agree)."""
+        """Whether ``(..., 4)`` scaled goals are within both tolerances."""
         pos, ang = self.goal_errors(achieved, desired)
-        ok = (pos <= self.position_tolerance) & (ang <= self.angle_tolerance)
-        return np.asarray(ok & (self._flag_mismatch(achieved, desired) == 0.0))
+        return np.asarray((pos <= self.position_tolerance) & (ang <= self.angle_tolerance))
 
     def goal_reward(self, achieved: NDArray[Any], desired: NDArray[Any]) -> NDArray[np.float64]:
-        """Minus the position + weighted angle error between scaled goals (m), minus
-        ``release_goal`` where the rest flags differ."""
+        """Minus the position + weighted angle error between ``(..., 4)`` scaled goals (m)."""
         pos, ang = self.goal_errors(achieved, desired)
-        return np.asarray(-(pos + self.angle_weight * ang)
-                          - self.release_goal * self._flag_mismatch(achieved, desired))
+        return np.asarray(-(pos + self.angle_weight * ang))
 
 
 def covering_blocks(view: BlockView, parts: dict[str, Any], i: int) -> list[int]:
@@ -633,7 +599,7 @@ class PerBlockVecEnv(OneEnvVecEnv):
         #: the hybrid's rules (grip gate, grip and place primitives)
         self.rules = opts.rules
         self.env = env
-        self.view = BlockView(env, opts.scale, opts.fine, opts.select, opts.release_goal)
+        self.view = BlockView(env, opts.scale, opts.fine, opts.select)
         if len(set(self.view.aspects)) != 1:
             raise ValueError("per_block needs every block to use the same metric aspects")
         #: the analytic solver's order for the scripted controller (prefixes, prefill)
@@ -649,7 +615,7 @@ class PerBlockVecEnv(OneEnvVecEnv):
         #: whether step_async applies the hybrid's rules (off for the scripted prefill)
         self._rules_enabled = True
         self._others0: NDArray[np.float64] = np.zeros((self.view.n, 2))
-        obs_space, _ = block_spaces(self.view.n, self.view.fine, bool(opts.release_goal))
+        obs_space, _ = block_spaces(self.view.n, self.view.fine)
         super().__init__(1, obs_space, env.action_space)
         self._action: NDArray[np.float32] = np.zeros(env.action_space.shape, np.float32)
         self._seed: int | None = None
@@ -831,8 +797,7 @@ class PerBlockVecEnv(OneEnvVecEnv):
 
 
 #: the options :class:`PerBlockPolicy` reads from a run's ``per_block_kwargs``
-POLICY_OPTIONS = ("scale", "fine", "select", "no_regrip", "auto_place", "auto_grip",
-                  "release_goal")
+POLICY_OPTIONS = ("scale", "fine", "select", "no_regrip", "auto_place", "auto_grip")
 
 
 class PerBlockPolicy:
@@ -848,9 +813,9 @@ class PerBlockPolicy:
 
     def __init__(self, model: Any, env: Any, scale: float = 6.67, fine: bool = False, *,
                  no_regrip: bool = False, select: str = "furthest", auto_place: float = 0.0,
-                 auto_grip: bool = False, release_goal: float = 0.0) -> None:
+                 auto_grip: bool = False) -> None:
         self.model = model
-        self.view = BlockView(env, scale, fine, select, release_goal)
+        self.view = BlockView(env, scale, fine, select)
         self.action_space = env.action_space
         #: the hybrid's rules, as in :class:`PerBlockVecEnv`
         self.rules = HybridRules(no_regrip, auto_place, auto_grip)

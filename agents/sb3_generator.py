@@ -210,8 +210,7 @@ def model_policy(model: Any, path: Path, env: Any, config: dict[str, Any]) -> An
         if not isinstance(kwargs, dict):
             raise ConfigurationError(f"bad per_block_kwargs: must be an object, got {kwargs!r:.60}",
                                      path=path.parent / "config.json")
-        _require_view(model, path, block_spaces(n, bool(kwargs.get("fine", False)),
-                                                bool(kwargs.get("release_goal", 0.0)))[0], "blocks", n)
+        _require_view(model, path, block_spaces(n, bool(kwargs.get("fine", False)))[0], "blocks", n)
         try:
             return PerBlockPolicy.from_kwargs(model, env, kwargs)
         except (TypeError, ValueError) as exc:

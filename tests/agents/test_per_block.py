@@ -835,11 +835,13 @@ def test_options_are_checked_and_removed_ones_refused() -> None:
                       ({"max_steps": 0}, "max_steps must be at least 1")):
         with pytest.raises(ValueError, match=word):
             PerBlockOptions(**bad)
-    old = {"suction": "threshold", "auto_release": 0.0, "lift": 0.0, "reach": 0.7}
+    old = {"suction": "threshold", "auto_release": 0.0, "lift": 0.0, "release_goal": 0.0,
+           "reach": 0.7}
     assert PerBlockOptions.from_mapping(old).reach == 0.7
     env = gym.make(ENV_ID)
     assert PerBlockPolicy.from_kwargs(None, env, old).auto_place == 0.0
-    for key, value in (("suction", "bernoulli"), ("auto_release", 0.03), ("lift", 0.2)):
+    for key, value in (("suction", "bernoulli"), ("auto_release", 0.03), ("lift", 0.2),
+                       ("release_goal", 0.05)):
         with pytest.raises(ValueError, match=f"{key} was removed"):
             PerBlockOptions.from_mapping({key: value})
         with pytest.raises(ValueError, match=f"{key} was removed"):
@@ -848,37 +850,3 @@ def test_options_are_checked_and_removed_ones_refused() -> None:
         PerBlockOptions.from_mapping({"bogus": 1})
     with pytest.raises(TypeError):
         PerBlockVecEnv(env, PerBlockOptions(), reach=1.0)
-
-
-def test_release_goal_puts_the_rest_flag_in_the_goal() -> None:
-    """With ``release_goal``, goals carry the rest flag: a held block is not at its goal, the
-    flag costs the weight, and the step's reward is what HER recomputes from the stored info."""
-    env = gym.make(ENV_ID, granularity="end", imitator_start="random")
-    vec = PerBlockVecEnv(env, reach=0.5, grip_offset=0.05, success_bonus=0.2,
-                         release_goal=0.05)
-    assert vec.observation_space["achieved_goal"].shape == (5,)
-    vec.seed(4)
-    vec.reset()
-    ctrl = _scripted(env)
-    flags = set()
-    for _ in range(400):
-        action = ctrl.act(env.unwrapped.embodiment)
-        action = np.zeros(5, np.float32) if action is None else action
-        new_obs, reward, done, infos = vec.step(np.asarray(action, np.float32)[None])
-        final = infos[0]["terminal_observation"] if done[0] else {k: v[0] for k, v in new_obs.items()}
-        assert final["desired_goal"][4] == 1.0
-        assert final["achieved_goal"][4] == (0.0 if infos[0]["held"] else 1.0)
-        flags.add(float(final["achieved_goal"][4]))
-        again = vec.compute_reward(final["achieved_goal"][None], final["desired_goal"][None],
-                                   [infos[0]])
-        np.testing.assert_allclose(again, reward, rtol=1e-5, atol=1e-6)
-    assert flags == {0.0, 1.0}  # the controller held a block and let it go
-    rest = np.array([0.0, 0.0, 1.0, 0.0, 1.0], np.float32)
-    held = rest.copy()
-    held[4] = 0.0
-    view = vec.view
-    assert view.within(rest, rest) and not view.within(held, rest)
-    np.testing.assert_allclose(view.goal_reward(held, rest), -0.05)
-    np.testing.assert_allclose(view.goal_reward(held, held), 0.0)  # a relabelled "hold" goal
-    with pytest.raises(ValueError, match="release_goal"):
-        PerBlockOptions(release_goal=-1.0)
