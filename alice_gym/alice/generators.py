@@ -588,7 +588,8 @@ class AnalyticMechanism:
             (section 9.3) leaves a move short whenever another block lies on
             its straight line, though both bodies can get past: with it, 43 of
             50 low-level manipulator exposures and 139 of 150 robots exposures
-            succeed, against 50 and 150 with ``"auto"`` (alice_gym/alice/NOTES.md).
+            succeed (report-run1, granularity ``fine``, random starts, seeds 0-4,
+            no history), against 50 and 150 with ``"auto"`` (alice_gym/alice/NOTES.md).
         order: the solver's order (``"dependency"``, ``"objects"`` or ``"search"``,
             see :func:`alice_gym.solver.solve`).
     """
