@@ -564,6 +564,12 @@ class MechanismPolicy:
         return self._queue.pop(0)
 
 
+def _plan_rank(recipe: Any) -> tuple[int, float]:
+    """How good a recipe is for :meth:`AnalyticMechanism._plan`: blocked moves, then the
+    summed residual (lower is better)."""
+    return int(recipe.info.get("blocked_moves", 0)), float(np.sum(recipe.residuals))
+
+
 class AnalyticMechanism:
     """The platform's scripted controller, for the situation's sub-goal only.
 
@@ -571,7 +577,8 @@ class AnalyticMechanism:
     sub-goals ``k - 1`` and ``k`` (just ``0`` for ``k = 0``) from the
     imitator's current poses (with the demonstration's footprints, or the
     imitator's own ``embodiment.imitation_footprints`` where the current
-    poses overlap by the former; one still action if neither is valid), the
+    poses overlap by the former or its plan leaves a move blocked; one still
+    action if neither is valid; :meth:`_plan`), the
     embodiment turns that recipe into commands, and its controller is executed
     with ``env.step`` from the snapshot until it finishes (or ``max_steps``
     actions); the actions are recorded and the snapshot restored.  At command
@@ -587,9 +594,11 @@ class AnalyticMechanism:
             robots drive around them, ``"plan"``).  The report's ``"stop"``
             (section 9.3) leaves a move short whenever another block lies on
             its straight line, though both bodies can get past: with it, 43 of
-            50 low-level manipulator exposures and 139 of 150 robots exposures
-            succeed (report-run1, granularity ``fine``, random starts, seeds 0-4,
-            no history), against 50 and 150 with ``"auto"`` (alice_gym/alice/NOTES.md).
+            50 low-level manipulator exposures succeed (report-run1, granularity
+            ``fine``, random starts, seeds 0-4, no history), against 50 with
+            ``"auto"``; the robots' 139 of 150 with ``"stop"`` became 150 once
+            blocked plans were planned again with the robots' own footprints
+            (:meth:`_plan`; alice_gym/alice/NOTES.md).
         order: the solver's order (``"dependency"``, ``"objects"`` or ``"search"``,
             see :func:`alice_gym.solver.solve`).
     """
@@ -621,10 +630,38 @@ class AnalyticMechanism:
             return self.on_blocked
         return str(getattr(embodiment, "blocked_move_policy", "stop"))
 
-    def propose(self, env: Any, situation: Situation) -> NDArray[np.float32]:
-        """Record the scripted controller's actions for this sub-goal (restores the snapshot)."""
+    def _plan(self, env: Any, local: Any) -> Any:
+        """The solver's recipe for the sub-goals ``local`` from the imitator's poses now, or
+        ``None`` if there is no valid plan.
+
+        The demonstration's block footprints first (as ``env.solve_recipe``); the imitator's
+        own (``embodiment.imitation_footprints``, e.g. the robots' 4 cm squares) where the
+        current poses overlap by the former, or where the former's plan leaves a move
+        blocked (a robot 4 cm wide fits by a table edge where the 8 x 5 cm block it stands
+        for does not): then the recipe with fewer blocked moves, the smaller summed residual
+        breaking ties.
+        """
         from alice_gym.solver import solve
 
+        emb = env.embodiment
+        best = None
+        for footprints in (env.footprints, getattr(emb, "imitation_footprints", None)):
+            if footprints is None:
+                continue
+            try:
+                recipe = solve(local, env.metric_spec, emb.object_poses(), env.workspace,
+                               on_blocked=self.blocked_policy(emb), footprints=footprints,
+                               order=self.order)  # fmt: skip
+            except WorkspaceError:
+                continue
+            if best is None or _plan_rank(recipe) < _plan_rank(best):
+                best = recipe
+            if int(best.info.get("blocked_moves", 0)) == 0:
+                break
+        return best
+
+    def propose(self, env: Any, situation: Situation) -> NDArray[np.float32]:
+        """Record the scripted controller's actions for this sub-goal (restores the snapshot)."""
         env.set_state(situation.snapshot)
         emb = env.embodiment
         k = int(situation.subgoal)
@@ -633,19 +670,7 @@ class AnalyticMechanism:
         local = _replace(sg, frames=sg.frames[idx], times=sg.times[idx], poses=sg.poses[idx])
         low, high = _bounds(env)
         actions: list[NDArray[np.float32]] = []
-        recipe = None
-        # the demonstration's block footprints first (as env.solve_recipe), then the
-        # imitator's own (e.g. the robots' 4 cm squares) if the current poses overlap
-        for footprints in (env.footprints, getattr(emb, "imitation_footprints", None)):
-            if footprints is None:
-                continue
-            try:
-                recipe = solve(local, env.metric_spec, emb.object_poses(), env.workspace,
-                               on_blocked=self.blocked_policy(emb), footprints=footprints,
-                               order=self.order)  # fmt: skip
-                break
-            except WorkspaceError:
-                continue
+        recipe = self._plan(env, local)
         if recipe is None:  # no valid plan from here: stay still
             return _as_sequence(env, np.clip(np.zeros_like(low), low, high))
         layer = getattr(env, "command_layer", None)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -208,8 +210,11 @@ def test_analytic_mechanism_plans_with_the_bodys_blocked_move_policy():
 @pytest.mark.parametrize("env_id", ["Jabberwocky-Robots-v0", "Jabberwocky-Manipulator-v0"])
 def test_analytic_mechanism_gets_past_a_block_in_the_way(env_id):
     """Seed 0's second random start: sub-goal 9 moves a block along a line another block
-    crosses.  The report's "stop" leaves that move short (the exposure fails); the default
-    ("auto": the body's own policy) completes every sub-goal of both exposures."""
+    crosses.  On the manipulator the report's "stop" leaves that move short (the exposure
+    fails) and the default ("auto": the body's own policy, "clamp") completes every sub-goal
+    of both exposures.  On the robots both do: the plan that the demonstration's 8 x 5 cm
+    footprints leave blocked is planned again with the robots' own 4 cm ones, whose lines
+    are clear."""
     import gymnasium as gym
 
     from alice_gym.alice import loop
@@ -222,5 +227,37 @@ def test_analytic_mechanism_gets_past_a_block_in_the_way(env_id):
                           history=False, seed=0, random_starts=True, progress=False)
         results[policy] = [r["subgoal_success"] for r in record.rows]
         env.close()
-    assert all(results["stop"][0]) and not results["stop"][1][9], results["stop"]
     assert all(all(row) for row in results["auto"]), results["auto"]
+    if "Manipulator" in env_id:
+        assert all(results["stop"][0]) and not results["stop"][1][9], results["stop"]
+    else:
+        assert all(all(row) for row in results["stop"]), results["stop"]
+
+
+def test_analytic_mechanism_plans_with_the_robots_own_footprints_by_a_table_edge():
+    """Green must drive 14 cm to 3.4 cm from the table's edge (the start of the benchmark's one
+    failure before: seed 3, exposure 17, sub-goal 7, with history).  The 8 x 5 cm block green
+    stands for does not fit there at its heading, so the plan with the demonstration's
+    footprints stops 0.9 cm short (outside the 1 cm tolerance once the controller's own error
+    adds); the robot (4 cm) fits, and the mechanism plans with its footprints instead."""
+    from alice_gym.solver import solve
+
+    e = gym.make("Jabberwocky-Robots-v0", scenario="report-run1", granularity="fine").unwrapped
+    start = np.array([[0.19758, 0.24357, -2.17346], [0.32591, 0.17722, -2.14799],
+                      [0.12353, 0.16249, -2.09383]])
+    e.reset(seed=0, options={"imitator_start": start})
+    sit = situation(e, k=7, max_steps=100)
+    np.testing.assert_allclose(sit.targets[1, :2], [0.4659, 0.1773], atol=2e-4)
+    sg = e.subgoals
+    local = dataclasses.replace(sg, frames=sg.frames[[6, 7]], times=sg.times[[6, 7]],
+                                poses=sg.poses[[6, 7]])
+    mech = generators.AnalyticMechanism()
+    with_blocks = solve(local, e.metric_spec, e.embodiment.object_poses(), e.workspace,
+                        on_blocked=mech.blocked_policy(e.embodiment), footprints=e.footprints)
+    assert with_blocks.info["blocked_moves"] == 1
+    actions = mech.propose(e, sit)
+    poses, fault = rollout_poses(e, sit, actions)
+    assert not fault
+    pos_err = np.hypot(*(poses[-1][:, :2] - sit.targets[:, :2]).T)
+    assert pos_err.max() <= e.position_tolerance, pos_err
+    e.close()
