@@ -21,8 +21,7 @@ distractors):
   minus ``disturb`` times how far the *other* blocks have been moved since the
   sub-episode began (summed distances, m), minus ``fault_penalty`` on the step
   that pushes a block off the table, plus ``success_bonus`` on steps that end
-  with the block within tolerance of the goal and released, minus ``hold_cost``
-  on steps that end with it within tolerance and still held.  The shaping terms
+  with the block within tolerance of the goal and released.  The shaping terms
   depend on the transition only (they travel in ``info["reach"]``,
   ``info["disturb"]`` and ``info["fault"]``) and the bonus on the goals and
   ``info["held"]``, so hindsight relabelling (HER) recomputes the
@@ -96,7 +95,7 @@ SELECT_RULES = ("furthest", "free_target")
 #: options that were removed because they measured no gain (agents/NOTES.md), with the value
 #: that meant "off": an old run's config.json that holds them at that value still loads
 REMOVED_OPTIONS: dict[str, Any] = {"suction": "threshold", "auto_release": 0.0, "lift": 0.0,
-                                   "release_goal": 0.0}
+                                   "release_goal": 0.0, "hold_cost": 0.0}
 _SUCTION = 4  # the manipulator action's suction component
 _CENTER = 0.25
 _FINE_FEATURES = 5
@@ -238,13 +237,6 @@ class PerBlockOptions:
             default one's moves are blocked) completes 92 of 100 random starts
             where ``"dependency"`` completes 67 (seeds 50000-50099).
         no_regrip, auto_place, auto_grip: the hybrid's rules (:class:`HybridRules`).
-        hold_cost: subtracted from the reward of every step that ends with the
-            block *held* within both tolerances of the goal (like
-            ``success_bonus``, a function of the goals and the stored
-            ``info["held"]``, so HER relabels it too).  Without it, holding a
-            block over its target and releasing it a step later differ by about
-            ``success_bonus`` in value, which the critic does not resolve
-            (agents/NOTES.md).
     """
 
     scale: float = 6.67
@@ -263,15 +255,13 @@ class PerBlockOptions:
     no_regrip: bool = False
     auto_place: float = 0.0
     auto_grip: bool = False
-    hold_cost: float = 0.0
 
     def __post_init__(self) -> None:
         from alice_gym.solver import SOLVE_ORDERS
 
         numbers = {"scale": (0.0, None), "reach": (0.0, None), "disturb": (0.0, None),
                    "grip_offset": (0.0, None), "success_bonus": (0.0, None),
-                   "prefix_starts": (0.0, 1.0), "fault_penalty": (0.0, 100.0),
-                   "hold_cost": (0.0, None)}
+                   "prefix_starts": (0.0, 1.0), "fault_penalty": (0.0, 100.0)}
         for key, (low, high) in numbers.items():
             value = _check_in(key, getattr(self, key), low, high)
             if key == "scale" and value <= 0.0:
@@ -727,9 +717,9 @@ class PerBlockVecEnv(OneEnvVecEnv):
         stored ``info``."""
         reward = float(self.view.goal_reward(single["achieved_goal"], single["desired_goal"])
                        - self.reach_weight * reach - self.disturb_weight * disturb)
-        if self.success_bonus or self.options.hold_cost:
-            if self.view.within(single["achieved_goal"], single["desired_goal"]):
-                reward += -self.options.hold_cost if held else self.success_bonus
+        if self.success_bonus and not held and self.view.within(single["achieved_goal"],
+                                                                single["desired_goal"]):
+            reward += self.success_bonus
         if fault:
             reward -= self.fault_penalty
         return reward
@@ -790,14 +780,12 @@ class PerBlockVecEnv(OneEnvVecEnv):
                                 + self.fault_penalty * float(bool(d.get("fault", False)))
                                 for d in infos])
             r = r - shaping.reshape(r.shape)
-        if self.success_bonus or self.options.hold_cost:
-            held = np.zeros(r.shape, dtype=bool)
+        if self.success_bonus:
+            released = np.ones(r.shape, dtype=bool)
             if info is not None:
-                held = np.array([bool(d.get("held", False)) for d in np.ravel(info)]
-                                ).reshape(r.shape)
-            within = self.view.within(achieved_goal, desired_goal)
-            r = (r + self.success_bonus * (within & ~held)
-                 - self.options.hold_cost * (within & held))
+                released = ~np.array([bool(d.get("held", False)) for d in np.ravel(info)]
+                                     ).reshape(r.shape)
+            r = r + self.success_bonus * (self.view.within(achieved_goal, desired_goal) & released)
         return r
 
     def seed(self, seed: int | None = None) -> list[int | None]:  # type: ignore[override]

@@ -360,11 +360,11 @@ PER_BLOCK_SHORTHANDS: dict[str, tuple[Any, Any]] = {
     "fault_penalty": (0.0, {"low": 0, "high": 100}), "select": ("furthest", "select"),
     "scripted_order": ("dependency", "order"), "no_regrip": (False, "flag"),
     "auto_place": (0.0, {"low": 0, "high": 0.2, "what": HEIGHT}), "auto_grip": (False, "flag"),
-    "hold_cost": (0.0, {"low": 0}),
 }
 #: removed per-block options (agents/NOTES.md records what they gave)
 REMOVED_KEYS = ("per_block_suction", "per_block_release_noise", "per_block_lift",
-                "per_block_auto_release", "per_block_release_goal", "bc_steps")
+                "per_block_auto_release", "per_block_release_goal", "per_block_hold_cost",
+                "bc_steps")
 
 
 def _zoo_specs(value: Any, key: str) -> list[tuple[str, dict[str, Any]]]:

@@ -138,6 +138,7 @@ TRAIN_CASES = [
     (["--init-model", "{model}", HP, "per_robot=false"], "cannot start from"),
     ([HP, "per_block_scale=abc"], "per_block_scale must be a number > 0, got 'abc'"),
     ([HP, "per_block_release_goal=0.05"], "per_block_release_goal was removed"),
+    ([HP, "per_block_hold_cost=1.0"], "per_block_hold_cost was removed"),
     ([HP, "per_block_lift=0.2"], "per_block_lift was removed"),
     ([HP, "policy_kwargs={net_arch: [64"], "value of 'policy_kwargs' is not valid YAML"),
     ([HP, 'policy_kwargs="{net_arch: [64]'], "value of 'policy_kwargs' is not valid YAML"),

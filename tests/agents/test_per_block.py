@@ -836,12 +836,12 @@ def test_options_are_checked_and_removed_ones_refused() -> None:
         with pytest.raises(ValueError, match=word):
             PerBlockOptions(**bad)
     old = {"suction": "threshold", "auto_release": 0.0, "lift": 0.0, "release_goal": 0.0,
-           "reach": 0.7}
+           "hold_cost": 0.0, "reach": 0.7}
     assert PerBlockOptions.from_mapping(old).reach == 0.7
     env = gym.make(ENV_ID)
     assert PerBlockPolicy.from_kwargs(None, env, old).auto_place == 0.0
     for key, value in (("suction", "bernoulli"), ("auto_release", 0.03), ("lift", 0.2),
-                       ("release_goal", 0.05)):
+                       ("release_goal", 0.05), ("hold_cost", 1.0)):
         with pytest.raises(ValueError, match=f"{key} was removed"):
             PerBlockOptions.from_mapping({key: value})
         with pytest.raises(ValueError, match=f"{key} was removed"):
@@ -850,36 +850,3 @@ def test_options_are_checked_and_removed_ones_refused() -> None:
         PerBlockOptions.from_mapping({"bogus": 1})
     with pytest.raises(TypeError):
         PerBlockVecEnv(env, PerBlockOptions(), reach=1.0)
-
-
-def test_hold_cost_charges_a_block_held_within_tolerance() -> None:
-    """``hold_cost`` is charged on steps that end with the block held within both tolerances
-    (not while carrying it elsewhere, not once it rests there), and HER's recomputation from the
-    stored info gives the step's reward."""
-    env = gym.make(ENV_ID, granularity="end", imitator_start="random")
-    vec = PerBlockVecEnv(env, reach=0.5, grip_offset=0.05, success_bonus=0.2, hold_cost=0.3)
-    vec.seed(4)
-    vec.reset()
-    ctrl = _scripted(env)
-    charged = 0
-    for _ in range(400):
-        action = ctrl.act(env.unwrapped.embodiment)
-        action = np.zeros(5, np.float32) if action is None else action
-        new_obs, reward, done, infos = vec.step(np.asarray(action, np.float32)[None])
-        final = infos[0]["terminal_observation"] if done[0] else {k: v[0] for k, v in new_obs.items()}
-        again = vec.compute_reward(final["achieved_goal"][None], final["desired_goal"][None],
-                                   [infos[0]])
-        np.testing.assert_allclose(again, reward, rtol=1e-5, atol=1e-6)
-        charged += int(infos[0]["held"] and vec.view.within(final["achieved_goal"],
-                                                              final["desired_goal"]))
-    assert charged > 0  # the controller held a block over its target before letting go
-    goal = np.array([0.0, 0.0, 1.0, 0.0], np.float32)
-    off = np.array([1.0, 0.0, 1.0, 0.0], np.float32)  # 15 cm away at scale 6.67
-    held, resting = {"held": True}, {"held": False}
-    base = vec.view.goal_reward(goal, goal)
-    np.testing.assert_allclose(vec.compute_reward(goal, goal, [held]), base - 0.3)
-    np.testing.assert_allclose(vec.compute_reward(goal, goal, [resting]), base + 0.2)
-    np.testing.assert_allclose(vec.compute_reward(off, goal, [held]),
-                               vec.view.goal_reward(off, goal))
-    with pytest.raises(ValueError, match="hold_cost"):
-        PerBlockOptions(hold_cost=-1.0)
