@@ -656,7 +656,7 @@ class AnalyticMechanism:
                 continue
             if best is None or _plan_rank(recipe) < _plan_rank(best):
                 best = recipe
-            if int(best.info.get("blocked_moves", 0)) == 0:
+            if _plan_rank(best)[0] == 0:  # nothing blocked: no need to try further
                 break
         return best
 
