@@ -39,7 +39,7 @@ class CliParser(argparse.ArgumentParser):
 
 def check_int(value: Any, flag: str, low: int, high: int | None = None) -> int:
     """``value`` as an integer in ``[low, high]``, else a ConfigurationError naming ``flag``."""
-    from alice_gym.errors import ConfigurationError
+    from alice_gym.core.errors import ConfigurationError
 
     ok = isinstance(value, int) and not isinstance(value, bool)
     if not ok or value < low or (high is not None and value > high):
@@ -50,13 +50,13 @@ def check_int(value: Any, flag: str, low: int, high: int | None = None) -> int:
 
 def check_out(path: str | PathLike[str] | None, *, kind: Literal["file", "dir"] = "file",
               argument: str = "--out") -> Path:
-    """Check an output path before any work (:func:`alice_gym.io.check_output_path`).
+    """Check an output path before any work (:func:`alice_gym.core.io.check_output_path`).
 
     Also rejects a dangling symlink where a folder is expected (it could be
     neither created nor written into).
     """
-    from alice_gym.errors import ConfigurationError
-    from alice_gym.io import check_output_path
+    from alice_gym.core.errors import ConfigurationError
+    from alice_gym.core.io import check_output_path
 
     checked = check_output_path(path, argument=argument, kind=kind)
     if kind == "dir" and checked.is_symlink() and not checked.exists():
@@ -70,13 +70,13 @@ def cli_main(parser: argparse.ArgumentParser, argv: Sequence[str] | None,
     """Parse ``argv`` and call ``run(args)``: its status, or 2 after one line on stderr.
 
     A usage error (already printed on one line by :class:`CliParser`) returns
-    2, ``--help`` returns 0; an :class:`~alice_gym.errors.AliceGymError` or an
+    2, ``--help`` returns 0; an :class:`~alice_gym.core.errors.AliceGymError` or an
     ``OSError`` (a refused read or write) prints ``error: ...`` on one line and
     returns 2.
     """
     import sys
 
-    from alice_gym.errors import AliceGymError
+    from alice_gym.core.errors import AliceGymError
 
     try:
         args = parser.parse_args(argv)

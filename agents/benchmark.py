@@ -22,8 +22,8 @@ Output in ``--out``:
   per platform, control level, metrics, generator and history, mean +- std
   over seeds of the success rate (fraction of exposures imitating every
   sub-goal), its Wilson 95% interval over all the configuration's exposures and
-  the mean score (``alice_gym.score.episode_score`` of each exposure: the
-  evaluation protocol's definitions, :mod:`alice_gym.evaluation`), the mean
+  the mean score (``alice_gym.core.score.episode_score`` of each exposure: the
+  evaluation protocol's definitions, :mod:`alice_gym.suite.evaluation`), the mean
   metric per sub-goal at the last exposure, environment steps,
   ``sim_steps`` (low-level control steps), wall time and library size; and a
   learning table: the first exposure at which the success rate over seeds
@@ -72,11 +72,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from agents import CliParser
-from alice_gym.errors import AliceGymError, ConfigurationError, choices_text
-from alice_gym.evaluation import wilson_interval
-from alice_gym.io import atomic_write_text, staged_output_dir
-from alice_gym.numeric import int_option
-from alice_gym.viz import save_figure
+from alice_gym.core.errors import AliceGymError, ConfigurationError, choices_text
+from alice_gym.core.io import atomic_write_text, staged_output_dir
+from alice_gym.core.numeric import int_option
+from alice_gym.core.viz import save_figure
+from alice_gym.suite.evaluation import wilson_interval
 
 PLATFORMS = {"robots": "Jabberwocky-Robots-v0", "manipulator": "Jabberwocky-Manipulator-v0"}
 DEFAULT_METRICS = {"robots": "relative_displacement", "manipulator": "relative_displacement+rotation"}
@@ -221,7 +221,7 @@ def run_task(task: Task) -> list[dict[str, Any]]:
     head = {"platform": task.platform, "scenario": task.scenario, "variant": task.variant or "",
             "control": task.control, "metrics": task.metrics,
             "generator": task.generator, "history": bool(task.history), "seed": task.seed}
-    from alice_gym.score import episode_score
+    from alice_gym.core.score import episode_score
 
     return [{**head, **{c: _plain(row[c]) for c in RECORD_COLUMNS if c != "score"},
              "score": episode_score(row["subgoals_achieved"], len(row["subgoal_success"]))}
@@ -328,8 +328,8 @@ class Grid:
     def _check_scenarios_and_variants(self) -> None:
         """Every scenario names a bundled run or a family, every variant is one the
         environments know: checked here, before any task runs."""
-        from alice_gym import scenarios
-        from alice_gym.envs.variants import check_variant
+        from alice_gym.bodies.variants import check_variant
+        from alice_gym.core import scenarios
 
         for scenario in self.scenarios:
             if not scenarios.is_spec(scenario):
@@ -346,7 +346,7 @@ class Grid:
 
     def _specs(self, platform: str, scenario: str, notes: list[str]) -> list[str]:
         """The metric specs to run on ``platform`` for ``scenario`` (unmatchable ones noted)."""
-        from alice_gym.metrics import parse_metrics
+        from alice_gym.core.metrics import parse_metrics
 
         specs = list(self.metrics) if self.metrics is not None else [
             _default_metrics(platform, scenario)]
@@ -395,7 +395,7 @@ class Grid:
 
 def _default_metrics(platform: str, scenario: str) -> str:
     """The report's spec per platform for its runs; a family's intended spec otherwise."""
-    from alice_gym import scenarios
+    from alice_gym.core import scenarios
 
     if scenario in ("report-run1", "report-run2"):
         return DEFAULT_METRICS[platform]

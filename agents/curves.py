@@ -67,7 +67,7 @@ class SeedCurve:
 
 def read_curve(path: Path, seed: int) -> SeedCurve:
     """A :class:`SeedCurve` from an ``eval.csv`` (error naming the file and the column)."""
-    from alice_gym.errors import ConfigurationError
+    from alice_gym.core.errors import ConfigurationError
 
     with open(path, newline="") as fh:
         rows = list(csv.DictReader(fh))
@@ -141,7 +141,7 @@ def first_index(success: NDArray[np.float64], aim: float = AIM) -> int | None:
 
 def read_group(folder: Path) -> GroupCurves:
     """The :class:`GroupCurves` of a group folder (its ``seed-<S>.csv`` files)."""
-    from alice_gym.errors import ConfigurationError
+    from alice_gym.core.errors import ConfigurationError
 
     seeds = sorted((int(m.group(1)), p) for p in folder.iterdir()
                    if (m := _SEED_FILE.match(p.name)))
@@ -160,8 +160,8 @@ def read_group(folder: Path) -> GroupCurves:
 
 def add_runs(group: str, runs: list[Path], into: Path) -> list[int]:
     """Copy each run's ``eval.csv`` and ``config.json`` into ``into/group``; the seeds added."""
-    from alice_gym.errors import ConfigurationError
-    from alice_gym.io import atomic_write_text
+    from alice_gym.core.errors import ConfigurationError
+    from alice_gym.core.io import atomic_write_text
 
     if not _GROUP_NAME.match(group):
         raise ConfigurationError(f"{group!r} is not a group name (letters, digits, '_', '.', "
@@ -216,7 +216,7 @@ def plot_group(group: GroupCurves, path: Path) -> None:
     axes[0].legend(fontsize=7)
     fig.suptitle(f"{group.name}: {len(group.seeds)} training seeds", fontsize=9)
     fig.tight_layout()
-    from alice_gym.io import atomic_write
+    from alice_gym.core.io import atomic_write
 
     atomic_write(path, lambda fh: fig.savefig(fh, format="png", dpi=100))
     plt.close(fig)
@@ -258,8 +258,8 @@ def write_all(into: Path, out: Path) -> dict[str, list[str]]:
 
     Returns each group's README section (its Markdown lines), by group name.
     """
-    from alice_gym.errors import ConfigurationError
-    from alice_gym.io import atomic_write_text
+    from alice_gym.core.errors import ConfigurationError
+    from alice_gym.core.io import atomic_write_text
 
     groups = sorted(p for p in into.iterdir() if p.is_dir()) if into.is_dir() else []
     if not groups:

@@ -60,7 +60,7 @@ from typing import Any
 import numpy as np
 
 import alice_gym  # noqa: F401  (registers the environment ids)
-from alice_gym.errors import ConfigurationError
+from alice_gym.core.errors import ConfigurationError
 
 __all__ = ["diagnose_model", "diagnose_commands", "main"]
 

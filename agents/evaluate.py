@@ -15,7 +15,7 @@ atomically) a JSON object: ``success_rate``, ``mean_final_metric``,
 and the evaluation protocol's other figures (``success_interval``,
 ``median_final_metric``, ``subgoal_fraction``, ``score``, ``env_steps``,
 ``sim_steps``, ...).  Every figure comes from :func:`alice_gym.evaluate`'s
-protocol (:func:`alice_gym.evaluation.evaluate_env`): the same episodes, seeded
+protocol (:func:`alice_gym.suite.evaluation.evaluate_env`): the same episodes, seeded
 ``seed + i``, the policy acting in the environment's own episodes.
 The policy acts deterministically (its mean action, as in training's
 evaluations); ``--stochastic`` samples its actions instead (SB3's
@@ -40,9 +40,9 @@ import gymnasium as gym
 
 import alice_gym  # noqa: F401  (registers the environment ids)
 from agents import SEED_MAX, CliParser
-from alice_gym.errors import AliceGymError, ConfigurationError
-from alice_gym.io import atomic_write_text, parse_json_object
-from alice_gym.numeric import int_option
+from alice_gym.core.errors import AliceGymError, ConfigurationError
+from alice_gym.core.io import atomic_write_text, parse_json_object
+from alice_gym.core.numeric import int_option
 
 __all__ = ["evaluate_model", "load_run_policy", "model_parser", "check_model_args",
            "run_model_command", "main"]
@@ -137,13 +137,13 @@ def evaluate_model(path: str | Path, episodes: int = 100, seed: int = 50_000,
     (``view_kwargs``: see :func:`load_run_policy`; ``deterministic=False`` samples the
     policy's actions; torch is seeded with ``seed`` first).
 
-    The figures are :func:`alice_gym.evaluation.evaluate_env`'s (the protocol
+    The figures are :func:`alice_gym.suite.evaluation.evaluate_env`'s (the protocol
     behind every reported figure), plus the feasibility of each episode's start
     (:func:`agents.train.start_is_feasible`): ``feasible_fraction`` and
     ``success_rate_feasible`` (NaN when no start was feasible).
     """
     from agents.train import start_is_feasible
-    from alice_gym.evaluation import evaluate_env
+    from alice_gym.suite.evaluation import evaluate_env
 
     p = Path(path)
     _, env_id, kwargs, env, _, policy = load_run_policy(p, episodes, env_kwargs, view_kwargs)
@@ -207,7 +207,7 @@ def run_model_command(args: argparse.Namespace, run: Any) -> int:
     """Call ``run(model, episodes, seed, env_kwargs, view_kwargs)`` with the parsed ``args`` and
     print (with ``--out`` also write, atomically) its JSON result.
 
-    Returns 0; raises :class:`~alice_gym.errors.AliceGymError` on a bad argument
+    Returns 0; raises :class:`~alice_gym.core.errors.AliceGymError` on a bad argument
     (checked, ``--out`` first, before anything is loaded).
     """
     out = check_model_args(args)

@@ -47,7 +47,7 @@ distractors):
 * The *hybrid* (:class:`HybridRules`): a grip gate (``no_regrip``) and the
   command layer's grip and place phases as low-level primitives
   (``auto_grip``, ``auto_place``;
-  :meth:`~alice_gym.envs.command_control.ManipulatorCommandLayer.grip_step`
+  :meth:`~alice_gym.bodies.commands.ManipulatorCommandLayer.grip_step`
   and ``place_step``) take over parts of the action.
 
 The options are those of the best low-level configuration (the
@@ -82,9 +82,9 @@ from gymnasium import spaces
 from numpy.typing import NDArray
 
 from agents.views import OneEnvVecEnv
-from alice_gym.embodiments.manipulator import ManipulatorEmbodiment
-from alice_gym.envs.command_control import ManipulatorCommandLayer
-from alice_gym.workspace import OVERLAP_AREA_TOLERANCE, overlap_area
+from alice_gym.bodies.commands import ManipulatorCommandLayer
+from alice_gym.bodies.manipulator.embodiment import ManipulatorEmbodiment
+from alice_gym.core.workspace import OVERLAP_AREA_TOLERANCE, overlap_area
 
 __all__ = ["PerBlockVecEnv", "PerBlockPolicy", "PerBlockOptions", "HybridRules", "BlockView",
            "select_block", "target_free", "covering_blocks", "block_spaces", "prefill_with_scripted", "SELECT_RULES",
@@ -257,7 +257,7 @@ class PerBlockOptions:
     auto_grip: bool = False
 
     def __post_init__(self) -> None:
-        from alice_gym.solver import SOLVE_ORDERS
+        from alice_gym.core.solver import SOLVE_ORDERS
 
         numbers = {"scale": (0.0, None), "reach": (0.0, None), "disturb": (0.0, None),
                    "grip_offset": (0.0, None), "success_bonus": (0.0, None),
@@ -399,7 +399,7 @@ class BlockView:
                      action: NDArray[np.float32]) -> NDArray[np.float32] | None:
         """The place primitive (``auto_place``): while block ``i`` is held within both
         tolerances of its target, the command layer's place step
-        (:meth:`~alice_gym.envs.command_control.ManipulatorCommandLayer.place_step`:
+        (:meth:`~alice_gym.bodies.commands.ManipulatorCommandLayer.place_step`:
         straight down, suction on, and off once the cup face is at most ``height`` m above
         a resting block's top); None otherwise (the learner's ``action`` stands)."""
         if height <= 0.0 or parts["held"] != i:
@@ -425,7 +425,7 @@ class BlockView:
                     action: NDArray[np.float32]) -> NDArray[np.float32] | None:
         """The grip primitive (``auto_grip``): while nothing is held, block ``i`` is not
         placed and the cup's centre lies over its top face, the command layer's grip step
-        (:meth:`~alice_gym.envs.command_control.ManipulatorCommandLayer.grip_step`: straight
+        (:meth:`~alice_gym.bodies.commands.ManipulatorCommandLayer.grip_step`: straight
         down, at most one step's travel, to 1 mm above the top face, suction on), so that
         the cup attaches on arrival; None otherwise (the learner's ``action`` stands)."""
         if parts["held"] >= 0 or self.done(parts, i) or not self.over_block(parts, i):

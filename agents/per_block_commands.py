@@ -22,7 +22,7 @@ then contradict it.  The network sees both goals and forms their difference.
 
 Action ``(3,)`` per block: ``dx, dy, dtheta``, the place pose relative to the
 block's pose, in the command layer's units (``reach`` metres and pi radians at
-1.0; :class:`~alice_gym.envs.command_control.ManipulatorCommandLayer`).  A block
+1.0; :class:`~alice_gym.bodies.commands.ManipulatorCommandLayer`).  A block
 *stays* when its move lies inside the *dead zone*, ``dead_zone`` (default 0.5)
 times the environment's position and angle tolerances (0.5 cm and 2.5 degrees
 by default): such a move could not take a block from outside the tolerances to
@@ -79,7 +79,7 @@ from numpy.typing import NDArray
 
 from agents.per_block import BlockView, covering_blocks, target_free
 from agents.views import OneEnvVecEnv
-from alice_gym.errors import ConfigurationError
+from alice_gym.core.errors import ConfigurationError
 
 __all__ = ["PerBlockCommandVecEnv", "PerBlockCommandPolicy", "command_block_spaces",
            "DEFAULT_SCALE", "DEFAULT_DEAD_ZONE", "PARK_CLEARANCE", "PARK_GRID"]

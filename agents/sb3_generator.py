@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from alice_gym.errors import ConfigurationError, choices_text
+from alice_gym.core.errors import ConfigurationError, choices_text
 
 __all__ = ["SB3Generator", "register_sb3", "load_model", "algorithm_class", "model_policy",
            "config_number", "shipped_models", "resolve_model_path", "TRAINED_DIR"]
@@ -296,7 +296,7 @@ class SB3Generator:
         self.policy = model_policy(self.model, self.path, env, self.config)
 
     def check(self, env: Any) -> None:
-        """Raise :class:`~alice_gym.errors.ConfigurationError` now if the model cannot act
+        """Raise :class:`~alice_gym.core.errors.ConfigurationError` now if the model cannot act
         on ``env`` (another number of objects, another platform, other spaces): call it
         before a loop starts, so that the error is not raised from inside it."""
         self._check_spaces(getattr(env, "unwrapped", env))

@@ -88,9 +88,9 @@ from agents.train_config import (
     resolve_hyperparams,
     resolve_run,
 )
-from alice_gym.errors import AliceGymError
-from alice_gym.io import atomic_write_text
-from alice_gym.numeric import int_option
+from alice_gym.core.errors import AliceGymError
+from alice_gym.core.io import atomic_write_text
+from alice_gym.core.numeric import int_option
 
 __all__ = ["start_is_feasible", "FeasibleStarts", "make_env", "evaluate", "init_from_model",
            "make_callbacks", "plot_learning_curve", "build_parser", "check_args", "build_envs",
@@ -107,12 +107,12 @@ __all__ = ["start_is_feasible", "FeasibleStarts", "make_env", "evaluate", "init_
 def start_is_feasible(env: gym.Env[Any, Any]) -> bool:
     """Whether the episode's targets, chained from its start, all stay reachable on the table.
 
-    Replays the demonstrated effects with :func:`alice_gym.solver.ideal_targets`
+    Replays the demonstrated effects with :func:`alice_gym.core.solver.ideal_targets`
     from the episode's start as if each sub-goal were met exactly, and checks that
     every target lies inside the table by at least half the object's footprint
     (within the position tolerance).  Call right after ``reset``.
     """
-    from alice_gym.solver import ideal_targets
+    from alice_gym.core.solver import ideal_targets
 
     u: Any = env.unwrapped
     poses = np.asarray(u.get_state()["start"], dtype=np.float64)

@@ -32,8 +32,8 @@ import gymnasium as gym
 import yaml
 
 import alice_gym  # noqa: F401  (registers the environment ids)
-from alice_gym.errors import ConfigurationError, choices_text
-from alice_gym.io import parse_json_object
+from alice_gym.core.errors import ConfigurationError, choices_text
+from alice_gym.core.io import parse_json_object
 
 __all__ = ["TrainConfigurationError", "algo_class", "check_env_id", "load_yaml", "parse_overrides",
            "resolve_hyperparams", "check_number", "check_algo_hyperparams", "resolve_run",
@@ -391,7 +391,7 @@ def _per_block_shorthand(key: str, value: Any) -> Any:
     """One per-block option (``key`` without its ``per_block_`` prefix), checked, with the
     error naming ``per_block_<key>``."""
     from agents.per_block import SELECT_RULES
-    from alice_gym.solver import SOLVE_ORDERS
+    from alice_gym.core.solver import SOLVE_ORDERS
 
     name, (_, limits) = f"per_block_{key}", PER_BLOCK_SHORTHANDS[key]
     if limits == "flag":

@@ -34,7 +34,7 @@ from agents.per_block import PerBlockOptions, PerBlockVecEnv, prefill_with_scrip
 from agents.per_block_commands import DEFAULT_DEAD_ZONE, DEFAULT_SCALE, PerBlockCommandVecEnv
 from agents.per_robot import PerRobotVecEnv
 from agents.train import FeasibleStarts
-from alice_gym.errors import ConfigurationError
+from alice_gym.core.errors import ConfigurationError
 
 __all__ = ["PerRobotView", "TogetherDones", "PerBlockView", "PerBlockCommandView",
            "ScriptedPrefill", "FeasibleStarts"]

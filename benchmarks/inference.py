@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""Accuracy of the metric inference (alice_gym.inference, issue 17) on the task families.
+"""Accuracy of the metric inference (alice_gym.core.inference, issue 17) on the task families.
 
 1. Accuracy: for every generated task family, for 2, 3 and 5 demonstrations
    (the first K of ``demonstrations=5``, LIBERTY-level capture noise), over
@@ -38,9 +38,9 @@ import numpy as np
 from tqdm import tqdm
 
 import alice_gym
-from alice_gym import scenarios
-from alice_gym.inference import aspect_ambiguity, infer_metrics
-from alice_gym.metrics import parse_metrics
+from alice_gym.core import scenarios
+from alice_gym.core.inference import aspect_ambiguity, infer_metrics
+from alice_gym.core.metrics import parse_metrics
 
 KS = (2, 3, 5)
 
@@ -103,8 +103,8 @@ def accuracy(families: list[str], seeds: int) -> dict[str, Any]:
 
 def _final_poses(platform: str, sc: Any, spec: str) -> tuple[Any, bool, Any]:
     """Final object poses, the env's own success, and the env (closed) of one analytic run."""
-    from alice_gym.evaluation import evaluate_env
-    from alice_gym.imitate import make_env
+    from alice_gym.suite.evaluation import evaluate_env
+    from alice_gym.suite.imitate import make_env
 
     env = make_env(platform, scenario=sc, metrics=spec, imitator_start="scenario")
     final: list[Any] = []
@@ -119,7 +119,7 @@ def _final_poses(platform: str, sc: Any, spec: str) -> tuple[Any, bool, Any]:
 
 def end_to_end(families: list[str], seeds: int) -> dict[str, Any]:
     """Part 2 (module docstring)."""
-    from alice_gym.imitate import _displacement_only
+    from alice_gym.suite.imitate import _displacement_only
 
     out: dict[str, Any] = {}
     bar = tqdm(total=len(families) * seeds * 2, desc="end to end", unit="run")
@@ -212,7 +212,7 @@ def main() -> None:
                       + (f"  errors: {r['errors']}" if r["errors"] else ""))
     print(f"\naccuracy part {t1 - t0:.0f} s, end to end {t2 - t1:.0f} s")
     if args.out:
-        from alice_gym.io import atomic_write_text
+        from alice_gym.core.io import atomic_write_text
 
         atomic_write_text(args.out, json.dumps({"accuracy": acc, "end_to_end": e2e},
                                                indent=1, default=str) + "\n")

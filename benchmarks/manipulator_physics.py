@@ -20,8 +20,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-from alice_gym.embodiments.manipulator import ManipulatorEmbodiment  # noqa: E402
-from alice_gym.recipe import Recipe  # noqa: E402
+from alice_gym.bodies.manipulator.embodiment import ManipulatorEmbodiment  # noqa: E402
+from alice_gym.core.recipe import Recipe  # noqa: E402
 
 START = np.array([[0.12, 0.35, 0.3], [0.30, 0.12, 0.0], [0.40, 0.40, -0.5]])
 

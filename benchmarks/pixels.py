@@ -26,7 +26,7 @@ import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
 
 import alice_gym  # noqa: E402,F401  (registers the ids)
-from alice_gym.envs.pixels import check_pixel_size  # noqa: E402
+from alice_gym.bodies.render import check_pixel_size  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from envs import env_rate, rate  # noqa: E402  (benchmarks/envs.py: one timing loop for both)

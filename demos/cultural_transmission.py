@@ -18,11 +18,11 @@ from pathlib import Path
 
 import numpy as np
 
-from alice_gym import scenarios
-from alice_gym.demonstration import Demonstration
-from alice_gym.errors import AliceGymError, ConfigurationError
-from alice_gym.imitate import imitate
-from alice_gym.io import check_output_path
+from alice_gym.core import scenarios
+from alice_gym.core.demonstration import Demonstration
+from alice_gym.core.errors import AliceGymError, ConfigurationError
+from alice_gym.core.io import check_output_path
+from alice_gym.suite.imitate import imitate
 
 CHAIN = [
     ("robots", "relative_displacement"),

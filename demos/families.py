@@ -2,7 +2,7 @@
 """The task families' page of ``make demo``: every generated family's demonstration and
 its analytic imitation on both platforms.
 
-For each generated family (:func:`alice_gym.scenarios.families`, default
+For each generated family (:func:`alice_gym.core.scenarios.families`, default
 parameters), this writes the demonstration and critical-point figure, the start
 configurations and the recipe under the family's intended metric spec, then
 executes the recipe with the platform's scripted controller (the analytic
@@ -22,12 +22,12 @@ import sys
 import time
 from pathlib import Path
 
-from alice_gym import scenarios
-from alice_gym.cli import Source
-from alice_gym.errors import AliceGymError
-from alice_gym.io import atomic_write_text, check_output_path, staged_output_dir
-from alice_gym.metrics import parse_metrics
-from alice_gym.reproduce import slug, write_core_figures
+from alice_gym.cli.app import Source
+from alice_gym.core import scenarios
+from alice_gym.core.errors import AliceGymError
+from alice_gym.core.io import atomic_write_text, check_output_path, staged_output_dir
+from alice_gym.core.metrics import parse_metrics
+from alice_gym.core.reproduce import slug, write_core_figures
 
 
 def families_section(out: Path, platforms: list[str], *, prefix: str = "families",
@@ -42,14 +42,14 @@ def families_section(out: Path, platforms: list[str], *, prefix: str = "families
     imitate = None
     if platforms:
         try:
-            from alice_gym.imitate import imitate
+            from alice_gym.suite.imitate import imitate
         except ImportError:
             print("simulated platforms not available: family figures only", file=sys.stderr)
             platforms = []
     t0 = time.perf_counter()
     lines = ["## Task families", "",
              "Generated, seeded scenarios (`alice-gym scenarios` lists them with their "
-             "parameters; `alice_gym.scenarios.load(\"line-up\", seed=3, n_objects=4)`), each "
+             "parameters; `alice_gym.core.scenarios.load(\"line-up\", seed=3, n_objects=4)`), each "
              "with its default parameters, imitated under its intended metric spec by the "
              "analytic mechanism from the scenario's imitator start (the Demo variant).", ""]
     generated = [f for f, info in scenarios.families().items() if info.generated]

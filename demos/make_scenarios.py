@@ -15,9 +15,9 @@ import argparse
 import os
 from pathlib import Path
 
-from alice_gym import scenarios
-from alice_gym.errors import AliceGymError
-from alice_gym.io import atomic_write_text, check_output_path
+from alice_gym.core import scenarios
+from alice_gym.core.errors import AliceGymError
+from alice_gym.core.io import atomic_write_text, check_output_path
 
 DEFAULT_OUT = Path(__file__).resolve().parent.parent / "alice_gym" / "data" / "scenarios"
 

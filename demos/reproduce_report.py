@@ -31,12 +31,12 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from alice_gym import scenarios
-from alice_gym.cli import Source
-from alice_gym.errors import AliceGymError, ConfigurationError, choices_text
-from alice_gym.io import atomic_write_text, check_output_path, staged_output_dir
-from alice_gym.numeric import int_option
-from alice_gym.reproduce import slug, write_core_figures
+from alice_gym.cli.app import Source
+from alice_gym.core import scenarios
+from alice_gym.core.errors import AliceGymError, ConfigurationError, choices_text
+from alice_gym.core.io import atomic_write_text, check_output_path, staged_output_dir
+from alice_gym.core.numeric import int_option
+from alice_gym.core.reproduce import slug, write_core_figures
 
 #: the repository this demo belongs to (its agents/ is not an installed package)
 CHECKOUT = Path(__file__).resolve().parents[1]
@@ -62,7 +62,7 @@ def _reproduce(args: argparse.Namespace, out: Path) -> None:
         index.append("")
         if platforms:
             try:
-                from alice_gym.imitate import imitate_all
+                from alice_gym.suite.imitate import imitate_all
             except ImportError:
                 print("simulated platforms not available: analytic figures only", file=sys.stderr)
                 platforms = []

@@ -33,7 +33,7 @@ def test_wheel_contains_package_data(wheel):
         "alice_gym/data/scenarios/report-run1.csv",
         "alice_gym/data/scenarios/report-run2.json",
         "alice_gym/data/scenarios/report-run2.csv",
-        "alice_gym/embodiments/assets/manipulator.xml",
+        "alice_gym/bodies/assets/manipulator.xml",
         "alice_gym/py.typed",
     ):
         assert required in names, required
@@ -51,7 +51,7 @@ def test_installed_wheel_works_from_another_directory(wheel, tmp_path):
     code = (
         "import alice_gym, gymnasium as gym\n"
         f"assert alice_gym.__file__.startswith({str(target)!r}), alice_gym.__file__\n"
-        "sc = alice_gym.scenarios.load('report-run1')\n"
+        "sc = alice_gym.core.scenarios.load('report-run1')\n"
         "env = gym.make('Jabberwocky-Manipulator-v0')\n"
         "obs, info = env.reset(seed=0)\n"
         "env2 = gym.make('alice_gym:Jabberwocky-Robots-v0')\n"

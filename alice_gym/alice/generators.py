@@ -42,7 +42,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import NDArray
 
-from alice_gym.errors import ConfigurationError, WorkspaceError, choices_text
+from alice_gym.core.errors import ConfigurationError, WorkspaceError, choices_text
 
 __all__ = [
     "GeneratingMechanism",
@@ -573,7 +573,7 @@ def _plan_rank(recipe: Any) -> tuple[int, float]:
 class AnalyticMechanism:
     """The platform's scripted controller, for the situation's sub-goal only.
 
-    The analytic solver (:func:`alice_gym.solver.solve`) is run on the model's
+    The analytic solver (:func:`alice_gym.core.solver.solve`) is run on the model's
     sub-goals ``k - 1`` and ``k`` (just ``0`` for ``k = 0``) from the
     imitator's current poses (with the demonstration's footprints, or the
     imitator's own ``embodiment.imitation_footprints`` where the current
@@ -583,13 +583,13 @@ class AnalyticMechanism:
     with ``env.step`` from the snapshot until it finishes (or ``max_steps``
     actions); the actions are recorded and the snapshot restored.  At command
     level (``control="commands"``) the recipe becomes the command layer's own
-    commands (:meth:`~alice_gym.envs.command_control.CommandLayer.recipe_actions`),
+    commands (:meth:`~alice_gym.bodies.commands.CommandLayer.recipe_actions`),
     one per step.
 
     Args:
         on_blocked: the solver's blocked-move policy (``"stop"``, ``"clamp"``
             or ``"plan"``), or ``"auto"`` (the default): the embodiment's own
-            :attr:`~alice_gym.embodiments.base.Embodiment.blocked_move_policy`
+            :attr:`~alice_gym.bodies.embodiment.Embodiment.blocked_move_policy`
             (the manipulator lifts a block over the others, ``"clamp"``; the
             robots drive around them, ``"plan"``).  The report's ``"stop"``
             (section 9.3) leaves a move short whenever another block lies on
@@ -600,14 +600,14 @@ class AnalyticMechanism:
             blocked plans were planned again with the robots' own footprints
             (:meth:`_plan`; alice_gym/alice/NOTES.md).
         order: the solver's order (``"dependency"``, ``"objects"`` or ``"search"``,
-            see :func:`alice_gym.solver.solve`).
+            see :func:`alice_gym.core.solver.solve`).
     """
 
     name = "analytic"
 
     def __init__(self, on_blocked: str = "auto", order: str = "dependency") -> None:
-        from alice_gym.motion import BLOCKED_POLICIES
-        from alice_gym.solver import SOLVE_ORDERS
+        from alice_gym.core.motion import BLOCKED_POLICIES
+        from alice_gym.core.solver import SOLVE_ORDERS
 
         choices = ("auto", *BLOCKED_POLICIES)
         if on_blocked not in choices:
@@ -641,7 +641,7 @@ class AnalyticMechanism:
         for does not): then the recipe with fewer blocked moves, the smaller summed residual
         breaking ties.
         """
-        from alice_gym.solver import solve
+        from alice_gym.core.solver import solve
 
         emb = env.embodiment
         best = None

@@ -30,8 +30,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from alice_gym.alice.library import RETENTION_RULES, CorrespondenceLibrary
-from alice_gym.angles import angle_diff
-from alice_gym.errors import ConfigurationError, choices_text
+from alice_gym.core.angles import angle_diff
+from alice_gym.core.errors import ConfigurationError, choices_text
 
 __all__ = ["History", "HistoryMechanism", "HistoryMatches"]
 

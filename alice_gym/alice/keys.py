@@ -38,8 +38,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from alice_gym.angles import angle_diff, wrap_angle
-from alice_gym.errors import ConfigurationError, choices_text
+from alice_gym.core.angles import angle_diff, wrap_angle
+from alice_gym.core.errors import ConfigurationError, choices_text
 
 __all__ = ["KeyBuilder", "KEY_PARTS", "ANGLE_ENCODINGS", "KEY_BUILDER_FORMAT"]
 

@@ -36,9 +36,9 @@ exact: keys and actions come back bit for bit (JSON numbers are written with
 Python's shortest round-tripping ``repr``; float32 actions keep their dtype).
 Loading is bounded and strict: files larger than :data:`MAX_LIBRARY_BYTES` (or
 npz archives whose members or ``.npy`` headers declare more), JSON nested more
-than :data:`alice_gym.io.MAX_JSON_DEPTH` deep, and any inconsistent field
+than :data:`alice_gym.core.io.MAX_JSON_DEPTH` deep, and any inconsistent field
 (counters, provenance, array shapes, the key dimension against a key-builder
-``key_config``) are a :class:`~alice_gym.errors.LibraryFileError` naming the file.
+``key_config``) are a :class:`~alice_gym.core.errors.LibraryFileError` naming the file.
 """
 
 from __future__ import annotations
@@ -56,8 +56,8 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
 from alice_gym.alice.keys import KEY_BUILDER_FORMAT, KeyBuilder
-from alice_gym.errors import ConfigurationError, LibraryFileError, choices_text
-from alice_gym.io import (
+from alice_gym.core.errors import ConfigurationError, LibraryFileError, choices_text
+from alice_gym.core.io import (
     atomic_write,
     atomic_write_text,
     load_json_file,
@@ -950,7 +950,7 @@ class CorrespondenceLibrary:
 
         The file is bounded before it is parsed: a JSON file of more than
         ``max_bytes`` bytes (default :data:`MAX_LIBRARY_BYTES`, 1 GiB) or nested
-        more than :data:`alice_gym.io.MAX_JSON_DEPTH` deep is refused, and an
+        more than :data:`alice_gym.core.io.MAX_JSON_DEPTH` deep is refused, and an
         npz archive is refused if the file, or the uncompressed size its zip
         members and ``.npy`` headers declare, exceeds ``max_bytes``; nothing is
         ever unpickled.

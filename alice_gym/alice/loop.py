@@ -1,11 +1,11 @@
 """The ALICE loop: repeated exposures to a demonstration (report section 5, figure 1).
 
-:func:`run` exposes an imitator (a :class:`~alice_gym.envs.base.JabberwockyEnv`)
+:func:`run` exposes an imitator (a :class:`~alice_gym.bodies.env.JabberwockyEnv`)
 to the demonstration again and again.  Each exposure is one episode; for each
 of the model's sub-goals ``k`` in turn:
 
 1. the sub-goal's metric targets are computed from the imitator's poses now
-   (:func:`alice_gym.solver.target_function`, prepared once per sub-goal), and
+   (:func:`alice_gym.core.solver.target_function`, prepared once per sub-goal), and
    the environment's sub-goal bookkeeping is set to ``k`` (so that
    observations, ``env.targets`` and ``env.subgoal_index`` describe it, whether
    or not the previous sub-goal was achieved: a weak imitator still sees every
@@ -70,9 +70,9 @@ from alice_gym.alice.generators import (
 from alice_gym.alice.history import History, HistoryMechanism
 from alice_gym.alice.keys import KeyBuilder
 from alice_gym.alice.library import SELECTION_CRITERIA, CorrespondenceLibrary
-from alice_gym.errors import ConfigurationError, choices_text
-from alice_gym.io import atomic_write_text
-from alice_gym.solver import target_function
+from alice_gym.core.errors import ConfigurationError, choices_text
+from alice_gym.core.io import atomic_write_text
+from alice_gym.core.solver import target_function
 
 __all__ = ["run", "Record", "EffectKey", "RECORD_COLUMNS", "EFFECT_FRAMES", "SELECTIONS"]
 
@@ -418,7 +418,7 @@ def run(
     """Expose the imitator to the demonstration ``exposures`` times (the ALICE loop).
 
     Args:
-        env: a :class:`~alice_gym.envs.base.JabberwockyEnv` (wrappers are looked
+        env: a :class:`~alice_gym.bodies.env.JabberwockyEnv` (wrappers are looked
             through) or a registered id such as ``"Jabberwocky-Robots-v0"``.
         generator: a :class:`GeneratingMechanism` or a registered name
             (:func:`alice_gym.alice.generators.get`).

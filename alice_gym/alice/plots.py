@@ -21,8 +21,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from alice_gym.errors import InputError
-from alice_gym.io import load_json_file
+from alice_gym.core.errors import InputError
+from alice_gym.core.io import load_json_file
 
 __all__ = ["Run", "load_run", "group_runs", "plot_growth", "run_label"]
 
@@ -50,7 +50,7 @@ _COUNTS = ("exposure", "library_size")
 
 def _record_value(text: str, column: str, path: Path, line: int) -> float:
     """One cell of ``record.csv``: a count, or a metric value (``nan`` where none was finite)."""
-    from alice_gym.numeric import parse_integer, parse_number
+    from alice_gym.core.numeric import parse_integer, parse_number
 
     if column in _COUNTS:
         count = parse_integer(text, column, path=path, line=line)
@@ -68,7 +68,7 @@ def _record_value(text: str, column: str, path: Path, line: int) -> float:
 
 def _read_record(rec: Path) -> dict[str, NDArray[np.float64]]:
     """The numeric columns of a ``record.csv`` (every row checked, with its line)."""
-    from alice_gym.io import read_bounded_bytes
+    from alice_gym.core.io import read_bounded_bytes
 
     data = read_bounded_bytes(rec, max_bytes=_MAX_RECORD_BYTES, error=InputError,
                               what="run record.csv")
@@ -109,7 +109,7 @@ def load_run(directory: str | PathLike[str]) -> Run:
     ``record.csv`` needs the columns ``exposure`` and ``library_size``
     (non-negative integers, exposures increasing), ``mean_metric`` and
     ``final_metric`` (non-negative numbers or ``nan``), every row as wide as
-    the header; numbers are read as everywhere else (:mod:`alice_gym.numeric`).
+    the header; numbers are read as everywhere else (:mod:`alice_gym.core.numeric`).
     ``config.json`` must be a JSON object (of format :data:`RUN_FORMAT`, version
     1, where it says).
 
@@ -167,7 +167,7 @@ def _band(runs: list[Run], column: str) -> tuple[NDArray[np.float64], ...]:
 def plot_growth(runs: Sequence[Run], out: str | PathLike[str]) -> list[list[Run]]:
     """Library size and mean metric against exposures, one line per group of seeds.
 
-    Writes the figure to ``out`` (via :func:`alice_gym.viz.save_figure`) and
+    Writes the figure to ``out`` (via :func:`alice_gym.core.viz.save_figure`) and
     returns the groups drawn.
     """
     import matplotlib
@@ -175,7 +175,7 @@ def plot_growth(runs: Sequence[Run], out: str | PathLike[str]) -> list[list[Run]
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from alice_gym.viz import check_figure_path, save_figure
+    from alice_gym.core.viz import check_figure_path, save_figure
 
     if not runs:
         raise InputError("no runs to plot", argument="DIR")

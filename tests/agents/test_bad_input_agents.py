@@ -28,7 +28,7 @@ pytest.importorskip("stable_baselines3")
 
 from agents import benchmark, diagnose, evaluate, train  # noqa: E402
 from agents.sb3_generator import SB3Generator, load_model  # noqa: E402
-from alice_gym.errors import ConfigurationError  # noqa: E402
+from alice_gym.core.errors import ConfigurationError  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 MAINS: dict[str, Callable[[list[str]], int]] = {

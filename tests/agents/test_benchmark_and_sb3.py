@@ -63,7 +63,7 @@ def test_sb3_in_a_short_alice_loop(robots_model: Path) -> None:
 
 
 def test_sb3_loader_errors(tmp_path: Path) -> None:
-    from alice_gym.errors import ConfigurationError
+    from alice_gym.core.errors import ConfigurationError
 
     with pytest.raises(ConfigurationError, match="no model file"):
         SB3Generator(tmp_path / "missing.zip")
@@ -144,7 +144,7 @@ def test_sb3_policy_drives_alice_gym_imitate(robots_model: Path, tmp_path: Path)
     """The trained policy is an alternative to the scripted controller in ``imitate``."""
     import json
 
-    from alice_gym.cli import main
+    from alice_gym.cli.app import main
 
     out = tmp_path / "imitate-sb3"
     code = main(["imitate", "report-run1", "--platform", "robots", "--metrics",

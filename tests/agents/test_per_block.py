@@ -224,7 +224,7 @@ def test_fine_features_measure_the_selected_blocks_errors() -> None:
     offsets and of 6/rad times the signed angle error; zero position and angle features for a
     block lying on its target, and the plain observation is a prefix of the fine one."""
     from agents.per_block import BlockView, block_spaces
-    from alice_gym.embodiments.manipulator import ManipulatorEmbodiment
+    from alice_gym.bodies.manipulator.embodiment import ManipulatorEmbodiment
 
     env = gym.make(ENV_ID, granularity="end", imitator_start="random")
     obs, _ = env.reset(seed=3)
@@ -804,8 +804,8 @@ def test_the_primitives_are_the_command_layers_steps() -> None:
     """The grip and place primitives are the command layer's grip and place steps (one
     definition), at the pick-and-place's own grasp clearance."""
     from agents.per_block import BlockView
-    from alice_gym.embodiments import manipulator
-    from alice_gym.envs.command_control import GRASP_CLEARANCE, ManipulatorCommandLayer
+    from alice_gym.bodies.commands import GRASP_CLEARANCE, ManipulatorCommandLayer
+    from alice_gym.bodies.manipulator import embodiment as manipulator
 
     assert GRASP_CLEARANCE == manipulator._GRASP_CLEARANCE
     env = gym.make(ENV_ID, granularity="end")

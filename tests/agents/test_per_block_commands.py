@@ -19,7 +19,7 @@ from agents.per_block_commands import (  # noqa: E402
     PerBlockCommandVecEnv,
     command_block_spaces,
 )
-from alice_gym.errors import ConfigurationError  # noqa: E402
+from alice_gym.core.errors import ConfigurationError  # noqa: E402
 
 KWARGS = {"control": "commands", "granularity": "fine", "imitator_start": "random"}
 
@@ -172,7 +172,7 @@ def test_make_room_parks_the_block_on_a_covered_target_and_the_episode_succeeds(
     have every moved block's target under another block.  The policy then gives the block on
     the first target a parking spot clear of every block and target, and the episode
     succeeds; the rule without it puts a block down on another and fails."""
-    from alice_gym.workspace import overlap_area
+    from alice_gym.core.workspace import overlap_area
 
     env = gym.make("Jabberwocky-Manipulator-v0", **RUN2)
     u = env.unwrapped

@@ -21,7 +21,7 @@ from agents.sb3_generator import (  # noqa: E402
     resolve_model_path,
     shipped_models,
 )
-from alice_gym.errors import ConfigurationError  # noqa: E402
+from alice_gym.core.errors import ConfigurationError  # noqa: E402
 
 SHORT = 10  # episodes of the short evaluation, the first of the shipped evaluation's seed
 

@@ -3,7 +3,7 @@
 Table-driven bad inputs through :meth:`CorrespondenceLibrary.load` for the JSON
 and the npz format, bounded reading (huge headers, zip bombs) and Hypothesis
 fuzzing: for any bytes, and for mutations of a valid saved file, the result is a
-valid library or an :class:`~alice_gym.errors.AliceGymError`, in bounded time
+valid library or an :class:`~alice_gym.core.errors.AliceGymError`, in bounded time
 and memory.
 """
 
@@ -29,8 +29,8 @@ from hypothesis import strategies as st
 
 from alice_gym.alice.keys import KeyBuilder
 from alice_gym.alice.library import ActionSequence, CorrespondenceLibrary
-from alice_gym.errors import AliceGymError, ConfigurationError, LibraryFileError
-from alice_gym.io import MAX_JSON_DEPTH
+from alice_gym.core.errors import AliceGymError, ConfigurationError, LibraryFileError
+from alice_gym.core.io import MAX_JSON_DEPTH
 
 # ------------------------------------------------------------------ fixtures
 

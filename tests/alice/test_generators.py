@@ -11,8 +11,8 @@ import pytest
 import alice_gym  # noqa: F401  (registers the environments)
 from alice_gym.alice import generators
 from alice_gym.alice.generators import GeneratingMechanism, Situation, rollout_poses
-from alice_gym.errors import ConfigurationError
-from alice_gym.solver import ideal_targets
+from alice_gym.core.errors import ConfigurationError
+from alice_gym.core.solver import ideal_targets
 
 SUBGOAL = 2  # report-run1, fine: red moves about 3.4 cm
 
@@ -240,7 +240,7 @@ def test_analytic_mechanism_plans_with_the_robots_own_footprints_by_a_table_edge
     stands for does not fit there at its heading, so the plan with the demonstration's
     footprints stops 0.9 cm short (outside the 1 cm tolerance once the controller's own error
     adds); the robot (4 cm) fits, and the mechanism plans with its footprints instead."""
-    from alice_gym.solver import solve
+    from alice_gym.core.solver import solve
 
     e = gym.make("Jabberwocky-Robots-v0", scenario="report-run1", granularity="fine").unwrapped
     start = np.array([[0.19758, 0.24357, -2.17346], [0.32591, 0.17722, -2.14799],

@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 from alice_gym.alice.history import History, HistoryMechanism
 from alice_gym.alice.keys import KeyBuilder
 from alice_gym.alice.library import CorrespondenceLibrary
-from alice_gym.errors import ConfigurationError
+from alice_gym.core.errors import ConfigurationError
 
 KB = KeyBuilder(angle_encoding="wrapped", angle_scale=1.0)
 KEY_FN = KB.history_key_fn()

@@ -13,7 +13,7 @@ from hypothesis.extra.numpy import arrays
 
 from alice_gym.alice.keys import KEY_PARTS, KeyBuilder
 from alice_gym.alice.library import CorrespondenceLibrary
-from alice_gym.errors import ConfigurationError
+from alice_gym.core.errors import ConfigurationError
 
 BEFORE = np.array([[0.0, 0.0, 3.1], [1.0, 1.0, 0.0]])
 AFTER = np.array([[1.0, 2.0, -3.1], [1.5, 0.5, 0.5]])

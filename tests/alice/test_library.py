@@ -18,7 +18,7 @@ from alice_gym.alice.library import (
     ActionSequence,
     CorrespondenceLibrary,
 )
-from alice_gym.errors import ConfigurationError, InputError, LibraryFileError
+from alice_gym.core.errors import ConfigurationError, InputError, LibraryFileError
 
 METRIC_NAMES = ("euclidean", "manhattan", "chebyshev")
 
@@ -600,12 +600,12 @@ def test_failed_save_leaves_existing_file_intact(tmp_path, monkeypatch, suffix) 
     small.save(path)
     before = path.read_bytes()
 
-    import alice_gym.io
+    import alice_gym.core.io
 
     def failing_replace(*args, **kwargs):
         raise OSError("disk full (simulated)")
 
-    monkeypatch.setattr(alice_gym.io.os, "replace", failing_replace)
+    monkeypatch.setattr(alice_gym.core.io.os, "replace", failing_replace)
     with pytest.raises(OSError, match="simulated"):
         _rich_library().save(path)
     monkeypatch.undo()

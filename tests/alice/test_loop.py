@@ -12,7 +12,7 @@ import pytest
 import alice_gym  # noqa: F401  (registers the environments)
 from alice_gym.alice import CorrespondenceLibrary, Record, run
 from alice_gym.alice.loop import RECORD_COLUMNS
-from alice_gym.errors import ConfigurationError
+from alice_gym.core.errors import ConfigurationError
 
 ENV_ID = "Jabberwocky-Robots-v0"
 

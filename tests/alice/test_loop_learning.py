@@ -12,7 +12,7 @@ import alice_gym  # noqa: F401  (registers the environments)
 from alice_gym.alice.generators import RandomMechanism, RandomSearchMechanism
 from alice_gym.alice.library import CorrespondenceLibrary
 from alice_gym.alice.loop import run
-from alice_gym.errors import ConfigurationError
+from alice_gym.core.errors import ConfigurationError
 
 
 def robots(granularity: str = "end", **kwargs):

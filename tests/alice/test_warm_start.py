@@ -15,8 +15,8 @@ from alice_gym.alice.generators import (
     rollout_poses,
     sequence_costs,
 )
-from alice_gym.errors import ConfigurationError
-from alice_gym.solver import ideal_targets
+from alice_gym.core.errors import ConfigurationError
+from alice_gym.core.solver import ideal_targets
 
 SUBGOAL = 2
 

@@ -18,10 +18,10 @@ import numpy as np
 import pytest
 
 import alice_gym
-from alice_gym import demonstration as demo_module
-from alice_gym import scenarios
-from alice_gym.demonstration import Demonstration, read_csv, read_start_csv
-from alice_gym.errors import (
+from alice_gym.core import demonstration as demo_module
+from alice_gym.core import scenarios
+from alice_gym.core.demonstration import Demonstration, read_csv, read_start_csv
+from alice_gym.core.errors import (
     AliceGymError,
     ConfigurationError,
     DemonstrationError,
@@ -29,9 +29,9 @@ from alice_gym.errors import (
     MetricSpecError,
     WorkspaceError,
 )
-from alice_gym.metrics import parse_metrics
-from alice_gym.motion import Obstacles, move_object
-from alice_gym.numeric import (
+from alice_gym.core.metrics import parse_metrics
+from alice_gym.core.motion import Obstacles, move_object
+from alice_gym.core.numeric import (
     float_option,
     fmt,
     int_option,
@@ -39,10 +39,10 @@ from alice_gym.numeric import (
     parse_integer,
     parse_number,
 )
-from alice_gym.polhemus import read_liberty
-from alice_gym.subgoals import extract_subgoals, motion_profile
-from alice_gym.types import check_poses_array
-from alice_gym.workspace import MAX_TABLE_SIZE, Workspace
+from alice_gym.core.polhemus import read_liberty
+from alice_gym.core.subgoals import extract_subgoals, motion_profile
+from alice_gym.core.types import check_poses_array
+from alice_gym.core.workspace import MAX_TABLE_SIZE, Workspace
 
 HEADER = "time,object,x,y,theta\n"
 ROWS = "0,red,0.1,0.1,0\n0,blue,0.3,0.3,0\n1,red,0.1,0.12,0\n1,blue,0.3,0.3,0\n"
@@ -413,7 +413,7 @@ def run1() -> Any:
 def test_subgoal_functions_need_a_demonstration(demo: Any) -> None:
     for func in (extract_subgoals, motion_profile, alice_gym.critical_points_per_object
                  if hasattr(alice_gym, "critical_points_per_object")
-                 else alice_gym.subgoals.critical_points_per_object):
+                 else alice_gym.core.subgoals.critical_points_per_object):
         with pytest.raises(InputError) as info:
             func(demo)
         assert info.value.argument == "demo"
@@ -474,8 +474,8 @@ def test_solve_rejects_out_of_range_start(run1: Any) -> None:
 
 
 def test_spec_taking_functions_need_a_spec(run1: Any) -> None:
-    from alice_gym.solver import ideal_targets, solve_order, target_function
-    from alice_gym.taxonomy import classify, correspondence_class
+    from alice_gym.core.solver import ideal_targets, solve_order, target_function
+    from alice_gym.core.taxonomy import classify, correspondence_class
 
     sc, sg = run1
     p = sg.poses[0]
@@ -514,8 +514,8 @@ def test_far_target_is_bounded(policy: str) -> None:
 
 
 def test_writers_check_their_arguments(tmp_path: Path, run1: Any) -> None:
-    from alice_gym.demonstration import format_csv, write_start_csv
-    from alice_gym.polhemus import write_liberty
+    from alice_gym.core.demonstration import format_csv, write_start_csv
+    from alice_gym.core.polhemus import write_liberty
 
     demo = run1[0].demonstration
     with pytest.raises(DemonstrationError):
@@ -561,8 +561,8 @@ def test_number_options_use_the_one_grammar() -> None:
 def _recipe_doc() -> dict[str, Any]:
     import json
 
-    from alice_gym.cli import resolve_source
-    from alice_gym.solver import solve
+    from alice_gym.cli.app import resolve_source
+    from alice_gym.core.solver import solve
 
     src = resolve_source("report-run1")
     sg = extract_subgoals(src.demonstration, granularity="end")
@@ -588,8 +588,8 @@ def _put(value: Any, *keys: Any) -> Any:
     (_put(["red", "green", "bl\x07ue"], "objects"), "printable"),
 ])
 def test_recipe_fields_are_checked(edit: Any, match: str) -> None:
-    from alice_gym.errors import RecipeError
-    from alice_gym.recipe import Recipe
+    from alice_gym.core.errors import RecipeError
+    from alice_gym.core.recipe import Recipe
 
     doc = _recipe_doc()
     Recipe.from_dict(doc)  # the unedited document is valid
@@ -600,8 +600,8 @@ def test_recipe_fields_are_checked(edit: Any, match: str) -> None:
 
 
 def test_recipe_path_points_are_range_checked() -> None:
-    from alice_gym.errors import RecipeError
-    from alice_gym.recipe import Recipe
+    from alice_gym.core.errors import RecipeError
+    from alice_gym.core.recipe import Recipe
 
     doc = _recipe_doc()
     doc["subgoals"][0]["paths"]["red"].insert(1, [0.1, 2e3, 0.0])

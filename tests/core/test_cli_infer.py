@@ -7,8 +7,8 @@ import json
 import numpy as np
 from test_inference import FOOTPRINTS, OBJECTS, make_task  # tests/core is on sys.path
 
-from alice_gym.cli import main
-from alice_gym.demonstration import Demonstration
+from alice_gym.cli.app import main
+from alice_gym.core.demonstration import Demonstration
 
 
 def _files(tmp_path, demos):
@@ -62,7 +62,7 @@ def test_different_objects(tmp_path, capsys):
 
 
 def test_mismatched_steps(tmp_path, capsys):
-    from alice_gym.scenarios import min_jerk
+    from alice_gym.core.scenarios import min_jerk
 
     d = make_task("relative_displacement", "rotation", 1, seed=5)[0]
     n = len(d.times)

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from alice_gym.demonstration import (
+from alice_gym.core.demonstration import (
     Demonstration,
     format_csv,
     read_csv,
@@ -16,9 +16,9 @@ from alice_gym.demonstration import (
     write_csv,
     write_start_csv,
 )
-from alice_gym.errors import DemonstrationError, InputError, WorkspaceError
-from alice_gym.types import check_poses_array
-from alice_gym.workspace import Workspace
+from alice_gym.core.errors import DemonstrationError, InputError, WorkspaceError
+from alice_gym.core.types import check_poses_array
+from alice_gym.core.workspace import Workspace
 
 OBJECTS = ("red", "green", "blue")
 FOOTPRINTS = np.array([[0.10, 0.08], [0.08, 0.05], [0.08, 0.05]])

@@ -9,12 +9,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from alice_gym import scenarios
-from alice_gym.errors import InputError
-from alice_gym.metrics import parse_metrics, similarity_transform
-from alice_gym.solver import solve
-from alice_gym.subgoals import extract_subgoals
-from alice_gym.workspace import configuration_problems, footprint_polygon
+from alice_gym.core import scenarios
+from alice_gym.core.errors import InputError
+from alice_gym.core.metrics import parse_metrics, similarity_transform
+from alice_gym.core.solver import solve
+from alice_gym.core.subgoals import extract_subgoals
+from alice_gym.core.workspace import configuration_problems, footprint_polygon
 
 GENERATED = [f for f, info in scenarios.families().items() if info.generated]
 ALL = list(scenarios.families())
@@ -276,7 +276,7 @@ def test_k_demonstrations_share_the_intended_effect(family: str) -> None:
 
 def test_the_cli_lists_every_family_with_its_parameters(capsys: pytest.CaptureFixture[str]
                                                         ) -> None:
-    from alice_gym.cli import main
+    from alice_gym.cli.app import main
 
     assert main(["scenarios"]) == 0
     out = capsys.readouterr().out
@@ -292,8 +292,9 @@ def test_every_block_name_has_its_own_colour_everywhere() -> None:
     to the figures' colour of its own name, and the six names have six different hues."""
     import matplotlib.colors as mcolors
 
-    from alice_gym.embodiments import manipulator, robots
-    from alice_gym.viz import object_color
+    from alice_gym.bodies.manipulator import embodiment as manipulator
+    from alice_gym.bodies.robots import embodiment as robots
+    from alice_gym.core.viz import object_color
 
     def hue(rgb: object) -> float:
         return float(mcolors.rgb_to_hsv(np.asarray(rgb, dtype=float))[0])

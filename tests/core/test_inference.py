@@ -1,4 +1,4 @@
-"""Inferring the effect metrics from several demonstrations (alice_gym.inference, issue 17).
+"""Inferring the effect metrics from several demonstrations (alice_gym.core.inference, issue 17).
 
 Demonstrations are built directly: minimum-jerk moves of one block (the
 others stay) at 240 Hz from chosen starts, noise-free unless said otherwise,
@@ -15,17 +15,17 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import alice_gym
-from alice_gym.angles import wrap_angle
-from alice_gym.demonstration import Demonstration
-from alice_gym.errors import InputError
-from alice_gym.inference import (
+from alice_gym.core.angles import wrap_angle
+from alice_gym.core.demonstration import Demonstration
+from alice_gym.core.errors import InputError
+from alice_gym.core.inference import (
     aspect_ambiguity,
     default_candidates,
     effect_steps,
     infer_metrics,
 )
-from alice_gym.metrics import parse_metrics, similarity_transform
-from alice_gym.scenarios import min_jerk
+from alice_gym.core.metrics import parse_metrics, similarity_transform
+from alice_gym.core.scenarios import min_jerk
 
 OBJECTS = ("red", "green", "blue")
 FOOTPRINTS = np.array([[0.04, 0.03]] * 3)
@@ -91,7 +91,7 @@ def make_task(metric: str, angular: str, k: int, seed: int):
 
 def build(metric, angular, k, seed):
     """make_task, or None where a drawn end falls off the table (hypothesis rejects it)."""
-    from alice_gym.errors import WorkspaceError
+    from alice_gym.core.errors import WorkspaceError
 
     try:
         return make_task(metric, angular, k, seed)

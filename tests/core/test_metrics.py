@@ -1,4 +1,4 @@
-"""Unit tests of alice_gym.metrics against the report's equations (section 8)."""
+"""Unit tests of alice_gym.core.metrics against the report's equations (section 8)."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from alice_gym.errors import MetricSpecError
-from alice_gym.metrics import (
+from alice_gym.core.errors import MetricSpecError
+from alice_gym.core.metrics import (
     ANGULAR_METRICS,
     DEFAULT_ANGLE_WEIGHT,
     DISPLACEMENT_METRICS,

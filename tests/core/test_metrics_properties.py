@@ -1,4 +1,4 @@
-"""Property-based tests of alice_gym.metrics (hypothesis)."""
+"""Property-based tests of alice_gym.core.metrics (hypothesis)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from alice_gym.metrics import (
+from alice_gym.core.metrics import (
     _ZERO_LENGTH,
     ANGULAR_METRICS,
     DISPLACEMENT_METRICS,
@@ -180,7 +180,7 @@ def object_metrics(draw):
        targets=arrays(np.float64, (4, 3, 3), elements=st.floats(-7.0, 7.0)),
        angle_weight=st.floats(0.0, 10.0))
 def test_batch_values_equal_looping_values(metrics, proposed, targets, angle_weight):
-    from alice_gym.metrics import MetricSpec
+    from alice_gym.core.metrics import MetricSpec
 
     spec = MetricSpec(("red", "green", "blue"), tuple(metrics))
     batch = spec.batch_values(proposed, targets, angle_weight)
@@ -202,7 +202,7 @@ def test_batch_values_equal_looping_values(metrics, proposed, targets, angle_wei
 def test_cost_function_equals_values_and_tolerance_test(metrics, proposed, targets, angle_weight,
                                                         tolerances):
     """The loop's plain-Python cost is the vectorised metric sum and the sub-goal test."""
-    from alice_gym.metrics import MetricSpec
+    from alice_gym.core.metrics import MetricSpec
 
     spec = MetricSpec(("red", "green", "blue"), tuple(metrics))
     cost = spec.cost_function(angle_weight, *tolerances)
@@ -221,7 +221,7 @@ def test_cost_function_equals_values_and_tolerance_test(metrics, proposed, targe
 @SETTINGS
 @given(metrics=st.lists(object_metrics(), min_size=3, max_size=3))
 def test_spec_string_round_trip(metrics):
-    from alice_gym.metrics import MetricSpec
+    from alice_gym.core.metrics import MetricSpec
 
     metrics = [ObjectMetric(m.terms) for m in metrics]  # default combination and symmetry
     spec = MetricSpec(("red", "green", "blue"), tuple(metrics))
@@ -281,8 +281,8 @@ def simple_object_metrics(draw):
 def test_target_function_equals_ideal_targets_bit_for_bit(metrics, poses):
     """solver.target_function, prepared once per model effect (plain Python for the simple
     forms, the general solver otherwise), gives exactly solver.ideal_targets's numbers."""
-    from alice_gym.metrics import MetricSpec
-    from alice_gym.solver import _affine_plan, ideal_targets, target_function
+    from alice_gym.core.metrics import MetricSpec
+    from alice_gym.core.solver import _affine_plan, ideal_targets, target_function
 
     spec = MetricSpec(("red", "green", "blue"), tuple(metrics))
     model_before, model_after, imitator = poses
@@ -295,15 +295,15 @@ def test_target_function_equals_ideal_targets_bit_for_bit(metrics, poses):
                                                                     model_after, imitator + 0.25))
     simple = all(len(m.displacement_terms) <= 1 and len(m.angular_terms) <= 1
                  and not m.symmetric and not m.uses_relative_position for m in metrics)
-    from alice_gym.metrics import EffectContext
+    from alice_gym.core.metrics import EffectContext
 
     assert (_affine_plan(spec, EffectContext(model_before, model_after, model_before))
             is not None) == simple
 
 
 def test_target_function_validates_the_imitator_poses():
-    from alice_gym.metrics import MetricSpec, MetricSpecError
-    from alice_gym.solver import target_function
+    from alice_gym.core.metrics import MetricSpec, MetricSpecError
+    from alice_gym.core.solver import target_function
 
     spec = MetricSpec(("red", "green", "blue"),
                       tuple(ObjectMetric((Term("relative_displacement", 1.0),)) for _ in range(3)))

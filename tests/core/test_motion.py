@@ -1,4 +1,4 @@
-"""Collision-checked motion of one block (alice_gym.motion)."""
+"""Collision-checked motion of one block (alice_gym.core.motion)."""
 
 from __future__ import annotations
 
@@ -9,9 +9,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from alice_gym.errors import ConfigurationError
-from alice_gym.motion import Obstacles, move_object, segment_poses
-from alice_gym.workspace import Workspace, configuration_problems
+from alice_gym.core.errors import ConfigurationError
+from alice_gym.core.motion import Obstacles, move_object, segment_poses
+from alice_gym.core.workspace import Workspace, configuration_problems
 
 WS = Workspace()
 BLOCK = np.array([0.08, 0.05])

@@ -8,11 +8,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from alice_gym import scenarios
-from alice_gym.demonstration import Demonstration
-from alice_gym.errors import DemonstrationError, WorkspaceError
-from alice_gym.polhemus import read_liberty, write_liberty
-from alice_gym.workspace import Workspace
+from alice_gym.core import scenarios
+from alice_gym.core.demonstration import Demonstration
+from alice_gym.core.errors import DemonstrationError, WorkspaceError
+from alice_gym.core.polhemus import read_liberty, write_liberty
+from alice_gym.core.workspace import Workspace
 
 
 def write(tmp_path: Path, text: str, name: str = "capture.txt") -> Path:

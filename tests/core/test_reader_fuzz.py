@@ -4,7 +4,7 @@ For arbitrary bytes, and for mutations of valid demonstration-CSV and Polhemus
 LIBERTY files (characters replaced, inserted or deleted, numbers swapped for
 hostile ones), :meth:`Demonstration.load`, :func:`read_csv`,
 :func:`read_liberty` and :func:`read_start_csv` either return a valid result
-or raise an :class:`~alice_gym.errors.AliceGymError`, within the Hypothesis
+or raise an :class:`~alice_gym.core.errors.AliceGymError`, within the Hypothesis
 deadline; no other exception type escapes.  A demonstration that loads also
 goes through :func:`extract_subgoals`, which must not fail on it.
 """
@@ -23,11 +23,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from alice_gym.demonstration import Demonstration, read_csv, read_start_csv
-from alice_gym.errors import AliceGymError
-from alice_gym.numeric import MAX_ANGLE, MAX_COORDINATE
-from alice_gym.polhemus import read_liberty
-from alice_gym.subgoals import extract_subgoals
+from alice_gym.core.demonstration import Demonstration, read_csv, read_start_csv
+from alice_gym.core.errors import AliceGymError
+from alice_gym.core.numeric import MAX_ANGLE, MAX_COORDINATE
+from alice_gym.core.polhemus import read_liberty
+from alice_gym.core.subgoals import extract_subgoals
 
 VALID_CSV = (
     "# units: cm deg\n# footprints: red=0.10x0.08,blue=0.08x0.05\n# workspace: 0.5x0.5\n"

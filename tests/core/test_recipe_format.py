@@ -3,7 +3,7 @@
 Table-driven bad inputs through :meth:`Recipe.from_json` (files and strings) and
 :meth:`Recipe.from_dict`, and Hypothesis fuzzing: for any bytes, and for
 mutations of a valid saved recipe, the result is a valid recipe or an
-:class:`~alice_gym.errors.AliceGymError`, in bounded time and memory.
+:class:`~alice_gym.core.errors.AliceGymError`, in bounded time and memory.
 """
 
 from __future__ import annotations
@@ -24,14 +24,14 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import alice_gym
-from alice_gym.errors import AliceGymError, RecipeError
-from alice_gym.io import MAX_JSON_DEPTH
-from alice_gym.recipe import Recipe
+from alice_gym.core.errors import AliceGymError, RecipeError
+from alice_gym.core.io import MAX_JSON_DEPTH
+from alice_gym.core.recipe import Recipe
 
 
 @pytest.fixture(scope="module")
 def recipe() -> Recipe:
-    scenario = alice_gym.scenarios.load("report-run2")
+    scenario = alice_gym.core.scenarios.load("report-run2")
     subgoals = alice_gym.extract_subgoals(scenario.demonstration, granularity="coarse")
     return alice_gym.solve(
         subgoals, "red=absolute_displacement,green=relative_displacement,blue=relative_position",

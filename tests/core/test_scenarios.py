@@ -10,10 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from alice_gym import scenarios
-from alice_gym.errors import InputError
-from alice_gym.subgoals import extract_subgoals
-from alice_gym.workspace import configuration_problems, footprint_polygon
+from alice_gym.core import scenarios
+from alice_gym.core.errors import InputError
+from alice_gym.core.subgoals import extract_subgoals
+from alice_gym.core.workspace import configuration_problems, footprint_polygon
 
 NAMES = ["report-run1", "report-run2"]
 MARGIN = 0.015  # m, from the table edges and between blocks

@@ -10,12 +10,12 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from alice_gym.errors import ConfigurationError, RecipeError, WorkspaceError
-from alice_gym.metrics import parse_metrics
-from alice_gym.recipe import Recipe
-from alice_gym.solver import solve, solve_order
-from alice_gym.types import Subgoals
-from alice_gym.workspace import Workspace, configuration_problems, default_footprint
+from alice_gym.core.errors import ConfigurationError, RecipeError, WorkspaceError
+from alice_gym.core.metrics import parse_metrics
+from alice_gym.core.recipe import Recipe
+from alice_gym.core.solver import solve, solve_order
+from alice_gym.core.types import Subgoals
+from alice_gym.core.workspace import Workspace, configuration_problems, default_footprint
 
 OBJECTS = ("red", "green", "blue")
 SIZES = np.array([default_footprint(o) for o in OBJECTS])

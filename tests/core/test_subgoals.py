@@ -7,11 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from alice_gym import scenarios
-from alice_gym.demonstration import Demonstration
-from alice_gym.errors import InputError
-from alice_gym.scenarios import min_jerk
-from alice_gym.subgoals import PRESETS, critical_points_per_object, extract_subgoals
+from alice_gym.core import scenarios
+from alice_gym.core.demonstration import Demonstration
+from alice_gym.core.errors import InputError
+from alice_gym.core.scenarios import min_jerk
+from alice_gym.core.subgoals import PRESETS, critical_points_per_object, extract_subgoals
 
 RATE = 240.0
 SIGMA = 0.0008  # m, LIBERTY static accuracy

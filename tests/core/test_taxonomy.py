@@ -1,12 +1,12 @@
-"""Tests of alice_gym.taxonomy: the whole of report Table 2 (section 4.1)."""
+"""Tests of alice_gym.core.taxonomy: the whole of report Table 2 (section 4.1)."""
 
 from __future__ import annotations
 
 import pytest
 
-from alice_gym.errors import MetricSpecError
-from alice_gym.metrics import parse_metrics
-from alice_gym.taxonomy import (
+from alice_gym.core.errors import MetricSpecError
+from alice_gym.core.metrics import parse_metrics
+from alice_gym.core.taxonomy import (
     ASPECTS,
     CLASS_TABLE,
     GRANULARITIES,
