@@ -568,7 +568,7 @@ def run(
         if random_starts:
             if exposure == 0:
                 base.reset(seed=seed)
-            start_poses = base._sample_start()
+            start_poses = base.sample_start()
             base.reset(options={"imitator_start": start_poses})
         else:
             base.reset(seed=seed if exposure == 0 else None)
@@ -654,7 +654,7 @@ def run(
             if good and history:  # (without the history mechanism nothing reads it)
                 hist.extend(seq[:good], traj[: good + 1],
                             None if contexts is None else contexts[:good])  # fmt: skip
-            end = traj[done].copy() if not faulted else base._safe_poses()
+            end = traj[done].copy() if not faulted else base.safe_poses()
             value, ok = cost_of(end, targets)
             values.append(value)
             oks.append(bool(ok))

@@ -425,7 +425,7 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
                 raise ConfigurationError("; ".join(problems), argument="imitator_start")
         self.start_margin = check_range(start_margin, "start_margin", 0.0, MAX_START_MARGIN,
                                         unit="m")
-        #: random starts must admit an unobstructed imitation (see _sample_start)
+        #: random starts must admit an unobstructed imitation (see sample_start)
         self.require_feasible_start = True
         #: the variant's name: ``variant`` itself, else ``"Demo"`` or ``"TestStart"`` for the
         #: scenario's or random starts (None for a given start array)
@@ -708,8 +708,8 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
         return self._targets.copy()
 
     # ---------------------------------------------------------------- gym API
-    def _sample_start(self) -> NDArray[np.float64]:
-        """A random start from ``self.np_random``: collision-free, and feasible.
+    def sample_start(self) -> NDArray[np.float64]:
+        """``(N, 3)`` a random start from ``self.np_random``: collision-free, and feasible.
 
         Feasible means that the unobstructed targets of every sub-goal chained
         from it (:meth:`_target_chain`) keep all footprints on the table and
@@ -749,7 +749,7 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
         """TestJitter: ``base`` with each coordinate perturbed uniformly by at most
         :data:`~alice_gym.bodies.variants.JITTER_FRACTION` of its range, from ``self.np_random``.
 
-        The result is collision-free, and feasible (see :meth:`_sample_start`)
+        The result is collision-free, and feasible (see :meth:`sample_start`)
         whenever ``base`` itself is and ``require_feasible_start`` is set.
         """
         n = self.n_objects
@@ -869,7 +869,7 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
             if problems:
                 raise ConfigurationError("; ".join(problems), argument="options['imitator_start']")
         elif self.start_mode == "random":
-            start = self._sample_start()
+            start = self.sample_start()
         elif self.start_mode == "jitter":
             start = self._jitter_start(self._fixed_start)
         else:
@@ -920,7 +920,7 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
         if not np.isfinite(a).all():  # NaN or +-inf anywhere: the episode ends, nothing moves
             bad = np.flatnonzero(~np.isfinite(a)).tolist()
             return self._end_with_fault(f"non-finite action: entries {bad} are NaN or infinite",
-                                        self._safe_poses(), invalid=True, sim_steps=0)
+                                        self.safe_poses(), invalid=True, sim_steps=0)
         if a.dtype != np.float32:
             a = a.astype(np.float64)  # clip before narrowing: 1e300 is finite, clipped to the Box
         a = np.clip(a, self._action_low, self._action_high).astype(np.float32, copy=False)
@@ -935,7 +935,7 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
         except Exception as exc:  # physics blew up: never raise out of step
             fault = f"unstable: {type(exc).__name__}: {exc}"
         if fault is not None:
-            return self._end_with_fault(fault, self._safe_poses(), invalid=False,
+            return self._end_with_fault(fault, self.safe_poses(), invalid=False,
                                         sim_steps=sim_steps)
         poses = self.embodiment.object_poses()
         achieved = encode_poses(poses)
@@ -975,8 +975,11 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
         info["score"] = episode_score(self._k, self._n_subgoals)  # a fault ends the episode
         return obs, _total_reward(*errors, self.angle_weight), not truncated, truncated, info
 
-    def _safe_poses(self) -> NDArray[np.float64]:
-        """Current poses, or the sub-goal's start poses where they are not finite."""
+    def safe_poses(self) -> NDArray[np.float64]:
+        """``(N, 3)`` current object poses, or the sub-goal's start poses where they are not finite.
+
+        Safe to call after a fault (a diverged simulator): the result is always finite.
+        """
         try:
             poses = np.asarray(self.embodiment.object_poses(), dtype=np.float64)
         except Exception:
@@ -1153,7 +1156,7 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
         self._set_targets(targets)
         self._subgoal_start, self._start, self._fault = subgoal_start, start, fault
         self.achievements = achievements
-        self._last_errors = self._goal_errors(encode_poses(self._safe_poses()))
+        self._last_errors = self._goal_errors(encode_poses(self.safe_poses()))
 
     def _snapshot_properties(self, raw: Any, what: str) -> dict[str, NDArray[np.float64]] | None:
         """The checked physical properties of a snapshot's ``"variant"`` (None: the body has none)."""
@@ -1185,7 +1188,7 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
         if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 0 <= k <= k_count:
             raise InputError(f"sub-goal index {k!r} out of range 0..{k_count}", argument="k")
         t = finite_array(targets, (n, 3), "targets")
-        poses = self._safe_poses()
+        poses = self.safe_poses()
         start = (poses.copy() if subgoal_start is None
                  else finite_array(subgoal_start, (n, 3), "subgoal_start"))
         for name, value in (("targets", t), ("subgoal_start", start)):
@@ -1199,7 +1202,7 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
 
     def observe(self) -> dict[str, NDArray[np.float32]]:
         """The current observation, without stepping (e.g. after :meth:`set_state`)."""
-        return self._observation(self._safe_poses())
+        return self._observation(self.safe_poses())
 
     # -------------------------------------------------------------- render
     def render(self) -> NDArray[np.uint8] | None:

@@ -539,7 +539,7 @@ def _mechanism_episode(agent: _Agent, env: Any, seed: int, target_fns: list[Any]
             if "fault" in info:
                 faulted, fault = True, str(info["fault"])
                 break
-        value, ok = cost_of(u._safe_poses(), targets)
+        value, ok = cost_of(u.safe_poses(), targets)
         achieved += bool(ok) and not faulted
     return EpisodeResult(
         seed=seed, success=achieved == n and not faulted, subgoals_achieved=achieved,

@@ -232,7 +232,7 @@ def _execute(env: Any, actor: Any, *, video: bool, video_fps: int) -> dict[str, 
 def _summary(env: Any, recipe: Any, run: dict[str, Any], **header: Any) -> dict[str, Any]:
     """The summary dictionary of an executed imitation (``header``: source, platform, ...)."""
     achievements = {a["k"]: a for a in env.achievements}
-    final_poses = env._safe_poses()
+    final_poses = env.safe_poses()
     chain = env.target_chain
     n_sub = len(env.subgoals)
     per_subgoal = []
