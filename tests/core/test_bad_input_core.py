@@ -40,6 +40,7 @@ from alice_gym.core.numeric import (
     parse_number,
 )
 from alice_gym.core.polhemus import read_liberty
+from alice_gym.core.readers import text as reader_text
 from alice_gym.core.subgoals import extract_subgoals, motion_profile
 from alice_gym.core.types import check_poses_array
 from alice_gym.core.workspace import MAX_TABLE_SIZE, Workspace
@@ -241,7 +242,7 @@ def test_a_pipe_is_read_once(tmp_path: Path) -> None:
 
 
 def test_an_unbounded_stream_is_cut_off(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(demo_module, "MAX_FILE_BYTES", 1 << 20)
+    monkeypatch.setattr(reader_text, "MAX_FILE_BYTES", 1 << 20)
     with pytest.raises(DemonstrationError, match=r"longer than 1048576 bytes") as info:
         Demonstration.load("/dev/zero")
     assert info.value.path == "/dev/zero"
