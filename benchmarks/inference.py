@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""Accuracy of the metric inference (alice_gym.core.inference, issue 17) on the task families.
+"""Accuracy of the metric inference (alice_gym.core.inference) on the task families.
 
 1. Accuracy: for every generated task family, for 2, 3 and 5 demonstrations
    (the first K of ``demonstrations=5``, LIBERTY-level capture noise), over

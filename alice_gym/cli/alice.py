@@ -121,7 +121,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     config["generator_kwargs"] = gen_kwargs
     config["variant"] = env.variant
     inferred = getattr(env.unwrapped, "inferred_metrics", None)
-    if inferred is not None:  # --metrics infer (issue 17): config["metrics"] is the inferred spec
+    if inferred is not None:  # --metrics infer: config["metrics"] is the inferred spec
         config["metrics_inferred"] = {"spec": inferred.spec, "ambiguous": inferred.ambiguous,
                                       "n_demonstrations": inferred.n_demonstrations}
     assert record.library is not None

@@ -1,4 +1,4 @@
-"""``alice-gym infer``: infer the effect metrics from several demonstrations (issue 17).
+"""``alice-gym infer``: infer the effect metrics from several demonstrations.
 
 ::
 
