@@ -1,5 +1,5 @@
-# PPO hyperparameters in the RL Baselines3 Zoo's form (see sac.yml): complete entries (`<<:
-# *default`).
+# PPO in the RL Baselines3 Zoo's form (see sac.yml): complete entries (`<<: *default`).
+#   python -m agents.train --env ENV_ID --algo ppo --out runs/NAME
 default: &default
   policy: MultiInputPolicy
   n_timesteps: 1000000
@@ -13,11 +13,10 @@ default: &default
   n_epochs: 10
   policy_kwargs: {net_arch: [128, 128]}
 
-# Not tuned: only the smoke tests exercise it.  One measured run at command level (per_robot,
-# gamma 0.95, net [256, 256], n_steps 512; agents/NOTES.md): 95% in training at 150k, 79% at 300k.
+# The robots' wheel speeds with the defaults (not tuned; the smoke tests use it).
 Jabberwocky-Robots-v0:
   <<: *default
 
-# Not tuned (no measured run).
+# The manipulator's low level with the defaults (not tuned).
 Jabberwocky-Manipulator-v0:
   <<: *default

@@ -1,6 +1,6 @@
-# TD3 hyperparameters in the RL Baselines3 Zoo's form (see sac.yml): complete entries (`<<:
-# *default`), HER through replay_buffer_class, Gaussian exploration noise as the Zoo's
-# noise_type / noise_std (std as a fraction of the action range).
+# TD3 in the RL Baselines3 Zoo's form (see sac.yml): complete entries (`<<: *default`), HER
+# through replay_buffer_class, Gaussian exploration noise as noise_type / noise_std.
+#   python -m agents.train --env ENV_ID --algo td3 --her --out runs/NAME
 default: &default
   policy: MultiInputPolicy
   n_timesteps: 100000
@@ -16,13 +16,13 @@ default: &default
   replay_buffer_class: HerReplayBuffer
   replay_buffer_kwargs: {n_sampled_goal: 4, goal_selection_strategy: future}
 
-# Not tuned (no measured run): only the smoke tests exercise it.  Episode (granularity end): 200.
+# The robots' wheel speeds (granularity end, random starts; not tuned, the smoke tests use it).
 Jabberwocky-Robots-v0:
   <<: *default
   n_timesteps: 300000
   env_kwargs: {granularity: end, imitator_start: random}
 
-# Not tuned (no measured run).  Episode (granularity end): 1200 steps.
+# The manipulator's low level (granularity end, random starts; not tuned).
 Jabberwocky-Manipulator-v0:
   <<: *default
   n_timesteps: 1000000
