@@ -1146,16 +1146,7 @@ def parse_metrics(
 
     entries: list[tuple[str, str]]
     if isinstance(spec, Mapping):
-        entries = []
-        for key, value in spec.items():
-            if not isinstance(key, str) or not isinstance(value, str):
-                raise MetricSpecError(
-                    f"mapping must be object name -> spec text, got {key!r:.40}: {value!r:.40}",
-                    argument="metrics",
-                )
-            entries.append((key.strip(), value))
-        if not entries:
-            raise MetricSpecError("empty metric spec", argument="metrics")
+        entries = _mapping_entries(spec)
     elif isinstance(spec, str):
         text = spec.strip()
         if not text:
@@ -1172,22 +1163,48 @@ def parse_metrics(
                 )
             m = _parse_object_metric(text, combination, symmetric)
             return MetricSpec(objects, tuple(m for _ in objects))
-        entries = []
-        for part in text.split(","):
-            if not part.strip():
-                raise MetricSpecError(f"empty entry in {quote(text)}", argument="metrics")
-            if part.count("=") != 1:
-                raise MetricSpecError(
-                    f"entry {quote(part)} must read 'object=terms' "
-                    f"(objects {choices_text(objects)} or '*')",
-                    argument="metrics",
-                )
-            key, value = part.split("=")
-            entries.append((key.strip(), value))
+        entries = _text_entries(text, objects)
     else:
         raise MetricSpecError(f"must be a string, mapping or MetricSpec, got {spec!r:.60}",
                               argument="metrics")
+    return _per_object_spec(entries, objects, combination, symmetric)
 
+
+def _mapping_entries(spec: Mapping[Any, Any]) -> list[tuple[str, str]]:
+    """The ``(object or "*", terms text)`` entries of a mapping spec."""
+    entries = []
+    for key, value in spec.items():
+        if not isinstance(key, str) or not isinstance(value, str):
+            raise MetricSpecError(
+                f"mapping must be object name -> spec text, got {key!r:.40}: {value!r:.40}",
+                argument="metrics",
+            )
+        entries.append((key.strip(), value))
+    if not entries:
+        raise MetricSpecError("empty metric spec", argument="metrics")
+    return entries
+
+
+def _text_entries(text: str, objects: tuple[str, ...]) -> list[tuple[str, str]]:
+    """The ``(object or "*", terms text)`` entries of ``"object=terms,object=terms"``."""
+    entries = []
+    for part in text.split(","):
+        if not part.strip():
+            raise MetricSpecError(f"empty entry in {quote(text)}", argument="metrics")
+        if part.count("=") != 1:
+            raise MetricSpecError(
+                f"entry {quote(part)} must read 'object=terms' "
+                f"(objects {choices_text(objects)} or '*')",
+                argument="metrics",
+            )
+        key, value = part.split("=")
+        entries.append((key.strip(), value))
+    return entries
+
+
+def _per_object_spec(entries: list[tuple[str, str]], objects: tuple[str, ...],
+                     combination: str, symmetric: bool) -> MetricSpec:
+    """The :class:`MetricSpec` of per-object entries (``"*"``: the default for the rest)."""
     given: dict[str, ObjectMetric] = {}
     default: ObjectMetric | None = None
     for key, value in entries:

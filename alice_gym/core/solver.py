@@ -45,6 +45,7 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -64,6 +65,7 @@ from alice_gym.core.motion import BLOCKED_POLICIES, Move, Obstacles, move_object
 from alice_gym.core.numeric import fmt
 from alice_gym.core.recipe import Recipe
 from alice_gym.core.types import Subgoals, check_poses_array
+from alice_gym.core.validate import resolve_options
 from alice_gym.core.workspace import (
     MAX_TABLE_SIZE,
     Workspace,
@@ -71,7 +73,7 @@ from alice_gym.core.workspace import (
     validate_configuration,
 )
 
-__all__ = ["solve", "solve_order", "ideal_targets", "ideal_targets_in", "target_function",
+__all__ = ["solve", "SolveOptions", "solve_order", "ideal_targets", "ideal_targets_in", "target_function",
            "joint_similarity", "BLOCKED_POLICIES", "SOLVE_ORDERS", "SEARCH_MAX_OBJECTS"]
 
 
@@ -278,16 +280,28 @@ _Solved = tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
 SEARCH_MAX_OBJECTS = 6
 
 
-def _search_order(subgoals: Subgoals, spec: MetricSpec, start: NDArray[np.float64],
-                  sizes: NDArray[np.float64], workspace: Workspace, on_blocked: str,
-                  angle_weight: float) -> tuple[list[int], _Solved]:
+@dataclass(frozen=True)
+class _Problem:
+    """What :func:`solve` solves: the sub-goals, the parsed metrics, the imitator's start,
+    block sizes and table, the blocked-move policy and the residual's metres per radian."""
+
+    subgoals: Subgoals
+    spec: MetricSpec
+    start: NDArray[np.float64]
+    sizes: NDArray[np.float64]
+    workspace: Workspace
+    on_blocked: str
+    angle_weight: float
+
+
+def _search_order(problem: _Problem) -> tuple[list[int], _Solved]:
     """``order="search"``: the dependency order, unless another order of the objects outside
     ``relative_position`` (those keep their place at the end) blocks strictly fewer moves;
     then the order with the fewest blocked moves, the smallest total residual among those,
     the first in lexicographic order among equals."""
+    spec = problem.spec
     base = solve_order(spec, "dependency")
-    solved = _solve_sequence(subgoals, spec, start, sizes, workspace, on_blocked, angle_weight,
-                             base, use_joint=True)
+    solved = _solve_sequence(problem, base, use_joint=True)
     free = [i for i in base if not spec[i].uses_relative_position]
     tail = base[len(free):]
     if solved[4] == 0 or len(free) < 2 or len(free) > SEARCH_MAX_OBJECTS:
@@ -297,20 +311,20 @@ def _search_order(subgoals: Subgoals, spec: MetricSpec, start: NDArray[np.float6
         sequence = [*perm, *tail]
         if sequence == base:
             continue
-        candidate = _solve_sequence(subgoals, spec, start, sizes, workspace, on_blocked,
-                                    angle_weight, sequence, use_joint=True)
+        candidate = _solve_sequence(problem, sequence, use_joint=True)
         key = (candidate[4], float(np.sum(candidate[2])))
         if candidate[4] < solved[4] and (best is None or key < best[0]):
             best = (key, sequence, candidate)
     return (base, solved) if best is None else (best[1], best[2])
 
 
-def _solve_sequence(subgoals: Subgoals, spec: MetricSpec, start: NDArray[np.float64],
-                    sizes: NDArray[np.float64], workspace: Workspace, on_blocked: str,
-                    angle_weight: float, sequence: list[int], use_joint: bool) -> _Solved:
+def _solve_sequence(problem: _Problem, sequence: list[int], use_joint: bool) -> _Solved:
     """Targets, achieved poses, residuals, paths and the blocked-move count of every sub-goal,
     moving the objects one at a time in ``sequence`` (``use_joint``: the joint
     relative-position minimiser when every object is under it)."""
+    subgoals, spec, sizes, workspace = problem.subgoals, problem.spec, problem.sizes, \
+        problem.workspace
+    on_blocked, angle_weight = problem.on_blocked, problem.angle_weight
     n = len(spec.objects)
     k_count = len(subgoals)
     targets = np.zeros((k_count, n, 3))
@@ -318,7 +332,7 @@ def _solve_sequence(subgoals: Subgoals, spec: MetricSpec, start: NDArray[np.floa
     residuals = np.zeros((k_count, n))
     paths: list[tuple[NDArray[np.float64], ...]] = []
     blocked_count = 0
-    previous = start.copy()
+    previous = problem.start.copy()
     for k in range(k_count):
         model_before, model_after = subgoals.model_pair(k)
         working = previous.copy()
@@ -404,6 +418,17 @@ def _solve_footprints(footprints: ArrayLike | None, subgoals: Subgoals) -> NDArr
 MAX_ANGLE_WEIGHT = 1e6
 
 
+@dataclass(frozen=True)
+class SolveOptions:
+    """The keyword-only options of :func:`solve` (see it for their meaning)."""
+
+    footprints: ArrayLike | None = None
+    combination: str = "vector"
+    symmetric: bool = False
+    angle_weight: float = DEFAULT_ANGLE_WEIGHT
+    order: str = "dependency"
+
+
 def solve(
     subgoals: Subgoals,
     metrics: str | MetricSpec | Mapping[str, str],
@@ -411,13 +436,14 @@ def solve(
     workspace: Workspace | None = None,
     on_blocked: str = "stop",
     *,
-    footprints: ArrayLike | None = None,
-    combination: str = "vector",
-    symmetric: bool = False,
-    angle_weight: float = DEFAULT_ANGLE_WEIGHT,
-    order: str = "dependency",
+    options: SolveOptions | None = None,
+    **overrides: Any,
 ) -> Recipe:
     """Produce the embodiment-independent recipe for imitating ``subgoals``.
+
+    The keyword-only arguments below (``footprints`` to ``order``) are the fields of
+    :class:`SolveOptions`: give them one by one, or as ``options`` (a keyword given as
+    well overrides its field).
 
     Args:
         subgoals: the model's critical points (:func:`alice_gym.extract_subgoals`).
@@ -448,10 +474,8 @@ def solve(
             the dependency order is blocked; the fewest blocked moves, then the
             smallest total residual, wins).  One order serves every sub-goal.  A
             departure from the report, whose solver moves the objects in a fixed
-            order until contact: on 200 random starts of ``report-run1``
-            (``relative_displacement+rotation``, granularity ``end``) the
-            dependency order is blocked on 64, the best order on 21.  Results
-            are those of ``"dependency"`` wherever it is not blocked.
+            order until contact; results are those of ``"dependency"`` wherever it
+            is not blocked.
 
     Returns:
         A :class:`~alice_gym.core.recipe.Recipe` with ``K = len(subgoals)`` sub-goals.
@@ -462,26 +486,28 @@ def solve(
         MetricSpecError: a bad metric spec.
         WorkspaceError: the start configuration is off the table or overlapping.
     """
+    opts = resolve_options("solve", SolveOptions, options, overrides)
+    order, angle_weight = opts.order, opts.angle_weight
     _check_solve_args(subgoals, workspace, on_blocked, order, angle_weight)
     objects = tuple(subgoals.objects)
     n = len(objects)
-    spec = parse_metrics(metrics, objects, combination=combination, symmetric=symmetric)
+    spec = parse_metrics(metrics, objects, combination=opts.combination,
+                         symmetric=opts.symmetric)
     start = check_poses_array(imitator_start, n, ndim=2, argument="imitator_start")
     if workspace is None:
         workspace = subgoals.workspace or Workspace()
-    sizes = _solve_footprints(footprints, subgoals)
+    sizes = _solve_footprints(opts.footprints, subgoals)
     validate_configuration(
         start, sizes, objects, workspace, what="imitator start", argument="imitator_start"
     )
 
+    problem = _Problem(subgoals, spec, start, sizes, workspace, on_blocked, angle_weight)
     if order == "search":
-        sequence, (targets, achieved, residuals, paths, blocked_count) = _search_order(
-            subgoals, spec, start, sizes, workspace, on_blocked, angle_weight)
+        sequence, (targets, achieved, residuals, paths, blocked_count) = _search_order(problem)
     else:
         sequence = solve_order(spec, order)
         targets, achieved, residuals, paths, blocked_count = _solve_sequence(
-            subgoals, spec, start, sizes, workspace, on_blocked, angle_weight, sequence,
-            use_joint=order == "dependency")
+            problem, sequence, use_joint=order == "dependency")
     info: dict[str, Any] = {"blocked_moves": blocked_count}
     return Recipe(
         objects=objects,

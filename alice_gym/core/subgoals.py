@@ -55,6 +55,8 @@ equals it.  ``granularity="custom"`` requires both thresholds.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -62,9 +64,11 @@ from numpy.typing import NDArray
 from alice_gym.core.demonstration import Demonstration
 from alice_gym.core.errors import InputError, choices_text
 from alice_gym.core.types import Subgoals
+from alice_gym.core.validate import resolve_options
 
 __all__ = [
     "extract_subgoals",
+    "SubgoalOptions",
     "critical_points_per_object",
     "resolve_granularity",
     "motion_profile",
@@ -253,15 +257,23 @@ def _scan(values: NDArray[np.float64], threshold: float) -> list[int]:
     return out
 
 
+@dataclass(frozen=True)
+class _Thresholds:
+    """The thresholds of the event search: direction and rotation changes (degrees), speeds
+    (``None``: from the estimated noise) and the merge window (seconds)."""
+
+    direction: float
+    rotation: float
+    speed: float | None
+    angular_speed: float | None
+    merge_window: float
+
+
 def _object_events(
     demo: Demonstration,
     prof: dict[str, NDArray[np.float64]],
     i: int,
-    direction: float,
-    rotation: float,
-    speed_threshold: float | None,
-    angular_speed_threshold: float | None,
-    merge_window: float,
+    thresholds: _Thresholds,
     moving: list[tuple[int, int]] | None = None,
 ) -> list[tuple[int, int]]:
     """``(frame, kind)`` critical events of object ``i``.
@@ -269,6 +281,9 @@ def _object_events(
     The accepted translation and rotation segments (inclusive frame ranges)
     are appended to ``moving`` when it is given.
     """
+    direction, rotation = thresholds.direction, thresholds.rotation
+    speed_threshold, angular_speed_threshold = thresholds.speed, thresholds.angular_speed
+    merge_window = thresholds.merge_window
     times = demo.times
     events: list[tuple[int, int]] = []
     speed = prof["speed"][:, i]
@@ -393,8 +408,8 @@ def critical_points_per_object(
         return [np.zeros(0, dtype=np.int64) for _ in demo.objects]
     prof = motion_profile(demo, smoothing_window)
     return [
-        _merge(_object_events(demo, prof, i, direction, rotation, speed_threshold,
-                              angular_speed_threshold, merge_window),
+        _merge(_object_events(demo, prof, i, _Thresholds(direction, rotation, speed_threshold,
+                                                          angular_speed_threshold, merge_window)),
                demo.times, merge_window, demo.n_frames, keep_ends=False)
         for i in range(demo.n_objects)
     ]
@@ -434,19 +449,30 @@ def _still_poses(
     return out
 
 
+@dataclass(frozen=True)
+class SubgoalOptions:
+    """The keyword options of :func:`extract_subgoals` (see it for their meaning)."""
+
+    speed_threshold: float | None = None
+    angular_speed_threshold: float | None = None
+    smoothing_window: float = 0.15
+    merge_window: float = 0.05
+    denoise: bool = True
+
+
 def extract_subgoals(
     demo: Demonstration,
     granularity: str = "fine",
     direction_threshold: float | None = None,
     rotation_threshold: float | None = None,
     *,
-    speed_threshold: float | None = None,
-    angular_speed_threshold: float | None = None,
-    smoothing_window: float = 0.15,
-    merge_window: float = 0.05,
-    denoise: bool = True,
+    options: SubgoalOptions | None = None,
+    **overrides: Any,
 ) -> Subgoals:
     """Synchronised critical points of ``demo`` (report 9.2.1).
+
+    The keywords below are the fields of :class:`SubgoalOptions`: give them one by one,
+    or as ``options`` (a keyword given as well overrides its field).
 
     Args:
         demo: the demonstration.
@@ -470,21 +496,25 @@ def extract_subgoals(
         :class:`~alice_gym.core.types.Subgoals` with the demonstration's poses at the
         critical frames, always including the first and last frame.
     """
+    opts = resolve_options("extract_subgoals", SubgoalOptions, options, overrides)
     _check_demo(demo)
     name, direction, rotation = resolve_granularity(granularity, direction_threshold,
                                                     rotation_threshold)
-    _check_windows(smoothing_window, merge_window)
-    _check_rate_threshold("speed_threshold", speed_threshold)
-    _check_rate_threshold("angular_speed_threshold", angular_speed_threshold)
+    merge_window = opts.merge_window
+    _check_windows(opts.smoothing_window, merge_window)
+    _check_rate_threshold("speed_threshold", opts.speed_threshold)
+    _check_rate_threshold("angular_speed_threshold", opts.angular_speed_threshold)
+    denoise = opts.denoise
     if not isinstance(denoise, (bool, np.bool_)):
         raise InputError(f"must be True or False, got {denoise!r:.40}", argument="denoise")
     events: list[tuple[int, int]] = []
-    prof = motion_profile(demo, smoothing_window)
+    prof = motion_profile(demo, opts.smoothing_window)
     moving: list[list[tuple[int, int]]] = []
+    thresholds = _Thresholds(direction, rotation, opts.speed_threshold,
+                             opts.angular_speed_threshold, merge_window)
     for i in range(demo.n_objects):
         segs: list[tuple[int, int]] = []
-        obj_events = _object_events(demo, prof, i, direction, rotation, speed_threshold,
-                                    angular_speed_threshold, merge_window, segs)
+        obj_events = _object_events(demo, prof, i, thresholds, segs)
         moving.append(segs)
         if name != "end":
             events += obj_events
