@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from alice_gym.alice._checks import positive_int
 from alice_gym.alice.library import RETENTION_RULES, CorrespondenceLibrary
 from alice_gym.core.angles import angle_diff
 from alice_gym.core.errors import ConfigurationError, choices_text
@@ -36,12 +37,6 @@ from alice_gym.core.errors import ConfigurationError, choices_text
 __all__ = ["History", "HistoryMechanism", "HistoryMatches"]
 
 ValueFn = Callable[[NDArray[np.floating[Any]], NDArray[np.float64], NDArray[np.float64]], float]
-
-
-def _positive_int(value: Any, name: str, minimum: int = 1) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise ConfigurationError(f"must be an integer >= {minimum}, got {value!r}", argument=name)
-    return int(value)
 
 
 class History:
@@ -55,7 +50,7 @@ class History:
     """
 
     def __init__(self, window: int = 10000, *, continuity_atol: float = 1e-9) -> None:
-        self.window = _positive_int(window, "window")
+        self.window = positive_int(window, "window")
         atol = float(continuity_atol)
         if not math.isfinite(atol) or atol < 0:
             raise ConfigurationError(
@@ -417,8 +412,8 @@ class HistoryMechanism:
         use_context: bool = False,
         vectorized: bool = True,
     ) -> None:
-        self.max_length = _positive_int(max_length, "max_length")
-        self.min_length = _positive_int(min_length, "min_length")
+        self.max_length = positive_int(max_length, "max_length")
+        self.min_length = positive_int(min_length, "min_length")
         if self.min_length > self.max_length:
             raise ConfigurationError(
                 f"must be <= max_length ({self.max_length}), got {min_length}",
@@ -430,9 +425,9 @@ class HistoryMechanism:
                 argument="retention",
             )
         self.retention = retention
-        self.keep = _positive_int(keep, "keep")
+        self.keep = positive_int(keep, "keep")
         self.value_fn = value_fn
-        self.chunk_pairs = _positive_int(chunk_pairs, "chunk_pairs")
+        self.chunk_pairs = positive_int(chunk_pairs, "chunk_pairs")
         self.use_context = bool(use_context)
         self.vectorized = bool(vectorized)
 

@@ -53,13 +53,16 @@ import io
 import math
 import time
 import weakref
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields, replace
 from os import PathLike
-from typing import Any
+from typing import Any, cast
 
+import gymnasium as gym
 import numpy as np
 from numpy.typing import NDArray
 
+import alice_gym  # noqa: F401  (registers the environment ids that run() accepts)
+from alice_gym.alice._checks import positive_int
 from alice_gym.alice.generators import (
     GeneratingMechanism,
     Situation,
@@ -69,12 +72,18 @@ from alice_gym.alice.generators import (
 )
 from alice_gym.alice.history import History, HistoryMechanism
 from alice_gym.alice.keys import KeyBuilder
-from alice_gym.alice.library import SELECTION_CRITERIA, CorrespondenceLibrary
+from alice_gym.alice.library import (
+    SELECTION_CRITERIA,
+    ActionSequence,
+    CorrespondenceLibrary,
+    Entry,
+)
+from alice_gym.alice.protocol import ImitationEnv
 from alice_gym.core.errors import ConfigurationError, choices_text
 from alice_gym.core.io import atomic_write_text
 from alice_gym.core.solver import target_function
 
-__all__ = ["run", "Record", "EffectKey", "RECORD_COLUMNS", "EFFECT_FRAMES", "SELECTIONS"]
+__all__ = ["run", "LoopConfig", "Record", "EffectKey", "RECORD_COLUMNS", "EFFECT_FRAMES", "SELECTIONS"]
 
 #: The columns of :meth:`Record.to_csv`, in order.
 RECORD_COLUMNS = (
@@ -322,7 +331,7 @@ class EffectKey:
         return {**self.builder.to_dict(), "effect_frame": self.effect_frame}
 
 
-def default_key_builder(env: Any) -> KeyBuilder:
+def default_key_builder(env: ImitationEnv) -> KeyBuilder:
     """The model's effect only; angles weighted like the env's metric, or negligibly.
 
     With an angular metric, one radian counts ``env.angle_weight`` metres (as
@@ -334,13 +343,129 @@ def default_key_builder(env: Any) -> KeyBuilder:
                       angle_scale=float(env.angle_weight) if uses_angle else 1e-6)  # fmt: skip
 
 
-# -------------------------------------------------------------------- run
+# ------------------------------------------------------------------ config
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    """How :func:`run` runs the loop: one field per keyword of :func:`run`.
+
+    Checked on construction (the same checks and messages as :func:`run`'s
+    keywords); :func:`run` builds one from its keywords, or takes one as
+    ``config=`` (its keywords then replace fields).
+
+    Attributes:
+        exposures: how many exposures (episodes), ``>= 1``.
+        history: run the history mechanism after each exposure.
+        seed: seeds the environment's first reset and the loop's random
+            generator (passed to the mechanism as ``situation.rng``), ``>= 0``.
+        random_starts: a new random imitator start each exposure, drawn from the
+            environment's ``np_random`` (seeded by the first ``reset``).
+        threshold: the library's similarity threshold (key distance), used
+            when ``library`` is not given.
+        key_builder: which parts form the key (None: :func:`default_key_builder`).
+        effect_frame: ``"world"``, ``"imitator"`` or ``"auto"`` (``"imitator"``
+            on the robots platform, ``"world"`` elsewhere).
+        library: a library to continue (it is updated in place); None: a new one
+            with ``threshold``, ``max_sequences``, retention ``"best"``.
+        history_mechanism: None: ``HistoryMechanism(max_length=
+            max_steps_per_subgoal, retention="best", keep=max_sequences)`` valued
+            by :meth:`EffectKey.effect_value_fn`.
+        history_window: the most steps the history keeps.
+        history_max_length: the longest subsequence mined (None:
+            ``max_steps_per_subgoal``).
+        mine: after each exposure, mine the whole history window (``"all"``: new
+            entries also learn from older experience) or only subsequences that
+            end in this exposure (``"exposure"``: cheaper).
+        selection: on a hit, ``"metric"`` (evaluate every stored sequence from
+            the snapshot and take the best) or a library criterion
+            (``"shortest"``, ``"best_recent"``, ``"most_used"``, ``"random"``).
+        max_sequences: the most sequences a new library's entry keeps.
+        max_steps_per_subgoal: the longest sequence a mechanism may propose
+            (None: the environment's ``default_sequence_length``, sized per
+            platform and control level so that ``analytic`` can finish every
+            sub-goal).
+        progress: show a tqdm progress bar.
+    """
+
+    exposures: int = 10
+    history: bool = True
+    seed: int = 0
+    random_starts: bool = False
+    threshold: float = 0.02
+    key_builder: KeyBuilder | None = None
+    effect_frame: str = "auto"
+    library: CorrespondenceLibrary | None = None
+    history_mechanism: HistoryMechanism | None = None
+    history_window: int = 20000
+    history_max_length: int | None = None
+    mine: str = "all"
+    selection: str = "metric"
+    max_sequences: int = 5
+    max_steps_per_subgoal: int | None = None
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        set_field = object.__setattr__
+        set_field(self, "exposures", positive_int(self.exposures, "exposures"))
+        if self.max_steps_per_subgoal is not None:
+            set_field(self, "max_steps_per_subgoal",
+                      positive_int(self.max_steps_per_subgoal, "max_steps_per_subgoal"))
+        set_field(self, "seed", positive_int(self.seed, "seed", minimum=0))
+        if self.selection not in SELECTIONS:
+            raise ConfigurationError(
+                f"unknown selection {self.selection!r}; expected {choices_text(SELECTIONS)}",
+                argument="selection",
+            )
+        if self.mine not in MINE_MODES:
+            raise ConfigurationError(
+                f"unknown mining mode {self.mine!r}; expected {choices_text(MINE_MODES)}",
+                argument="mine",
+            )
+        if self.effect_frame not in EFFECT_FRAMES:
+            raise ConfigurationError(
+                f"unknown effect frame {self.effect_frame!r}; expected "
+                f"{choices_text(EFFECT_FRAMES)}",
+                argument="effect_frame",
+            )
+
+
+_CONFIG_FIELDS = tuple(f.name for f in fields(LoopConfig))
+
+
+class _FromConfig:
+    """The default of :func:`run`'s positional ``exposures`` and ``history``: the config's."""
+
+    def __repr__(self) -> str:
+        return "<from config>"
+
+
+_FROM_CONFIG: Any = _FromConfig()
+
+
+def _check_options(options: dict[str, Any]) -> None:
+    """Raise ``TypeError`` for a keyword of :func:`run` that is not a :class:`LoopConfig` field."""
+    for name in options:
+        if name not in _CONFIG_FIELDS:
+            raise TypeError(f"run() got an unexpected keyword argument {name!r}")
+
+
+def _loop_config(config: LoopConfig | None, options: dict[str, Any]) -> LoopConfig:
+    """``config`` (default: the defaults) with ``options`` replacing fields, checked."""
+    if config is None:
+        return LoopConfig(**options)
+    if not isinstance(config, LoopConfig):
+        raise ConfigurationError(f"must be a LoopConfig, got {config!r:.60}", argument="config")
+    return replace(config, **options) if options else config
+
+
+# --------------------------------------------------------------- the loop
 
 
 class _StepCounter:
     """A transparent proxy of the environment that counts ``step`` calls."""
 
-    def __init__(self, env: Any) -> None:
+    def __init__(self, env: ImitationEnv) -> None:
         self._env = env
         self.count = 0
         self.sim_steps = 0
@@ -355,26 +480,26 @@ class _StepCounter:
         return getattr(self._env, name)
 
 
-def _positive_int(value: Any, name: str, minimum: int = 1) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise ConfigurationError(f"must be an integer >= {minimum}, got {value!r}", argument=name)
-    return int(value)
-
-
-def _resolve_env(env: Any) -> Any:
+def _resolve_env(env: ImitationEnv | gym.Env[Any, Any] | str) -> ImitationEnv:
     if isinstance(env, str):
-        import gymnasium as gym
-
-        import alice_gym  # noqa: F401  (registers the ids)
-
-        env = gym.make(env)
+        env = gym.make(env)  # (importing alice_gym registered the ids)
     base = getattr(env, "unwrapped", env)
     for attr in ("subgoals", "metric_spec", "embodiment", "get_state", "set_state"):
         if not hasattr(base, attr):
             raise ConfigurationError(
                 f"must be a JabberwockyEnv (or its id), got {type(base).__name__}", argument="env"
             )
-    return base
+    return cast(ImitationEnv, base)
+
+
+def _resolve_generator(generator: GeneratingMechanism | str) -> GeneratingMechanism:
+    gen = get(generator) if isinstance(generator, str) else generator
+    if not isinstance(gen, GeneratingMechanism):
+        raise ConfigurationError(
+            f"must be a GeneratingMechanism or a registered name, got {generator!r:.60}",
+            argument="generator",
+        )
+    return gen
 
 
 def _check_library_keys(library: CorrespondenceLibrary, keys: EffectKey) -> None:
@@ -394,305 +519,362 @@ def _float(x: float) -> float:
     return float(x) if math.isfinite(x) else float("nan")
 
 
+@dataclass
+class _Tally:
+    """What one exposure counts, sub-goal by sub-goal."""
+
+    created: int = 0
+    modified: int = 0
+    hits: int = 0
+    gen_calls: int = 0
+    actions: int = 0
+    already: int = 0
+    env_steps: int = 0
+    sim_steps: int = 0
+    faulted: bool = False
+    values: list[float] = field(default_factory=list)
+    oks: list[bool] = field(default_factory=list)
+
+    def score(self, value: float, ok: bool) -> None:
+        """Record one sub-goal's summed metric at its end and whether it was achieved."""
+        self.values.append(value)
+        self.oks.append(ok)
+
+
+@dataclass
+class _Choice:
+    """The sequence a sub-goal executes: its library entry and stored sequence (if any)."""
+
+    entry: Entry
+    stored: ActionSequence | None
+    actions: NDArray[np.floating[Any]]
+
+
+class _Loop:
+    """One run of the loop: the environment, the mechanism, the library and the history,
+    with each sub-goal's targets and key prepared once.
+
+    :meth:`exposure` is one episode, in named steps: :meth:`_start` (the exposure),
+    :meth:`_subgoal` (the sub-goal: targets, key), :meth:`_choose` (the lookup, with
+    :meth:`_miss` / :meth:`_hit` and :meth:`_propose_better`: the proposal and the
+    update of the entry), :meth:`_execute` (the chosen sequence, into the history) and
+    :meth:`_mine` (the update from history).
+    """
+
+    def __init__(self, base: ImitationEnv, gen: GeneratingMechanism, cfg: LoopConfig) -> None:
+        self.base, self.gen, self.cfg = base, gen, cfg
+        max_steps = cfg.max_steps_per_subgoal
+        if max_steps is None:
+            max_steps = positive_int(int(getattr(base, "default_sequence_length", 40)),
+                                     "max_steps_per_subgoal")
+        self.max_steps = max_steps
+        frame = cfg.effect_frame
+        if frame == "auto":
+            frame = "imitator" if base.embodiment.name == "robots" else "world"
+        self.effect_frame = frame
+        builder = cfg.key_builder if cfg.key_builder is not None else default_key_builder(base)
+        self.keys = EffectKey(builder, frame)
+        self.n = int(base.n_objects)
+        self.uses_proprio = "proprioception" in builder.parts
+        self.proprio_dim = (int(np.size(base.embodiment.proprioception()))
+                            if self.uses_proprio else 0)  # fmt: skip
+        self.library = self._library()
+        self.history_mechanism = self._history_mechanism()
+        self.key_fn = self.keys.history_key_fn()
+        self.hist = History(cfg.history_window)
+        self.rng = np.random.default_rng(cfg.seed)
+        self.counted = _StepCounter(base)
+        spec = base.metric_spec
+        # the summed metric and the sub-goal test of one configuration, without re-validation
+        self.cost_of = spec.cost_function(base.angle_weight, base.position_tolerance,
+                                          base.angle_tolerance)  # fmt: skip
+        # stored sequences clipped to the action space once (their actions are read-only;
+        # a replaced actions array is noticed); weak keys: a sequence the library drops
+        # leaves the cache too
+        self.clipped: weakref.WeakKeyDictionary[Any, tuple[Any, NDArray[np.float32]]] = (
+            weakref.WeakKeyDictionary())
+        # each sub-goal's targets as a function of the imitator's poses, prepared once
+        self.n_sub = len(base.subgoals)
+        pairs = [base.subgoals.model_pair(k) for k in range(self.n_sub)]
+        self.target_fns = [target_function(spec, *pair) for pair in pairs]
+        self.key_fns = [self.keys.prepare(*pair) for pair in pairs]
+
+    def _library(self) -> CorrespondenceLibrary:
+        """The library to continue (checked against this run's keys) or a new one."""
+        cfg = self.cfg
+        if cfg.library is not None:
+            _check_library_keys(cfg.library, self.keys)
+            return cfg.library
+        return CorrespondenceLibrary(cfg.threshold, max_sequences=cfg.max_sequences,
+                                     selection="best_recent", retention="best",
+                                     key_config=self.keys.to_dict())  # fmt: skip
+
+    def _history_mechanism(self) -> HistoryMechanism:
+        """The given history mechanism, or one valued by the effect mismatch."""
+        cfg = self.cfg
+        if cfg.history_mechanism is not None:
+            return cfg.history_mechanism
+        return HistoryMechanism(
+            max_length=self.max_steps if cfg.history_max_length is None
+            else cfg.history_max_length,
+            retention="best", keep=self.library.max_sequences,
+            value_fn=self.keys.effect_value_fn(self.n, self.proprio_dim),
+            use_context=self.uses_proprio,
+        )
+
+    def config(self) -> dict[str, Any]:
+        """The run's configuration, as :attr:`Record.config` holds it."""
+        base, cfg = self.base, self.cfg
+        return {
+            "format": "alice-gym/alice-run", "version": 1,
+            "scenario": getattr(base, "scenario_name", None),
+            "platform": base.embodiment.name, "control": getattr(base, "control", "low"),
+            "metrics": base.metric_spec.to_string(), "granularity": base.granularity,
+            "generator": getattr(self.gen, "name", type(self.gen).__name__),
+            "exposures": cfg.exposures, "history": bool(cfg.history), "seed": cfg.seed,
+            "random_starts": bool(cfg.random_starts), "threshold": self.library.threshold,
+            "effect_frame": self.effect_frame, "key_config": self.keys.to_dict(),
+            "selection": cfg.selection, "max_sequences": self.library.max_sequences,
+            "max_steps_per_subgoal": self.max_steps, "history_window": cfg.history_window,
+            "mine": cfg.mine, "history_max_length": self.history_mechanism.max_length,
+        }  # fmt: skip
+
+    def _evaluate(self, sit: Situation, actions: NDArray[np.floating[Any]],
+                  stored: ActionSequence | None = None) -> tuple[float, bool]:
+        """The summed metric and success of ``actions`` rolled out from the snapshot."""
+        if stored is not None:
+            cached = self.clipped.get(stored)
+            if cached is None or cached[0] is not actions:
+                cached = self.clipped[stored] = (actions, clip_sequence(self.base, actions))
+            actions = cached[1]
+        # (rollout_poses counts its steps in sit.env_steps, not through env.step)
+        poses, fault = rollout_poses(self.base, sit, actions, restore=False,
+                                     clipped=stored is not None)  # fmt: skip
+        return (math.inf, False) if fault else self.cost_of(poses[-1], sit.targets)
+
+    # ------------------------------------------------------------ an exposure
+
+    def exposure(self, exposure: int) -> dict[str, Any]:
+        """Run one exposure (episode) and return its row of the record."""
+        t0 = time.perf_counter()
+        counted = self.counted
+        counted.count = counted.sim_steps = 0
+        tally = _Tally()
+        first_step = self.hist.total
+        self._start(exposure)
+        for k in range(self.n_sub):
+            self._subgoal(k, exposure, tally)
+        history_updates = self._mine(exposure, first_step)
+        tally.env_steps += counted.count
+        achieved = sum(tally.oks)
+        values = tally.values
+        return {
+            "exposure": exposure,
+            "library_size": len(self.library),
+            "created": tally.created,
+            "modified": tally.modified,
+            "history_updates": int(history_updates),
+            "hits": tally.hits,
+            "mean_metric": _float(float(np.mean(values))),
+            "final_metric": _float(values[-1]),
+            "actions": tally.actions,
+            "generator_calls": tally.gen_calls,
+            "wall_time": time.perf_counter() - t0,
+            "success": bool(achieved == self.n_sub and not tally.faulted),
+            "subgoals_achieved": achieved,
+            "env_steps": tally.env_steps,
+            "sim_steps": tally.sim_steps + counted.sim_steps,
+            "already_achieved": tally.already,
+            "subgoal_metrics": [_float(v) for v in values],
+            "subgoal_success": tally.oks,
+        }
+
+    def _start(self, exposure: int) -> None:
+        """Reset the episode: the seed on the first exposure, a random start if asked."""
+        base, seed = self.base, self.cfg.seed
+        if self.cfg.random_starts:
+            if exposure == 0:
+                base.reset(seed=seed)
+            base.reset(options={"imitator_start": base.sample_start()})
+        else:
+            base.reset(seed=seed if exposure == 0 else None)
+
+    def _subgoal(self, k: int, exposure: int, tally: _Tally) -> None:
+        """Sub-goal ``k``: its targets from the poses now, its key, the chosen sequence run."""
+        base, emb = self.base, self.base.embodiment
+        poses0 = emb.object_poses().copy()
+        targets = self.target_fns[k](poses0)
+        if tally.faulted:  # the episode ended: the rest score as if nothing moved
+            tally.score(self.cost_of(poses0, targets)[0], False)
+            return
+        base.begin_subgoal(k, targets, poses0)
+        value0, ok0 = self.cost_of(poses0, targets)
+        if ok0:  # already achieved where it starts: nothing to do, nothing to learn
+            tally.score(value0, True)
+            tally.already += 1
+            return
+        snapshot = base.get_state()
+        proprio = emb.proprioception().copy() if self.uses_proprio else None
+        key = self.key_fns[k](poses0, proprio)
+        sit = Situation(observation=base.observe(), snapshot=snapshot, subgoal=k,
+                        targets=targets, rng=self.rng, max_steps=self.max_steps)  # fmt: skip
+        choice = self._choose(key, sit, exposure, tally)
+        end = self._execute(np.asarray(choice.actions), proprio, tally)
+        value, ok = self.cost_of(end, targets)
+        tally.score(value, bool(ok))
+        if choice.stored is not None and math.isfinite(value):
+            self.library.record_use(choice.entry, choice.stored, value, ok)
+        tally.env_steps += sit.env_steps
+        tally.sim_steps += sit.sim_steps
+
+    def _choose(self, key: NDArray[np.float64], sit: Situation, exposure: int,
+                tally: _Tally) -> _Choice:
+        """The lookup: a miss creates an entry, a hit uses (and maybe modifies) one."""
+        entry = self.library.lookup(key)
+        if entry is None:
+            return self._miss(key, sit, exposure, tally)
+        return self._hit(entry, sit, exposure, tally)
+
+    def _miss(self, key: NDArray[np.float64], sit: Situation, exposure: int,
+              tally: _Tally) -> _Choice:
+        """A miss: the mechanism's proposal becomes a new entry."""
+        chosen = self.gen.propose(cast(ImitationEnv, self.counted), sit)
+        tally.gen_calls += 1
+        self.base.set_state(sit.snapshot)
+        entry = self.library.create(key, chosen, source=self.gen.name, exposure=exposure)
+        tally.created += 1
+        return _Choice(entry, entry.sequences[0], chosen)
+
+    def _hit(self, entry: Entry, sit: Situation, exposure: int, tally: _Tally) -> _Choice:
+        """A hit: the best stored sequence from the snapshot (or the library's criterion's);
+        when that is not a success, the mechanism is asked too (:meth:`_propose_better`)."""
+        tally.hits += 1
+        if self.cfg.selection == "metric":
+            cands = list(entry.sequences)
+        else:
+            cands = [self.library.use(entry, self.cfg.selection, rng=self.rng)]
+        scores = [self._evaluate(sit, c.actions, c) for c in cands]
+        i_best = min(range(len(cands)), key=lambda j: (scores[j][0], j))
+        choice = _Choice(entry, cands[i_best], cands[i_best].actions)
+        best_score, best_ok = scores[i_best]
+        if not best_ok:  # the entry may be improvable
+            choice = self._propose_better(choice, best_score, sit, exposure, tally)
+        self.base.set_state(sit.snapshot)
+        return choice
+
+    def _propose_better(self, choice: _Choice, best_score: float, sit: Situation,
+                        exposure: int, tally: _Tally) -> _Choice:
+        """The proposal from the best stored sequence as a warm start; the entry is
+        modified if the proposal scores better from the same snapshot."""
+        sit.warm_start = np.asarray(choice.actions, dtype=np.float32)[: self.max_steps]
+        proposal = self.gen.propose(cast(ImitationEnv, self.counted), sit)
+        tally.gen_calls += 1
+        p_score, _ = self._evaluate(sit, proposal)
+        entry = choice.entry
+        if p_score < best_score and self.library.modify(entry, proposal, self.gen.name,
+                                                        exposure=exposure):
+            tally.modified += 1
+            idx = entry.find(proposal)
+            stored = None if idx is None else entry.sequences[idx]
+            return _Choice(entry, stored, np.asarray(proposal))
+        return choice
+
+    def _execute(self, seq: NDArray[Any], proprio: NDArray[np.float64] | None,
+                 tally: _Tally) -> NDArray[np.float64]:
+        """Execute ``seq`` with ``env.step``, recording every step into the history in one
+        block; the object poses at the end (the last valid ones after a fault)."""
+        base, emb = self.base, self.base.embodiment
+        traj = np.empty((len(seq) + 1, self.n, 3))
+        traj[0] = emb.object_poses()
+        contexts = np.empty((len(seq), self.proprio_dim)) if self.uses_proprio else None
+        done = 0
+        for a in seq:
+            if contexts is not None:
+                contexts[done] = proprio
+            info = base.step(a)[4]
+            tally.sim_steps += int(info.get("sim_steps", 1))
+            traj[done + 1] = emb.object_poses()
+            done += 1
+            if "fault" in info:
+                tally.faulted = True
+                break
+            if self.uses_proprio:
+                proprio = emb.proprioception()
+        good = done - int(tally.faulted)  # the steps that ended well
+        if not np.isfinite(traj[1 : good + 1]).all():  # (the environment reports it first)
+            finite = np.isfinite(traj[1 : good + 1]).all(axis=(1, 2))
+            tally.faulted, good = True, int(np.argmin(finite))
+        tally.env_steps += done
+        tally.actions += done
+        if good and self.cfg.history:  # (without the history mechanism nothing reads it)
+            self.hist.extend(seq[:good], traj[: good + 1],
+                             None if contexts is None else contexts[:good])  # fmt: skip
+        return traj[done].copy() if not tally.faulted else base.safe_poses()
+
+    def _mine(self, exposure: int, first_step: int) -> int:
+        """The update from history: subsequences whose effect matches an entry's key."""
+        if not (self.cfg.history and len(self.hist) > 0):
+            return 0
+        since = None if self.cfg.mine == "all" else first_step
+        return int(self.history_mechanism.mine(self.hist, self.library, self.key_fn,
+                                               exposure=exposure, since=since))
+
+
 def run(
-    env: Any,
+    env: ImitationEnv | gym.Env[Any, Any] | str,
     generator: GeneratingMechanism | str,
-    exposures: int = 10,
-    history: bool = True,
+    exposures: int = _FROM_CONFIG,
+    history: bool = _FROM_CONFIG,
     *,
-    seed: int = 0,
-    random_starts: bool = False,
-    threshold: float = 0.02,
-    key_builder: KeyBuilder | None = None,
-    effect_frame: str = "auto",
-    library: CorrespondenceLibrary | None = None,
-    history_mechanism: HistoryMechanism | None = None,
-    history_window: int = 20000,
-    history_max_length: int | None = None,
-    mine: str = "all",
-    selection: str = "metric",
-    max_sequences: int = 5,
-    max_steps_per_subgoal: int | None = None,
-    progress: bool = True,
+    config: LoopConfig | None = None,
+    **options: Any,
 ) -> Record:
     """Expose the imitator to the demonstration ``exposures`` times (the ALICE loop).
 
     Args:
         env: a :class:`~alice_gym.bodies.env.JabberwockyEnv` (wrappers are looked
-            through) or a registered id such as ``"Jabberwocky-Robots-v0"``.
+            through; any :class:`~alice_gym.alice.protocol.ImitationEnv`) or a
+            registered id such as ``"Jabberwocky-Robots-v0"``.
         generator: a :class:`GeneratingMechanism` or a registered name
             (:func:`alice_gym.alice.generators.get`).
-        exposures: how many exposures (episodes).
-        history: run the history mechanism after each exposure.
-        seed: seeds the environment's first reset and the loop's random
-            generator (passed to the mechanism as ``situation.rng``).
-        random_starts: a new random imitator start each exposure, drawn from the
-            environment's ``np_random`` (seeded by the first ``reset``).
-        threshold: the library's similarity threshold (key distance), used
-            when ``library`` is not given.
-        key_builder: which parts form the key (default:
-            :func:`default_key_builder`).
-        effect_frame: ``"world"``, ``"imitator"`` or ``"auto"`` (``"imitator"``
-            on the robots platform, ``"world"`` elsewhere).
-        library: a library to continue (default: a new one with ``threshold``,
-            ``max_sequences``, retention ``"best"``).
-        history_mechanism: default: ``HistoryMechanism(max_length=
-            max_steps_per_subgoal, retention="best", keep=max_sequences)`` valued by
-            :meth:`EffectKey.effect_value_fn`.
-        history_window: the most steps the history keeps.
-        history_max_length: the longest subsequence mined (default
-            ``max_steps_per_subgoal``).
-        mine: after each exposure, mine the whole history window (``"all"``: new
-            entries also learn from older experience) or only subsequences that
-            end in this exposure (``"exposure"``: cheaper).
-        selection: on a hit, ``"metric"`` (evaluate every stored sequence from
-            the snapshot and take the best) or a library criterion
-            (``"shortest"``, ``"best_recent"``, ``"most_used"``, ``"random"``).
-        max_sequences: the most sequences a new library's entry keeps.
-        max_steps_per_subgoal: the longest sequence a mechanism may propose
-            (default: the environment's ``default_sequence_length``, sized per
-            platform and control level so that ``analytic`` can finish every
-            sub-goal).
-        progress: show a tqdm progress bar.
+        exposures: how many exposures (episodes); default 10 (or ``config``'s).
+        history: run the history mechanism after each exposure; default True
+            (or ``config``'s).
+        config: the loop's settings (:class:`LoopConfig`; default: its defaults).
+        **options: any field of :class:`LoopConfig` (``seed``, ``random_starts``,
+            ``threshold``, ``key_builder``, ``effect_frame``, ``library``,
+            ``history_mechanism``, ``history_window``, ``history_max_length``,
+            ``mine``, ``selection``, ``max_sequences``, ``max_steps_per_subgoal``,
+            ``progress``), replacing ``config``'s.
 
     Returns:
         The :class:`Record` (rows, the final library and the configuration).
+
+    Raises:
+        TypeError: an option that is not a field of :class:`LoopConfig`.
+        ConfigurationError: a bad environment, mechanism or setting (naming it).
     """
+    given = dict(options)
+    for name, value in (("exposures", exposures), ("history", history)):
+        if value is not _FROM_CONFIG:
+            given[name] = value
+    _check_options(given)
     base = _resolve_env(env)
-    exposures = _positive_int(exposures, "exposures")
-    if max_steps_per_subgoal is None:
-        max_steps_per_subgoal = int(getattr(base, "default_sequence_length", 40))
-    max_steps = _positive_int(max_steps_per_subgoal, "max_steps_per_subgoal")
-    seed = _positive_int(seed, "seed", minimum=0)
-    if selection not in SELECTIONS:
-        raise ConfigurationError(
-            f"unknown selection {selection!r}; expected {choices_text(SELECTIONS)}",
-            argument="selection",
-        )
-    gen = get(generator) if isinstance(generator, str) else generator
-    if not isinstance(gen, GeneratingMechanism):
-        raise ConfigurationError(
-            f"must be a GeneratingMechanism or a registered name, got {generator!r:.60}",
-            argument="generator",
-        )
-    if mine not in MINE_MODES:
-        raise ConfigurationError(
-            f"unknown mining mode {mine!r}; expected {choices_text(MINE_MODES)}", argument="mine"
-        )
-    if effect_frame not in EFFECT_FRAMES:
-        raise ConfigurationError(
-            f"unknown effect frame {effect_frame!r}; expected {choices_text(EFFECT_FRAMES)}",
-            argument="effect_frame",
-        )
-    if effect_frame == "auto":
-        effect_frame = "imitator" if base.embodiment.name == "robots" else "world"
-    builder = key_builder if key_builder is not None else default_key_builder(base)
-    keys = EffectKey(builder, effect_frame)
-    n = int(base.n_objects)
-    uses_proprio = "proprioception" in builder.parts
-    proprio_dim = int(np.size(base.embodiment.proprioception())) if uses_proprio else 0
-    if library is not None:
-        _check_library_keys(library, keys)
-    else:
-        library = CorrespondenceLibrary(threshold, max_sequences=max_sequences,
-                                        selection="best_recent", retention="best",
-                                        key_config=keys.to_dict())  # fmt: skip
-    if history_mechanism is None:
-        history_mechanism = HistoryMechanism(
-            max_length=max_steps if history_max_length is None else history_max_length,
-            retention="best", keep=library.max_sequences,
-            value_fn=keys.effect_value_fn(n, proprio_dim), use_context=uses_proprio,
-        )
-    key_fn = keys.history_key_fn()
-    hist = History(history_window)
-    rng = np.random.default_rng(seed)
-    counted = _StepCounter(base)
-    emb = base.embodiment
-    spec = base.metric_spec
-    n_sub = len(base.subgoals)
-    pos_tol, ang_tol = base.position_tolerance, base.angle_tolerance
-    w_angle = base.angle_weight
-    config = {
-        "format": "alice-gym/alice-run", "version": 1,
-        "scenario": getattr(base, "scenario_name", None),
-        "platform": emb.name, "control": getattr(base, "control", "low"),
-        "metrics": spec.to_string(), "granularity": base.granularity,
-        "generator": getattr(gen, "name", type(gen).__name__), "exposures": exposures,
-        "history": bool(history), "seed": seed, "random_starts": bool(random_starts),
-        "threshold": library.threshold, "effect_frame": effect_frame,
-        "key_config": keys.to_dict(), "selection": selection,
-        "max_sequences": library.max_sequences, "max_steps_per_subgoal": max_steps,
-        "history_window": history_window, "mine": mine,
-        "history_max_length": history_mechanism.max_length,
-    }  # fmt: skip
-    record = Record(library=library, config=config)
-
-    # the summed metric and the sub-goal test of one configuration, without re-validation
-    cost_of = spec.cost_function(w_angle, pos_tol, ang_tol)
-
-    # stored sequences clipped to the action space once (their actions are read-only;
-    # a replaced actions array is noticed); weak keys: a sequence the library drops
-    # leaves the cache too
-    clipped: weakref.WeakKeyDictionary[Any, tuple[Any, NDArray[np.float32]]] = (
-        weakref.WeakKeyDictionary())
-
-    def evaluate(sit: Situation, actions: NDArray[np.floating[Any]], stored: Any = None
-                 ) -> tuple[float, bool]:  # fmt: skip
-        if stored is not None:
-            cached = clipped.get(stored)
-            if cached is None or cached[0] is not actions:
-                cached = clipped[stored] = (actions, clip_sequence(base, actions))
-            actions = cached[1]
-        # (rollout_poses counts its steps in sit.env_steps, not through env.step)
-        poses, fault = rollout_poses(base, sit, actions, restore=False,
-                                     clipped=stored is not None)  # fmt: skip
-        return (math.inf, False) if fault else cost_of(poses[-1], sit.targets)
-
-    # each sub-goal's targets as a function of the imitator's poses, prepared once
-    target_fns = [target_function(spec, *base.subgoals.model_pair(k)) for k in range(n_sub)]
-    key_fns = [keys.prepare(*base.subgoals.model_pair(k)) for k in range(n_sub)]
+    cfg = _loop_config(config, given)
+    loop = _Loop(base, _resolve_generator(generator), cfg)
+    record = Record(library=loop.library, config=loop.config())
     bar = None
-    if progress:
+    if cfg.progress:
         from tqdm.auto import tqdm
 
-        bar = tqdm(total=exposures, desc=f"ALICE {config['generator']}", unit="exposure")
-    start_poses = None
-    for exposure in range(exposures):
-        t0 = time.perf_counter()
-        counted.count = counted.sim_steps = 0
-        env_steps = sim_steps = 0
-        created = modified = hits = gen_calls = actions_done = already = 0
-        values: list[float] = []
-        oks: list[bool] = []
-        first_step = hist.total
-        if random_starts:
-            if exposure == 0:
-                base.reset(seed=seed)
-            start_poses = base.sample_start()
-            base.reset(options={"imitator_start": start_poses})
-        else:
-            base.reset(seed=seed if exposure == 0 else None)
-        faulted = False
-        for k in range(n_sub):
-            poses0 = emb.object_poses().copy()
-            targets = target_fns[k](poses0)
-            if faulted:  # the episode ended: the rest score as if nothing moved
-                values.append(cost_of(poses0, targets)[0])
-                oks.append(False)
-                continue
-            base.begin_subgoal(k, targets, poses0)
-            value0, ok0 = cost_of(poses0, targets)
-            if ok0:  # already achieved where it starts: nothing to do, nothing to learn
-                values.append(value0)
-                oks.append(True)
-                already += 1
-                continue
-            snapshot = base.get_state()
-            proprio = emb.proprioception().copy() if uses_proprio else None
-            key = key_fns[k](poses0, proprio)
-            sit = Situation(observation=base.observe(), snapshot=snapshot, subgoal=k,
-                            targets=targets, rng=rng, max_steps=max_steps)  # fmt: skip
-            entry = library.lookup(key)
-            chosen: NDArray[np.floating[Any]]
-            seq_obj = None
-            if entry is None:
-                chosen = gen.propose(counted, sit)
-                gen_calls += 1
-                base.set_state(snapshot)
-                entry = library.create(key, chosen, source=gen.name, exposure=exposure)
-                seq_obj = entry.sequences[0]
-                created += 1
-            else:
-                hits += 1
-                if selection == "metric":
-                    cands = list(entry.sequences)
-                else:
-                    cands = [library.use(entry, selection, rng=rng)]
-                scores = [evaluate(sit, c.actions, c) for c in cands]
-                i_best = min(range(len(cands)), key=lambda j: (scores[j][0], j))
-                seq_obj = cands[i_best]
-                chosen = seq_obj.actions
-                best_score, best_ok = scores[i_best]
-                if not best_ok:  # the entry may be improvable: ask the mechanism too,
-                    # from the best stored sequence as a starting point
-                    sit.warm_start = np.asarray(chosen, dtype=np.float32)[:max_steps]
-                    proposal = gen.propose(counted, sit)
-                    gen_calls += 1
-                    p_score, _ = evaluate(sit, proposal)
-                    if p_score < best_score and library.modify(
-                        entry, proposal, gen.name, exposure=exposure
-                    ):
-                        modified += 1
-                        idx = entry.find(proposal)
-                        seq_obj = None if idx is None else entry.sequences[idx]
-                        chosen = np.asarray(proposal)
-                base.set_state(snapshot)
-            # execute, recording every step into the history in one block
-            seq = np.asarray(chosen)
-            traj = np.empty((len(seq) + 1, n, 3))
-            traj[0] = emb.object_poses()
-            contexts = np.empty((len(seq), proprio_dim)) if uses_proprio else None
-            done = 0
-            for a in seq:
-                if contexts is not None:
-                    contexts[done] = proprio
-                info = base.step(a)[4]
-                sim_steps += int(info.get("sim_steps", 1))
-                traj[done + 1] = emb.object_poses()
-                done += 1
-                if "fault" in info:
-                    faulted = True
-                    break
-                if uses_proprio:
-                    proprio = emb.proprioception()
-            good = done - int(faulted)  # the steps that ended well
-            if not np.isfinite(traj[1 : good + 1]).all():  # (the environment reports it first)
-                finite = np.isfinite(traj[1 : good + 1]).all(axis=(1, 2))
-                faulted, good = True, int(np.argmin(finite))
-            env_steps += done
-            actions_done += done
-            if good and history:  # (without the history mechanism nothing reads it)
-                hist.extend(seq[:good], traj[: good + 1],
-                            None if contexts is None else contexts[:good])  # fmt: skip
-            end = traj[done].copy() if not faulted else base.safe_poses()
-            value, ok = cost_of(end, targets)
-            values.append(value)
-            oks.append(bool(ok))
-            if seq_obj is not None and math.isfinite(value):
-                library.record_use(entry, seq_obj, value, ok)
-            env_steps += sit.env_steps
-            sim_steps += sit.sim_steps
-        history_updates = 0
-        if history and len(hist) > 0:
-            history_updates = history_mechanism.mine(hist, library, key_fn, exposure=exposure,
-                                                     since=None if mine == "all" else first_step)  # fmt: skip
-        env_steps += counted.count
-        achieved = sum(oks)
-        row = {
-            "exposure": exposure,
-            "library_size": len(library),
-            "created": created,
-            "modified": modified,
-            "history_updates": int(history_updates),
-            "hits": hits,
-            "mean_metric": _float(float(np.mean(values))),
-            "final_metric": _float(values[-1]),
-            "actions": actions_done,
-            "generator_calls": gen_calls,
-            "wall_time": time.perf_counter() - t0,
-            "success": bool(achieved == n_sub and not faulted),
-            "subgoals_achieved": achieved,
-            "env_steps": env_steps,
-            "sim_steps": sim_steps + counted.sim_steps,
-            "already_achieved": already,
-            "subgoal_metrics": [_float(v) for v in values],
-            "subgoal_success": oks,
-        }
+        bar = tqdm(total=cfg.exposures, desc=f"ALICE {record.config['generator']}",
+                   unit="exposure")  # fmt: skip
+    for exposure in range(cfg.exposures):
+        row = loop.exposure(exposure)
         record.rows.append(row)
         if bar is not None:
-            bar.set_postfix(library=len(library), metric=f"{row['mean_metric']:.4f}")
+            bar.set_postfix(library=len(loop.library), metric=f"{row['mean_metric']:.4f}")
             bar.update(1)
     if bar is not None:
         bar.close()
     return record
-
