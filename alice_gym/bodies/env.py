@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, SupportsFloat
 
@@ -31,7 +32,7 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import ArrayLike, NDArray
 
-from alice_gym.bodies.commands import CommandLayer, make_command_layer
+from alice_gym.bodies.commands import CommandLayer
 from alice_gym.bodies.embodiment import (
     Embodiment,
     check_range,
@@ -43,6 +44,7 @@ from alice_gym.bodies.embodiment import (
 from alice_gym.bodies.render import (
     DEFAULT_PIXEL_SIZE,
     PixelObserver,
+    TopDownRenderer,
     check_obs_mode,
     check_pixel_size,
     observation_space,
@@ -64,7 +66,7 @@ from alice_gym.core.taxonomy import classify
 from alice_gym.core.types import Scenario, Subgoals, check_poses_array
 from alice_gym.core.workspace import Workspace, configuration_problems
 
-__all__ = ["JabberwockyEnv", "encode_poses", "decode_poses", "GRANULARITIES"]
+__all__ = ["JabberwockyEnv", "EnvOptions", "encode_poses", "decode_poses", "GRANULARITIES"]
 
 START_MODES = ("scenario", "random")
 #: Keys :meth:`JabberwockyEnv.reset` accepts in ``options``.
@@ -252,6 +254,51 @@ def _count_scenario(scenario: Any, *, required: bool) -> Any:
     return loader(str(family), n_objects=count, **params)
 
 
+@dataclass(frozen=True)
+class EnvOptions:
+    """The keyword arguments every environment takes, with their defaults (the platforms'
+    class docstrings document them under Arguments).
+
+    Each is checked where the environment uses it, so the errors name the argument
+    as before; :meth:`of` rejects a keyword that is none of these.
+    """
+
+    scenario: str | Path | Scenario = "report-run1"
+    metrics: str | MetricSpec | None = None
+    granularity: str | None = None
+    imitator_start: str | NDArray[np.floating[Any]] | None = None
+    position_tolerance: float = 0.01
+    angle_tolerance: float = math.radians(5.0)
+    max_episode_steps: int | None = None
+    render_mode: str | None = None
+    angle_weight: float | None = None
+    obs_mode: str = "state"
+    pixel_size: int | tuple[int, int] = DEFAULT_PIXEL_SIZE
+    variant: str | None = None
+
+    @classmethod
+    def of(cls, owner: str, **kwargs: Any) -> EnvOptions:
+        """The options from keyword arguments; ``owner`` (the class being built) names the
+        constructor in the error.
+
+        Raises:
+            TypeError: a keyword that is not a field, worded as Python words it for a
+                constructor (``RobotsEnv.__init__() got an unexpected keyword argument 'x'``).
+        """
+        names = {f.name for f in fields(cls)}
+        for key in kwargs:
+            if key not in names:
+                raise TypeError(f"{owner}.__init__() got an unexpected keyword argument {key!r}")
+        return cls(**kwargs)
+
+    def init_kwargs(self, order: tuple[str, ...], **own: Any) -> dict[str, Any]:
+        """The constructor's keyword arguments: these options and the platform's ``own``,
+        in ``order`` (the same objects, not copies)."""
+        values = {f.name: getattr(self, f.name) for f in fields(self)}
+        values.update(own)
+        return {name: values[name] for name in order}
+
+
 class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]]):
     """Base class; see :class:`~alice_gym.bodies.manipulator.env.ManipulatorEnv` and
     :class:`~alice_gym.bodies.robots.env.RobotsEnv` for the tabled documentation."""
@@ -260,7 +307,12 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
     observation_space: spaces.Dict  # type: ignore[assignment]
     action_space: spaces.Box  # type: ignore[assignment]
     embodiment: Any
+    #: the constructor's keyword arguments (pickling rebuilds the environment from them)
     _init_kwargs: dict[str, Any]
+    #: the body's command layer at ``control="commands"`` (:mod:`alice_gym.bodies.commands`)
+    command_layer_class: Callable[[Any], CommandLayer]
+    #: the body's top-down renderer for pixel observations (:mod:`alice_gym.bodies.render`)
+    renderer_class: Callable[[Any, tuple[int, int]], TopDownRenderer]
     #: per sub-goal step allowance used for the default ``max_episode_steps``
     steps_per_subgoal: int = 200
     #: per sub-goal command allowance at ``control="commands"`` (see :meth:`_commands_per_subgoal`)
@@ -269,35 +321,27 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
 
     def __init__(
         self,
-        scenario: str | Path | Scenario = "report-run1",
-        metrics: str | MetricSpec | None = None,
-        granularity: str | None = None,
-        imitator_start: str | NDArray[np.floating[Any]] | None = None,
-        position_tolerance: float = 0.01,
-        angle_tolerance: float = math.radians(5.0),
-        max_episode_steps: int | None = None,
-        render_mode: str | None = None,
+        options: EnvOptions,
         *,
         embodiment_factory: Callable[[tuple[str, ...], NDArray[np.float64], Workspace], Embodiment],
-        angle_weight: float | None = None,
         start_margin: float = 0.02,
         commands: bool = False,
-        variant: str | None = None,
-        obs_mode: str = "state",
-        pixel_size: int | tuple[int, int] = DEFAULT_PIXEL_SIZE,
     ) -> None:
+        """Build the environment from the shared ``options``; the platform's class gives the
+        ``embodiment_factory`` and whether it acts through its command layer (``commands``)."""
+        o = options
         # Each step checks its own arguments, in this order, and sets its attributes.
-        self._setup_rendering(obs_mode, pixel_size, render_mode)
-        self._setup_tolerances(position_tolerance, angle_tolerance, angle_weight)
-        resolved = _resolve_scenario(scenario)
-        variant = check_variant(variant)
-        imitator_start = self._setup_variant(variant, imitator_start)  # a conflict raises
-        source, resolved = self._count_variant(scenario, variant, resolved)
+        self._setup_rendering(o.obs_mode, o.pixel_size, o.render_mode)
+        self._setup_tolerances(o.position_tolerance, o.angle_tolerance, o.angle_weight)
+        resolved = _resolve_scenario(o.scenario)
+        variant = check_variant(o.variant)
+        imitator_start = self._setup_variant(variant, o.imitator_start)  # a conflict raises
+        source, resolved = self._count_variant(o.scenario, variant, resolved)
         start, intended, default_granularity = self._setup_demonstration(resolved)
-        self._setup_subgoals(granularity, default_granularity)
-        self._setup_metrics(metrics, intended, source)
+        self._setup_subgoals(o.granularity, default_granularity)
+        self._setup_metrics(o.metrics, intended, source)
         self._setup_start(variant, imitator_start, start, start_margin)
-        self._setup_episode_length(commands, max_episode_steps)
+        self._setup_episode_length(commands, o.max_episode_steps)
         self._setup_embodiment(embodiment_factory)
         self._setup_properties(variant)
         self._setup_action_space()
@@ -470,7 +514,7 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
         #: the command layer at ``control="commands"`` (one command per step), else None
         self.command_layer: CommandLayer | None = None
         if self._commands:
-            self.command_layer = make_command_layer(self.embodiment)
+            self.command_layer = self.command_layer_class(self.embodiment)
             low, high = self.command_layer.low, self.command_layer.high
         else:
             low = np.asarray(self.embodiment.action_low, dtype=np.float32)
@@ -500,7 +544,8 @@ class JabberwockyEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]
             }
         ), self.obs_mode, self.pixel_size)
         if self.obs_mode != "state":  # the renderer itself is made at the first observation
-            self._pixels = PixelObserver(self.embodiment, self.obs_mode, self.pixel_size)
+            self._pixels = PixelObserver(self.embodiment, self.obs_mode, self.pixel_size,
+                                         self.renderer_class)
         return len(p_low)
 
     def _setup_step_caches(self, n_prop: int) -> None:

@@ -10,11 +10,14 @@ part of :meth:`~alice_gym.bodies.env.JabberwockyEnv.get_state`.
 |---|---|---|
 | ``"Demo"`` | nothing: the demonstration's imitator start (the default) | - |
 | ``"TestStart"`` | a random collision-free, feasible start per episode (``imitator_start="random"``) | the table, :data:`~alice_gym.bodies.env.JabberwockyEnv.start_margin` from its edges |
-| ``"TestFootprint"`` | block sizes per episode (manipulator: each side of each block; robots: the side of all robots) | sides x :data:`FOOTPRINT_SCALE` (manipulator), :data:`ROBOT_SIZE` m (robots) |
-| ``"TestDynamics"`` | masses and frictions per episode (manipulator: block masses and sliding frictions, the table's friction; robots: masses, wheel grip and body friction) | masses x :data:`MASS_SCALE` (log-uniform); see :data:`DYNAMICS_RANGES` |
+| ``"TestFootprint"`` | block sizes per episode (manipulator: each side of each block; robots: the side of all robots) | sides x :data:`~alice_gym.bodies.manipulator.variants.FOOTPRINT_SCALE` (manipulator), :data:`~alice_gym.bodies.robots.variants.ROBOT_SIZE` m (robots) |
+| ``"TestDynamics"`` | masses and frictions per episode (manipulator: block masses and sliding frictions, the table's friction; robots: masses, wheel grip and body friction) | masses x :data:`MASS_SCALE` (log-uniform); see each body's ``DYNAMICS_RANGES`` (:mod:`alice_gym.bodies.manipulator.variants`, :mod:`alice_gym.bodies.robots.variants`) |
 | ``"TestJitter"`` | the demonstration's imitator start perturbed per episode | each of x, y, theta by at most :data:`JITTER_FRACTION` (5%) of its range (table width, height, 2 pi) |
 | ``"TestCount"`` | another number of blocks: the scenario's family at N + 1 blocks (N - 1 at the family's maximum), fixed at construction | the family's ``n_objects`` range |
 | ``"TestAll"`` | TestStart (which subsumes TestJitter), TestFootprint, TestDynamics, and TestCount where the family allows it | as above |
+
+Each body's folder holds its ranges and its draw (``variants.py``:
+``draw_properties``); this module holds what the variants share.
 
 Draw order within one ``reset``: footprints, then dynamics, then the start,
 so that a start is always checked against the footprints of its episode.
@@ -30,10 +33,7 @@ from alice_gym.core.errors import ConfigurationError, choices_text
 __all__ = [
     "VARIANTS",
     "VARIANT_ASPECTS",
-    "FOOTPRINT_SCALE",
-    "ROBOT_SIZE",
     "MASS_SCALE",
-    "DYNAMICS_RANGES",
     "JITTER_FRACTION",
     "START_VARIANTS",
     "check_variant",
@@ -59,25 +59,9 @@ VARIANT_ASPECTS: dict[str, frozenset[str]] = {
 START_VARIANTS = {"Demo": "scenario", "TestStart": "random", "TestJitter": "scenario",
                   "TestAll": "random"}
 
-#: TestFootprint (manipulator): each side of each block is scaled by a factor drawn
-#: uniformly from this range (its mass follows, at the same density).
-FOOTPRINT_SCALE = (0.75, 1.25)
-#: TestFootprint (robots): the side of the (square) robots in metres, uniform.  At most
-#: 5 cm, so that a robot always lies within its block's footprint (at least 5 cm wide),
-#: against which starts and targets are checked.
-ROBOT_SIZE = (0.03, 0.05)
 #: TestDynamics: every block's (robot's) mass is its default times a factor drawn
 #: log-uniformly from this range.
 MASS_SCALE = (0.5, 2.0)
-#: TestDynamics: the other drawn quantities (uniform), per platform: name -> (low, high).
-#: Manipulator: ``block_friction`` (per block) and ``table_friction`` are MuJoCo sliding
-#: friction coefficients (a contact uses the larger of its two geoms'; defaults 0.45
-#: and 0.5).  Robots: ``wheel_friction`` (per robot; traction ``mu m g``, default 0.8)
-#: and ``body_friction`` (per robot, robot-robot and robot-edge contacts, default 0.3).
-DYNAMICS_RANGES: dict[str, dict[str, tuple[float, float]]] = {
-    "manipulator": {"block_friction": (0.3, 0.9), "table_friction": (0.3, 0.9)},
-    "robots": {"wheel_friction": (0.5, 1.0), "body_friction": (0.1, 0.6)},
-}
 #: TestJitter: the largest perturbation of each start coordinate, as a fraction of
 #: its range (x: the table's width, y: its height, theta: 2 pi).
 JITTER_FRACTION = 0.05

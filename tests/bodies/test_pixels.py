@@ -46,8 +46,8 @@ def test_state_mode_is_the_default_and_never_renders(env_id, monkeypatch):
     def no_render(*args, **kwargs):
         raise AssertionError("state mode must not render")
 
-    monkeypatch.setattr(pixels_module, "make_renderer", no_render)
     env = _make(env_id)
+    monkeypatch.setattr(type(env), "renderer_class", no_render)
     monkeypatch.setattr(env.embodiment, "render", no_render)
     assert env.obs_mode == "state" and env._pixels is None
     assert set(env.observation_space.spaces) == {"observation", "achieved_goal", "desired_goal"}

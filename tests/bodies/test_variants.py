@@ -18,6 +18,8 @@ import pytest
 from gymnasium.utils.env_checker import check_env as gym_check_env
 
 from alice_gym.bodies import variants as V
+from alice_gym.bodies.manipulator import variants as manipulator_variants
+from alice_gym.bodies.robots import variants as robots_variants
 from alice_gym.bodies.env import _count_range
 from alice_gym.core import scenarios
 from alice_gym.core.errors import ConfigurationError, InputError
@@ -148,7 +150,8 @@ def _check_ranges(env, variant):
     if env.embodiment.name == "manipulator":
         scale = props["footprints"] / default["footprints"]
         if "footprint" in aspects:
-            assert np.all((scale >= V.FOOTPRINT_SCALE[0]) & (scale <= V.FOOTPRINT_SCALE[1]))
+            lo, hi = manipulator_variants.FOOTPRINT_SCALE
+            assert np.all((scale >= lo) & (scale <= hi))
         else:
             assert np.array_equal(scale, np.ones_like(scale))
         mass_ratio = props["masses"] / (default["masses"] * scale.prod(axis=1))
@@ -156,7 +159,7 @@ def _check_ranges(env, variant):
     else:
         size = float(props["size"])
         if "footprint" in aspects:
-            assert V.ROBOT_SIZE[0] <= size <= V.ROBOT_SIZE[1]
+            assert robots_variants.ROBOT_SIZE[0] <= size <= robots_variants.ROBOT_SIZE[1]
         else:
             assert size == float(default["size"])
         mass_ratio = props["masses"] / default["masses"]
@@ -165,7 +168,8 @@ def _check_ranges(env, variant):
         assert np.all((mass_ratio >= V.MASS_SCALE[0] - 1e-12)
                       & (mass_ratio <= V.MASS_SCALE[1] + 1e-12))
         for key in keys:
-            lo, hi = V.DYNAMICS_RANGES[env.embodiment.name][key]
+            body = manipulator_variants if env.embodiment.name == "manipulator" else robots_variants
+            lo, hi = body.DYNAMICS_RANGES[key]
             assert np.all((props[key] >= lo) & (props[key] <= hi)), key
     else:
         assert np.allclose(mass_ratio, 1.0, rtol=1e-12)

@@ -2,23 +2,18 @@
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from alice_gym.bodies.env import JabberwockyEnv
-from alice_gym.bodies.manipulator.embodiment import (
-    CONTROL_MODES,
-    MAX_BLOCK_SIZE,
-    ManipulatorEmbodiment,
-)
-from alice_gym.bodies.render import DEFAULT_PIXEL_SIZE
-from alice_gym.bodies.variants import DYNAMICS_RANGES, FOOTPRINT_SCALE, MASS_SCALE
+from alice_gym.bodies.env import EnvOptions, JabberwockyEnv
+from alice_gym.bodies.manipulator.commands import ManipulatorCommandLayer
+from alice_gym.bodies.manipulator.embodiment import CONTROL_MODES, ManipulatorEmbodiment
+from alice_gym.bodies.manipulator.render import MujocoTopDown
+from alice_gym.bodies.manipulator.variants import draw_properties
 from alice_gym.core.errors import ConfigurationError, choices_text
-from alice_gym.core.metrics import MetricSpec
 from alice_gym.core.workspace import Workspace
 
 __all__ = ["ManipulatorEnv", "CONTROLS"]
@@ -155,31 +150,20 @@ class ManipulatorEnv(JabberwockyEnv):
     steps_per_subgoal = 600
     default_metrics = "relative_displacement+rotation"
 
-    def __init__(
-        self,
-        scenario: str | Path = "report-run1",
-        metrics: str | MetricSpec | None = None,
-        granularity: str | None = None,
-        imitator_start: str | NDArray[np.floating[Any]] | None = None,
-        control: str = "cartesian",
-        position_tolerance: float = 0.01,
-        angle_tolerance: float = math.radians(5.0),
-        max_episode_steps: int | None = None,
-        render_mode: str | None = None,
-        frame_skip: int = 10,
-        angle_weight: float | None = None,
-        obs_mode: str = "state",
-        pixel_size: int | tuple[int, int] = DEFAULT_PIXEL_SIZE,
-        variant: str | None = None,
-    ) -> None:
-        self._init_kwargs = dict(
-            scenario=scenario, metrics=metrics, granularity=granularity,
-            imitator_start=imitator_start, control=control,
-            position_tolerance=position_tolerance, angle_tolerance=angle_tolerance,
-            max_episode_steps=max_episode_steps, render_mode=render_mode, frame_skip=frame_skip,
-            angle_weight=angle_weight, obs_mode=obs_mode, pixel_size=pixel_size,
-            variant=variant,
-        )
+    command_layer_class = ManipulatorCommandLayer
+    renderer_class = MujocoTopDown
+    #: :attr:`_init_kwargs`' order: the constructor's arguments as they were listed
+    _ARGUMENT_ORDER = ("scenario", "metrics", "granularity", "imitator_start", "control",
+                       "position_tolerance", "angle_tolerance", "max_episode_steps",
+                       "render_mode", "frame_skip", "angle_weight", "obs_mode", "pixel_size",
+                       "variant")
+
+    def __init__(self, scenario: str | Path = "report-run1", *, control: str = "cartesian",
+                 frame_skip: int = 10, **options: Any) -> None:
+        """See the class docstring's Arguments; ``options`` are the shared ones (:class:`EnvOptions`)."""
+        opts = EnvOptions.of(type(self).__name__, scenario=scenario, **options)
+        self._init_kwargs = opts.init_kwargs(self._ARGUMENT_ORDER, control=control,
+                                             frame_skip=frame_skip)
         if control not in CONTROLS:
             raise ConfigurationError(
                 f"unknown control {control!r}; valid: {choices_text(CONTROLS)}", argument="control"
@@ -193,37 +177,15 @@ class ManipulatorEnv(JabberwockyEnv):
                                          workspace=workspace, control=body_control,
                                          frame_skip=frame_skip)
 
-        super().__init__(
-            scenario=scenario, metrics=metrics, granularity=granularity,
-            imitator_start=imitator_start, position_tolerance=position_tolerance,
-            angle_tolerance=angle_tolerance, max_episode_steps=max_episode_steps,
-            render_mode=render_mode, embodiment_factory=factory, angle_weight=angle_weight,
-            commands=control == "commands", obs_mode=obs_mode, pixel_size=pixel_size,
-            variant=variant,
-        )
+        super().__init__(opts, embodiment_factory=factory, commands=control == "commands")
         self.metadata = dict(self.metadata)
         self.metadata["render_fps"] = int(round(1.0 / self.embodiment.control_dt))
 
     def _draw_properties(self, footprint: bool, dynamics: bool) -> dict[str, NDArray[np.float64]]:
-        """TestFootprint: each side of each block times a uniform factor in
-        :data:`~alice_gym.bodies.variants.FOOTPRINT_SCALE` (the mass follows at the
-        same density); TestDynamics: each mass times a log-uniform factor in
-        :data:`~alice_gym.bodies.variants.MASS_SCALE`, block and table frictions of
-        :data:`~alice_gym.bodies.variants.DYNAMICS_RANGES` (uniform), from ``np_random``."""
-        rng, n = self.np_random, self.n_objects
-        props = self.default_properties
-        if footprint:
-            scale = rng.uniform(*FOOTPRINT_SCALE, (n, 2))
-            props["footprints"] = np.minimum(props["footprints"] * scale, MAX_BLOCK_SIZE)
-            props["masses"] = props["masses"] * (props["footprints"].prod(axis=1)
-                                                 / self._default_properties["footprints"].prod(axis=1))
-        if dynamics:
-            lo, hi = MASS_SCALE
-            props["masses"] = props["masses"] * np.exp(rng.uniform(math.log(lo), math.log(hi), n))
-            ranges = DYNAMICS_RANGES["manipulator"]
-            props["block_friction"] = rng.uniform(*ranges["block_friction"], n)
-            props["table_friction"] = np.array(rng.uniform(*ranges["table_friction"]))
-        return props
+        """The body's draw (:func:`~alice_gym.bodies.manipulator.variants.draw_properties`)
+        around the default properties, from ``np_random``."""
+        return draw_properties(self.np_random, self.n_objects, self.default_properties,
+                               footprint, dynamics)
 
     def _commands_per_subgoal(self) -> int:
         """Two pick-and-places per block and sub-goal (one to place it, one to correct)."""

@@ -2,20 +2,18 @@
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from alice_gym.bodies.commands import make_command_layer
-from alice_gym.bodies.env import JabberwockyEnv
-from alice_gym.bodies.render import DEFAULT_PIXEL_SIZE
+from alice_gym.bodies.env import EnvOptions, JabberwockyEnv
+from alice_gym.bodies.robots.commands import RobotsCommandLayer
 from alice_gym.bodies.robots.embodiment import RobotsEmbodiment
-from alice_gym.bodies.variants import DYNAMICS_RANGES, MASS_SCALE, ROBOT_SIZE
+from alice_gym.bodies.robots.render import RobotsTopDown
+from alice_gym.bodies.robots.variants import draw_properties
 from alice_gym.core.errors import ConfigurationError, choices_text
-from alice_gym.core.metrics import MetricSpec
 from alice_gym.core.workspace import Workspace
 
 __all__ = ["RobotsEnv", "CONTROLS"]
@@ -148,38 +146,26 @@ class RobotsEnv(JabberwockyEnv):
     steps_per_subgoal = 100
     default_metrics = "relative_displacement"
 
-    def __init__(
-        self,
-        scenario: str | Path = "report-run1",
-        metrics: str | MetricSpec | None = None,
-        granularity: str | None = None,
-        imitator_start: str | NDArray[np.floating[Any]] | None = None,
-        position_tolerance: float = 0.01,
-        angle_tolerance: float = math.radians(5.0),
-        max_episode_steps: int | None = None,
-        render_mode: str | None = None,
-        match_orientation: bool = False,
-        synchronised: bool = True,
-        angle_weight: float | None = None,
-        control: str = "wheels",
-        obs_mode: str = "state",
-        pixel_size: int | tuple[int, int] = DEFAULT_PIXEL_SIZE,
-        variant: str | None = None,
-    ) -> None:
+    command_layer_class = RobotsCommandLayer
+    renderer_class = RobotsTopDown
+    #: :attr:`_init_kwargs`' order: the constructor's arguments as they were listed
+    _ARGUMENT_ORDER = ("scenario", "metrics", "granularity", "imitator_start",
+                       "position_tolerance", "angle_tolerance", "max_episode_steps",
+                       "render_mode", "match_orientation", "synchronised", "angle_weight",
+                       "control", "obs_mode", "pixel_size", "variant")
+
+    def __init__(self, scenario: str | Path = "report-run1", *, match_orientation: bool = False,
+                 synchronised: bool = True, control: str = "wheels", **options: Any) -> None:
+        """See the class docstring's Arguments; ``options`` are the shared ones (:class:`EnvOptions`)."""
+        opts = EnvOptions.of(type(self).__name__, scenario=scenario, **options)
         if control not in CONTROLS:
             raise ConfigurationError(
                 f"unknown control {control!r}; valid: {choices_text(CONTROLS)}", argument="control"
             )
         self.control = control
-        self._init_kwargs = dict(
-            scenario=scenario, metrics=metrics, granularity=granularity,
-            imitator_start=imitator_start, position_tolerance=position_tolerance,
-            angle_tolerance=angle_tolerance, max_episode_steps=max_episode_steps,
-            render_mode=render_mode, match_orientation=match_orientation,
-            synchronised=synchronised, angle_weight=angle_weight, control=control,
-            obs_mode=obs_mode, pixel_size=pixel_size,
-            variant=variant,
-        )
+        self._init_kwargs = opts.init_kwargs(self._ARGUMENT_ORDER,
+                                             match_orientation=match_orientation,
+                                             synchronised=synchronised, control=control)
 
         def factory(objects: tuple[str, ...], footprints: NDArray[np.float64],
                     workspace: Workspace) -> RobotsEmbodiment:
@@ -187,36 +173,17 @@ class RobotsEnv(JabberwockyEnv):
                                     match_orientation=match_orientation,
                                     synchronised=synchronised)
 
-        super().__init__(
-            scenario=scenario, metrics=metrics, granularity=granularity,
-            imitator_start=imitator_start, position_tolerance=position_tolerance,
-            angle_tolerance=angle_tolerance, max_episode_steps=max_episode_steps,
-            render_mode=render_mode, embodiment_factory=factory, angle_weight=angle_weight,
-            commands=control == "commands", obs_mode=obs_mode, pixel_size=pixel_size,
-            variant=variant,
-        )
+        super().__init__(opts, embodiment_factory=factory, commands=control == "commands")
         self.settle_speed = 0.02  # m/s: a sub-goal counts once every robot is this slow
         size = self.embodiment.robot_size
         #: footprints of the captured imitation (the robots' own 4 x 4 cm)
         self.embodiment.imitation_footprints = np.full((self.n_objects, 2), size)
 
     def _draw_properties(self, footprint: bool, dynamics: bool) -> dict[str, NDArray[np.float64]]:
-        """TestFootprint: one robot side for all robots, uniform in
-        :data:`~alice_gym.bodies.variants.ROBOT_SIZE`; TestDynamics: per robot the
-        mass times a log-uniform factor in :data:`~alice_gym.bodies.variants.MASS_SCALE`,
-        and the wheel and body frictions of
-        :data:`~alice_gym.bodies.variants.DYNAMICS_RANGES` (uniform), from ``np_random``."""
-        rng, n = self.np_random, self.n_objects
-        props = self.default_properties
-        if footprint:
-            props["size"] = np.array(rng.uniform(*ROBOT_SIZE))
-        if dynamics:
-            lo, hi = MASS_SCALE
-            props["masses"] = props["masses"] * np.exp(rng.uniform(math.log(lo), math.log(hi), n))
-            ranges = DYNAMICS_RANGES["robots"]
-            props["wheel_friction"] = rng.uniform(*ranges["wheel_friction"], n)
-            props["body_friction"] = rng.uniform(*ranges["body_friction"], n)
-        return props
+        """The body's draw (:func:`~alice_gym.bodies.robots.variants.draw_properties`)
+        around the default properties, from ``np_random``."""
+        return draw_properties(self.np_random, self.n_objects, self.default_properties,
+                               footprint, dynamics)
 
     def _apply_properties(self, props: dict[str, NDArray[np.float64]]) -> None:
         """As the base class; a new robot size also resizes the captured imitation's
@@ -227,7 +194,7 @@ class RobotsEnv(JabberwockyEnv):
             self.embodiment.imitation_footprints = np.full((self.n_objects, 2),
                                                            self.embodiment.robot_size)
             if self.command_layer is not None:
-                self.command_layer = make_command_layer(self.embodiment)
+                self.command_layer = self.command_layer_class(self.embodiment)
 
     def _settled(self) -> bool:
         """A sub-goal counts only once every robot has (nearly) stopped."""
