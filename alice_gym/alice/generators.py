@@ -27,22 +27,30 @@ Built in:
                     the best rollout is proposed)
 ==================  ============================================================
 
-More are added with :func:`register` (``agents/`` registers ``sb3``); a factory
-receives the keyword arguments given to :func:`get` (e.g. ``path=``).
+More are added with :func:`register`; a factory receives the keyword arguments
+given to :func:`get` (e.g. ``path=``).  A package above this one registers its
+mechanisms through the entry-point group ``alice_gym.generators``
+(:data:`ENTRY_POINT_GROUP`): an entry named ``NAME`` points at a function that
+calls :func:`register`, loaded the first time :func:`get` is asked for ``NAME``
+(``agents`` declares ``sb3 = "agents:register_sb3"``).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from dataclasses import replace as _replace
+from importlib.metadata import entry_points
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
 
+from alice_gym.alice.protocol import ImitationEnv
 from alice_gym.core.errors import ConfigurationError, WorkspaceError, choices_text
+from alice_gym.core.motion import BLOCKED_POLICIES
+from alice_gym.core.solver import SOLVE_ORDERS, solve
 
 __all__ = [
     "GeneratingMechanism",
@@ -51,11 +59,14 @@ __all__ = [
     "AnalyticMechanism",
     "RandomMechanism",
     "RandomSearchMechanism",
+    "SearchOptions",
     "rollout_poses",
     "sequence_costs",
     "get",
     "register",
     "names",
+    "available_names",
+    "ENTRY_POINT_GROUP",
 ]
 
 
@@ -125,7 +136,7 @@ class GeneratingMechanism(Protocol):
 
     name: str
 
-    def propose(self, env: Any, situation: Situation) -> NDArray[np.float32]:
+    def propose(self, env: ImitationEnv, situation: Situation) -> NDArray[np.float32]:
         """An ``(L, A)`` float32 action sequence, ``1 <= L <= situation.max_steps``.
 
         Every action lies in ``env.action_space``; the environment is left in
@@ -138,19 +149,19 @@ class GeneratingMechanism(Protocol):
 # --------------------------------------------------------------- helpers
 
 
-def _bounds(env: Any) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+def _bounds(env: ImitationEnv) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
     space = env.action_space
     return np.asarray(space.low, dtype=np.float32), np.asarray(space.high, dtype=np.float32)
 
 
-def _as_sequence(env: Any, actions: Any) -> NDArray[np.float32]:
+def _as_sequence(env: ImitationEnv, actions: Any) -> NDArray[np.float32]:
     """Clip to the action space and return a C-contiguous ``(L, A)`` float32 array."""
     low, high = _bounds(env)
     arr = np.asarray(actions, dtype=np.float32).reshape(-1, low.shape[0])
     return np.ascontiguousarray(np.clip(arr, low, high), dtype=np.float32)
 
 
-def clip_sequence(env: Any, actions: Any) -> NDArray[np.float32]:
+def clip_sequence(env: ImitationEnv, actions: Any) -> NDArray[np.float32]:
     """``actions`` clipped to ``env``'s action space as a C-contiguous ``(L, A)`` float32 array
     (as ``env.step`` clips each action): the form :func:`rollout_poses` takes with
     ``clipped=True``."""
@@ -158,7 +169,7 @@ def clip_sequence(env: Any, actions: Any) -> NDArray[np.float32]:
 
 
 def rollout_poses(
-    env: Any, situation: Situation, actions: NDArray[np.floating[Any]], *, restore: bool = True,
+    env: ImitationEnv, situation: Situation, actions: NDArray[np.floating[Any]], *, restore: bool = True,
     clipped: bool = False,
 ) -> tuple[NDArray[np.float64], bool]:
     """Roll ``actions`` out from the snapshot, fast: the embodiment's physics only.
@@ -180,7 +191,7 @@ def rollout_poses(
     seq = actions if clipped else _as_sequence(env, actions)
     env.set_state(situation.snapshot)
     emb = env.embodiment
-    layer = getattr(env, "command_layer", None)
+    layer = env.command_layer
     shape = (seq.shape[0], *np.shape(situation.targets))
     fault = False
     sim = int(seq.shape[0])
@@ -201,7 +212,7 @@ def rollout_poses(
     return out, fault
 
 
-def sequence_costs(env: Any, situation: Situation, poses: NDArray[np.float64]) -> NDArray[np.float64]:
+def sequence_costs(env: ImitationEnv, situation: Situation, poses: NDArray[np.float64]) -> NDArray[np.float64]:
     """The sub-goal's summed metric after each step: ``(L,)`` from ``(L, N, 3)`` poses."""
     values = env.metric_spec.batch_values(
         np.nan_to_num(poses, nan=1e3), situation.targets, angle_weight=env.angle_weight
@@ -239,7 +250,7 @@ class RandomMechanism:
         self.min_length = min_length
         self.perturb_std = float(perturb_std)
 
-    def propose(self, env: Any, situation: Situation) -> NDArray[np.float32]:
+    def propose(self, env: ImitationEnv, situation: Situation) -> NDArray[np.float32]:
         """Draw ``L ~ U{min_length..max_steps}`` actions uniformly from the action space,
         or perturb ``situation.warm_start``."""
         low, high = _bounds(env)
@@ -258,6 +269,62 @@ def _check_fraction(value: Any, argument: str, hi: float = math.inf) -> None:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
             0.0 <= float(value) <= hi):
         raise ConfigurationError(f"must be a number in [0, {hi}], got {value!r}", argument=argument)
+
+
+@dataclass(frozen=True)
+class SearchOptions:
+    """The settings of :class:`RandomSearchMechanism`, checked on construction.
+
+    Attributes:
+        knots: constant pieces per sequence (``>= 1``).
+        population: candidates per iteration (``>= 1``).
+        iterations: CEM iterations (``>= 1``).
+        elites: candidates the Gaussian is refitted to (``1..population``).
+        init_std: initial standard deviation as a fraction of the action range.
+        min_std: floor of the standard deviation (same units).
+        smoothing: weight of the previous mean and std when refitting (``0..1``).
+        warm_std: initial standard deviation around a warm start (same units).
+        command_std: initial standard deviation of a cold command-level search
+            (same units; smaller than ``init_std``, since a command's reach is
+            far larger than a typical sub-goal's effect).
+        retries: at command level, how often a stage that improves nothing is
+            repeated with half the spread before the search stops (``0..10``).
+    """
+
+    knots: int = 4
+    population: int = 24
+    iterations: int = 3
+    elites: int = 4
+    init_std: float = 0.5
+    min_std: float = 0.05
+    smoothing: float = 0.1
+    warm_std: float = 0.1
+    command_std: float = 0.1
+    retries: int = 2
+
+    def __post_init__(self) -> None:
+        for arg, value in (("knots", self.knots), ("population", self.population),
+                           ("iterations", self.iterations), ("elites", self.elites)):  # fmt: skip
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ConfigurationError(f"must be an integer >= 1, got {value!r}", argument=arg)
+        if self.elites > self.population:
+            raise ConfigurationError(
+                f"must be <= population ({self.population}), got {self.elites}", argument="elites"
+            )
+        for arg, fvalue, hi in (("init_std", self.init_std, math.inf),
+                                ("min_std", self.min_std, math.inf),
+                                ("smoothing", self.smoothing, 1.0),
+                                ("warm_std", self.warm_std, math.inf),
+                                ("command_std", self.command_std, math.inf)):
+            _check_fraction(fvalue, arg, hi)
+            object.__setattr__(self, arg, float(fvalue))
+        retries = self.retries
+        if isinstance(retries, bool) or not isinstance(retries, int) or not 0 <= retries <= 10:
+            raise ConfigurationError(f"must be an integer in 0..10, got {retries!r}",
+                                     argument="retries")
+
+
+_SEARCH_FIELDS = tuple(f.name for f in fields(SearchOptions))
 
 
 class RandomSearchMechanism:
@@ -279,74 +346,39 @@ class RandomSearchMechanism:
     from this snapshot.
 
     Args:
-        knots: constant pieces per sequence.
-        population: candidates per iteration.
-        iterations: CEM iterations.
-        elites: candidates the Gaussian is refitted to.
-        init_std: initial standard deviation as a fraction of the action range.
-        min_std: floor of the standard deviation (same units).
-        smoothing: weight of the previous mean and std when refitting.
-        warm_std: initial standard deviation around a warm start (same units).
-        command_std: initial standard deviation of a cold command-level search
-            (same units; smaller than ``init_std``, since a command's reach is
-            far larger than a typical sub-goal's effect).
-        retries: at command level, how often a stage that improves nothing is
-            repeated with half the spread before the search stops.
+        options: the settings (:class:`SearchOptions`; default: its defaults).
+        **overrides: any field of :class:`SearchOptions` (``knots``,
+            ``population``, ``iterations``, ``elites``, ``init_std``, ``min_std``,
+            ``smoothing``, ``warm_std``, ``command_std``, ``retries``), replacing
+            ``options``'.
     """
 
     name = "random_search"
 
-    def __init__(
-        self,
-        knots: int = 4,
-        population: int = 24,
-        iterations: int = 3,
-        elites: int = 4,
-        init_std: float = 0.5,
-        min_std: float = 0.05,
-        smoothing: float = 0.1,
-        warm_std: float = 0.1,
-        command_std: float = 0.1,
-        retries: int = 2,
-    ) -> None:
-        for arg, value in (("knots", knots), ("population", population),
-                           ("iterations", iterations), ("elites", elites)):  # fmt: skip
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ConfigurationError(f"must be an integer >= 1, got {value!r}", argument=arg)
-        if elites > population:
-            raise ConfigurationError(
-                f"must be <= population ({population}), got {elites}", argument="elites"
-            )
-        for arg, fvalue, hi in (("init_std", init_std, math.inf), ("min_std", min_std, math.inf),
-                                ("smoothing", smoothing, 1.0), ("warm_std", warm_std, math.inf),
-                                ("command_std", command_std, math.inf)):
-            _check_fraction(fvalue, arg, hi)
-        self.knots = knots
-        self.population = population
-        self.iterations = iterations
-        self.elites = elites
-        self.init_std = float(init_std)
-        self.min_std = float(min_std)
-        self.smoothing = float(smoothing)
-        self.warm_std = float(warm_std)
-        self.command_std = float(command_std)
-        if isinstance(retries, bool) or not isinstance(retries, int) or not 0 <= retries <= 10:
-            raise ConfigurationError(f"must be an integer in 0..10, got {retries!r}",
-                                     argument="retries")
-        self.retries = retries
+    def __init__(self, options: SearchOptions | None = None, **overrides: Any) -> None:
+        for key in overrides:
+            if key not in _SEARCH_FIELDS:
+                raise TypeError(
+                    f"RandomSearchMechanism.__init__() got an unexpected keyword argument {key!r}"
+                )
+        if options is None:
+            options = SearchOptions(**overrides)
+        elif overrides:
+            options = _replace(options, **overrides)
+        self.options = options
 
     def _expand(self, params: NDArray[np.float64], length: int) -> NDArray[np.float64]:
         hold = math.ceil(length / params.shape[0])
         return np.repeat(params, hold, axis=0)[:length]
 
-    def propose(self, env: Any, situation: Situation) -> NDArray[np.float32]:
+    def propose(self, env: ImitationEnv, situation: Situation) -> NDArray[np.float32]:
         """The best rollout's prefix up to its lowest-cost step (restores the snapshot).
 
         At the low level the whole sequence is searched at once; at command
         level (``env.command_layer``) one command at a time (see
         :meth:`_propose_commands`).
         """
-        if getattr(env, "command_layer", None) is not None:
+        if env.command_layer is not None:
             return self._propose_commands(env, situation)
         lo, hi = (b.astype(np.float64) for b in _bounds(env))
         warm = situation.warm_start
@@ -358,7 +390,7 @@ class RandomSearchMechanism:
         env.set_state(situation.snapshot)
         return _as_sequence(env, best)
 
-    def _search(self, env: Any, situation: Situation, base: NDArray[np.float64], *, cold: bool
+    def _search(self, env: ImitationEnv, situation: Situation, base: NDArray[np.float64], *, cold: bool
                 ) -> tuple[NDArray[np.float64], float]:
         """CEM from ``situation.snapshot`` over sequences of ``len(base)`` actions:
         ``(best prefix, its cost)``.
@@ -372,23 +404,23 @@ class RandomSearchMechanism:
         span = hi - lo
         rng = situation.rng
         length = base.shape[0]
-        shape = (min(self.knots, length), lo.shape[0])
+        shape = (min(self.options.knots, length), lo.shape[0])
         if cold:
             mean = np.broadcast_to((lo + hi) / 2, shape).copy()
-            std = np.broadcast_to(self.init_std * span, shape).copy()
+            std = np.broadcast_to(self.options.init_std * span, shape).copy()
         else:
             mean = np.zeros(shape)
-            std = np.broadcast_to(self.warm_std * span, shape).copy()
+            std = np.broadcast_to(self.options.warm_std * span, shape).copy()
         best_cost = math.inf
         best = np.clip(np.zeros((1, lo.shape[0])), lo, hi)  # if every candidate faults: stay
-        for it in range(self.iterations):
-            cand = rng.normal(mean, std, size=(self.population, *shape))
+        for it in range(self.options.iterations):
+            cand = rng.normal(mean, std, size=(self.options.population, *shape))
             if cold:
                 np.clip(cand, lo, hi, out=cand)
             elif it == 0:
                 cand[0] = 0.0  # the warm start itself
-            costs = np.empty(self.population)
-            for j in range(self.population):
+            costs = np.empty(self.options.population)
+            for j in range(self.options.population):
                 seq = np.clip(base + self._expand(cand[j], length), lo, hi)
                 poses, fault = rollout_poses(env, situation, seq, restore=False)
                 c = sequence_costs(env, situation, poses)
@@ -397,13 +429,13 @@ class RandomSearchMechanism:
                 if costs[j] < best_cost:
                     best_cost = costs[j]
                     best = seq[: t + 1]
-            elite = cand[np.argsort(costs, kind="stable")[: self.elites]]
-            s = self.smoothing
+            elite = cand[np.argsort(costs, kind="stable")[: self.options.elites]]
+            s = self.options.smoothing
             mean = s * mean + (1 - s) * elite.mean(axis=0)
-            std = np.maximum(s * std + (1 - s) * elite.std(axis=0), self.min_std * span)
+            std = np.maximum(s * std + (1 - s) * elite.std(axis=0), self.options.min_std * span)
         return best, best_cost
 
-    def _search_command(self, env: Any, situation: Situation, base: NDArray[np.float64], *,
+    def _search_command(self, env: ImitationEnv, situation: Situation, base: NDArray[np.float64], *,
                         cold: bool, scale: float = 1.0) -> tuple[NDArray[np.float64], float]:
         """CEM over one command from ``situation.snapshot``, factored by the command
         layer's groups: ``(best command (1, A), its cost)``.
@@ -424,10 +456,11 @@ class RandomSearchMechanism:
         lo, hi = low.astype(np.float64), high.astype(np.float64)
         span = hi - lo
         layer = env.command_layer
+        assert layer is not None  # (a command-level search only)
         groups = layer.groups()
         rng = situation.rng
         mean = ((lo + hi) / 2 if cold else np.asarray(base, dtype=np.float64)).copy()
-        std = (self.command_std if cold else self.warm_std) * scale * span
+        std = (self.options.command_std if cold else self.options.warm_std) * scale * span
         choices = [(d, np.asarray(v, dtype=np.float64)) for d, v in layer.categorical()]
         probs = []
         for d, values in choices:
@@ -436,29 +469,29 @@ class RandomSearchMechanism:
                 p = 0.25 * p + 0.75 * (np.abs(values - base[d]) == np.abs(values - base[d]).min())
             probs.append(p / p.sum())
         best_cost, best = math.inf, np.clip(mean, lo, hi)[None]
-        for it in range(self.iterations):
-            cand = np.clip(rng.normal(mean, std, size=(self.population, lo.shape[0])), lo, hi)
+        for it in range(self.options.iterations):
+            cand = np.clip(rng.normal(mean, std, size=(self.options.population, lo.shape[0])), lo, hi)
             for (d, values), p in zip(choices, probs):
-                cand[:, d] = values[rng.choice(len(values), size=self.population, p=p)]
+                cand[:, d] = values[rng.choice(len(values), size=self.options.population, p=p)]
             if it == 0:
                 cand[0] = np.clip(mean, lo, hi)  # the no-op, or the warm start itself
-            per_object = np.empty((self.population, len(situation.targets)))
-            for j in range(self.population):
+            per_object = np.empty((self.options.population, len(situation.targets)))
+            for j in range(self.options.population):
                 poses, fault = rollout_poses(env, situation, cand[j : j + 1], restore=False)
                 per_object[j] = math.inf if fault else np.sum(
                     env.metric_spec.batch_values(poses, situation.targets,
                                                  angle_weight=env.angle_weight), axis=0)
             combined = mean.copy()
-            s = self.smoothing
+            s = self.options.smoothing
             for dims, objects in groups:
                 cost_g = per_object[:, objects].sum(axis=1)
                 order = np.argsort(cost_g, kind="stable")
                 combined[dims] = cand[order[0], dims]
-                elite = cand[order[: self.elites]][:, dims]
+                elite = cand[order[: self.options.elites]][:, dims]
                 mean[dims] = s * mean[dims] + (1 - s) * elite.mean(axis=0)
                 std[dims] = np.maximum(s * std[dims] + (1 - s) * elite.std(axis=0),
-                                       self.min_std * span[dims])
-            elites = cand[np.argsort(per_object.sum(axis=1), kind="stable")[: self.elites]]
+                                       self.options.min_std * span[dims])
+            elites = cand[np.argsort(per_object.sum(axis=1), kind="stable")[: self.options.elites]]
             for i, (d, values) in enumerate(choices):
                 counts = np.array([np.sum(elites[:, d] == v) for v in values], dtype=np.float64)
                 floor = 0.05 / len(values)  # every category stays possible
@@ -472,7 +505,7 @@ class RandomSearchMechanism:
                     best_cost, best = c, option[None].copy()
         return best, best_cost
 
-    def _propose_commands(self, env: Any, situation: Situation) -> NDArray[np.float32]:
+    def _propose_commands(self, env: ImitationEnv, situation: Situation) -> NDArray[np.float32]:
         """Command level: a CEM search for each command in turn, from where the previous left off.
 
         Each stage searches one command from the state the commands chosen so
@@ -498,7 +531,7 @@ class RandomSearchMechanism:
             step, cost = self._search_command(env, stage, base[0], scale=scale,
                                               cold=warm is None or s >= len(warm))
             if not cost < value - 1e-9:
-                if scale <= 0.5 ** self.retries:
+                if scale <= 0.5 ** self.options.retries:
                     break
                 scale *= 0.5  # nothing better within this spread: look closer
                 continue
@@ -531,7 +564,7 @@ class MechanismPolicy:
     ``alice-gym imitate --controller NAME`` and by the datasets' episodes.
     """
 
-    def __init__(self, env: Any, mechanism: GeneratingMechanism, rng: np.random.Generator,
+    def __init__(self, env: ImitationEnv, mechanism: GeneratingMechanism, rng: np.random.Generator,
                  attempts: int = 3) -> None:
         self.env = env
         self.mechanism = mechanism
@@ -593,12 +626,9 @@ class AnalyticMechanism:
             (the manipulator lifts a block over the others, ``"clamp"``; the
             robots drive around them, ``"plan"``).  The report's ``"stop"``
             (section 9.3) leaves a move short whenever another block lies on
-            its straight line, though both bodies can get past: with it, 43 of
-            50 low-level manipulator exposures succeed (report-run1, granularity
-            ``fine``, random starts, seeds 0-4, no history), against 50 with
-            ``"auto"``; the robots' 139 of 150 with ``"stop"`` became 150 once
-            blocked plans were planned again with the robots' own footprints
-            (:meth:`_plan`; alice_gym/alice/NOTES.md).
+            its straight line, though both bodies can get past (the manipulator
+            by lifting, the robots by driving around; :meth:`_plan` plans a
+            blocked move again with the robots' own footprints).
         order: the solver's order (``"dependency"``, ``"objects"`` or ``"search"``,
             see :func:`alice_gym.core.solver.solve`).
     """
@@ -606,9 +636,6 @@ class AnalyticMechanism:
     name = "analytic"
 
     def __init__(self, on_blocked: str = "auto", order: str = "dependency") -> None:
-        from alice_gym.core.motion import BLOCKED_POLICIES
-        from alice_gym.core.solver import SOLVE_ORDERS
-
         choices = ("auto", *BLOCKED_POLICIES)
         if on_blocked not in choices:
             raise ConfigurationError(
@@ -630,7 +657,7 @@ class AnalyticMechanism:
             return self.on_blocked
         return str(getattr(embodiment, "blocked_move_policy", "stop"))
 
-    def _plan(self, env: Any, local: Any) -> Any:
+    def _plan(self, env: ImitationEnv, local: Any) -> Any:
         """The solver's recipe for the sub-goals ``local`` from the imitator's poses now, or
         ``None`` if there is no valid plan.
 
@@ -641,8 +668,6 @@ class AnalyticMechanism:
         for does not): then the recipe with fewer blocked moves, the smaller summed residual
         breaking ties.
         """
-        from alice_gym.core.solver import solve
-
         emb = env.embodiment
         best = None
         for footprints in (env.footprints, getattr(emb, "imitation_footprints", None)):
@@ -660,7 +685,7 @@ class AnalyticMechanism:
                 break
         return best
 
-    def propose(self, env: Any, situation: Situation) -> NDArray[np.float32]:
+    def propose(self, env: ImitationEnv, situation: Situation) -> NDArray[np.float32]:
         """Record the scripted controller's actions for this sub-goal (restores the snapshot)."""
         env.set_state(situation.snapshot)
         emb = env.embodiment
@@ -673,7 +698,7 @@ class AnalyticMechanism:
         recipe = self._plan(env, local)
         if recipe is None:  # no valid plan from here: stay still
             return _as_sequence(env, np.clip(np.zeros_like(low), low, high))
-        layer = getattr(env, "command_layer", None)
+        layer = env.command_layer
         if layer is not None:  # command level: the recipe as the body's own commands
             source = layer.recipe_actions(recipe)
             next_action: Callable[[], Any] = lambda: next(source, None)  # noqa: E731
@@ -734,30 +759,36 @@ def names() -> list[str]:
     return sorted(_REGISTRY)
 
 
-#: mechanisms that live in an upper layer and register themselves when imported:
-#: name -> module (``agents/`` is importable from a source checkout, not the wheel)
+#: The entry-point group through which packages above this one register mechanisms:
+#: an entry ``NAME = "module:function"``, where ``function()`` calls :func:`register`.
+ENTRY_POINT_GROUP = "alice_gym.generators"
+
+#: Mechanisms that an upper layer registers: name -> the package that provides it
+#: (named in the error when that package, or its entry point, is missing).
 _PLUGINS = {"sb3": "agents"}
 
 
-def _load_plugin(name: str) -> None:
-    import importlib
-    import os
-    import sys
+def available_names() -> list[str]:
+    """Every mechanism name :func:`get` may build, sorted: the registered ones and those an
+    installed package declares in :data:`ENTRY_POINT_GROUP` (or that ``agents`` provides)."""
+    declared = {ep.name for ep in entry_points(group=ENTRY_POINT_GROUP)}
+    return sorted(set(_REGISTRY) | declared | set(_PLUGINS))
 
+
+def _load_plugin(name: str) -> None:
+    """Load the entry point ``name`` of :data:`ENTRY_POINT_GROUP`, which registers it."""
+    found = list(entry_points(group=ENTRY_POINT_GROUP, name=name))
+    package = found[0].module.partition(".")[0] if found else _PLUGINS.get(name)
+    if package is None:  # nobody declares it: get() reports an unknown name
+        return
     try:
-        try:
-            importlib.import_module(_PLUGINS[name])
-        except ImportError:
-            # a console script does not put the working directory on sys.path;
-            # from a source checkout, agents/ sits in it
-            if os.getcwd() in sys.path:
-                raise
-            sys.path.append(os.getcwd())
-            importlib.import_module(_PLUGINS[name])
+        if not found:
+            raise ImportError(f"no {name!r} entry point in the {ENTRY_POINT_GROUP!r} group")
+        found[0].load()()
     except ImportError as exc:
         raise ConfigurationError(
-            f"the {name!r} generating mechanism needs the {_PLUGINS[name]!r} package "
-            f"(run from the alice-gym source checkout with the 'rl' extra): {exc}",
+            f"the {name!r} generating mechanism needs the {package!r} package "
+            f"(install alice-gym with the 'rl' extra): {exc}",
             argument="generator",
         ) from exc
 
@@ -776,13 +807,14 @@ def from_spec(spec: str, **kwargs: Any) -> GeneratingMechanism:
 def get(name: str, **kwargs: Any) -> GeneratingMechanism:
     """A new instance of the mechanism registered as ``name``, built with ``kwargs``.
 
-    ``"sb3"`` is registered by importing ``agents`` (done here on first use).
+    A name registered through :data:`ENTRY_POINT_GROUP` (``"sb3"``: ``agents``) is
+    loaded here on first use.
 
     Raises:
         ConfigurationError: for an unknown name (the message lists the valid
             ones) or arguments the factory rejects.
     """
-    if name not in _REGISTRY and name in _PLUGINS:
+    if name not in _REGISTRY:
         _load_plugin(name)
     if name not in _REGISTRY:
         raise ConfigurationError(

@@ -18,11 +18,15 @@ from os import PathLike
 from pathlib import Path
 from typing import Any
 
+import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.ticker import MaxNLocator
 from numpy.typing import NDArray
 
 from alice_gym.core.errors import InputError
-from alice_gym.core.io import load_json_file
+from alice_gym.core.io import load_json_file, read_bounded_bytes
+from alice_gym.core.numeric import parse_integer, parse_number
+from alice_gym.core.viz import check_figure_path, save_figure  # (selects the Agg backend)
 
 __all__ = ["Run", "load_run", "group_runs", "plot_growth", "run_label"]
 
@@ -50,8 +54,6 @@ _COUNTS = ("exposure", "library_size")
 
 def _record_value(text: str, column: str, path: Path, line: int) -> float:
     """One cell of ``record.csv``: a count, or a metric value (``nan`` where none was finite)."""
-    from alice_gym.core.numeric import parse_integer, parse_number
-
     if column in _COUNTS:
         count = parse_integer(text, column, path=path, line=line)
         if count < 0:
@@ -68,8 +70,6 @@ def _record_value(text: str, column: str, path: Path, line: int) -> float:
 
 def _read_record(rec: Path) -> dict[str, NDArray[np.float64]]:
     """The numeric columns of a ``record.csv`` (every row checked, with its line)."""
-    from alice_gym.core.io import read_bounded_bytes
-
     data = read_bounded_bytes(rec, max_bytes=_MAX_RECORD_BYTES, error=InputError,
                               what="run record.csv")
     try:
@@ -170,13 +170,6 @@ def plot_growth(runs: Sequence[Run], out: str | PathLike[str]) -> list[list[Run]
     Writes the figure to ``out`` (via :func:`alice_gym.core.viz.save_figure`) and
     returns the groups drawn.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from alice_gym.core.viz import check_figure_path, save_figure
-
     if not runs:
         raise InputError("no runs to plot", argument="DIR")
     check_figure_path(out, argument="out")  # before drawing
@@ -194,8 +187,6 @@ def plot_growth(runs: Sequence[Run], out: str | PathLike[str]) -> list[list[Run]
     ax_size.set_ylabel("library entries")
     ax_size.set_title("library growth")
     ax_metric.set_xlabel("exposure")
-    from matplotlib.ticker import MaxNLocator
-
     for ax in (ax_size, ax_metric):
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax_metric.set_ylabel("mean metric per sub-goal")
