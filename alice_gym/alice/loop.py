@@ -1,8 +1,9 @@
 """The ALICE loop: repeated exposures to a demonstration (report section 5, figure 1).
 
-:func:`run` exposes an imitator (a :class:`~alice_gym.bodies.env.JabberwockyEnv`)
-to the demonstration again and again.  Each exposure is one episode; for each
-of the model's sub-goals ``k`` in turn:
+:func:`run` exposes an imitator (a :class:`~alice_gym.bodies.env.JabberwockyEnv`, or
+any :class:`~alice_gym.alice.protocol.ImitationEnv`) to the demonstration again and
+again, as its :class:`LoopConfig` says.  Each exposure is one episode; for each of
+the model's sub-goals ``k`` in turn:
 
 1. the sub-goal's metric targets are computed from the imitator's poses now
    (:func:`alice_gym.core.solver.target_function`, prepared once per sub-goal), and

@@ -1,4 +1,4 @@
-"""Bad library files (issue 13, section 4): every one is a LibraryFileError naming the file.
+"""Bad library files: every one is a LibraryFileError naming the file.
 
 Table-driven bad inputs through :meth:`CorrespondenceLibrary.load` for the JSON
 and the npz format, bounded reading (huge headers, zip bombs) and Hypothesis

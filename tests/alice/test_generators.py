@@ -235,8 +235,7 @@ def test_analytic_mechanism_gets_past_a_block_in_the_way(env_id):
 
 
 def test_analytic_mechanism_plans_with_the_robots_own_footprints_by_a_table_edge():
-    """Green must drive 14 cm to 3.4 cm from the table's edge (the start of the benchmark's one
-    failure before: seed 3, exposure 17, sub-goal 7, with history).  The 8 x 5 cm block green
+    """Green must drive 14 cm to 3.4 cm from the table's edge.  The 8 x 5 cm block green
     stands for does not fit there at its heading, so the plan with the demonstration's
     footprints stops 0.9 cm short (outside the 1 cm tolerance once the controller's own error
     adds); the robot (4 cm) fits, and the mechanism plans with its footprints instead."""

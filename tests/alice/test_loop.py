@@ -99,9 +99,7 @@ def test_history_helps_the_random_mechanism():
     """Report 5.4: the history mechanism overcomes a weak generating mechanism.
 
     Same seeds, same everything but the history: the library's mean metric
-    over the last three of five exposures is lower with it, on every seed
-    (measured: seeds 0-5, 0.050 without and 0.039 with on average; seeds 0-9
-    after 10 exposures, 0.047 +- 0.003 without, 0.037 +- 0.001 with).
+    over the last three of five exposures is lower with it, on every seed.
     """
     seeds = (0, 1, 2)
     without = np.array([last_mean_metric(False, s) for s in seeds])

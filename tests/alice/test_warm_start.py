@@ -1,4 +1,4 @@
-"""The library feeds the generating mechanisms: warm starts on a hit (issue: ALICE that learns)."""
+"""The library feeds the generating mechanisms: warm starts on a hit."""
 
 from __future__ import annotations
 
