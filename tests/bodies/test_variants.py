@@ -20,7 +20,7 @@ from gymnasium.utils.env_checker import check_env as gym_check_env
 from alice_gym.bodies import variants as V
 from alice_gym.bodies.manipulator import variants as manipulator_variants
 from alice_gym.bodies.robots import variants as robots_variants
-from alice_gym.bodies.env import _count_range
+from alice_gym.bodies.variant_env import count_range as _count_range
 from alice_gym.core import scenarios
 from alice_gym.core.errors import ConfigurationError, InputError
 from alice_gym.core.workspace import configuration_problems
