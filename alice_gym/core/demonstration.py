@@ -460,8 +460,8 @@ def read_csv(
         workspace: overrides the file's ``# workspace:`` comment (default 0.5 m x 0.5 m).
         footprints: ``{name: (length, width)}`` metres, overriding the file's comment.
     """
-    return parse_csv_text(read_lines(path), str(path), units=units, workspace=workspace,
-                          footprints=footprints)
+    options = ReaderOptions(units=units, footprints=footprints, workspace=workspace)
+    return build_demonstration(parse_csv_fields(read_lines(path), str(path), options))
 
 
 # --------------------------------------------------------------------------- writing

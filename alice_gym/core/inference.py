@@ -92,6 +92,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from alice_gym.core import subgoals as sg
 from alice_gym.core.angles import angle_diff
 from alice_gym.core.demonstration import Demonstration
 from alice_gym.core.errors import InputError, MetricSpecError, choices_text
@@ -101,7 +102,9 @@ from alice_gym.core.metrics import (
     parse_metrics,
     similarity_transform,
 )
+from alice_gym.core.subgoals import extract_subgoals
 from alice_gym.core.types import Subgoals
+from alice_gym.core.validate import check_flag, check_number
 
 __all__ = [
     "infer_metrics",
@@ -179,8 +182,6 @@ def default_candidates(n_objects: int = 3) -> tuple[str, ...]:
 
 def _rest_mask(demo: Demonstration, smoothing_window: float = 0.15) -> NDArray[np.bool_]:
     """``(T,)``: frames at which every object is still, by the detector of alice_gym.core.subgoals."""
-    from alice_gym.core import subgoals as sg
-
     prof = sg.motion_profile(demo, smoothing_window)
     thr = np.maximum(sg.SPEED_FLOOR, sg.NOISE_SIGMAS * prof["speed_noise"])
     athr = np.maximum(sg.ANGULAR_SPEED_FLOOR, sg.NOISE_SIGMAS * prof["angular_noise"])
@@ -212,8 +213,6 @@ def effect_steps(demo: Demonstration | Subgoals, granularity: str = "coarse",
         rests: keep only the critical points at which every object is still,
             merging consecutive ones with the same configuration.
     """
-    from alice_gym.core.subgoals import extract_subgoals
-
     if isinstance(demo, Subgoals):
         return np.array(demo.poses, dtype=np.float64)
     if not isinstance(demo, Demonstration):
@@ -529,17 +528,6 @@ def _parse_candidates(candidates: object, objects: tuple[str, ...]
     return tuple(canonical), metrics
 
 
-def _check_number(value: object, argument: str, low: float, high: float,
-                  open_low: bool = True) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise InputError(f"must be a number, got {value!r:.40}", argument=argument)
-    v = float(value)
-    ok = math.isfinite(v) and (v > low if open_low else v >= low) and v < high
-    if not ok:
-        raise InputError(f"must be in ({low}, {high}), got {value!r:.40}", argument=argument)
-    return v
-
-
 def _aspect_key(metric: ObjectMetric, kind: str) -> str:
     terms = metric.displacement_terms if kind == "displacement" else metric.angular_terms
     return "+".join(t.to_string() for t in terms) or "none"
@@ -586,13 +574,12 @@ class _Options:
 
 def _check_options(confidence: object, position_noise: object, angle_noise: object,
                    fit_p_value: object, rests: object) -> _Options:
-    conf = _check_number(confidence, "confidence", 0.5, 1.0)
-    sig_p = _check_number(position_noise, "position_noise", 0.0, 1.0)
-    sig_a = _check_number(angle_noise, "angle_noise", 0.0, math.pi)
-    fit_p = _check_number(fit_p_value, "fit_p_value", 0.0, 1.0, open_low=False)
-    if not isinstance(rests, (bool, np.bool_)):
-        raise InputError(f"must be True or False, got {rests!r:.40}", argument="rests")
-    return _Options(conf, sig_p, sig_a, fit_p, bool(rests))
+    conf = check_number(confidence, "confidence", 0.5, 1.0)
+    sig_p = check_number(position_noise, "position_noise", 0.0, 1.0)
+    sig_a = check_number(angle_noise, "angle_noise", 0.0, math.pi)
+    fit_p = check_number(fit_p_value, "fit_p_value", 0.0, 1.0, open_low=False)
+    flag = check_flag(rests, "rests", error=InputError, show_type=False)
+    return _Options(conf, sig_p, sig_a, fit_p, flag)
 
 
 def _effect_data(demos: list[Demonstration | Subgoals], objects: tuple[str, ...],

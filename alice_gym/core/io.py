@@ -38,6 +38,8 @@ from typing import IO, TYPE_CHECKING, Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from alice_gym.core.errors import ConfigurationError, choices_text
+
 if TYPE_CHECKING:
     from alice_gym.core.errors import InputError
 
@@ -46,6 +48,7 @@ __all__ = [
     "atomic_write_bytes",
     "atomic_write",
     "check_output_path",
+    "check_out",
     "staged_output_dir",
     "parse_json_object",
     "read_bounded_bytes",
@@ -100,8 +103,6 @@ def atomic_write(path: str | PathLike[str], writer: Callable[[IO[bytes]], None])
     FIFO, device or socket at ``path`` raises
     :class:`~alice_gym.core.errors.ConfigurationError` and is left as it is.
     """
-    from alice_gym.core.errors import ConfigurationError
-
     target = _resolve_target(Path(path))
     try:
         mode: int | None = os.stat(target).st_mode
@@ -154,8 +155,6 @@ def atomic_write_text(path: str | PathLike[str], text: str) -> None:
 
 def _probe_writable(directory: Path, argument: str, shown: str) -> None:
     """Create and remove a scratch folder in ``directory``: the one honest writability test."""
-    from alice_gym.core.errors import ConfigurationError
-
     try:
         scratch = tempfile.mkdtemp(prefix=".alice-gym-probe-", dir=directory)
     except OSError as exc:
@@ -190,8 +189,6 @@ def check_output_path(
             or socket (never replaced); a parent that is not a directory; a
             location that cannot be written; a suffix outside ``suffixes``.
     """
-    from alice_gym.core.errors import ConfigurationError, choices_text
-
     if path is None or str(path).strip() == "":
         raise ConfigurationError("is an empty path; give a file or folder name", argument=argument)
     shown = str(path)
@@ -255,6 +252,20 @@ def check_output_path(
     return Path(path)
 
 
+def check_out(path: str | PathLike[str] | None, *, kind: Literal["file", "dir"] = "file",
+              suffixes: Collection[str] | None = None, argument: str = "--out") -> Path:
+    """Check a command's output path before any work (:func:`check_output_path`).
+
+    Also rejects a dangling symlink where a folder is expected (it could be
+    neither created nor written into).
+    """
+    checked = check_output_path(path, argument=argument, kind=kind, suffixes=suffixes)
+    if kind == "dir" and checked.is_symlink() and not checked.exists():
+        raise ConfigurationError(f"{str(path)!r} is a dangling symlink; expected a directory",
+                                 argument=argument)
+    return checked
+
+
 @contextlib.contextmanager
 def staged_output_dir(path: str | PathLike[str], *, argument: str = "--out") -> Iterator[Path]:
     """Stage a command's output folder: all or nothing.
@@ -288,10 +299,6 @@ def parse_json_object(text: str | None, argument: str) -> dict[str, Any]:
     Raises :class:`~alice_gym.core.errors.ConfigurationError` naming ``argument`` for
     invalid JSON or anything but an object.
     """
-    import json
-
-    from alice_gym.core.errors import ConfigurationError
-
     if not text:
         return {}
     try:

@@ -29,10 +29,13 @@ fixed number of decimals, so that ``1e308`` prints as ``1e+308``.
 
 from __future__ import annotations
 
+import argparse
 import math
 import re
 from os import PathLike
 from typing import Any
+
+import numpy as np
 
 from alice_gym.core.errors import InputError
 
@@ -181,8 +184,6 @@ def float_option(*, allow_inf: bool = False) -> Any:
     a threshold where ``inf`` means never).  A bad value is a usage error naming
     the option (``argparse.ArgumentTypeError``).
     """
-    import argparse
-
     def convert(text: str) -> float:
         if allow_inf and text.strip(_SPACE).lower() in ("inf", "+inf", "infinity", "+infinity"):
             return math.inf
@@ -198,8 +199,6 @@ def float_option(*, allow_inf: bool = False) -> Any:
 def int_option(text: str) -> int:
     """An ``argparse`` ``type=`` for an integer option, by :func:`parse_integer`'s grammar
     (up to 100 digits: the option's range check reports a large value)."""
-    import argparse
-
     try:  # the option's own range check names it (and the range) for a long number
         return parse_integer(text, "value", max_digits=100)
     except InputError as exc:
@@ -225,8 +224,6 @@ def pose_range_problem(poses: Any) -> str | None:
     Coordinates must satisfy ``|x|, |y| <= MAX_COORDINATE`` metres and angles
     ``|theta| <= MAX_ANGLE`` radians (module docstring).
     """
-    import numpy as np
-
     arr = np.asarray(poses, dtype=np.float64)
     if arr.size == 0:
         return None

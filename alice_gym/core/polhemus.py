@@ -116,9 +116,9 @@ def read_liberty(
         footprints: ``{name: (length, width)}`` metres (default by name).
         workspace: the demonstrator's table (default 0.5 m x 0.5 m).
     """
-    return parse_liberty_text(read_lines(path), str(path), station_map,
-                              length_unit=length_unit, rate_hz=rate_hz, footprints=footprints,
-                              workspace=workspace)
+    options = ReaderOptions(station_map=station_map, length_unit=length_unit, rate_hz=rate_hz,
+                            footprints=footprints, workspace=workspace)
+    return build_demonstration(parse_liberty_fields(read_lines(path), str(path), options))
 
 
 def write_liberty(

@@ -18,6 +18,8 @@ from typing import Any
 import matplotlib.pyplot as plt
 
 from alice_gym.core import viz
+from alice_gym.core.errors import ConfigurationError
+from alice_gym.core.metrics import parse_metrics
 from alice_gym.core.solver import solve
 from alice_gym.core.subgoals import extract_subgoals
 
@@ -47,9 +49,6 @@ def check_core_figures(source: Any, metrics: Sequence[str], *, argument: str = "
             same files (their :func:`slug` is equal), so one would silently
             replace the other.
     """
-    from alice_gym.core.errors import ConfigurationError
-    from alice_gym.core.metrics import parse_metrics
-
     seen: dict[str, tuple[str, str]] = {}
     for spec in metrics:
         meaning = parse_metrics(spec, source.demonstration.objects).to_string()
@@ -74,7 +73,7 @@ def write_core_figures(
 
     Args:
         source: an object with ``name``, ``demonstration``, ``start`` and
-            ``workspace`` (:class:`alice_gym.cli.app.Source`).
+            ``workspace`` (:class:`alice_gym.cli.common.Source`).
         out: output directory (created).
         metrics: metric spec strings.
         granularity: sub-goal granularity preset.

@@ -40,8 +40,10 @@ from numpy.typing import NDArray
 
 from alice_gym.core.angles import angle_diff, wrap_angle
 from alice_gym.core.demonstration import Demonstration, format_csv, parse_csv_text
-from alice_gym.core.errors import InputError, choices_text
+from alice_gym.core.errors import AliceGymError, ConfigurationError, InputError, choices_text
 from alice_gym.core.numeric import parse_integer
+from alice_gym.core.solver import solve
+from alice_gym.core.subgoals import extract_subgoals
 from alice_gym.core.types import Scenario, Subgoals, check_poses_array
 from alice_gym.core.workspace import (
     Workspace,
@@ -911,9 +913,6 @@ def _demonstrator_ok(objects: tuple[str, ...], start: NDArray[np.float64],
                      plan: list[tuple[int, NDArray[np.float64]]]) -> bool:
     """Whether the demonstrator's own moves, straight from each configuration to the next
     (as the minimum-jerk trajectory goes), stay on the table and collision-free (padded)."""
-    from alice_gym.core.errors import AliceGymError
-    from alice_gym.core.solver import solve
-
     configs = [start.copy()]
     fps = _footprints(objects)
     for i, target in plan:
@@ -956,10 +955,6 @@ def _imitation_ok(demo: Demonstration | Subgoals, start: NDArray[np.float64], sp
 
     ``demo`` is a demonstration (its sub-goals at ``granularity``) or sub-goals.
     """
-    from alice_gym.core.errors import AliceGymError
-    from alice_gym.core.solver import solve
-    from alice_gym.core.subgoals import extract_subgoals
-
     first = demo.poses[0]
     if np.max(np.hypot(*(start[:, :2] - first[:, :2]).T)) < MIN_START_DIFFERENCE:
         return False
@@ -1180,8 +1175,6 @@ _TASKS = {"debug": _task_debug, "move-one": _task_move_one, "swap": _task_swap,
 
 def _generate_family(info: FamilyInfo, params: dict[str, Any]) -> Scenario:
     """Draw a feasible task, its demonstrations and the imitator start (module comment)."""
-    from alice_gym.core.errors import ConfigurationError
-
     n, k_demos = int(params["n_objects"]), int(params["demonstrations"])
     index = list(_FAMILIES).index(info.name)
     rng = np.random.default_rng([int(params["seed"]), index, n])

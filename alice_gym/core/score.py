@@ -18,6 +18,7 @@ reported under different definitions are never compared by mistake.
 
 from __future__ import annotations
 
+import numbers
 from typing import Any
 
 from alice_gym.core.errors import ConfigurationError
@@ -30,8 +31,6 @@ SCORE_VERSION = 1
 
 def _count(value: Any, argument: str, minimum: int) -> int:
     """``value`` as an int >= ``minimum`` (numpy integers accepted, booleans not)."""
-    import numbers
-
     if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
         raise ConfigurationError(f"must be an integer >= {minimum}, got {value!r}",
                                  argument=argument)

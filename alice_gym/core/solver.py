@@ -65,7 +65,7 @@ from alice_gym.core.motion import BLOCKED_POLICIES, Move, Obstacles, move_object
 from alice_gym.core.numeric import fmt
 from alice_gym.core.recipe import Recipe
 from alice_gym.core.types import Subgoals, check_poses_array
-from alice_gym.core.validate import resolve_options
+from alice_gym.core.validate import check_choice, resolve_options
 from alice_gym.core.workspace import (
     MAX_TABLE_SIZE,
     Workspace,
@@ -375,14 +375,8 @@ def _check_solve_args(subgoals: object, workspace: object, on_blocked: object, o
         raise ConfigurationError(f"must be an alice_gym.core.workspace.Workspace or None, got "
                                  f"{type(workspace).__name__} {workspace!r:.40}",
                                  argument="workspace")
-    if not isinstance(on_blocked, str) or on_blocked not in BLOCKED_POLICIES:
-        raise ConfigurationError(
-            f"unknown blocked-move policy {on_blocked!r:.40}; valid: "
-            f"{choices_text(BLOCKED_POLICIES)}", argument="on_blocked")
-    if not isinstance(order, str) or order not in SOLVE_ORDERS:
-        raise ConfigurationError(
-            f"unknown solving order {order!r:.40}; valid: {choices_text(SOLVE_ORDERS)}",
-            argument="order")
+    check_choice(on_blocked, BLOCKED_POLICIES, "on_blocked", "blocked-move policy")
+    check_choice(order, SOLVE_ORDERS, "order", "solving order")
     if isinstance(angle_weight, bool) or \
             not isinstance(angle_weight, (int, float, np.integer, np.floating)) or \
             not (math.isfinite(angle_weight) and 0 <= angle_weight <= MAX_ANGLE_WEIGHT):

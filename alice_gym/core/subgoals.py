@@ -64,7 +64,7 @@ from numpy.typing import NDArray
 from alice_gym.core.demonstration import Demonstration
 from alice_gym.core.errors import InputError, choices_text
 from alice_gym.core.types import Subgoals
-from alice_gym.core.validate import resolve_options
+from alice_gym.core.validate import check_flag, resolve_options
 
 __all__ = [
     "extract_subgoals",
@@ -505,8 +505,7 @@ def extract_subgoals(
     _check_rate_threshold("speed_threshold", opts.speed_threshold)
     _check_rate_threshold("angular_speed_threshold", opts.angular_speed_threshold)
     denoise = opts.denoise
-    if not isinstance(denoise, (bool, np.bool_)):
-        raise InputError(f"must be True or False, got {denoise!r:.40}", argument="denoise")
+    check_flag(denoise, "denoise", error=InputError, show_type=False)
     events: list[tuple[int, int]] = []
     prof = motion_profile(demo, opts.smoothing_window)
     moving: list[list[tuple[int, int]]] = []

@@ -23,6 +23,9 @@ import matplotlib
 
 matplotlib.use("Agg")
 
+import io
+from pathlib import Path
+
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.axes import Axes  # noqa: E402
@@ -30,6 +33,9 @@ from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.patches import Circle, Polygon  # noqa: E402
 from numpy.typing import ArrayLike, NDArray  # noqa: E402
 
+from alice_gym.core.errors import ConfigurationError, choices_text
+from alice_gym.core.io import atomic_write_bytes
+from alice_gym.core.metrics import ANGULAR_METRICS
 from alice_gym.core.workspace import Workspace, default_footprint, footprint_corners  # noqa: E402
 
 if TYPE_CHECKING:
@@ -246,8 +252,6 @@ def plot_recipe(
         footprints = [default_footprint(o) for o in recipe.objects]
     sizes = np.asarray(footprints, dtype=float)
     if arrows is None:
-        from alice_gym.core.metrics import ANGULAR_METRICS
-
         arrows = any(name in recipe.metrics for name in ANGULAR_METRICS) and style == "blocks"
     for i, name in enumerate(recipe.objects):
         color = object_color(name, i)
@@ -302,10 +306,6 @@ def check_figure_path(path: str | PathLike[str], *, argument: str = "path") -> s
         ConfigurationError: naming ``argument``, for a suffix matplotlib cannot
             write (the message lists :func:`figure_suffixes`).
     """
-    from pathlib import Path
-
-    from alice_gym.core.errors import ConfigurationError, choices_text
-
     suffix = Path(path).suffix.lower()
     valid = figure_suffixes()
     if suffix not in valid:
@@ -320,8 +320,6 @@ def save_figure(fig: Figure, path: str | PathLike[str], *, dpi: int = 150) -> No
     A suffix matplotlib cannot write raises
     :class:`~alice_gym.core.errors.ConfigurationError` (and still closes the figure).
     """
-    import io
-
     try:
         fmt = check_figure_path(path)
     except Exception:
@@ -330,6 +328,5 @@ def save_figure(fig: Figure, path: str | PathLike[str], *, dpi: int = 150) -> No
     buffer = io.BytesIO()
     fig.savefig(buffer, dpi=dpi, bbox_inches="tight", format=fmt)
     plt.close(fig)
-    from alice_gym.core.io import atomic_write_bytes
 
     atomic_write_bytes(path, buffer.getvalue())
