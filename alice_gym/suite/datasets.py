@@ -73,11 +73,18 @@ from typing import Any
 
 import numpy as np
 
-from alice_gym.alice.generators import MechanismPolicy
-from alice_gym.bodies.embodiment import check_range
+from alice_gym import __version__
+from alice_gym.alice.generators import MechanismPolicy, from_spec
+from alice_gym.core import scenarios
+from alice_gym.core.demonstration import format_csv
 from alice_gym.core.errors import AliceGymError, ConfigurationError, choices_text
+from alice_gym.core.io import check_output_path
+from alice_gym.core.score import SCORE_VERSION, episode_score
+from alice_gym.core.validate import check_range, resolve_options
+from alice_gym.suite.evaluation import MAX_SEED, make_evaluation_env
+from alice_gym.suite.imitate import PLATFORMS
 
-__all__ = ["create_dataset", "load_dataset", "parse_dataset_id", "dataset_path",
+__all__ = ["create_dataset", "DatasetRequest", "load_dataset", "parse_dataset_id", "dataset_path",
            "DATASET_FORMAT", "DATASET_VERSION", "MAX_EPISODES", "MAX_ATTEMPTS"]
 
 #: ``format`` and ``version`` of the ``"alice_gym"`` metadata entry.
@@ -247,8 +254,6 @@ def _columns(infos: Sequence[dict[str, Any]], schema: dict[str, Any]) -> dict[st
 
 def _episode(env: Any, mechanism: Any, seed: int, attempts: int) -> dict[str, Any]:
     """Collect one episode: the step data and what the metadata records of it."""
-    from alice_gym.core.score import episode_score
-
     u = env.unwrapped
     obs, info = env.reset(seed=seed)
     start = np.asarray(u.get_state()["start"], dtype=np.float64)
@@ -324,10 +329,6 @@ class DatasetRequest:
 
     def checked(self) -> DatasetRequest:
         """This request with its platform, scenario and counts checked (ConfigurationError)."""
-        from alice_gym.core import scenarios
-        from alice_gym.suite.evaluation import MAX_SEED
-        from alice_gym.suite.imitate import PLATFORMS
-
         if self.platform not in PLATFORMS:
             raise ConfigurationError(f"unknown platform {self.platform!r}; valid: "
                                      f"{choices_text(PLATFORMS)}", argument="platform")
@@ -341,8 +342,6 @@ class DatasetRequest:
 
     def mechanisms(self) -> list[Any]:
         """The generating mechanisms of ``generators`` (ConfigurationError if bad)."""
-        from alice_gym.alice.generators import from_spec
-
         if isinstance(self.generators, str) or not self.generators:
             raise ConfigurationError("must be a non-empty list of generating mechanism specs",
                                      argument="generators")
@@ -395,8 +394,6 @@ class _Contents:
 
 def _check_target(dataset_id: str, out: str | PathLike[str]) -> tuple[Path, Path]:
     """The checked datasets root and the dataset's folder under it (which must not exist)."""
-    from alice_gym.core.io import check_output_path
-
     parse_dataset_id(dataset_id)
     root = check_output_path(out, argument="out", kind="dir")
     target = root / dataset_id
@@ -410,8 +407,6 @@ def _check_target(dataset_id: str, out: str | PathLike[str]) -> tuple[Path, Path
 def _run(request: DatasetRequest, mechanisms: list[Any], kwargs: dict[str, Any],
          progress: bool) -> _Collection:
     """Make the environment, collect every mechanism's episodes in it, and close it."""
-    from alice_gym.suite.evaluation import make_evaluation_env
-
     env = make_evaluation_env(request.platform, scenario=request.scenario,
                               variant=request.variant, **kwargs)
     try:
@@ -443,8 +438,6 @@ def _contents(request: DatasetRequest, collection: _Collection) -> _Contents:
     """The episode buffers, metadata and description of the collected episodes."""
     from minari.data_collector import EpisodeBuffer
 
-    from alice_gym.core.score import SCORE_VERSION
-
     collected, config = collection.episodes, collection.config
     infos_all = [info for ep in collected for info in ep["infos"]]
     schema = _schema(infos_all)
@@ -469,21 +462,15 @@ def create_dataset(
     dataset_id: str,
     out: str | PathLike[str],
     *,
-    scenario: str = "report-run1",
-    platform: str = "robots",
-    control: str | None = None,
-    episodes: int = 10,
-    generators: Sequence[str] = ("analytic",),
-    seed: int = 0,
-    metrics: str | None = None,
-    granularity: str | None = None,
-    variant: str | None = None,
-    attempts: int = 3,
-    env_kwargs: dict[str, Any] | None = None,
-    description: str | None = None,
+    request: DatasetRequest | None = None,
     progress: bool = False,
+    **overrides: Any,
 ) -> Path:
     """Write a Minari dataset of imitations under the datasets root ``out``; its folder.
+
+    The keywords from ``scenario`` to ``description`` are the fields of
+    :class:`DatasetRequest`: give them one by one, or as ``request`` (a keyword given
+    as well overrides its field).
 
     Args:
         dataset_id: ``NAMESPACE/NAME-vN`` (:func:`parse_dataset_id`); must not
@@ -516,10 +503,7 @@ def create_dataset(
             left under ``out`` on any error: the dataset is built in a hidden
             staging folder there and moved into place when complete.
     """
-    request = DatasetRequest(
-        scenario=scenario, platform=platform, control=control, episodes=episodes,
-        generators=generators, seed=seed, metrics=metrics, granularity=granularity,
-        variant=variant, attempts=attempts, env_kwargs=env_kwargs, description=description)
+    request = resolve_options("create_dataset", DatasetRequest, request, overrides)
     root, target = _check_target(dataset_id, out)
     minari = _minari()
     request = request.checked()
@@ -530,8 +514,6 @@ def create_dataset(
 
 
 def _demonstration_csv(demo: Any) -> str:
-    from alice_gym.core.demonstration import format_csv
-
     return format_csv(demo)
 
 
@@ -557,8 +539,6 @@ def _collect(env: Any, mechanisms: list[Any], names: list[str], episodes: int, s
 
 def _write(minari: Any, dataset_id: str, root: Path, target: Path, contents: _Contents) -> Path:
     """Write the dataset in a hidden staging root under ``root``, then move it into place."""
-    from alice_gym import __version__
-
     root.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=".alice-gym-dataset-", dir=root))
     try:

@@ -66,9 +66,16 @@ from typing import Any
 
 import numpy as np
 
-from alice_gym.bodies.embodiment import check_range
+from alice_gym.alice import generators
+from alice_gym.alice.generators import GeneratingMechanism, Situation, from_spec
+from alice_gym.bodies.registration import ENV_IDS
 from alice_gym.core.errors import AliceGymError, ConfigurationError, choices_text
+from alice_gym.core.io import atomic_write_text, check_output_path
 from alice_gym.core.score import SCORE_VERSION, episode_score
+from alice_gym.core.solver import target_function
+from alice_gym.core.types import Scenario
+from alice_gym.core.validate import check_range
+from alice_gym.suite.imitate import PLATFORMS
 
 __all__ = ["evaluate", "evaluate_env", "wilson_interval", "EvaluationReport", "EpisodeResult",
            "markdown_table", "resolve_env_id", "make_evaluation_env", "AGENT_KINDS", "EVALUATION_FORMAT",
@@ -341,8 +348,6 @@ class EvaluationReport:
 
     def write_json(self, path: str | PathLike[str]) -> None:
         """Write :meth:`to_json` to ``path`` atomically (checked first, argument ``path``)."""
-        from alice_gym.core.io import atomic_write_text, check_output_path
-
         target = check_output_path(path, argument="path", kind="file")
         atomic_write_text(target, self.to_json())
 
@@ -400,8 +405,6 @@ class _Agent:
 
 
 def _mechanism_names() -> list[str]:
-    from alice_gym.alice import generators
-
     return sorted(set(generators.names()) | set(generators._PLUGINS))
 
 
@@ -412,8 +415,6 @@ def _resolve_agent(agent: Any) -> _Agent:
         ConfigurationError: an unknown mechanism spec (naming ``agent`` and
             listing the valid names) or an object that is none of the three.
     """
-    from alice_gym.alice.generators import GeneratingMechanism, from_spec
-
     if isinstance(agent, _Agent):
         return agent
     if isinstance(agent, str):
@@ -500,8 +501,6 @@ def _policy_episode(agent: _Agent, env: Any, seed: int, deterministic: bool) -> 
 def _mechanism_episode(agent: _Agent, env: Any, seed: int, target_fns: list[Any]
                        ) -> EpisodeResult:
     """One episode of the mechanism as the ALICE loop runs it (without a library)."""
-    from alice_gym.alice.generators import Situation
-
     u = env.unwrapped
     mech = agent.obj
     u.reset(seed=seed)
@@ -554,8 +553,6 @@ def _mechanism_episode(agent: _Agent, env: Any, seed: int, target_fns: list[Any]
 
 def _jsonable(value: Any) -> Any:
     """Constructor arguments as JSON values (arrays as lists, a Scenario as its name)."""
-    from alice_gym.core.types import Scenario
-
     if isinstance(value, dict):
         return {str(k): _jsonable(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
@@ -617,7 +614,6 @@ def evaluate_env(agent: Any, env: Any, *, episodes: int = 10, seed: int = 0,
                 raise ConfigurationError(exc.reason, argument="agent") from exc
     elif not deterministic and "torch" in sys.modules:
         sys.modules["torch"].manual_seed(seed)
-    from alice_gym.core.solver import target_function
 
     target_fns = [target_function(u.metric_spec, *u.subgoals.model_pair(k))
                   for k in range(len(u.subgoals))] if resolved.kind == "mechanism" else []
@@ -660,10 +656,6 @@ def resolve_env_id(env_id: str) -> str:
     """
     import gymnasium as gym
 
-    import alice_gym  # noqa: F401  (registers the ids)
-    from alice_gym.bodies.registration import ENV_IDS
-    from alice_gym.suite.imitate import PLATFORMS
-
     by_platform = {p: next(i for i, e in ENV_IDS.items() if e == entry)
                    for p, entry in PLATFORMS.items()}
     if isinstance(env_id, str) and env_id in by_platform:
@@ -694,9 +686,9 @@ def make_evaluation_env(env_id: str, *, scenario: Any = None, variant: str | Non
         raise ConfigurationError(" ".join(str(exc).split()), argument=argument) from exc
 
 
-def evaluate(agent: Any, env_id: str, *, scenario: Any = None, variant: str | None = None,
-             episodes: int = 10, seed: int = 0, deterministic: bool = True,
-             progress: bool = False, **env_kwargs: Any) -> EvaluationReport:
+def evaluate(agent: Any, env_id: str, *, episodes: int = 10, seed: int = 0,
+             deterministic: bool = True, progress: bool = False,
+             **env_kwargs: Any) -> EvaluationReport:
     """Evaluate ``agent`` on ``episodes`` episodes of ``env_id``: the project's one protocol.
 
     Args:
@@ -714,7 +706,8 @@ def evaluate(agent: Any, env_id: str, *, scenario: Any = None, variant: str | No
         deterministic: a model's mean action (default) or a sample.
         progress: show a tqdm progress bar.
         **env_kwargs: further constructor arguments (``control``, ``metrics``,
-            ``granularity``, ``imitator_start``, ...).
+            ``granularity``, ``imitator_start``, ...); ``scenario`` and ``variant``
+            are the two above.
 
     Returns:
         The :class:`EvaluationReport` (``write_json``, ``to_markdown``).
@@ -723,6 +716,8 @@ def evaluate(agent: Any, env_id: str, *, scenario: Any = None, variant: str | No
         ConfigurationError: a bad argument, named, with the valid choices where
             there is a fixed set (checked before the environment is made).
     """
+    scenario = env_kwargs.pop("scenario", None)
+    variant: str | None = env_kwargs.pop("variant", None)
     episodes = check_range(episodes, "episodes", 1, MAX_EPISODES, integer=True)
     seed = check_range(seed, "seed", 0, MAX_SEED, integer=True)
     resolved = _resolve_agent(agent)

@@ -25,8 +25,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from alice_gym.bodies.env import _count_range
 from alice_gym.bodies.variants import VARIANTS
+from alice_gym.core import scenarios
 from alice_gym.core.errors import ConfigurationError, choices_text
+from alice_gym.core.metrics import parse_metrics
 
 __all__ = ["SUITE_NAME", "SUITE_VERSION", "SUITE_ENV_IDS", "SuiteEntry", "canonical_grid"]
 
@@ -74,8 +77,6 @@ class SuiteEntry:
 
 def _families() -> list[str]:
     """The suite's families: ``scenarios.families()``, else the report's two runs."""
-    from alice_gym.core import scenarios
-
     listing = getattr(scenarios, "families", None)
     if listing is None:
         return ["report-run1", "report-run2"]
@@ -84,9 +85,6 @@ def _families() -> list[str]:
 
 def _allows_count(family: str) -> bool:
     """Whether ``family`` allows more than one block count (TestCount applies)."""
-    from alice_gym.bodies.env import _count_range
-    from alice_gym.core import scenarios
-
     info_fn = getattr(scenarios, "family_info", None)
     if info_fn is None:
         return False
@@ -96,8 +94,6 @@ def _allows_count(family: str) -> bool:
 
 def _displacement_only(spec: str) -> str:
     """``spec`` with its displacement terms only (``none`` for an object left without any)."""
-    from alice_gym.core.metrics import parse_metrics
-
     named = [part.split("=", 1)[0].strip() for part in spec.split(",") if "=" in part]
     objects = tuple(named) if named else ("a", "b", "c")
     parsed = parse_metrics(spec, objects)
@@ -110,8 +106,6 @@ def _displacement_only(spec: str) -> str:
 
 def _family_specs(family: str) -> list[str]:
     """The family's metric specs in the grid: its intended spec, else the report's specs."""
-    from alice_gym.core import scenarios
-
     info_fn = getattr(scenarios, "family_info", None)
     intended = getattr(info_fn(family), "intended_metrics", "") if info_fn is not None else ""
     if intended:

@@ -23,18 +23,28 @@ platform's Gymnasium environment, and writes into a folder:
 
 from __future__ import annotations
 
+import importlib
 import json
 import math
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from alice_gym.alice.generators import MechanismPolicy, from_spec
+from alice_gym.bodies.manipulator.embodiment import tool_path_xy
 from alice_gym.bodies.registration import ENV_IDS
-from alice_gym.core.io import atomic_write_text
+from alice_gym.core import viz
+from alice_gym.core.demonstration import Demonstration
+from alice_gym.core.errors import ConfigurationError, InputError, choices_text
+from alice_gym.core.io import atomic_write_text, check_output_path, staged_output_dir
+from alice_gym.core.metrics import parse_metrics
+from alice_gym.core.reproduce import slug
+from alice_gym.core.validate import resolve_options
 
-__all__ = ["imitate", "imitate_all", "PLATFORMS", "make_env", "resample", "check_env_kwargs",
+__all__ = ["imitate", "ImitateOptions", "imitate_all", "PLATFORMS", "make_env", "resample", "check_env_kwargs",
            "OWN_ENV_KWARGS"]
 
 #: platform name -> environment entry point
@@ -49,10 +59,6 @@ SETTLE_STEPS = 25
 
 def make_env(platform: str, **kwargs: Any) -> Any:
     """Construct the environment class of ``platform`` directly (no gym.make wrappers)."""
-    import importlib
-
-    from alice_gym.core.errors import ConfigurationError, choices_text
-
     if platform not in PLATFORMS:
         raise ConfigurationError(
             f"unknown platform {platform!r}; valid: {choices_text(PLATFORMS)}", argument="platform"
@@ -86,8 +92,6 @@ class _MechanismController:
     (:class:`alice_gym.alice.generators.MechanismPolicy` behind the controllers' ``act``)."""
 
     def __init__(self, env: Any, mechanism: Any, *, attempts: int = 3, seed: int = 0) -> None:
-        from alice_gym.alice.generators import MechanismPolicy
-
         self.policy = MechanismPolicy(env, mechanism, np.random.default_rng(seed), attempts)
 
     def act(self, embodiment: Any) -> NDArray[np.float32] | None:
@@ -104,9 +108,6 @@ def _capture(objects: tuple[str, ...], times: NDArray[np.float64], poses: NDArra
     clipped so that every footprint lies on the table, and the second value is
     True (recorded in the summary as ``capture_clipped_to_table``).
     """
-    from alice_gym.core.demonstration import Demonstration
-    from alice_gym.core.errors import InputError
-
     try:
         return Demonstration(objects=objects, times=times, poses=poses, footprints=footprints,
                              workspace=workspace), False
@@ -158,8 +159,6 @@ def check_env_kwargs(env_kwargs: dict[str, Any] | None, *, argument: str = "env_
     Raises:
         ConfigurationError: naming ``argument``, the key and its owner.
     """
-    from alice_gym.core.errors import ConfigurationError
-
     owners = OWN_ENV_KWARGS if owners is None else owners
     kwargs = dict(env_kwargs or {})
     for key in kwargs:
@@ -174,7 +173,6 @@ def _mechanism(controller: str, on_blocked: str, order: str) -> Any:
     """The generating mechanism ``NAME[:PATH]`` of ``controller`` (None for ``"scripted"``)."""
     if controller == "scripted":
         return None
-    from alice_gym.alice.generators import from_spec
 
     # the analytic mechanism solves with the same options as the scripted recipe
     solver_kwargs = ({"on_blocked": on_blocked, "order": order}
@@ -279,8 +277,6 @@ def _write_outputs(out: Path, env: Any, recipe: Any, commands: Any, run: dict[st
     """Write commands.json, imitation.csv, the two figures, the video and summary.json."""
     import matplotlib.pyplot as plt
 
-    from alice_gym.core import viz
-
     platform = summary["platform"]
     emb = env.embodiment
     atomic_write_text(out / "commands.json", json.dumps(commands, indent=1) + "\n")
@@ -295,8 +291,6 @@ def _write_outputs(out: Path, env: Any, recipe: Any, commands: Any, run: dict[st
     viz.plot_recipe(recipe, ax, workspace=env.workspace, footprints=env.footprints, style=style,
                     title=f"{platform}: commands\n{spec}")
     if platform == "manipulator":
-        from alice_gym.bodies.manipulator.embodiment import tool_path_xy
-
         viz.plot_tool_path(tool_path_xy(commands), ax, markers=tool_path_xy(commands))
     viz.save_figure(fig, out / "commands.png")
     fig, ax = plt.subplots(figsize=(4.2, 4.2))
@@ -307,23 +301,36 @@ def _write_outputs(out: Path, env: Any, recipe: Any, commands: Any, run: dict[st
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=1) + "\n")
 
 
+@dataclass(frozen=True)
+class ImitateOptions:
+    """The keyword options of :func:`imitate` (see it for their meaning)."""
+
+    start: NDArray[np.float64] | None = None
+    granularity: str | None = None
+    on_blocked: str = "stop"
+    order: str = "dependency"
+    video: bool = True
+    video_fps: int = 25
+    max_steps: int | None = None
+    env_kwargs: dict[str, Any] | None = None
+    controller: str = "scripted"
+
+
 def imitate(
     source: str | Path,
     platform: str,
     metrics: str,
     out: str | Path,
     *,
-    start: NDArray[np.float64] | None = None,
-    granularity: str | None = None,
-    on_blocked: str = "stop",
-    order: str = "dependency",
-    video: bool = True,
-    video_fps: int = 25,
-    max_steps: int | None = None,
-    env_kwargs: dict[str, Any] | None = None,
-    controller: str = "scripted",
+    options: ImitateOptions | None = None,
+    **overrides: Any,
 ) -> dict[str, Any]:
     """Imitate ``source`` (scenario name or demonstration file) on ``platform``.
+
+    The keywords (``start``, ``granularity``, ``on_blocked``, ``order``, ``video``,
+    ``video_fps``, ``max_steps``, ``env_kwargs``, ``controller``) are the fields of
+    :class:`ImitateOptions`: give them one by one, or as ``options`` (a keyword given
+    as well overrides its field).
 
     ``controller`` is ``"scripted"`` (the platform's scripted controller
     executing the recipe's commands) or a generating mechanism ``NAME[:PATH]``
@@ -343,17 +350,18 @@ def imitate(
     Returns the summary dictionary (also written to ``summary.json``); its
     ``"success"`` is True when every sub-goal was achieved within tolerance.
     """
-    from alice_gym.core.io import check_output_path, staged_output_dir
-
+    opts = resolve_options("imitate", ImitateOptions, options, overrides)
+    on_blocked, order, video, video_fps = opts.on_blocked, opts.order, opts.video, opts.video_fps
+    max_steps, controller = opts.max_steps, opts.controller
     out = check_output_path(out, argument="out", kind="dir")
     owners = dict(OWN_ENV_KWARGS)
     if max_steps is not None:
         owners["max_episode_steps"] = "max_steps"
-    kwargs = check_env_kwargs(env_kwargs, owners=owners)
-    kwargs.update(scenario=source, metrics=metrics, granularity=granularity,
+    kwargs = check_env_kwargs(opts.env_kwargs, owners=owners)
+    kwargs.update(scenario=source, metrics=metrics, granularity=opts.granularity,
                   render_mode="rgb_array" if video else None)
-    if start is not None:
-        kwargs["imitator_start"] = start
+    if opts.start is not None:
+        kwargs["imitator_start"] = opts.start
     mechanism = _mechanism(controller, on_blocked, order)  # a bad name fails before the env
     env = make_env(platform, **kwargs)
     if max_steps is not None:
@@ -383,9 +391,6 @@ def imitate_all(run: str, scenario: Any, platforms: list[str], folder: Path, *,
     """
     from tqdm import tqdm
 
-    from alice_gym.core.metrics import parse_metrics
-    from alice_gym.core.reproduce import slug
-
     lines: list[str] = []
     for platform in platforms:
         lines += [f"### {run} on the {platform} platform", "",
@@ -410,8 +415,6 @@ def imitate_all(run: str, scenario: Any, platforms: list[str], folder: Path, *,
 
 
 def _displacement_only(spec: str, scenario: Any) -> str:
-    from alice_gym.core.metrics import parse_metrics
-
     parsed = parse_metrics(spec, scenario.demonstration.objects)
     parts = []
     for name, om in zip(parsed.objects, parsed.per_object):
