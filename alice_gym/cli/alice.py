@@ -24,22 +24,28 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 from pathlib import Path
 from typing import Any
 
+from alice_gym.alice import generators
+from alice_gym.alice.library import CorrespondenceLibrary
+from alice_gym.alice.loop import run
+from alice_gym.alice.plots import load_run, plot_growth
 from alice_gym.bodies.variants import VARIANTS
+from alice_gym.cli.common import check_out, check_path_argument, resolve_source
+from alice_gym.core.errors import ConfigurationError
+from alice_gym.core.io import atomic_write_text, parse_json_object, staged_output_dir
 from alice_gym.core.numeric import float_option, int_option
 from alice_gym.core.subgoals import GRANULARITIES
+from alice_gym.core.viz import figure_suffixes
+from alice_gym.suite.imitate import make_env
 
 __all__ = ["register"]
 
 
 def _check_run_values(args: argparse.Namespace) -> None:
     """The numeric options of ``alice run``, before any work (one line each, exit 2)."""
-    import math
-
-    from alice_gym.core.errors import ConfigurationError
-
     if args.exposures < 1:
         raise ConfigurationError(f"must be >= 1, got {args.exposures}", argument="--exposures")
     if args.seed < 0:
@@ -55,10 +61,6 @@ def _check_run_values(args: argparse.Namespace) -> None:
 
 def _generator_kwargs(args: argparse.Namespace) -> dict[str, Any]:
     """``--generator-kwargs`` as a dict; a ``path`` there conflicts with ``--generator NAME:PATH``."""
-    from alice_gym.cli.app import check_path_argument
-    from alice_gym.core.errors import ConfigurationError
-    from alice_gym.core.io import parse_json_object
-
     gen_kwargs = parse_json_object(args.generator_kwargs, "--generator-kwargs")
     name, sep, path = args.generator.partition(":")
     if sep:
@@ -72,13 +74,6 @@ def _generator_kwargs(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from alice_gym.alice import generators
-    from alice_gym.alice.loop import run
-    from alice_gym.cli.app import check_out, resolve_source
-    from alice_gym.core.errors import ConfigurationError
-    from alice_gym.core.io import atomic_write_text, staged_output_dir
-    from alice_gym.suite.imitate import make_env
-
     out = check_out(args.out, kind="dir")  # before any work: a run may take hours
     _check_run_values(args)
     resolve_source(args.scenario, argument="SCENARIO")  # validates the scenario or file early
@@ -93,9 +88,6 @@ def _cmd_run(args: argparse.Namespace) -> int:
         raise ConfigurationError(exc.reason, argument=where) from exc
     library = None
     if args.library is not None:
-        from alice_gym.alice.library import CorrespondenceLibrary
-        from alice_gym.cli.app import check_path_argument
-
         check_path_argument(args.library, "--library", "a library.json or .npz file")
         library = CorrespondenceLibrary.load(args.library)
     env_kwargs: dict[str, Any] = {"control": args.control} if args.control else {}
@@ -138,10 +130,6 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def _cmd_plot(args: argparse.Namespace) -> int:
-    from alice_gym.alice.plots import load_run, plot_growth
-    from alice_gym.cli.app import check_out, check_path_argument
-    from alice_gym.core.viz import figure_suffixes
-
     for d in args.dirs:
         check_path_argument(d, "DIR", "a run folder of 'alice-gym alice run'")
     if args.out is not None:  # before reading the runs

@@ -25,16 +25,24 @@ import argparse
 import json
 import sys
 from collections.abc import Callable, Sequence
-from pathlib import Path
-from typing import Any, Literal, NoReturn
+from typing import Any, NoReturn
 
 import numpy as np
 
-from alice_gym.core.errors import AliceGymError, ConfigurationError, InputError, choices_text
+from alice_gym.cli import alice as alice_command
+from alice_gym.cli import dataset as dataset_command
+from alice_gym.cli import evaluate as evaluate_command
+from alice_gym.cli import imitate as imitate_command
+from alice_gym.cli import infer as infer_command
+from alice_gym.cli.common import Source, check_out, check_path_argument, resolve_source
+from alice_gym.cli.scenarios import print_families
+from alice_gym.core.errors import AliceGymError, InputError
+from alice_gym.core.io import staged_output_dir
 from alice_gym.core.motion import BLOCKED_POLICIES
 from alice_gym.core.numeric import float_option
-from alice_gym.core.solver import SOLVE_ORDERS
-from alice_gym.core.subgoals import GRANULARITIES
+from alice_gym.core.reproduce import check_core_figures, write_core_figures
+from alice_gym.core.solver import SOLVE_ORDERS, solve
+from alice_gym.core.subgoals import GRANULARITIES, extract_subgoals
 
 __all__ = ["main", "build_parser", "resolve_source", "Source", "check_out", "check_path_argument",
            "error_message"]
@@ -42,87 +50,7 @@ __all__ = ["main", "build_parser", "resolve_source", "Source", "check_out", "che
 _Handler = Callable[[argparse.Namespace], int]
 
 
-class Source:
-    """A demonstration plus an imitator start and workspace, from a scenario or files."""
-
-    def __init__(self, name: str, demonstration: Any, start: np.ndarray, workspace: Any,
-                 metrics: tuple[str, ...] = (), granularity: str | None = None) -> None:
-        self.name = name
-        self.demonstration = demonstration
-        self.start = start
-        self.workspace = workspace
-        self.metrics = metrics
-        self.granularity = granularity
-
-
-def check_path_argument(value: str | None, argument: str, what: str) -> None:
-    """Reject an empty (or blank) path, naming ``argument``; ``what`` says what is expected.
-
-    ``Path("")`` is the current folder, so an empty argument would otherwise
-    be read as a directory and reported as one.
-    """
-    if value is not None and not value.strip():
-        raise ConfigurationError(f"is an empty path; give {what}", argument=argument)
-
-
-def check_out(path: str | None, *, kind: Literal["file", "dir"] = "file",
-              suffixes: Sequence[str] | None = None, argument: str = "--out") -> Path:
-    """Check an output path before any work (:func:`alice_gym.core.io.check_output_path`).
-
-    Also rejects a dangling symlink where a folder is expected (it could be
-    neither created nor written into).
-    """
-    from alice_gym.core.io import check_output_path
-
-    checked = check_output_path(path, argument=argument, kind=kind, suffixes=suffixes)
-    if kind == "dir" and checked.is_symlink() and not checked.exists():
-        raise ConfigurationError(f"{str(path)!r} is a dangling symlink; expected a directory",
-                                 argument=argument)
-    return checked
-
-
-def resolve_source(spec: str, start: str | None = None, *,
-                   argument: str = "DEMO_OR_SCENARIO") -> Source:
-    """Turn ``DEMO_OR_SCENARIO`` (and an optional ``--start`` CSV) into a :class:`Source`.
-
-    A bundled scenario name wins over a file of the same name.  Without
-    ``--start``, a scenario uses its own imitator start and a plain
-    demonstration starts the imitator at the demonstration's first frame.
-    ``argument`` names the positional argument in errors (an empty ``spec``
-    or ``start`` is an error naming ``argument`` or ``--start``).
-    """
-    from alice_gym.core import scenarios
-    from alice_gym.core.demonstration import Demonstration, read_start_csv
-
-    check_path_argument(spec, argument, "a demonstration file or a bundled scenario "
-                        f"({choices_text(scenarios.names())})")
-    check_path_argument(start, "--start", "a start configuration CSV (object,x,y,theta)")
-    if spec in scenarios.names() or scenarios.is_spec(spec):  # a bundled name or family spec
-        sc = scenarios.load(spec)
-        demo = sc.demonstration
-        src = Source(spec, demo, np.asarray(sc.imitator_start), sc.workspace, tuple(sc.metrics),
-                     sc.granularity)
-    else:
-        path = Path(spec)
-        if not path.exists():
-            raise InputError(
-                "no such demonstration file, and not a bundled scenario "
-                f"({choices_text(scenarios.names())})",
-                path=spec,
-            )
-        demo = Demonstration.load(path)
-        src = Source(path.stem, demo, demo.poses[0].copy(), demo.workspace)
-    if start is not None:
-        names: tuple[str, ...] = tuple(src.demonstration.objects)
-        objects, poses = read_start_csv(start, objects=names)
-        order = [list(objects).index(o) for o in names]
-        src.start = np.asarray(poses)[order]
-    return src
-
-
 def _extract(args: argparse.Namespace, demo: Any, default: str | None = None) -> Any:
-    from alice_gym.core.subgoals import extract_subgoals
-
     granularity = args.granularity or default or "fine"
     return extract_subgoals(
         demo,
@@ -146,8 +74,6 @@ def _cmd_subgoals(args: argparse.Namespace) -> int:
 
 
 def _cmd_solve(args: argparse.Namespace) -> int:
-    from alice_gym.core.solver import solve
-
     out = check_out(args.out, kind="file")
     src = resolve_source(args.demo, args.start)
     sg = _extract(args, src.demonstration, src.granularity)
@@ -161,9 +87,6 @@ def _cmd_solve(args: argparse.Namespace) -> int:
 
 
 def _cmd_plot(args: argparse.Namespace) -> int:
-    from alice_gym.core.io import staged_output_dir
-    from alice_gym.core.reproduce import check_core_figures, write_core_figures
-
     out = check_out(args.out, kind="dir")
     src = resolve_source(args.demo, args.start)
     metrics = tuple(args.metrics) if args.metrics is not None else src.metrics
@@ -178,8 +101,6 @@ def _cmd_plot(args: argparse.Namespace) -> int:
 
 
 def _cmd_scenarios(args: argparse.Namespace) -> int:
-    from alice_gym.cli.scenarios import print_families
-
     return print_families()
 
 
@@ -245,14 +166,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _register_extensions(sub: Any) -> None:
-    """Sub-commands of the upper layers (environments, ALICE), if importable."""
-    import importlib
-    import importlib.util
-
-    for module in ("alice_gym.cli.imitate", "alice_gym.cli.alice", "alice_gym.cli.evaluate",
-                   "alice_gym.cli.dataset", "alice_gym.cli.infer"):
-        if importlib.util.find_spec(module) is not None:
-            importlib.import_module(module).register(sub)
+    """Sub-commands of the upper layers (environments, ALICE, datasets, inference)."""
+    for module in (imitate_command, alice_command, evaluate_command, dataset_command,
+                   infer_command):
+        module.register(sub)
 
 
 #: API parameter names that errors may carry -> the option of the command line that sets them

@@ -21,8 +21,12 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from alice_gym.cli.common import check_out
+from alice_gym.core.errors import ConfigurationError, InputError
+from alice_gym.core.io import parse_json_object
 from alice_gym.core.numeric import int_option
 from alice_gym.core.subgoals import GRANULARITIES
+from alice_gym.suite.datasets import create_dataset, load_dataset
 
 __all__ = ["register"]
 
@@ -35,11 +39,6 @@ _OPTIONS = {"dataset_id": "--id", "out": "--out", "episodes": "--episodes", "see
 
 
 def _cmd_create(args: argparse.Namespace) -> int:
-    from alice_gym.cli.app import check_out
-    from alice_gym.core.errors import ConfigurationError, InputError
-    from alice_gym.core.io import parse_json_object
-    from alice_gym.suite.datasets import create_dataset
-
     check_out(args.out, kind="dir")  # before any work
     env_kwargs = parse_json_object(args.env_kwargs, "--env-kwargs")
     try:
@@ -54,7 +53,6 @@ def _cmd_create(args: argparse.Namespace) -> int:
         if exc.path is None and exc.argument in _OPTIONS:
             raise ConfigurationError(exc.reason, argument=_OPTIONS[exc.argument]) from exc
         raise
-    from alice_gym.suite.datasets import load_dataset
 
     dataset = load_dataset(args.id, args.out)
     print(f"wrote {path}: {dataset.total_episodes} episodes, {dataset.total_steps} steps "

@@ -20,8 +20,12 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from alice_gym.cli.common import check_out
+from alice_gym.core.errors import ConfigurationError, InputError
+from alice_gym.core.io import atomic_write_text, parse_json_object
 from alice_gym.core.numeric import int_option
 from alice_gym.core.subgoals import GRANULARITIES
+from alice_gym.suite.evaluation import MAX_EPISODES, MAX_SEED, evaluate, resolve_env_id
 
 __all__ = ["register"]
 
@@ -33,11 +37,6 @@ _OPTIONS = {"agent": "AGENT", "env_id": "--env", "episodes": "--episodes", "seed
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
-    from alice_gym.cli.app import check_out
-    from alice_gym.core.errors import ConfigurationError, InputError
-    from alice_gym.core.io import atomic_write_text, parse_json_object
-    from alice_gym.suite.evaluation import MAX_EPISODES, MAX_SEED, evaluate, resolve_env_id
-
     out = None if args.out is None else check_out(args.out, kind="file", suffixes=(".json",))
     md = None if args.markdown is None else check_out(args.markdown, kind="file",
                                                       argument="--markdown")

@@ -7,11 +7,13 @@ from typing import Any
 
 import numpy as np
 
+from alice_gym.cli.common import check_out, check_path_argument, resolve_source
 from alice_gym.core.errors import ConfigurationError
 from alice_gym.core.io import parse_json_object
 from alice_gym.core.motion import BLOCKED_POLICIES
 from alice_gym.core.solver import SOLVE_ORDERS
 from alice_gym.core.subgoals import GRANULARITIES
+from alice_gym.suite.imitate import check_env_kwargs, imitate
 
 __all__ = ["register"]
 
@@ -24,9 +26,6 @@ OPTION_ENV_KWARGS = {"scenario": "SCENARIO", "metrics": "--metrics", "granularit
 
 
 def _cmd_imitate(args: argparse.Namespace) -> int:
-    from alice_gym.cli.app import check_out, check_path_argument, resolve_source
-    from alice_gym.suite.imitate import check_env_kwargs, imitate
-
     out = check_out(args.out, kind="dir")  # before any work
     # validates the source and --start early
     src = resolve_source(args.source, args.start, argument="SCENARIO")

@@ -19,8 +19,15 @@ from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 from typing import Any
 
+from alice_gym.cli.common import check_out, check_path_argument
+from alice_gym.core import scenarios
+from alice_gym.core.demonstration import Demonstration
+from alice_gym.core.errors import ConfigurationError, InputError
+from alice_gym.core.inference import infer_metrics
+from alice_gym.core.io import atomic_write_text
 from alice_gym.core.numeric import float_option
 from alice_gym.core.subgoals import GRANULARITIES
 
@@ -36,11 +43,6 @@ def load_demonstrations(items: list[str]) -> tuple[list[Any], str | None]:
     A scenario spec (:func:`alice_gym.core.scenarios.is_spec`) contributes all its
     demonstrations; anything else is read as a demonstration file.
     """
-    from alice_gym.cli.app import check_path_argument
-    from alice_gym.core import scenarios
-    from alice_gym.core.demonstration import Demonstration
-    from alice_gym.core.errors import InputError
-
     demos: list[Any] = []
     granularity: str | None = None
     for item in items:
@@ -51,7 +53,6 @@ def load_demonstrations(items: list[str]) -> tuple[list[Any], str | None]:
             continue
         check_path_argument(item, "DEMO", "a demonstration file or a scenario spec such as "
                             "'line-up:demonstrations=3'")
-        from pathlib import Path
 
         if not Path(item).exists():
             raise InputError("no such demonstration file, and not a scenario spec (e.g. "
@@ -61,11 +62,6 @@ def load_demonstrations(items: list[str]) -> tuple[list[Any], str | None]:
 
 
 def _cmd_infer(args: argparse.Namespace) -> int:
-    from alice_gym.cli.app import check_out
-    from alice_gym.core.errors import ConfigurationError, InputError
-    from alice_gym.core.inference import infer_metrics
-    from alice_gym.core.io import atomic_write_text
-
     out = check_out(args.out, kind="file", suffixes=(".json",)) if args.out is not None else None
     demos, scenario_granularity = load_demonstrations(list(args.demos))
     granularity = args.granularity or scenario_granularity or "coarse"

@@ -16,16 +16,17 @@ Any family loads by name or spec string wherever a scenario is taken:
 
 from __future__ import annotations
 
+import sys
 import textwrap
 from typing import TextIO
+
+from alice_gym.core import scenarios
 
 __all__ = ["format_families", "print_families"]
 
 
 def format_families(width: int = 100) -> str:
     """The text ``alice-gym scenarios`` prints: every family and its parameters."""
-    from alice_gym.core import scenarios
-
     lines = ["Scenario families (load by name or spec string, e.g. 'line-up:seed=3,n_objects=4'):",
              ""]
     for info in scenarios.families().values():
@@ -44,7 +45,5 @@ def format_families(width: int = 100) -> str:
 
 def print_families(out: TextIO | None = None) -> int:
     """Print :func:`format_families` to ``out`` (default stdout); returns exit status 0."""
-    import sys
-
     print(format_families(), file=out if out is not None else sys.stdout)
     return 0
