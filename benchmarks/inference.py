@@ -40,7 +40,10 @@ from tqdm import tqdm
 import alice_gym
 from alice_gym.core import scenarios
 from alice_gym.core.inference import aspect_ambiguity, infer_metrics
+from alice_gym.core.io import atomic_write_text
 from alice_gym.core.metrics import parse_metrics
+from alice_gym.suite.evaluation import evaluate_env
+from alice_gym.suite.imitate import _displacement_only, make_env
 
 KS = (2, 3, 5)
 
@@ -103,9 +106,6 @@ def accuracy(families: list[str], seeds: int) -> dict[str, Any]:
 
 def _final_poses(platform: str, sc: Any, spec: str) -> tuple[Any, bool, Any]:
     """Final object poses, the env's own success, and the env (closed) of one analytic run."""
-    from alice_gym.suite.evaluation import evaluate_env
-    from alice_gym.suite.imitate import make_env
-
     env = make_env(platform, scenario=sc, metrics=spec, imitator_start="scenario")
     final: list[Any] = []
     try:
@@ -119,8 +119,6 @@ def _final_poses(platform: str, sc: Any, spec: str) -> tuple[Any, bool, Any]:
 
 def end_to_end(families: list[str], seeds: int) -> dict[str, Any]:
     """Part 2 (module docstring)."""
-    from alice_gym.suite.imitate import _displacement_only
-
     out: dict[str, Any] = {}
     bar = tqdm(total=len(families) * seeds * 2, desc="end to end", unit="run")
     for fam in families:
@@ -212,8 +210,6 @@ def main() -> None:
                       + (f"  errors: {r['errors']}" if r["errors"] else ""))
     print(f"\naccuracy part {t1 - t0:.0f} s, end to end {t2 - t1:.0f} s")
     if args.out:
-        from alice_gym.core.io import atomic_write_text
-
         atomic_write_text(args.out, json.dumps({"accuracy": acc, "end_to_end": e2e},
                                                indent=1, default=str) + "\n")
 

@@ -21,6 +21,7 @@ import time
 import numpy as np
 
 from alice_gym.bodies.robots.embodiment import RobotsEmbodiment
+from alice_gym.core.recipe import Recipe
 
 START = np.array([[0.10, 0.10, 0.0], [0.25, 0.25, 1.5], [0.40, 0.40, 3.0]])
 
@@ -107,8 +108,6 @@ def main() -> None:
 
 def _scripted_leg(emb: RobotsEmbodiment, goals: np.ndarray, out: list[np.ndarray]) -> None:
     """Drive every robot to ``goals`` with the scripted controller, appending its actions."""
-    from alice_gym.core.recipe import Recipe
-
     start = emb.object_poses()
     achieved = np.concatenate([goals, start[:, 2:]], axis=1)[None]
     recipe = Recipe(

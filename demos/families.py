@@ -22,12 +22,13 @@ import sys
 import time
 from pathlib import Path
 
-from alice_gym.cli.app import Source
+from alice_gym.cli.common import Source
 from alice_gym.core import scenarios
 from alice_gym.core.errors import AliceGymError
 from alice_gym.core.io import atomic_write_text, check_output_path, staged_output_dir
 from alice_gym.core.metrics import parse_metrics
 from alice_gym.core.reproduce import slug, write_core_figures
+from alice_gym.suite.imitate import imitate
 
 
 def families_section(out: Path, platforms: list[str], *, prefix: str = "families",
@@ -39,13 +40,6 @@ def families_section(out: Path, platforms: list[str], *, prefix: str = "families
     """
     from tqdm import tqdm
 
-    imitate = None
-    if platforms:
-        try:
-            from alice_gym.suite.imitate import imitate
-        except ImportError:
-            print("simulated platforms not available: family figures only", file=sys.stderr)
-            platforms = []
     t0 = time.perf_counter()
     lines = ["## Task families", "",
              "Generated, seeded scenarios (`alice-gym scenarios` lists them with their "
@@ -68,7 +62,7 @@ def families_section(out: Path, platforms: list[str], *, prefix: str = "families
                   "| start | recipe |", "|---|---|",
                   f"| ![start]({rel}/analytic/start.png) | "
                   f"![recipe]({rel}/analytic/recipe-{slug(spec)}.png) |", ""]
-        if not platforms or imitate is None:
+        if not platforms:
             continue
         lines += ["| platform | success | commands | behaviour |", "|---|---|---|---|"]
         angular = parse_metrics(spec, sc.demonstration.objects).uses_angle

@@ -25,18 +25,21 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import sys
 import time
 from pathlib import Path
 
 from tqdm import tqdm
 
-from alice_gym.cli.app import Source
+from agents import benchmark, curves
+from alice_gym.cli.common import Source
 from alice_gym.core import scenarios
 from alice_gym.core.errors import AliceGymError, ConfigurationError, choices_text
 from alice_gym.core.io import atomic_write_text, check_output_path, staged_output_dir
 from alice_gym.core.numeric import int_option
 from alice_gym.core.reproduce import slug, write_core_figures
+from alice_gym.suite.imitate import imitate_all
 
 #: the repository this demo belongs to (its agents/ is not an installed package)
 CHECKOUT = Path(__file__).resolve().parents[1]
@@ -61,13 +64,7 @@ def _reproduce(args: argparse.Namespace, out: Path) -> None:
             index.append(f"| `{spec}` | ![]({run}/analytic/recipe-{slug(spec)}.png) |")
         index.append("")
         if platforms:
-            try:
-                from alice_gym.suite.imitate import imitate_all
-            except ImportError:
-                print("simulated platforms not available: analytic figures only", file=sys.stderr)
-                platforms = []
-            else:
-                index += imitate_all(run, sc, platforms, folder, video=not args.no_video)
+            index += imitate_all(run, sc, platforms, folder, video=not args.no_video)
     if not args.no_families:
         index += _families_section(out / "families", platforms)
     if platforms and not args.no_alice:
@@ -80,8 +77,6 @@ def _reproduce(args: argparse.Namespace, out: Path) -> None:
 
 def _families_section(out: Path, platforms: list[str]) -> list[str]:
     """The task families' page (demos/families.py) into ``out``; the README lines."""
-    import importlib.util
-
     spec = importlib.util.spec_from_file_location(
         "alice_gym_demo_families", Path(__file__).resolve().parent / "families.py")
     assert spec is not None and spec.loader is not None
@@ -93,9 +88,6 @@ def _families_section(out: Path, platforms: list[str]) -> list[str]:
 
 def _alice_section(out: Path, platforms: list[str], seeds: int, exposures: int) -> list[str]:
     """Run the ALICE benchmark grid at command level into ``out``; the README lines."""
-    sys.path.insert(0, str(CHECKOUT))  # agents/ of the checkout
-    from agents import benchmark
-
     generators = ["analytic", "random", "random_search"]
     tasks, notes = benchmark.build_tasks(platforms, generators, None, seeds, exposures,
                                          granularity="fine", random_starts=True,
@@ -117,9 +109,6 @@ def _alice_section(out: Path, platforms: list[str], seeds: int, exposures: int) 
 
 def _learned_section(out: Path) -> list[str]:
     """The learned mechanisms' training curves (``agents/curves``, committed) into ``out``."""
-    sys.path.insert(0, str(CHECKOUT))  # agents/ of the checkout
-    from agents import curves
-
     sections = curves.write_all(CHECKOUT / "agents" / "curves", out)
     body = "\n".join(line for lines in sections.values() for line in lines)
     return ["## Learned generating mechanisms: training curves over seeds", "",
