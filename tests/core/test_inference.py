@@ -1,4 +1,4 @@
-"""Inferring the effect metrics from several demonstrations (alice_gym.core.inference, issue 17).
+"""Inferring the effect metrics from several demonstrations (alice_gym.core.inference).
 
 Demonstrations are built directly: minimum-jerk moves of one block (the
 others stay) at 240 Hz from chosen starts, noise-free unless said otherwise,
@@ -7,15 +7,13 @@ so that the metric the demonstrator followed is known exactly.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from strategies import FOOTPRINTS, OBJECTS, RATE, demo_from, make_task, scattered
 
 import alice_gym
-from alice_gym.core.angles import wrap_angle
 from alice_gym.core.demonstration import Demonstration
 from alice_gym.core.errors import InputError
 from alice_gym.core.inference import (
@@ -24,69 +22,11 @@ from alice_gym.core.inference import (
     effect_steps,
     infer_metrics,
 )
-from alice_gym.core.metrics import parse_metrics, similarity_transform
+from alice_gym.core.metrics import parse_metrics
 from alice_gym.core.scenarios import min_jerk
 
-OBJECTS = ("red", "green", "blue")
-FOOTPRINTS = np.array([[0.04, 0.03]] * 3)
-RATE = 240.0
 SETTINGS = settings(max_examples=12, deadline=None,
                     suppress_health_check=[HealthCheck.too_slow])
-
-
-def demo_from(start: np.ndarray, end: np.ndarray, objects=OBJECTS, noise=None) -> Demonstration:
-    """Objects rest at ``start`` for 0.4 s, move (all together) to ``end`` in 0.8 s, rest 0.4 s."""
-    t = np.arange(int(1.6 * RATE) + 1) / RATE
-    s = min_jerk((t - 0.4) / 0.8)[:, None, None]
-    turn = np.asarray(wrap_angle(end[:, 2] - start[:, 2]))
-    delta = np.concatenate([end[:, :2] - start[:, :2], turn[:, None]], axis=1)
-    poses = start[None] + s * delta[None]
-    if noise is not None:
-        rng = np.random.default_rng(noise)
-        poses = poses + rng.normal(0.0, 1.0, poses.shape) * [0.0008, 0.0008, math.radians(0.15)]
-    poses[..., 2] = wrap_angle(poses[..., 2])
-    return Demonstration(tuple(objects), t, poses, FOOTPRINTS[:len(objects)])
-
-
-def scattered(rng: np.random.Generator) -> np.ndarray:
-    """Three blocks in distinct cells of a 3 x 3 grid over the middle of the table."""
-    cells = rng.choice(9, size=3, replace=False)
-    xy = np.array([[0.14 + 0.11 * (c % 3), 0.14 + 0.11 * (c // 3)] for c in cells])
-    xy += rng.uniform(-0.015, 0.015, xy.shape)
-    return np.column_stack([xy, rng.uniform(-math.pi, math.pi, 3)])
-
-
-def make_task(metric: str, angular: str, k: int, seed: int):
-    """``k`` demonstrations of red moved under ``metric`` + ``angular`` (the others stay)."""
-    rng = np.random.default_rng(seed)
-    delta = rng.uniform(0.05, 0.08) * np.array([math.cos(a := rng.uniform(-math.pi, math.pi)),
-                                                 math.sin(a)])
-    place = np.array([0.25, 0.25]) + rng.uniform(-0.03, 0.03, 2)
-    turn = math.radians(rng.uniform(30, 90)) * rng.choice([-1, 1])
-    heading = rng.uniform(-math.pi, math.pi)
-    starts = [scattered(rng) for _ in range(k)]
-    demos = []
-    for j, s in enumerate(starts):
-        e = s.copy()
-        sign = -1.0 if j % 2 else 1.0  # the mirror metrics alternate (k == 2 only)
-        if metric == "absolute_displacement":
-            e[0, :2] = place
-        elif metric == "relative_displacement":
-            e[0, :2] = s[0, :2] + delta
-        elif metric == "mirror_displacement":
-            e[0, :2] = s[0, :2] + sign * delta
-        elif metric == "relative_position":  # red's place relative to green and blue
-            a, b = similarity_transform(starts[0][1:, :2], s[1:, :2])
-            z = a * complex(*(starts[0][0, :2] + delta)) + b
-            e[0, :2] = [z.real, z.imag]
-        if angular == "orientation":
-            e[0, 2] = heading
-        elif angular == "rotation":
-            e[0, 2] = s[0, 2] + turn
-        elif angular == "mirror_rotation":
-            e[0, 2] = s[0, 2] + sign * turn
-        demos.append(demo_from(s, e))
-    return demos
 
 
 def build(metric, angular, k, seed):

@@ -22,6 +22,8 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from strategies import json_paths
+from strategies import json_values as shared_json_values
 
 import alice_gym
 from alice_gym.core.errors import AliceGymError, RecipeError
@@ -276,25 +278,8 @@ def test_fuzz_byte_flips_and_truncations(tmp_path: Path, recipe, flips, cut) -> 
     _check_outcome(lambda: Recipe.from_json(path))
 
 
-def _paths(node: Any, prefix: tuple = ()) -> list[tuple]:
-    out = [prefix]
-    if isinstance(node, dict):
-        for k, v in node.items():
-            out += _paths(v, (*prefix, k))
-    elif isinstance(node, list):
-        for i, v in enumerate(node):
-            out += _paths(v, (*prefix, i))
-    return out
-
-
-json_values = st.recursive(
-    st.none() | st.booleans() | st.floats() | st.text(max_size=6)
-    | st.integers(-(10**30), 10**30)
-    | st.sampled_from([0, -1, 2**63, 10**400, 1e308, "red", "fine", "rotation", [0.1, 0.1, 0.0]]),
-    lambda inner: st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=6), inner,
-                                                                max_size=3),
-    max_leaves=6,
-)  # fmt: skip
+json_values = shared_json_values(
+    [0, -1, 2**63, 10**400, 1e308, "red", "fine", "rotation", [0.1, 0.1, 0.0]])
 
 
 @FUZZ
@@ -302,7 +287,7 @@ json_values = st.recursive(
 def test_fuzz_document_field_edits(recipe, data) -> None:
     doc = recipe.to_dict()
     for _ in range(data.draw(st.integers(1, 3))):
-        where = data.draw(st.sampled_from(_paths(doc)[1:]))
+        where = data.draw(st.sampled_from(json_paths(doc)[1:]))
         parent = doc
         for k in where[:-1]:
             parent = parent[k]
@@ -310,7 +295,7 @@ def test_fuzz_document_field_edits(recipe, data) -> None:
             del parent[where[-1]]
         else:
             parent[where[-1]] = data.draw(json_values)
-        if not _paths(doc)[1:]:
+        if not json_paths(doc)[1:]:
             break
     text = json.dumps(doc)
     _check_outcome(lambda: Recipe.from_json(text))

@@ -1,11 +1,11 @@
-"""``alice-gym infer``: the table, the JSON file and the error cases (issue 17)."""
+"""``alice-gym infer``: the table, the JSON file and the error cases."""
 
 from __future__ import annotations
 
 import json
 
 import numpy as np
-from test_inference import FOOTPRINTS, OBJECTS, make_task  # tests/core is on sys.path
+from strategies import FOOTPRINTS, OBJECTS, make_task
 
 from alice_gym.cli.app import main
 from alice_gym.core.demonstration import Demonstration
