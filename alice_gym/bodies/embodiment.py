@@ -10,7 +10,8 @@ from __future__ import annotations
 import math
 from abc import ABC, abstractmethod
 from collections.abc import Mapping, Sequence
-from typing import Any
+from dataclasses import fields
+from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -30,6 +31,7 @@ __all__ = [
     "snapshot_int",
     "finite_array",
     "check_masses_and_frictions",
+    "keyword_options",
 ]
 
 #: Effect aspects an embodiment may be able to match.
@@ -73,6 +75,24 @@ def check_range(value: Any, argument: str, low: float, high: float, *, integer: 
     if not inside:
         raise ConfigurationError(f"must be {where}, got {fmt(value)}", argument=argument)
     return number
+
+
+_Options = TypeVar("_Options")
+
+
+def keyword_options(cls: type[_Options], owner: str, kwargs: dict[str, Any]) -> _Options:
+    """The dataclass ``cls`` of a constructor's keyword options, from its ``**kwargs``.
+
+    Raises:
+        TypeError: a keyword that is not a field of ``cls``, worded as Python words it
+            (``RobotsEnv.__init__() got an unexpected keyword argument 'x'``; ``owner``
+            names the class being built).
+    """
+    names = {f.name for f in fields(cls)}  # type: ignore[arg-type]
+    for key in kwargs:
+        if key not in names:
+            raise TypeError(f"{owner}.__init__() got an unexpected keyword argument {key!r}")
+    return cls(**kwargs)
 
 
 def check_flag(value: Any, argument: str) -> bool:

@@ -21,7 +21,7 @@ from gymnasium import spaces
 from numpy.typing import NDArray
 
 from alice_gym.bodies.commands import CommandLayer
-from alice_gym.bodies.embodiment import Embodiment, check_range
+from alice_gym.bodies.embodiment import Embodiment, check_range, keyword_options
 from alice_gym.bodies.render import (
     DEFAULT_PIXEL_SIZE,
     PixelObserver,
@@ -101,11 +101,7 @@ class EnvOptions:
             TypeError: a keyword that is not a field, worded as Python words it for a
                 constructor (``RobotsEnv.__init__() got an unexpected keyword argument 'x'``).
         """
-        names = {f.name for f in fields(cls)}
-        for key in kwargs:
-            if key not in names:
-                raise TypeError(f"{owner}.__init__() got an unexpected keyword argument {key!r}")
-        return cls(**kwargs)
+        return keyword_options(cls, owner, kwargs)
 
     def init_kwargs(self, order: tuple[str, ...], **own: Any) -> dict[str, Any]:
         """The constructor's keyword arguments: these options and the platform's ``own``,

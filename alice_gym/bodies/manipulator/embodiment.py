@@ -51,6 +51,7 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Sequence
+from dataclasses import dataclass
 from importlib import resources
 from typing import Any
 
@@ -69,6 +70,7 @@ from alice_gym.bodies.embodiment import (
     check_masses_and_frictions,
     check_range,
     finite_array,
+    keyword_options,
     snapshot_array,
     snapshot_int,
     snapshot_keys,
@@ -81,6 +83,7 @@ from alice_gym.core.workspace import Workspace, default_footprint, footprint_cor
 __all__ = [
     "ManipulatorEmbodiment",
     "ManipulatorController",
+    "ControllerPace",
     "tool_path_xy",
     "CONTROL_MODES",
     "ARM_BASE",
@@ -988,6 +991,21 @@ def tool_path_xy(commands: dict[str, Any]) -> NDArray[np.float64]:
     return np.array([e["xyz"][:2] for e in commands["path"]], dtype=np.float64).reshape(-1, 2)
 
 
+@dataclass(frozen=True)
+class ControllerPace:
+    """:class:`ManipulatorController`'s keyword arguments after ``control`` (documented
+    there), with their defaults; checked by the controller."""
+
+    speed: float = 0.006
+    yaw_speed: float = math.radians(6.0)
+    tolerance: float = 0.002
+    yaw_tolerance: float = math.radians(1.0)
+    settle_steps: int = 8
+    suction_steps: int = 8
+    corrections: int = 3
+    max_steps_per_waypoint: int = 400
+
+
 class ManipulatorController(ScriptedController):
     """Executes manipulator commands: straight-line tool moves with per-step limits.
 
@@ -1020,19 +1038,10 @@ class ManipulatorController(ScriptedController):
         ConfigurationError: an argument of the wrong type or outside its range.
     """
 
-    def __init__(
-        self,
-        commands: dict[str, Any],
-        control: str = "cartesian",
-        speed: float = 0.006,
-        yaw_speed: float = math.radians(6.0),
-        tolerance: float = 0.002,
-        yaw_tolerance: float = math.radians(1.0),
-        settle_steps: int = 8,
-        suction_steps: int = 8,
-        corrections: int = 3,
-        max_steps_per_waypoint: int = 400,
-    ) -> None:
+    def __init__(self, commands: dict[str, Any], control: str = "cartesian",
+                 **pace: Any) -> None:
+        """See the class docstring's Args; ``pace`` holds the others (:class:`ControllerPace`)."""
+        o = keyword_options(ControllerPace, type(self).__name__, pace)
         if control not in CONTROL_MODES:
             raise ConfigurationError(
                 f"unknown control mode {control!r}; choose {choices_text(CONTROL_MODES)}",
@@ -1046,16 +1055,17 @@ class ManipulatorController(ScriptedController):
         self.commands = commands
         self.path: list[dict[str, Any]] = list(commands["path"])
         self.control = control
-        self.speed = check_range(speed, "speed", 0.0, 0.1, unit="m per step", low_open=True)
-        self.yaw_speed = check_range(yaw_speed, "yaw_speed", 0.0, math.pi, unit="rad per step",
-                                     low_open=True)
-        self.tolerance = check_range(tolerance, "tolerance", 0.0, 0.05, unit="m", low_open=True)
-        self.yaw_tolerance = check_range(yaw_tolerance, "yaw_tolerance", 0.0, math.pi,
+        self.speed = check_range(o.speed, "speed", 0.0, 0.1, unit="m per step", low_open=True)
+        self.yaw_speed = check_range(o.yaw_speed, "yaw_speed", 0.0, math.pi,
+                                     unit="rad per step", low_open=True)
+        self.tolerance = check_range(o.tolerance, "tolerance", 0.0, 0.05, unit="m", low_open=True)
+        self.yaw_tolerance = check_range(o.yaw_tolerance, "yaw_tolerance", 0.0, math.pi,
                                          unit="rad", low_open=True)
-        self.settle_steps = check_range(settle_steps, "settle_steps", 0, 10_000, integer=True)
-        self.suction_steps = check_range(suction_steps, "suction_steps", 0, 10_000, integer=True)
-        self.corrections = check_range(corrections, "corrections", 0, 100, integer=True)
-        self.max_steps = check_range(max_steps_per_waypoint, "max_steps_per_waypoint", 1,
+        self.settle_steps = check_range(o.settle_steps, "settle_steps", 0, 10_000, integer=True)
+        self.suction_steps = check_range(o.suction_steps, "suction_steps", 0, 10_000,
+                                         integer=True)
+        self.corrections = check_range(o.corrections, "corrections", 0, 100, integer=True)
+        self.max_steps = check_range(o.max_steps_per_waypoint, "max_steps_per_waypoint", 1,
                                      1_000_000, integer=True)
         self.timeouts: list[int] = []
         self.failed_grasps: list[int] = []

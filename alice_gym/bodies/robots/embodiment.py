@@ -54,6 +54,7 @@ import gc
 import math
 import weakref
 from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -68,6 +69,7 @@ from alice_gym.bodies.embodiment import (
     check_masses_and_frictions,
     check_range,
     finite_array,
+    keyword_options,
     snapshot_array,
     snapshot_int,
     snapshot_keys,
@@ -78,6 +80,7 @@ from alice_gym.core.workspace import Workspace, footprint_corners
 __all__ = [
     "RobotsEmbodiment",
     "RobotsController",
+    "RobotsDrive",
     "ROBOT_COLOURS",
     "REACH_TOLERANCE",
     "ORIENTATION_TOLERANCE",
@@ -193,6 +196,31 @@ def _colour(name: str, index: int) -> tuple[int, int, int]:
     return ROBOT_COLOURS.get(name, _PALETTE[index % len(_PALETTE)])
 
 
+def _checked_names(objects: Any) -> tuple[str, ...]:
+    """``objects`` as a tuple of unique, non-empty names (a ConfigurationError names ``objects``)."""
+    objs = tuple(objects) if isinstance(objects, Sequence) and not isinstance(objects, str) else ()
+    if not objs or not all(isinstance(o, str) and o for o in objs):
+        raise ConfigurationError(
+            f"must be a non-empty sequence of names, got {objects!r}", argument="objects"
+        )
+    if len(set(objs)) != len(objs):
+        raise ConfigurationError(f"names must be unique, got {objs!r}", argument="objects")
+    return objs
+
+
+@dataclass(frozen=True)
+class RobotsDrive:
+    """The robots' size, drive and time step: :class:`RobotsEmbodiment`'s keyword arguments
+    ``robot_size``, ``max_wheel_speed``, ``wheel_base``, ``control_dt`` and ``substeps``
+    (documented there), with their defaults; checked by the embodiment."""
+
+    robot_size: float = 0.04
+    max_wheel_speed: float = 0.15
+    wheel_base: float = 0.035
+    control_dt: float = 0.05
+    substeps: int = 5
+
+
 class RobotsEmbodiment(Embodiment):
     """One differential-drive robot per demonstrated object (report 9.4.1).
 
@@ -210,6 +238,9 @@ class RobotsEmbodiment(Embodiment):
             wait for one another at every sub-goal).
         trail_length: number of steps of trail kept per robot (a ring buffer),
             an integer in ``[2, 1_000_000]``.
+
+    Every argument but ``objects`` and ``workspace`` is keyword-only; ``robot_size``
+    to ``substeps`` travel as one :class:`RobotsDrive`.
 
     Attributes:
         step_count: :meth:`step` calls since the last :meth:`reset` (restored by
@@ -229,23 +260,17 @@ class RobotsEmbodiment(Embodiment):
         self,
         objects: Sequence[str] = ("red", "green", "blue"),
         workspace: Workspace | None = None,
-        robot_size: float = 0.04,
-        max_wheel_speed: float = 0.15,
-        wheel_base: float = 0.035,
-        control_dt: float = 0.05,
-        substeps: int = 5,
+        *,
         match_orientation: bool = False,
         synchronised: bool = True,
-        *,
         trail_length: int = 4096,
+        **drive: Any,
     ) -> None:
-        objs = tuple(objects) if isinstance(objects, Sequence) and not isinstance(objects, str) else ()
-        if not objs or not all(isinstance(o, str) and o for o in objs):
-            raise ConfigurationError(
-                f"must be a non-empty sequence of names, got {objects!r}", argument="objects"
-            )
-        if len(set(objs)) != len(objs):
-            raise ConfigurationError(f"names must be unique, got {objs!r}", argument="objects")
+        """See the class docstring's Args; ``drive`` holds the robots' numbers (:class:`RobotsDrive`)."""
+        d = keyword_options(RobotsDrive, type(self).__name__, drive)
+        robot_size, max_wheel_speed, wheel_base = d.robot_size, d.max_wheel_speed, d.wheel_base
+        control_dt, substeps = d.control_dt, d.substeps
+        objs = _checked_names(objects)
         robot_size = check_range(robot_size, "robot_size", 0.01, 0.25, unit="m")
         max_wheel_speed = check_range(max_wheel_speed, "max_wheel_speed", 0.0, 2.0, unit="m/s",
                                       low_open=True)
@@ -304,15 +329,8 @@ class RobotsEmbodiment(Embodiment):
         self._trail_steps = np.zeros(trail_length, dtype=np.int64)
         self._trail_count = 0
         self.step_count = 0
-        low = np.full(2 * self._n, -1.0, dtype=np.float32)
-        self._action_low = low
-        self._action_high = -low
+        self._setup_bounds()
         w, h = self.workspace.width, self.workspace.height
-        vbound = 2.0 * self.max_wheel_speed
-        per_low = [0.0, 0.0, -math.pi, -vbound, -vbound, -self._max_omega]
-        per_high = [w, h, math.pi, vbound, vbound, self._max_omega]
-        self._prop_low = np.array(per_low * self._n, dtype=np.float64)
-        self._prop_high = np.array(per_high * self._n, dtype=np.float64)
         # default placement: spread along the table's middle row
         xs = (np.arange(self._n) + 0.5) * (w / self._n)
         start = np.stack([xs, np.full(self._n, h / 2), np.zeros(self._n)], axis=1)
@@ -326,6 +344,18 @@ class RobotsEmbodiment(Embodiment):
             self.__dict__.pop(name, None)
 
     # -- physics ---------------------------------------------------------
+    def _setup_bounds(self) -> None:
+        """The action bounds (wheel fractions) and the proprioception's bounds."""
+        low = np.full(2 * self._n, -1.0, dtype=np.float32)
+        self._action_low = low
+        self._action_high = -low
+        w, h = self.workspace.width, self.workspace.height
+        vbound = 2.0 * self.max_wheel_speed
+        per_low = [0.0, 0.0, -math.pi, -vbound, -vbound, -self._max_omega]
+        per_high = [w, h, math.pi, vbound, vbound, self._max_omega]
+        self._prop_low = np.array(per_low * self._n, dtype=np.float64)
+        self._prop_high = np.array(per_high * self._n, dtype=np.float64)
+
     def _build(
         self,
         positions: NDArray[np.float64],
@@ -1041,113 +1071,138 @@ class RobotsController(ScriptedController):
         poses = embodiment.object_poses()
         p = poses.tolist()
         action = [0.0] * (2 * n)
-        # advance each robot past the way-points it has reached
         for i in range(n):
-            while True:
-                wp = self._active(i)
-                if wp is None:
+            self._pass_reached(i, p[i], step)
+        if self.synchronised:
+            self._next_subgoal(step)
+        if self._stopped():
+            return None
+        self._ticks += 1
+        prev_status = list(self._status)
+        prev_blocker = list(self._blocker)
+        for i in range(n):
+            self._steer(i, p, prev_status, prev_blocker, action)
+        return np.asarray(action, dtype=np.float32)
+
+    def _pass_reached(self, i: int, pose: list[float], step: int) -> None:
+        """Advance robot ``i`` (at ``pose``) past the way-points (and detour points) it has
+        reached, recording the sub-goals it starts and finishes."""
+        while True:
+            wp = self._active(i)
+            if wp is None:
+                break
+            if self._started[i] < wp.subgoal:
+                self._started[i] = wp.subgoal
+                self.events.append((step, i, wp.subgoal, "start"))
+            x, y, th = pose
+            if self._detour[i]:
+                dx_, dy_ = self._detour[i][0]
+                if math.hypot(dx_ - x, dy_ - y) < 2.5 * REACH_TOLERANCE:
+                    self._detour[i].pop(0)
+                    if not self._detour[i]:
+                        self._ignore[i] = None
+                    continue
+                break
+            if math.hypot(wp.x - x, wp.y - y) >= REACH_TOLERANCE:
+                break
+            if wp.theta is not None and not self._turned[i]:
+                if abs(_wrap(wp.theta - th)) > ORIENTATION_TOLERANCE:
                     break
-                if self._started[i] < wp.subgoal:
+            self._turned[i] = False
+            if wp.final:
+                self.reached[wp.subgoal, i] = pose
+                self.events.append((step, i, wp.subgoal, "finish"))
+            self._idx[i] += 1
+
+    def _next_subgoal(self, step: int) -> None:
+        """Synchronised mode: move on to the next sub-goal once no robot has a way-point of
+        the current one left; the robots with a way-point of the new one start it."""
+        n = self._n
+        while self._current < self.n_subgoals and all(
+            self._idx[i] >= len(self._wps[i])
+            or self._wps[i][self._idx[i]].subgoal > self._current
+            for i in range(n)
+        ):
+            self._current += 1
+        if self._current < self.n_subgoals:
+            # robots whose next way-point belongs to the new sub-goal start now
+            for i in range(n):
+                wp = self._active(i)
+                if wp is not None and self._started[i] < wp.subgoal:
                     self._started[i] = wp.subgoal
                     self.events.append((step, i, wp.subgoal, "start"))
-                x, y, th = p[i]
-                if self._detour[i]:
-                    dx_, dy_ = self._detour[i][0]
-                    if math.hypot(dx_ - x, dy_ - y) < 2.5 * REACH_TOLERANCE:
-                        self._detour[i].pop(0)
-                        if not self._detour[i]:
-                            self._ignore[i] = None
-                        continue
-                    break
-                if math.hypot(wp.x - x, wp.y - y) >= REACH_TOLERANCE:
-                    break
-                if wp.theta is not None and not self._turned[i]:
-                    if abs(_wrap(wp.theta - th)) > ORIENTATION_TOLERANCE:
-                        break
-                self._turned[i] = False
-                if wp.final:
-                    self.reached[wp.subgoal, i] = p[i]
-                    self.events.append((step, i, wp.subgoal, "finish"))
-                self._idx[i] += 1
-        if self.synchronised:
-            while self._current < self.n_subgoals and all(
-                self._idx[i] >= len(self._wps[i])
-                or self._wps[i][self._idx[i]].subgoal > self._current
-                for i in range(n)
-            ):
-                self._current += 1
-            if self._current < self.n_subgoals:
-                # robots whose next way-point belongs to the new sub-goal start now
-                for i in range(n):
-                    wp = self._active(i)
-                    if wp is not None and self._started[i] < wp.subgoal:
-                        self._started[i] = wp.subgoal
-                        self.events.append((step, i, wp.subgoal, "start"))
+
+    def _stopped(self) -> bool:
+        """Whether the controller is done: every robot finished, or it gives up after
+        :attr:`max_steps` actions (:attr:`failure` says why)."""
+        n = self._n
         if all(self._idx[i] >= len(self._wps[i]) for i in range(n)):
             self._current = self.n_subgoals
             self._done = True
-            return None
+            return True
         if self._ticks >= self.max_steps:
             self._done = True
             self.failure = (
                 f"gave up after {self._ticks} steps at sub-goal {self._current} "
                 f"(robots stuck or blocked)"
             )
-            return None
-        self._ticks += 1
-        prev_status = list(self._status)
-        prev_blocker = list(self._blocker)
-        for i in range(n):
-            wp = self._active(i)
-            self._blocker[i] = None
-            if wp is None:
-                self._status[i] = "hold"
-                continue
-            x, y, th = p[i]
-            if self._detour[i]:
-                tx, ty = self._detour[i][0]
-            else:
-                tx, ty = wp.x, wp.y
-            d = math.hypot(tx - x, ty - y)
-            if d < REACH_TOLERANCE and not self._detour[i]:
-                # on the way-point: turn on the spot to the commanded angle (if any);
-                # it is marked reached at the next call
-                err = 0.0 if wp.theta is None else _wrap(wp.theta - th)
-                omega = max(-self._max_omega, min(self._max_omega, 0.5 * err / self._dt))
-                self._set(action, i, 0.0, omega)
-                self._status[i] = "turn"
-                continue
-            blocker = self._blocked(i, p, x, y, tx, ty, d)
-            if blocker is not None:
-                self._blocker[i] = blocker
-                j = blocker
-                stationary = prev_status[j] in ("hold", "wait")
-                mutual = prev_status[j] == "wait" and prev_blocker[j] == i
-                occupied = math.hypot(p[j][0] - wp.x, p[j][1] - wp.y) < self._clearance
-                self._wait_count[i] += 1
-                go_around = (
-                    not occupied
-                    and not self._detour[i]
-                    and (
-                        (stationary and not mutual)
-                        or (mutual and i > j)
-                        or self._wait_count[i] > 60
-                    )
+            return True
+        return False
+
+    def _steer(self, i: int, p: list[list[float]], prev_status: list[str],
+               prev_blocker: list[int | None], action: list[float]) -> None:
+        """Robot ``i``'s wheel speeds in ``action``: hold, turn on its way-point, wait for or
+        drive around a robot in its way, or drive (``p``: every robot's pose; ``prev_*``:
+        the statuses and blockers of the previous step)."""
+        wp = self._active(i)
+        self._blocker[i] = None
+        if wp is None:
+            self._status[i] = "hold"
+            return
+        x, y, th = p[i]
+        if self._detour[i]:
+            tx, ty = self._detour[i][0]
+        else:
+            tx, ty = wp.x, wp.y
+        d = math.hypot(tx - x, ty - y)
+        if d < REACH_TOLERANCE and not self._detour[i]:
+            # on the way-point: turn on the spot to the commanded angle (if any);
+            # it is marked reached at the next call
+            err = 0.0 if wp.theta is None else _wrap(wp.theta - th)
+            omega = max(-self._max_omega, min(self._max_omega, 0.5 * err / self._dt))
+            self._set(action, i, 0.0, omega)
+            self._status[i] = "turn"
+            return
+        blocker = self._blocked(i, p, x, y, tx, ty, d)
+        if blocker is not None:
+            self._blocker[i] = blocker
+            j = blocker
+            stationary = prev_status[j] in ("hold", "wait")
+            mutual = prev_status[j] == "wait" and prev_blocker[j] == i
+            occupied = math.hypot(p[j][0] - wp.x, p[j][1] - wp.y) < self._clearance
+            self._wait_count[i] += 1
+            go_around = (
+                not occupied
+                and not self._detour[i]
+                and (
+                    (stationary and not mutual)
+                    or (mutual and i > j)
+                    or self._wait_count[i] > 60
                 )
-                if go_around and self._plan_detour(i, p, j, wp):
-                    self._wait_count[i] = 0
-                    tx, ty = self._detour[i][0]
-                    d = math.hypot(tx - x, ty - y)
-                else:
-                    self._set(action, i, 0.0, 0.0)
-                    self._status[i] = "wait"
-                    continue
-            else:
+            )
+            if go_around and self._plan_detour(i, p, j, wp):
                 self._wait_count[i] = 0
-            v, omega = self._go_to(x, y, th, tx, ty, d)
-            self._set(action, i, v, omega)
-            self._status[i] = "drive"
-        return np.asarray(action, dtype=np.float32)
+                tx, ty = self._detour[i][0]
+                d = math.hypot(tx - x, ty - y)
+            else:
+                self._set(action, i, 0.0, 0.0)
+                self._status[i] = "wait"
+                return
+        else:
+            self._wait_count[i] = 0
+        v, omega = self._go_to(x, y, th, tx, ty, d)
+        self._set(action, i, v, omega)
+        self._status[i] = "drive"
 
     def _set(self, action: list[float], i: int, v: float, omega: float) -> None:
         """Write wheel fractions for forward speed ``v`` and turn rate ``omega``."""
