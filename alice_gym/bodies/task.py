@@ -132,7 +132,7 @@ def resolve_scenario(scenario: Any) -> Resolved:
 
 def infer_scenario_metrics(scenario: Any, granularity: str) -> Any:
     """``metrics="infer"``: :func:`alice_gym.core.inference.infer_metrics` on the scenario's
-    demonstrations (issue 17); a :class:`ConfigurationError` (argument ``metrics``) when
+    demonstrations; a :class:`ConfigurationError` (argument ``metrics``) when
     it holds fewer than two or they cannot be compared."""
 
     sc = scenarios.load(scenario) if isinstance(scenario, str) and scenarios.is_spec(scenario) \

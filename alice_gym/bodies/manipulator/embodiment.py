@@ -924,12 +924,8 @@ class ManipulatorEmbodiment(Embodiment):
         """Commands for one pick-and-place of block ``i`` from where it rests to ``goal``.
 
         ``goal`` ``(x, y, theta)`` is first moved onto the table (the block's
-        footprint, in the goal's heading, inside it) and into the arm's reach.
-        Before 2026-12-17 the footprint's half diagonal was kept from the edges
-        in every heading, so that a target a feasible start allows (a block
-        lying along an edge) could not be reached: 2 of 100 fresh report-run2
-        episodes ended with a block stuck 1.5 cm from its target, the command
-        layer putting it back where it was.  The path starts at the
+        footprint, in the goal's heading, inside it) and into the arm's reach,
+        so that a block may be placed along an edge.  The path starts at the
         tool's current set-point (no home entries): approach, descend,
         suction_on, lift, carry, rotate, place, suction_off, retreat.  The
         command layer (``control="commands"``) executes one such command per

@@ -74,8 +74,7 @@ class ManipulatorEnv(JabberwockyEnv):
     | ``"state+pixels"`` | the state vector above | ``pixels``: the image |
 
     The manipulator's image comes from one ``mujoco.Renderer`` per environment
-    (no shadows or multisampling, the arm's links translucent), about 2-3 ms
-    per 96 x 96 frame on a CPU (EGL/Mesa) renderer.
+    (no shadows or multisampling, the arm's links translucent).
 
     ## Rewards
     Minus the current sub-goal's weighted effect metric, summed over blocks:

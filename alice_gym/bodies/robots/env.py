@@ -69,8 +69,7 @@ class RobotsEnv(JabberwockyEnv):
     | ``"state+pixels"`` | the state vector above | ``pixels``: the image |
 
     The robots are drawn with numpy (each a square of its colour with a white
-    stripe from its centre to its front; no trails), about 0.1 ms per 96 x 96
-    frame.
+    stripe from its centre to its front; no trails).
 
     ## Rewards
     Minus the current sub-goal's effect metric summed over robots: position
