@@ -25,7 +25,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from alice_gym.bodies.env import _count_range
+from alice_gym.bodies.variant_env import count_range
 from alice_gym.bodies.variants import VARIANTS
 from alice_gym.core import scenarios
 from alice_gym.core.errors import ConfigurationError, choices_text
@@ -88,7 +88,7 @@ def _allows_count(family: str) -> bool:
     info_fn = getattr(scenarios, "family_info", None)
     if info_fn is None:
         return False
-    span = _count_range(info_fn(family))
+    span = count_range(info_fn(family))
     return span is not None and span[1] > span[0]
 
 
