@@ -9,8 +9,10 @@
 * :class:`GeneratingMechanism`, :mod:`alice_gym.alice.generators` -- the
   interchangeable generating mechanisms (5.3): ``analytic``, ``random``,
   ``random_search`` and any registered one.
-* :func:`run`, :class:`Record` -- the loop of repeated exposures and its
-  per-exposure record.
+* :func:`run`, :class:`LoopConfig`, :class:`Record` -- the loop of repeated
+  exposures, its settings and its per-exposure record.
+* :class:`ImitationEnv` -- what the loop and the mechanisms need of an
+  environment (:mod:`alice_gym.alice.protocol`).
 """
 
 from __future__ import annotations
@@ -19,7 +21,8 @@ from alice_gym.alice.generators import GeneratingMechanism, Situation
 from alice_gym.alice.history import History, HistoryMatches, HistoryMechanism
 from alice_gym.alice.keys import KeyBuilder
 from alice_gym.alice.library import ActionSequence, CorrespondenceLibrary, Entry
-from alice_gym.alice.loop import EffectKey, Record, run
+from alice_gym.alice.loop import EffectKey, LoopConfig, Record, run
+from alice_gym.alice.protocol import ImitationEnv
 
 __all__ = [
     "ActionSequence",
@@ -30,7 +33,9 @@ __all__ = [
     "History",
     "HistoryMatches",
     "HistoryMechanism",
+    "ImitationEnv",
     "KeyBuilder",
+    "LoopConfig",
     "Record",
     "Situation",
     "run",

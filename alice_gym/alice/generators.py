@@ -47,7 +47,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import NDArray
 
-from alice_gym.alice.protocol import ImitationEnv
+from alice_gym.alice.protocol import ImitationEnv, ImitatorBody
 from alice_gym.core.errors import ConfigurationError, WorkspaceError, choices_text
 from alice_gym.core.motion import BLOCKED_POLICIES
 from alice_gym.core.solver import SOLVE_ORDERS, solve
@@ -650,7 +650,7 @@ class AnalyticMechanism:
         self.on_blocked = on_blocked
         self.order = order
 
-    def blocked_policy(self, embodiment: Any) -> str:
+    def blocked_policy(self, embodiment: ImitatorBody) -> str:
         """The blocked-move policy the solver plans with for ``embodiment``: ``on_blocked``,
         or for ``"auto"`` the embodiment's own (``"stop"`` if it declares none)."""
         if self.on_blocked != "auto":
