@@ -3,7 +3,7 @@
 The pure core (no simulator) is importable from here::
 
     import alice_gym
-    scenario = alice_gym.core.scenarios.load("report-run1")
+    scenario = alice_gym.scenarios.load("report-run1")
     subgoals = alice_gym.extract_subgoals(scenario.demonstration, granularity="fine")
     recipe = alice_gym.solve(subgoals, "relative_displacement+rotation", scenario.imitator_start)
 """

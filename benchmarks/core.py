@@ -70,7 +70,7 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="skip the largest size")
     args = parser.parse_args()
 
-    sc = alice_gym.core.scenarios.load("report-run1")
+    sc = alice_gym.scenarios.load("report-run1")
     demo = sc.demonstration
     print(f"{'case':42s} {'frames x objects':>16s} {'extract':>10s} {'+solve stop':>12s} {'+solve plan':>12s}")
 
@@ -89,7 +89,7 @@ def main() -> None:
 
     base = row("report-run1, relative_displacement+rotation", demo, sc.imitator_start, sc.workspace,
                "relative_displacement+rotation", args.repeats)
-    sc2 = alice_gym.core.scenarios.load("report-run2")
+    sc2 = alice_gym.scenarios.load("report-run2")
     row("report-run2, " + sc2.metrics[0][:28], sc2.demonstration, sc2.imitator_start, sc2.workspace,
         sc2.metrics[0], args.repeats)
     sizes = [(1000, 5), (2500, 10), (5000, 20)] + ([] if args.quick else [(10000, 20)])

@@ -43,7 +43,7 @@ def families_section(out: Path, platforms: list[str], *, prefix: str = "families
     t0 = time.perf_counter()
     lines = ["## Task families", "",
              "Generated, seeded scenarios (`alice-gym scenarios` lists them with their "
-             "parameters; `alice_gym.core.scenarios.load(\"line-up\", seed=3, n_objects=4)`), each "
+             "parameters; `alice_gym.scenarios.load(\"line-up\", seed=3, n_objects=4)`), each "
              "with its default parameters, imitated under its intended metric spec by the "
              "analytic mechanism from the scenario's imitator start (the Demo variant).", ""]
     generated = [f for f, info in scenarios.families().items() if info.generated]

@@ -11,7 +11,7 @@ default and valid values, e.g.::
       ...
 
 Any family loads by name or spec string wherever a scenario is taken:
-``alice_gym.core.scenarios.load("line-up:seed=3,n_objects=4")``.
+``alice_gym.scenarios.load("line-up:seed=3,n_objects=4")``.
 """
 
 from __future__ import annotations

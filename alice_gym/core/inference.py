@@ -78,7 +78,7 @@ floor (``POSITION_FLOOR``, ``ANGLE_FLOOR``) added in quadrature: 0.17 mm and
 0.032 deg.  Longer rests average more frames, so on the generated families
 the best candidate's chi-square per degree of freedom is 0.02-0.3: the
 scores are conservative (they say "ambiguous" sooner rather than later),
-see alice_gym/INFERENCE_NOTES.md.  Pass ``position_noise`` / ``angle_noise``
+see docs/notes/2026-12-16-inferring-metrics.md.  Pass ``position_noise`` / ``angle_noise``
 for other captures (e.g. raw frames: the sensor's own 0.8 mm and 0.15 deg).
 """
 

@@ -144,7 +144,7 @@ class Scenario:
         name: the scenario's name: a bundled name (``"report-run1"``), a family
             name (``"line-up"``) or a family spec string naming the parameters
             that differ from the family's defaults (``"line-up:seed=3,n_objects=4"``);
-            :func:`alice_gym.core.scenarios.load` of it gives this scenario again.
+            :func:`alice_gym.scenarios.load` of it gives this scenario again.
         demonstration: the captured model behaviour (a ``Demonstration``); the
             first of :attr:`demonstrations`.
         imitator_start: ``(N, 3)`` the imitator's initial configuration.
@@ -161,7 +161,7 @@ class Scenario:
             empty means ``metrics[0]`` (or ``""`` without metrics).
         family: the task family (empty means ``name``).
         params: the family parameters used (every one, defaults included), so
-            that ``alice_gym.core.scenarios.load(family, **params)`` regenerates it.
+            that ``alice_gym.scenarios.load(family, **params)`` regenerates it.
     """
 
     name: str

@@ -33,7 +33,7 @@ from alice_gym.core.recipe import Recipe
 
 @pytest.fixture(scope="module")
 def recipe() -> Recipe:
-    scenario = alice_gym.core.scenarios.load("report-run2")
+    scenario = alice_gym.scenarios.load("report-run2")
     subgoals = alice_gym.extract_subgoals(scenario.demonstration, granularity="coarse")
     return alice_gym.solve(
         subgoals, "red=absolute_displacement,green=relative_displacement,blue=relative_position",

@@ -23,14 +23,14 @@ def _angles(a, b, c):
 
 
 def _solve(run, spec, granularity=None, on_blocked="stop"):
-    sc = alice_gym.core.scenarios.load(run)
+    sc = alice_gym.scenarios.load(run)
     sg = alice_gym.extract_subgoals(sc.demonstration, granularity=granularity or sc.granularity)
     recipe = alice_gym.solve(sg, spec, sc.imitator_start, sc.workspace, on_blocked=on_blocked)
     return sc, sg, recipe
 
 
 # ---------------------------------------------------------------- run 1 (10.1)
-@pytest.mark.parametrize("spec", alice_gym.core.scenarios.load("report-run1").metrics)
+@pytest.mark.parametrize("spec", alice_gym.scenarios.load("report-run1").metrics)
 def test_run1_every_combination_is_met_exactly(spec):
     _, _, recipe = _solve("report-run1", spec)
     assert recipe.residuals.max() < 1e-9
@@ -79,7 +79,7 @@ def test_run1_relative_position_keeps_the_model_triangle():
 
 
 # ---------------------------------------------------------------- run 2 (10.2)
-SPECS2 = alice_gym.core.scenarios.load("report-run2").metrics
+SPECS2 = alice_gym.scenarios.load("report-run2").metrics
 
 
 def test_run2_uses_the_three_report_combinations():
@@ -161,7 +161,7 @@ def test_run2_third_combination_in_report_order_does_not_form_the_triangles():
 
     Red catches up at the next sub-goal (the still frame after blue's move), so the
     check is at the sub-goals where blue arrives."""
-    sc = alice_gym.core.scenarios.load("report-run2")
+    sc = alice_gym.scenarios.load("report-run2")
     sg = alice_gym.extract_subgoals(sc.demonstration, granularity=sc.granularity)
     r = alice_gym.solve(sg, SPECS2[2], sc.imitator_start, sc.workspace, order="objects")
     assert r.order == ("red", "green", "blue")
