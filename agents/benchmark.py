@@ -36,6 +36,10 @@ Output in ``--out``:
   row) against exposure, one column per platform and level, one line per
   mechanism and history setting: the mean over seeds with a min-max band.
 
+With ``--markdown PATH`` the command also writes a ``BENCHMARK.md``-style file
+(``agents/BENCHMARK.md`` is one): a short header saying what was run (the
+command line, the date and the grid), then the tables of ``results.md``.
+
 A metric spec that a platform cannot match (angular metrics on the robots) is
 skipped for that platform and listed in ``results.md``.
 
@@ -58,12 +62,14 @@ from __future__ import annotations
 
 import argparse
 import csv
+import datetime
 import io
 import json
 import os
+import shlex
 import sys
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -546,6 +552,29 @@ def markdown_table(summary: list[dict[str, Any]], notes: list[str], header: str)
     return "\n".join(lines) + "\n"
 
 
+def grid_text(grid: Grid) -> str:
+    """One line naming the grid's lists and counts (the header of :func:`benchmark_markdown`)."""
+    def items(values: Iterable[Any]) -> str:
+        return ", ".join(f"`{v}`" if v is not None else "default" for v in values)
+
+    metrics = "one per platform" if grid.metrics is None else items(grid.metrics)
+    steps = grid.max_steps_per_subgoal or "the environment's default"
+    return (f"platforms {items(grid.platforms)}; control {items(grid.controls)}; generators "
+            f"{items(grid.generators)}; metrics {metrics}; scenarios {items(grid.scenarios)}; "
+            f"variants {items(grid.variants)}; granularity "
+            f"{items([grid.granularity])}; {'random' if grid.random_starts else 'the scenario'}"
+            f"'s imitator starts; {grid.seeds} seeds (0-{grid.seeds - 1}), {grid.exposures} "
+            f"exposures; at most {steps} steps per sub-goal.")
+
+
+def benchmark_markdown(tables: str, command: str, grid: str, when: str) -> str:
+    """A ``BENCHMARK.md``-style file: what was run (the command line, its date and grid), then
+    the results tables of :func:`markdown_table` (``tables``, its title dropped)."""
+    body = tables.split("\n", 1)[1].lstrip("\n") if tables.startswith("# ") else tables
+    return (f"# The benchmark of generating mechanisms\n\nWritten by `python -m agents.benchmark` "
+            f"on {when}:\n\n```sh\n{command}\n```\n\nGrid: {grid}\n\n{body}")
+
+
 def _cells(e: dict[str, Any]) -> str:
     """The platform, scenario, variant and control cells of a summary row."""
     return " | ".join(str(e[c] or "default") for c in ("platform", "scenario", "variant",
@@ -716,6 +745,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--random-starts", action="store_true",
                    help="a new random imitator start each exposure (else the scenario's)")
     p.add_argument("--out", required=True, help="the output folder")
+    p.add_argument("--markdown", default=None, metavar="PATH",
+                   help="also write a BENCHMARK.md-style file here: the command line, its date "
+                        "and grid, then the results tables")
     p.add_argument("--backend", default="local", help=f"{', '.join(BACKENDS)}")
     p.add_argument("--address", default=None, help="Ray cluster address (--backend ray)")
     p.add_argument("--workers", type=int_option, default=None,
@@ -734,6 +766,8 @@ def check_args(args: argparse.Namespace) -> Path:
     from agents import check_int, check_out
 
     out = check_out(args.out, kind="dir")
+    if args.markdown is not None:
+        check_out(args.markdown, kind="file", argument="--markdown")
     given = [f"--{k}" for k in QUICK if getattr(args, k) is not None]
     if args.quick and given:
         raise BenchmarkConfigurationError(f"sets {', '.join(given)}; give --quick or "
@@ -760,8 +794,10 @@ def check_args(args: argparse.Namespace) -> Path:
 
 
 def benchmark_command(args: argparse.Namespace,
-                      runner: Callable[..., list[dict[str, Any]]] | None = None) -> int:
-    """Run the parsed command line: the grid, then its outputs (all or nothing)."""
+                      runner: Callable[..., list[dict[str, Any]]] | None = None,
+                      argv: Sequence[str] | None = None) -> int:
+    """Run the parsed command line (``argv``, as given): the grid, then its outputs (all or
+    nothing), and with ``--markdown`` the BENCHMARK.md-style file."""
     out = check_args(args)
     grid = Grid(tuple(_split(args.platforms, ",", "--platforms")),
                 tuple(_split(args.generators, ",", "--generators")),
@@ -782,9 +818,16 @@ def benchmark_command(args: argparse.Namespace,
               f"{args.backend}, {elapsed:.1f} s in total; success rate = fraction of exposures "
               "imitating every sub-goal; last exposure's mean metric = its metric per sub-goal, "
               "averaged over sub-goals.")
+    tables = markdown_table(summarise(rows), notes, header)
     with staged_output_dir(out) as staging:
         write_outputs(rows, notes, staging, header)
-    print(markdown_table(summarise(rows), notes, header))
+    if args.markdown is not None:
+        command = shlex.join(["python", "-m", "agents.benchmark",
+                              *(sys.argv[1:] if argv is None else argv)])
+        when = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+        atomic_write_text(Path(args.markdown), benchmark_markdown(tables, command,
+                                                                  grid_text(grid), when))
+    print(tables)
     return 0
 
 
@@ -793,7 +836,7 @@ def main(argv: list[str] | None = None,
     """Entry point: 0 on success, 2 (after one line on stderr) on a bad configuration."""
     from agents import cli_main
 
-    return cli_main(build_parser(), argv, lambda args: benchmark_command(args, runner))
+    return cli_main(build_parser(), argv, lambda args: benchmark_command(args, runner, argv))
 
 
 if __name__ == "__main__":

@@ -61,7 +61,7 @@ class SeedCurve:
     sim_steps: NDArray[np.float64]
     success: NDArray[np.float64]
     cpu_time: NDArray[np.float64] | None  # older eval.csv files lack the column
-    #: CPU time without the in-training evaluations (eval.csv files since 2026-12-17)
+    #: CPU time without the in-training evaluations (older eval.csv files lack the column)
     cpu_time_excl_eval: NDArray[np.float64] | None = None
 
 

@@ -42,9 +42,8 @@ summed:
 * at the end, every block's position and angle error (``final_errors``) and
   the sub-goal reached.
 
-These are the measurements behind the command-level entries of
-``agents/NOTES.md``: the commanded pose's error is the policy's own
-imprecision (an exact correction places within a millimetre).  Loading a model
+The commanded pose's error is the policy's own imprecision (an exact
+correction places within a millimetre).  Loading a model
 zip unpickles code: name only files you trust.  Exit status 2 with one line on
 a bad argument.
 """

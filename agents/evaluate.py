@@ -39,10 +39,15 @@ from typing import Any
 import gymnasium as gym
 
 import alice_gym  # noqa: F401  (registers the environment ids)
-from agents import SEED_MAX, CliParser
+from agents import SEED_MAX, CliParser, check_int, check_out, cli_main
+from agents.removed import removed_option
+from agents.sb3_generator import _config, load_model, model_policy
+from agents.train import start_is_feasible
+from agents.train_config import check_env_id
 from alice_gym.core.errors import AliceGymError, ConfigurationError
 from alice_gym.core.io import atomic_write_text, parse_json_object
 from alice_gym.core.numeric import int_option
+from alice_gym.suite.evaluation import evaluate_env
 
 __all__ = ["evaluate_model", "load_run_policy", "model_parser", "check_model_args",
            "run_model_command", "main"]
@@ -52,6 +57,17 @@ __all__ = ["evaluate_model", "load_run_policy", "model_parser", "check_model_arg
 POLICY_VIEW_KEYS = ("no_regrip", "select", "auto_place", "auto_grip")
 #: the most torch threads ``--threads`` accepts
 MAX_THREADS = 256
+#: the checkout (or install prefix) holding the ``agents`` package
+REPO = Path(__file__).resolve().parents[1]
+
+
+def recorded_path(path: str | Path) -> str:
+    """``path`` as recorded in a result: relative to the repository (``agents/trained/...``)
+    when it lies inside it, else as given."""
+    try:
+        return Path(path).resolve().relative_to(REPO).as_posix()
+    except (ValueError, OSError):
+        return str(path)
 
 
 def load_run_policy(path: str | Path, episodes: int,
@@ -70,9 +86,6 @@ def load_run_policy(path: str | Path, episodes: int,
     :data:`POLICY_VIEW_KEYS`) for a probe: how would this model do with
     another rule.
     """
-    from agents.sb3_generator import _config, load_model, model_policy
-    from agents.train import check_env_id
-
     p = Path(path)
     if not p.is_file():
         raise ConfigurationError(f"no model file at {str(p)!r}", argument="path")
@@ -83,13 +96,9 @@ def load_run_policy(path: str | Path, episodes: int,
     if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
         raise ConfigurationError(f"must be an integer >= 1, got {episodes!r}", argument="--episodes")
     view_kwargs = dict(view_kwargs or {})
-    from agents.per_block import REMOVED_OPTIONS
-
-    removed = sorted(set(view_kwargs) & set(REMOVED_OPTIONS))
-    if removed:
-        raise ConfigurationError(f"{', '.join(removed)} was removed: it measured no gain "
-                                 "(agents/NOTES.md); valid keys: "
-                                 f"{', '.join(POLICY_VIEW_KEYS)}", argument="--per-block-kwargs")
+    removed = removed_option(view_kwargs)
+    if removed is not None:
+        raise ConfigurationError(removed, argument="--per-block-kwargs")
     unknown = sorted(set(view_kwargs) - set(POLICY_VIEW_KEYS))
     if unknown:
         raise ConfigurationError(f"unknown key(s) {', '.join(map(repr, unknown))}; valid: "
@@ -142,9 +151,6 @@ def evaluate_model(path: str | Path, episodes: int = 100, seed: int = 50_000,
     (:func:`agents.train.start_is_feasible`): ``feasible_fraction`` and
     ``success_rate_feasible`` (NaN when no start was feasible).
     """
-    from agents.train import start_is_feasible
-    from alice_gym.suite.evaluation import evaluate_env
-
     p = Path(path)
     _, env_id, kwargs, env, _, policy = load_run_policy(p, episodes, env_kwargs, view_kwargs)
     feasible: list[tuple[bool, bool]] = []  # (start feasible, success) per episode
@@ -164,7 +170,7 @@ def evaluate_model(path: str | Path, episodes: int = 100, seed: int = 50_000,
                                   if n_feasible else float("nan")),
     }
     return {**result, "episodes": episodes, "seed": seed, "deterministic": bool(deterministic),
-            "model": str(p), "env": env_id,
+            "model": recorded_path(p), "env": env_id,
             "env_kwargs": kwargs, **({"per_block_kwargs": view_kwargs} if view_kwargs else {}),
             "wall_time": round(time.perf_counter() - t0, 1),
             "format": "alice-gym-eval", "version": 1}
@@ -191,8 +197,6 @@ def model_parser(prog: str, description: str, episodes: int) -> argparse.Argumen
 
 def check_model_args(args: argparse.Namespace) -> Path | None:
     """Check the options of :func:`model_parser` before any work; the ``--out`` path (or None)."""
-    from agents import check_int, check_out
-
     out = None if args.out is None else check_out(args.out, kind="file")
     if not str(args.model).strip():
         raise ConfigurationError("is an empty path; give a model zip written by agents.train",
@@ -240,8 +244,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point: 0 on success, 2 (after one line on stderr) on a bad argument."""
-    from agents import cli_main
-
     def command(args: argparse.Namespace) -> int:
         """Evaluate, deterministically unless ``--stochastic``."""
 

@@ -52,8 +52,8 @@ distractors):
 
 The options are those of the best low-level configuration (the
 ``Jabberwocky-Manipulator-v0`` entry of ``agents/hyperparams/sac.yml``) and the
-few a researcher would turn; options that measured no gain were removed, and
-``agents/NOTES.md`` records what they gave.
+few a researcher would turn; options that measured no gain were removed
+(:mod:`agents.removed` names them and where their measurements are recorded).
 
 | key | shape | content |
 |---|---|---|
@@ -81,21 +81,18 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
+from agents.removed import removed_option, without_removed
 from agents.views import OneEnvVecEnv
 from alice_gym.bodies.commands import ManipulatorCommandLayer
 from alice_gym.bodies.manipulator.embodiment import ManipulatorEmbodiment
+from alice_gym.core.solver import SOLVE_ORDERS
 from alice_gym.core.workspace import OVERLAP_AREA_TOLERANCE, overlap_area
 
 __all__ = ["PerBlockVecEnv", "PerBlockPolicy", "PerBlockOptions", "HybridRules", "BlockView",
-           "select_block", "target_free", "covering_blocks", "block_spaces", "prefill_with_scripted", "SELECT_RULES",
-           "REMOVED_OPTIONS"]
+           "select_block", "target_free", "covering_blocks", "block_spaces", "prefill_with_scripted", "SELECT_RULES"]
 
 #: the block-selection rules of :func:`select_block` (the view's ``select``)
 SELECT_RULES = ("furthest", "free_target")
-#: options that were removed because they measured no gain (agents/NOTES.md), with the value
-#: that meant "off": an old run's config.json that holds them at that value still loads
-REMOVED_OPTIONS: dict[str, Any] = {"suction": "threshold", "auto_release": 0.0, "lift": 0.0,
-                                   "release_goal": 0.0, "hold_cost": 0.0}
 _SUCTION = 4  # the manipulator action's suction component
 _CENTER = 0.25
 _FINE_FEATURES = 5
@@ -128,17 +125,13 @@ def _check_choice(name: str, value: Any, valid: tuple[str, ...]) -> str:
 
 
 def _drop_removed(kwargs: Mapping[str, Any]) -> dict[str, Any]:
-    """``kwargs`` without the :data:`REMOVED_OPTIONS` at their "off" values (an old run's
-    config.json); a removed option set to anything else is an error."""
-    out = dict(kwargs)
-    for key, off in REMOVED_OPTIONS.items():
-        if key in out:
-            if out[key] != off:
-                raise ValueError(f"{key} was removed (it measured no gain; agents/NOTES.md "
-                                 f"records what it gave); only {off!r} is accepted, got "
-                                 f"{out[key]!r}")
-            del out[key]
-    return out
+    """``kwargs`` (a run's ``per_block_kwargs``) without the removed options held at their
+    "off" values; a removed option at any other value is an error
+    (:func:`agents.removed.removed_option`)."""
+    message = removed_option(kwargs, allow_off=True)
+    if message is not None:
+        raise ValueError(message)
+    return without_removed(kwargs)
 
 
 @dataclass(frozen=True)
@@ -225,7 +218,7 @@ class PerBlockOptions:
             keeps the stored termination flags, so relabelled goals that a
             resting block already meets earn the bonus at every step without
             ever terminating and the critic values "not done yet" above a real
-            placement (agents/NOTES.md has the measured values).
+            placement.
         fault_penalty: subtracted from the reward of the step on which the
             environment's episode ends with a block pushed off the table
             (``info["fault"]``, kept by HER); in ``[0, 100]``.
@@ -233,9 +226,8 @@ class PerBlockOptions:
             :data:`SELECT_RULES`); :class:`PerBlockPolicy` must use the same.
         scripted_order: the analytic solver's ``order`` for the recipes the
             scripted controller follows in prefixes and in
-            :func:`prefill_with_scripted`; ``"search"`` (another order where the
-            default one's moves are blocked) completes 92 of 100 random starts
-            where ``"dependency"`` completes 67 (seeds 50000-50099).
+            :func:`prefill_with_scripted`; ``"search"`` tries another order where
+            the default one's moves are blocked.
         no_regrip, auto_place, auto_grip: the hybrid's rules (:class:`HybridRules`).
     """
 
@@ -257,13 +249,12 @@ class PerBlockOptions:
     auto_grip: bool = False
 
     def __post_init__(self) -> None:
-        from alice_gym.core.solver import SOLVE_ORDERS
-
         numbers = {"scale": (0.0, None), "reach": (0.0, None), "disturb": (0.0, None),
                    "grip_offset": (0.0, None), "success_bonus": (0.0, None),
                    "prefix_starts": (0.0, 1.0), "fault_penalty": (0.0, 100.0)}
         for key, (low, high) in numbers.items():
-            value = _check_in(key, getattr(self, key), low, high)
+            value = _check_in(key, getattr(self, key), low, high,
+                              what="a number > 0" if key == "scale" else None)
             if key == "scale" and value <= 0.0:
                 raise ValueError(f"scale must be a number > 0, got {getattr(self, key)!r}")
             object.__setattr__(self, key, value)
@@ -281,9 +272,9 @@ class PerBlockOptions:
 
     @classmethod
     def from_mapping(cls, kwargs: Mapping[str, Any] | None) -> PerBlockOptions:
-        """Options from a mapping (a run's ``per_block_kwargs``); the :data:`REMOVED_OPTIONS`
-        are accepted at their "off" values only, any other key is an error naming the valid
-        ones."""
+        """Options from a mapping (a run's ``per_block_kwargs``); the removed options
+        (:mod:`agents.removed`) are accepted at their "off" values only, any other key is an
+        error naming the valid ones."""
         kw = _drop_removed(kwargs or {})
         valid = [f.name for f in dataclasses.fields(cls)]
         unknown = sorted(set(kw) - set(valid))
@@ -558,10 +549,7 @@ def select_block(view: BlockView, parts: dict[str, Any]) -> int:
     * ``"free_target"``: the furthest among those whose target footprint overlaps no
       other block where it lies now, else (all targets occupied) the furthest.  A block
       whose target another block occupies cannot be put down there; moving the
-      occupier first frees it.  Measured on 200 random starts of report-run1 (eval
-      seeds 50000-50199), by moving blocks to their targets one at a time in the
-      rule's order and failing at the first occupied target: "furthest" completes
-      144, "free_target" 185.
+      occupier first frees it.
     """
     if parts["held"] >= 0:
         return int(parts["held"])
@@ -629,27 +617,6 @@ class PerBlockVecEnv(OneEnvVecEnv):
         #: how many environment episodes have been started
         self.env_episodes = 0
 
-    # the reward's weights, by their names in the module doc
-    @property
-    def reach_weight(self) -> float:
-        """Weight of the cup-to-block distance."""
-        return self.options.reach
-
-    @property
-    def disturb_weight(self) -> float:
-        """Weight of the other blocks' displacement."""
-        return self.options.disturb
-
-    @property
-    def success_bonus(self) -> float:
-        """Reward of a step ending with the block placed and released."""
-        return self.options.success_bonus
-
-    @property
-    def fault_penalty(self) -> float:
-        """Cost of the step that pushes a block off the table."""
-        return self.options.fault_penalty
-
     @staticmethod
     def _batch(o: dict[str, NDArray[np.float32]]) -> dict[str, NDArray[np.float32]]:
         return {k: v[None] for k, v in o.items()}
@@ -716,12 +683,12 @@ class PerBlockVecEnv(OneEnvVecEnv):
         """This step's reward (module doc); :meth:`compute_reward` gives the same from the
         stored ``info``."""
         reward = float(self.view.goal_reward(single["achieved_goal"], single["desired_goal"])
-                       - self.reach_weight * reach - self.disturb_weight * disturb)
-        if self.success_bonus and not held and self.view.within(single["achieved_goal"],
+                       - self.options.reach * reach - self.options.disturb * disturb)
+        if self.options.success_bonus and not held and self.view.within(single["achieved_goal"],
                                                                 single["desired_goal"]):
-            reward += self.success_bonus
+            reward += self.options.success_bonus
         if fault:
-            reward -= self.fault_penalty
+            reward -= self.options.fault_penalty
         return reward
 
     def _sub_episode_end(self, parts: dict[str, Any], i: int, terminated: bool,
@@ -773,19 +740,19 @@ class PerBlockVecEnv(OneEnvVecEnv):
                        info: Any) -> NDArray[np.float64]:
         """The goal term for ``(..., 4)`` goals minus the stored shaping terms (vectorised, HER)."""
         r = self.view.goal_reward(achieved_goal, desired_goal)
-        if info is not None and (self.reach_weight or self.disturb_weight or self.fault_penalty):
+        if info is not None and (self.options.reach or self.options.disturb or self.options.fault_penalty):
             infos = np.ravel(info)
-            shaping = np.array([self.reach_weight * float(d.get("reach", 0.0))
-                                + self.disturb_weight * float(d.get("disturb", 0.0))
-                                + self.fault_penalty * float(bool(d.get("fault", False)))
+            shaping = np.array([self.options.reach * float(d.get("reach", 0.0))
+                                + self.options.disturb * float(d.get("disturb", 0.0))
+                                + self.options.fault_penalty * float(bool(d.get("fault", False)))
                                 for d in infos])
             r = r - shaping.reshape(r.shape)
-        if self.success_bonus:
+        if self.options.success_bonus:
             released = np.ones(r.shape, dtype=bool)
             if info is not None:
                 released = ~np.array([bool(d.get("held", False)) for d in np.ravel(info)]
                                      ).reshape(r.shape)
-            r = r + self.success_bonus * (self.view.within(achieved_goal, desired_goal) & released)
+            r = r + self.options.success_bonus * (self.view.within(achieved_goal, desired_goal) & released)
         return r
 
     def seed(self, seed: int | None = None) -> list[int | None]:  # type: ignore[override]
@@ -820,26 +787,12 @@ class PerBlockPolicy:
         #: the hybrid's rules, as in :class:`PerBlockVecEnv`
         self.rules = HybridRules(no_regrip, auto_place, auto_grip)
 
-    @property
-    def no_regrip(self) -> bool:
-        """The grip gate, as in :class:`PerBlockVecEnv`."""
-        return self.rules.no_regrip
-
-    @property
-    def auto_place(self) -> float:
-        """The place primitive's release height (m, 0: off)."""
-        return self.rules.auto_place
-
-    @property
-    def auto_grip(self) -> bool:
-        """The grip primitive."""
-        return self.rules.auto_grip
-
     @classmethod
     def from_kwargs(cls, model: Any, env: Any, kwargs: Mapping[str, Any] | None) -> PerBlockPolicy:
         """The policy for a run's ``per_block_kwargs`` (its ``config.json``): the options of
         :data:`POLICY_OPTIONS` (missing keys take their defaults; the training-only options
-        are ignored; the :data:`REMOVED_OPTIONS` are accepted at their "off" values only)."""
+        are ignored; the removed options (:mod:`agents.removed`) are accepted at their "off"
+        values only)."""
         kw = _drop_removed(kwargs or {})
         known = {f.name for f in dataclasses.fields(PerBlockOptions)}
         unknown = sorted(set(kw) - known)
@@ -874,10 +827,9 @@ def prefill_with_scripted(model: Any, vec: PerBlockVecEnv, episodes: int,
     ``_store_transition`` (HER relabels them like any episode).  The controller
     is a complete policy: the hybrid's rules (``no_regrip``, ``auto_place``,
     ``auto_grip``: :class:`HybridRules`), which stand in for parts of the learner,
-    do not alter its actions, so each stored action is the one executed.  (The
+    do not alter its actions, so each stored action is the one executed (the
     grip primitive would otherwise grip during the controller's approach, which
-    then switches the suction off again: 8 of 20 random starts completed
-    instead of 19.)  Demonstrations
+    then switches the suction off again).  Demonstrations
     in the replay buffer against the exploration problem of pick-and-place
     (Nair et al. 2018, "Overcoming exploration in reinforcement learning with
     demonstrations"), without their behaviour-cloning loss.  An episode whose

@@ -41,20 +41,17 @@ Reward per block: minus its term of the environment's reward against the goal
 the action was chosen for (metres, ``position error + angle_weight * angle
 error``; aspects the block's metric does not use count zero).
 
-What did not work (agents/NOTES.md): a fourth action dimension gating the move
-(``move > 0``) with a cost per pick-and-place.  The learner settled on never
-moving (0% at 2k-6k steps, every block left where it was): early moves are
-random and make things worse, and hindsight relabelling mostly rewards a block
-for staying where it already is.
+A fourth action dimension gating the move (``move > 0``) with a cost per
+pick-and-place was tried and removed: early moves are random and make things
+worse, and hindsight relabelling mostly rewards a block for staying where it
+already is, so the learner settles on never moving.
 
 :class:`PerBlockCommandPolicy` puts a trained model back on the real
 environment, one command per step: it scores every block from the current
 observation and executes, among the blocks the model moves, the first (report
 order) whose target footprint no other block covers.  When every moved
-block's target is covered (a swap: on report-run2, where a
-``relative_position`` block's target follows another block, 6 of the shipped
-model's 8 failures on 100 fresh starts began with a block put down on
-another), it *makes room*: the first block covering the first moved block's
+block's target is covered (a swap: on report-run2 a ``relative_position``
+block's target follows another block), it *makes room*: the first block covering the first moved block's
 target gets a way-point goal, the nearest parking spot
 (:meth:`BlockCommands.parking_spot`) that keeps clear of every other block and
 every target, and the same model places it there (the goal is substituted,
@@ -63,14 +60,16 @@ move the block, it takes the first moved block as before; with nothing moved,
 a no-op.  It recomputes after every command, where the view executes the
 commands chosen at the start of its step, in report order; with one block to
 move per sub-goal (``granularity="fine"``) the two agree.  The
-free-target preference matters where several blocks move in one sub-goal: the
-shipped model, trained at ``fine``, succeeds on 47 of 50 fresh starts at
-``granularity="end"`` with it and 42 without (and 49 of 50 at ``fine`` and
-``coarse`` either way; agents/NOTES.md).
+free-target preference matters where several blocks move in one sub-goal
+(``granularity="end"``).
 """
 
 from __future__ import annotations
 
+import dataclasses
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -81,7 +80,7 @@ from agents.per_block import BlockView, covering_blocks, target_free
 from agents.views import OneEnvVecEnv
 from alice_gym.core.errors import ConfigurationError
 
-__all__ = ["PerBlockCommandVecEnv", "PerBlockCommandPolicy", "command_block_spaces",
+__all__ = ["PerBlockCommandOptions", "PerBlockCommandVecEnv", "PerBlockCommandPolicy", "command_block_spaces",
            "DEFAULT_SCALE", "DEFAULT_DEAD_ZONE", "PARK_CLEARANCE", "PARK_GRID"]
 
 #: position scale about the table centre (unit-variance inputs on the 0.5 m table)
@@ -93,6 +92,44 @@ PARK_CLEARANCE = 0.01
 #: spacing (m) of the candidate parking spots on the table
 PARK_GRID = 0.01
 _CENTER = 0.25
+
+
+def _is_number(value: Any) -> bool:
+    return (isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+            and math.isfinite(float(value)))
+
+
+@dataclass(frozen=True)
+class PerBlockCommandOptions:
+    """The per-block command view's options (``agents.zoo.PerBlockCommandView``; a run's
+    ``config.json`` records them as ``per_block_commands_kwargs``), checked on construction:
+    a bad value is a ``ValueError`` naming the option.
+
+    Args:
+        scale: position scale of the per-block inputs (rewards stay in metres), a number > 0.
+        dead_zone: moves within this fraction of the tolerances are stays, in [0, 1].
+    """
+
+    scale: float = DEFAULT_SCALE
+    dead_zone: float = DEFAULT_DEAD_ZONE
+
+    def __post_init__(self) -> None:
+        if not (_is_number(self.scale) and float(self.scale) > 0):
+            raise ValueError(f"scale must be a number > 0, got {self.scale!r}")
+        if not (_is_number(self.dead_zone) and 0.0 <= float(self.dead_zone) <= 1.0):
+            raise ValueError(f"dead_zone must be in [0, 1], got {self.dead_zone!r}")
+        object.__setattr__(self, "scale", float(self.scale))
+        object.__setattr__(self, "dead_zone", float(self.dead_zone))
+
+    @classmethod
+    def from_mapping(cls, kwargs: Mapping[str, Any] | None) -> PerBlockCommandOptions:
+        """Options from a mapping; an unknown key is an error naming the valid ones."""
+        valid = [f.name for f in dataclasses.fields(cls)]
+        unknown = sorted(str(k) for k in set(kwargs or {}) - set(valid))
+        if unknown:
+            raise ValueError(f"unknown per-block command option(s) "
+                             f"{', '.join(map(repr, unknown))}; valid: {', '.join(valid)}")
+        return cls(**dict(kwargs or {}))
 
 
 def command_block_spaces(n: int) -> tuple[spaces.Dict, spaces.Box]:

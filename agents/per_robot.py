@@ -27,6 +27,10 @@ robots cannot match orientation anyway).
 
 from __future__ import annotations
 
+import dataclasses
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -35,7 +39,38 @@ from numpy.typing import NDArray
 
 from agents.views import OneEnvVecEnv
 
-__all__ = ["PerRobotVecEnv", "PerRobotPolicy", "split_observation", "robot_spaces"]
+__all__ = ["PerRobotOptions", "PerRobotVecEnv", "PerRobotPolicy", "split_observation", "robot_spaces"]
+
+
+@dataclass(frozen=True)
+class PerRobotOptions:
+    """The per-robot view's options (``agents.zoo.PerRobotView``; a run's ``config.json``
+    records ``scale`` as ``per_robot_scale``), checked on construction: a bad value is a
+    ``ValueError`` naming the option.
+
+    Args:
+        scale: position scale of the per-robot inputs (:func:`split_observation`;
+            rewards stay in metres), a number > 0.
+    """
+
+    scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        value = self.scale
+        ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+        if not (ok and math.isfinite(float(value)) and float(value) > 0):
+            raise ValueError(f"scale must be a number > 0, got {value!r}")
+        object.__setattr__(self, "scale", float(value))
+
+    @classmethod
+    def from_mapping(cls, kwargs: Mapping[str, Any] | None) -> PerRobotOptions:
+        """Options from a mapping; an unknown key is an error naming the valid ones."""
+        valid = [f.name for f in dataclasses.fields(cls)]
+        unknown = sorted(str(k) for k in set(kwargs or {}) - set(valid))
+        if unknown:
+            raise ValueError(f"unknown per-robot option(s) {', '.join(map(repr, unknown))}; "
+                             f"valid: {', '.join(valid)}")
+        return cls(**dict(kwargs or {}))
 
 
 def robot_spaces(n: int) -> tuple[spaces.Dict, spaces.Box]:

@@ -29,9 +29,13 @@ from numpy.typing import NDArray
 from alice_gym.core.errors import ConfigurationError, choices_text
 
 __all__ = ["SB3Generator", "register_sb3", "load_model", "algorithm_class", "model_policy",
-           "config_number", "shipped_models", "resolve_model_path", "TRAINED_DIR"]
+           "config_number", "shipped_models", "resolve_model_path", "TRAINED_DIR", "ALGOS",
+           "OFF_POLICY"]
 
-_ALGOS = ("sac", "td3", "ppo", "a2c", "ddpg", "dqn", "tqc")
+#: the algorithms a model may be trained with (``agents.train --algo``) and loaded as
+ALGOS = ("sac", "td3", "ppo", "tqc")
+#: those of them that learn off-policy, from a replay buffer
+OFF_POLICY = ("sac", "td3", "tqc")
 #: The models shipped with the repository: ``agents/trained/<platform>-<control>/model.zip``.
 TRAINED_DIR = Path(__file__).resolve().parent / "trained"
 
@@ -109,8 +113,8 @@ def _algo_from_config(path: Path) -> str | None:
 def algorithm_class(name: str, argument: str = "algo") -> Any:
     """The class of algorithm ``name`` (stable-baselines3's; ``tqc`` from sb3-contrib, in the
     ``rl`` extra), else a ConfigurationError naming ``argument``."""
-    if name not in _ALGOS:
-        raise ConfigurationError(f"unknown algorithm {name!r}; valid: {choices_text(_ALGOS)}",
+    if name not in ALGOS:
+        raise ConfigurationError(f"unknown algorithm {name!r}; valid: {choices_text(ALGOS)}",
                                  argument=argument)
     if name == "tqc":
         try:
@@ -140,19 +144,19 @@ def load_model(path: str | Path, algo: str | None = None) -> Any:
     name = (algo or _algo_from_config(p) or "").lower()
     if not name:
         raise ConfigurationError(
-            f"cannot tell the algorithm of {str(p)!r}: pass algo= ({choices_text(_ALGOS)}) "
+            f"cannot tell the algorithm of {str(p)!r}: pass algo= ({choices_text(ALGOS)}) "
             "or keep the config.json written by agents.train beside it",
             argument="algo",
         )
-    if name not in _ALGOS:
-        raise ConfigurationError(f"unknown algorithm {name!r}; valid: {choices_text(_ALGOS)}",
+    if name not in ALGOS:
+        raise ConfigurationError(f"unknown algorithm {name!r}; valid: {choices_text(ALGOS)}",
                                  argument="algo")
     if not zipfile.is_zipfile(p):
         raise ConfigurationError("not a zip file; expected a model zip written by agents.train "
                                  "(stable-baselines3)", path=p)
     cls = algorithm_class(name)
     custom: dict[str, Any] = {}
-    if name in ("sac", "td3", "ddpg", "dqn", "tqc"):
+    if name in OFF_POLICY:
         # only the policy is used: no (HER) replay buffer, which would need the training env
         custom = {"replay_buffer_class": None, "replay_buffer_kwargs": {}, "buffer_size": 1}
     try:
@@ -271,7 +275,7 @@ class SB3Generator:
             code (cloudpickle), so name only files you trust -- or the name of a
             shipped model (``robots-commands``; :func:`shipped_models`).
         deterministic: use the policy's mean action (default) rather than sampling.
-        algo: the SB3 algorithm (``sac``, ``td3``, ``ppo``, ...); default read from
+        algo: the SB3 algorithm (one of :data:`ALGOS`); default read from
             ``config.json`` beside ``path``.
     """
 

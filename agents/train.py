@@ -11,7 +11,13 @@ Read it top to bottom, CleanRL-style::
    (:func:`~agents.train_config.resolve_run`): the hyperparameters of
    ``agents/hyperparams/<algo>.yml`` (the RL Baselines3 Zoo's form), the
    ``--hyperparams`` overrides, the Zoo keys and the views; its docstring tells
-   where each value comes from.  HER is on with ``--her``.
+   where each value comes from.  HER is on with ``--her``.  An override is
+   ``KEY=VALUE`` (an algorithm argument or a Zoo key:
+   ``vec_env_wrapper=agents.zoo.PerBlockView``, ``vec_env_wrapper=null``) or
+   ``KEY.OPTION=VALUE``, one option of the class the entry's ``vec_env_wrapper``,
+   ``env_wrapper`` or ``callback`` names (``vec_env_wrapper.auto_place=0``,
+   ``callback.episodes=0``) or one entry of ``env_kwargs``, ``policy_kwargs`` or
+   ``replay_buffer_kwargs``.
 2. The run directory ``--out`` receives ``config.json`` (the resolved
    configuration), ``model.zip``, ``eval.csv`` (success rate, mean final metric,
    mean episode length at regular intervals, on fresh random imitator starts
@@ -37,7 +43,7 @@ folder behind: every option is checked, and the environments and the model are
 built, before ``--out`` is created.  That covers an unknown algorithm or
 environment, a missing ``--hyperparams-dir`` (or ``<algo>.yml`` in it), malformed
 YAML, an unknown hyperparameter or one of the wrong type or range
-(``gamma=abc``, ``per_block_scale=-1``, ``policy_kwargs=[64]``), ``--timesteps``,
+(``gamma=abc``, ``vec_env_wrapper.scale=-1``, ``policy_kwargs=[64]``), ``--timesteps``,
 ``--n-envs`` (at most 256), ``--threads`` (at most 256), ``--eval-episodes`` and
 ``--final-eval-episodes`` below 1, a negative ``--eval-freq`` (``0`` or ``off``:
 only the final evaluation), a seed outside ``[0, 2**31 - 1]``, and an
@@ -62,30 +68,14 @@ import gymnasium as gym
 import numpy as np
 
 import alice_gym  # noqa: F401  (registers the environment ids)
-
-# step 1, the configuration; every name is re-exported as agents.train.<name> (see __all__)
+from agents import SEED_MAX, CliParser, check_int, check_out, cli_main
 from agents.train_config import (
-    ALGO_NUMBERS,
     ALGOS,
-    HEIGHT,
     HYPERPARAMS_DIR,
     MAX_N_ENVS,
     MAX_THREADS,
-    OFF_POLICY,
-    PER_BLOCK_SHORTHANDS,
-    REMOVED_KEYS,
-    RESERVED,
-    SHORTHAND_KEYS,
-    ZOO_CLASSES,
-    ZOO_KEYS,
     TrainConfigurationError,
     algo_class,
-    check_algo_hyperparams,
-    check_env_id,
-    check_number,
-    load_yaml,
-    parse_overrides,
-    resolve_hyperparams,
     resolve_run,
 )
 from alice_gym.core.errors import AliceGymError
@@ -94,13 +84,7 @@ from alice_gym.core.numeric import int_option
 
 __all__ = ["start_is_feasible", "FeasibleStarts", "make_env", "evaluate", "init_from_model",
            "make_callbacks", "plot_learning_curve", "build_parser", "check_args", "build_envs",
-           "build_model", "train", "main",
-           # re-exported from agents.train_config
-           "TrainConfigurationError", "algo_class", "check_env_id", "load_yaml", "parse_overrides",
-           "resolve_hyperparams", "check_number", "check_algo_hyperparams", "resolve_run",
-           "HYPERPARAMS_DIR", "MAX_N_ENVS", "MAX_THREADS", "ALGOS", "OFF_POLICY", "ZOO_KEYS",
-           "SHORTHAND_KEYS", "RESERVED", "ALGO_NUMBERS", "ZOO_CLASSES", "HEIGHT",
-           "PER_BLOCK_SHORTHANDS", "REMOVED_KEYS"]
+           "build_model", "train", "main"]
 
 
 # --------------------------------------------------------------------------- environments
@@ -232,6 +216,21 @@ def init_from_model(model: Any, path: Path) -> None:
         current.data = value.data.to(current.device)
 
 
+#: the columns of ``eval.csv``
+EVAL_FIELDS = ("timesteps", "sim_steps", "success_rate", "mean_final_metric",
+               "mean_episode_length", "feasible_fraction", "success_rate_feasible",
+               "mean_objects_within_tolerance", "wall_time", "env_steps", "cpu_time",
+               "cpu_time_excl_eval")
+
+
+def _eval_line(row: dict[str, Any]) -> str:
+    """The progress line printed after an evaluation."""
+    return (f"[eval] {row['timesteps']} steps: success {row['success_rate']:.2f} "
+            f"(feasible starts {row['success_rate_feasible']:.2f}), final metric "
+            f"{row['mean_final_metric']:.4f} m, objects within tolerance "
+            f"{row['mean_objects_within_tolerance']:.2f}, {row['wall_time']:.0f} s")
+
+
 def make_callbacks(model_env_steps: int, args: argparse.Namespace, eval_env: gym.Env[Any, Any],
                    out: Path, factor: int = 1, wrap: Any = None, offset: int = 0,
                    unseen: Any = None) -> Any:
@@ -273,10 +272,7 @@ def make_callbacks(model_env_steps: int, args: argparse.Namespace, eval_env: gym
         """Every ``--eval-freq`` environment steps: evaluate, append a row to eval.csv, keep
         the best and the latest model (and, with ``--checkpoints``, each one)."""
 
-        fields = ("timesteps", "sim_steps", "success_rate", "mean_final_metric",
-                  "mean_episode_length", "feasible_fraction", "success_rate_feasible",
-                  "mean_objects_within_tolerance", "wall_time", "env_steps", "cpu_time",
-                  "cpu_time_excl_eval")
+        fields = EVAL_FIELDS
 
         def _on_training_start(self) -> None:
             self.t0 = time.perf_counter()
@@ -310,10 +306,7 @@ def make_callbacks(model_env_steps: int, args: argparse.Namespace, eval_env: gym
             if args.checkpoints:
                 (out / "checkpoints").mkdir(exist_ok=True)
                 _save_model(self.model, out / "checkpoints" / f"model-{row['timesteps']}.zip")
-            tqdm.write(f"[eval] {row['timesteps']} steps: success {row['success_rate']:.2f} "
-                       f"(feasible starts {row['success_rate_feasible']:.2f}), final metric "
-                       f"{row['mean_final_metric']:.4f} m, objects within tolerance "
-                       f"{row['mean_objects_within_tolerance']:.2f}, {row['wall_time']:.0f} s")
+            tqdm.write(_eval_line(row))
             return row
 
         def _on_step(self) -> bool:
@@ -381,8 +374,6 @@ def _eval_freq(text: str) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The command-line interface."""
-    from agents import SEED_MAX, CliParser
-
     p = CliParser(prog="python -m agents.train", description=__doc__.splitlines()[0])
     p.add_argument("--env", default="Jabberwocky-Robots-v0")
     p.add_argument("--algo", default="sac", help=f"{', '.join(ALGOS)}")
@@ -399,7 +390,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="an environment variant (Demo, TestStart, TestFootprint, TestDynamics, "
                         "TestJitter, TestCount, TestAll); the same as --env-kwargs "
                         "'{\"variant\": ...}'")
-    p.add_argument("--hyperparams", nargs="*", default=[], metavar="KEY=VALUE")
+    p.add_argument("--hyperparams", nargs="*", default=[], metavar="KEY=VALUE",
+                   help="override the YAML entry, values parsed as YAML, in order: KEY=VALUE sets "
+                        "an algorithm argument or a Zoo key (learning_rate=0.001, "
+                        "vec_env_wrapper=agents.zoo.PerBlockView, vec_env_wrapper=null); "
+                        "KEY.OPTION=VALUE sets one option of the class the entry's "
+                        "vec_env_wrapper, env_wrapper or callback names "
+                        "(vec_env_wrapper.auto_place=0, callback.episodes=0) or one entry of "
+                        "env_kwargs, policy_kwargs or replay_buffer_kwargs")
     p.add_argument("--hyperparams-dir", default=str(HYPERPARAMS_DIR),
                    help="a folder holding <algo>.yml")
     p.add_argument("--eval-freq", type=_eval_freq, default=10_000,
@@ -422,8 +420,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 def check_args(args: argparse.Namespace) -> Path:
     """Check the command line's own values before any work (``--out`` first); the run folder."""
-    from agents import SEED_MAX, check_int, check_out
-
     out = check_out(args.out, kind="dir")
     if args.timesteps is not None:
         check_int(args.timesteps, "--timesteps", 1)
@@ -611,8 +607,6 @@ def _write_json(path: Path, data: dict[str, Any]) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point: 0 on success, 2 (after one line on stderr) on a bad configuration."""
-    from agents import cli_main
-
     def command(args: argparse.Namespace) -> int:
         """Train, then print the final evaluation as one JSON line."""
         final = train(args)

@@ -9,18 +9,40 @@ learns.
 
 The hyperparameters come from ``agents/hyperparams/<algo>.yml``, in the RL
 Baselines3 Zoo's own form (``python -m rl_zoo3.train`` reads the same files): the
-``default`` entry, updated by the entry of the environment id, updated by
-``--hyperparams KEY=VALUE`` (values parsed as YAML; :func:`resolve_hyperparams`).
-Besides the algorithm's constructor arguments (checked by
-:func:`check_algo_hyperparams`), an entry may hold the Zoo's own keys
-(:data:`ZOO_KEYS`) and agents.train's shorthands for them (:data:`SHORTHAND_KEYS`).
-The views are the Zoo's ``vec_env_wrapper`` / ``env_wrapper`` / ``callback``
-classes of ``agents/zoo.py`` (:func:`_read_views`); HER is on with ``--her``.
+``default`` entry, updated by the entry of the environment id, updated by the
+``--hyperparams`` overrides (:func:`resolve_hyperparams`).  An entry holds the
+algorithm's constructor arguments (checked by :func:`check_algo_hyperparams`) and
+the Zoo's own keys (:data:`ZOO_KEYS`).  The views are the Zoo's ``vec_env_wrapper``
+/ ``env_wrapper`` / ``callback`` classes of ``agents/zoo.py``; each view's options
+are one dataclass (:data:`VIEW_OPTIONS`: :class:`agents.per_block.PerBlockOptions`,
+:class:`agents.per_robot.PerRobotOptions`,
+:class:`agents.per_block_commands.PerBlockCommandOptions`), which documents and
+checks them.  HER is on with ``--her``.
+
+Overrides (``--hyperparams``, values parsed as YAML, applied in order):
+
+``KEY=VALUE``
+    sets an entry's key: ``learning_rate=0.001``,
+    ``policy_kwargs={net_arch: [64, 64]}``, ``vec_env_wrapper=agents.zoo.PerBlockView``
+    (the view with its default options), ``vec_env_wrapper=null`` (no view; the
+    entry's ``agents.zoo.ScriptedPrefill`` callback lapses with it),
+    ``env_wrapper=agents.zoo.FeasibleStarts``, ``callback=null``,
+    ``vec_env_wrapper=[{agents.zoo.PerBlockView: {auto_place: 0}}]``.
+``KEY.OPTION=VALUE``
+    sets one option of the class that the entry's ``vec_env_wrapper``,
+    ``env_wrapper`` or ``callback`` names (``vec_env_wrapper.auto_place=0``,
+    ``vec_env_wrapper.scale=6.67``, ``callback.episodes=0``), or one entry of a
+    mapping (:data:`DOTTED_MAPPINGS`: ``env_kwargs.granularity=fine``,
+    ``replay_buffer_kwargs.n_sampled_goal=8``).
+
+A removed option (:mod:`agents.removed`) is refused with one line naming where
+its measurements are recorded.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import inspect
 import math
 import re
@@ -32,14 +54,19 @@ import gymnasium as gym
 import yaml
 
 import alice_gym  # noqa: F401  (registers the environment ids)
+from agents.per_block import PerBlockOptions
+from agents.per_block_commands import PerBlockCommandOptions
+from agents.per_robot import PerRobotOptions
+from agents.removed import removed_option
+from agents.sb3_generator import ALGOS, OFF_POLICY, algorithm_class
 from alice_gym.core.errors import ConfigurationError, choices_text
 from alice_gym.core.io import parse_json_object
 
 __all__ = ["TrainConfigurationError", "algo_class", "check_env_id", "load_yaml", "parse_overrides",
-           "resolve_hyperparams", "check_number", "check_algo_hyperparams", "resolve_run",
-           "HYPERPARAMS_DIR", "MAX_N_ENVS", "MAX_THREADS", "ALGOS", "OFF_POLICY", "ZOO_KEYS",
-           "SHORTHAND_KEYS", "RESERVED", "ALGO_NUMBERS", "ZOO_CLASSES", "HEIGHT",
-           "PER_BLOCK_SHORTHANDS", "REMOVED_KEYS"]
+           "apply_overrides", "resolve_hyperparams", "check_number", "check_algo_hyperparams",
+           "resolve_run", "HYPERPARAMS_DIR", "MAX_N_ENVS", "MAX_THREADS", "ALGOS", "OFF_POLICY",
+           "ZOO_KEYS", "DOTTED_MAPPINGS", "RESERVED", "ALGO_NUMBERS", "ZOO_CLASSES",
+           "VIEW_OPTIONS", "VIEW_ENVS"]
 
 HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
 #: the most environments ``--n-envs`` (or ``n_envs``) and threads ``--threads`` accept
@@ -47,17 +74,14 @@ MAX_N_ENVS = 256
 MAX_THREADS = 256
 _FLOAT = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?")
 _EXPONENT = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+")
-ALGOS = ("sac", "td3", "ppo", "tqc")
-OFF_POLICY = ("sac", "td3", "tqc")
 #: keys of a hyperparameter entry that are not constructor arguments of the algorithm: the
 #: RL Baselines3 Zoo's own (rl_zoo3's ExperimentManager pops them; agents.train reads them too) ...
 ZOO_KEYS = ("n_timesteps", "policy", "env_kwargs", "n_envs", "env_wrapper", "vec_env_wrapper",
             "callback", "frame_stack", "normalize", "noise_type", "noise_std",
             "replay_buffer_class", "replay_buffer_kwargs")
-#: ... and agents.train's shorthands for them, for ``--hyperparams KEY=VALUE`` (plus
-#: ``per_block_<option>``, :data:`PER_BLOCK_SHORTHANDS`); the shipped YAML files use the Zoo's form
-SHORTHAND_KEYS = ("her_kwargs", "feasible_starts", "per_robot", "per_robot_scale", "per_block",
-                  "per_block_commands", "scripted_episodes", "action_noise")
+#: the keys whose single entries ``--hyperparams KEY.OPTION=VALUE`` sets (besides the options
+#: of the classes named by ``env_wrapper``, ``vec_env_wrapper`` and ``callback``)
+DOTTED_MAPPINGS = ("env_kwargs", "policy_kwargs", "replay_buffer_kwargs")
 
 
 class TrainConfigurationError(ConfigurationError):
@@ -71,8 +95,6 @@ def algo_class(algo: str) -> Any:
     if algo not in ALGOS:
         raise TrainConfigurationError(f"unknown algorithm {algo!r}; valid: {choices_text(ALGOS)}",
                                       argument="--algo")
-    from agents.sb3_generator import algorithm_class
-
     try:
         return algorithm_class(algo, "--algo")
     except ConfigurationError as exc:
@@ -120,12 +142,14 @@ def load_yaml(path: Path) -> dict[str, Any]:
 
 
 def parse_overrides(items: list[str]) -> dict[str, Any]:
-    """``["a=1", "policy_kwargs={net_arch: [64, 64]}"]`` -> dict, values parsed as YAML."""
+    """``["a=1", "policy_kwargs={net_arch: [64, 64]}"]`` -> dict, values parsed as YAML, in
+    the order given (``KEY.OPTION`` keys are kept as they are: :func:`apply_overrides`)."""
     out: dict[str, Any] = {}
     for item in items:
         key, sep, value = item.partition("=")
         if not sep or not key.strip():
             raise TrainConfigurationError(f"expected KEY=VALUE, got {item!r}", argument="--hyperparams")
+        out.pop(key.strip(), None)  # the last of repeated keys applies, in its place
         try:
             out[key.strip()] = yaml.safe_load(value)
         except (yaml.YAMLError, RecursionError) as exc:
@@ -141,7 +165,8 @@ RESERVED = {"seed": "--seed", "verbose": None, "tensorboard_log": None, "env": "
 
 def resolve_hyperparams(algo: str, env_id: str, overrides: dict[str, Any],
                         hyperparams_dir: Path = HYPERPARAMS_DIR) -> dict[str, Any]:
-    """``default`` entry, then the env id's entry, then the overrides; validated against SB3.
+    """``default`` entry, then the env id's entry, then the overrides (:func:`apply_overrides`);
+    validated against SB3.
 
     The Zoo reads the env id's entry alone (``default`` only for ids without one), so the
     shipped entries merge the default with YAML's ``<<: *default``; merging it again here
@@ -154,7 +179,7 @@ def resolve_hyperparams(algo: str, env_id: str, overrides: dict[str, Any],
     entries = load_yaml(path)
     params: dict[str, Any] = dict(entries.get("default", {}))
     params.update(entries.get(env_id, {}))
-    params.update(overrides)
+    params = apply_overrides(params, overrides)
     reserved = sorted(str(k) for k in params if k in RESERVED)
     if reserved:
         by = RESERVED[reserved[0]]
@@ -162,24 +187,15 @@ def resolve_hyperparams(algo: str, env_id: str, overrides: dict[str, Any],
             f"{reserved[0]!r} is set by agents.train{f' ({by})' if by else ''}, not a "
             "hyperparameter", argument="--hyperparams")
     accepted = set(inspect.signature(algo_class(algo).__init__).parameters) - {"self", "env"}
-    special = {*ZOO_KEYS, *SHORTHAND_KEYS, *REMOVED_KEYS,
-               *(f"per_block_{k}" for k in PER_BLOCK_SHORTHANDS)}
-    unknown = sorted(str(k) for k in set(params) - accepted - special)
+    removed = removed_option(params)
+    if removed is not None:
+        raise TrainConfigurationError(removed, argument="--hyperparams")
+    unknown = sorted(str(k) for k in set(params) - accepted - set(ZOO_KEYS))
     if unknown:
         raise TrainConfigurationError(
             f"unknown hyperparameter(s) {', '.join(map(repr, unknown))} for {algo}",
             argument="--hyperparams")
     return params
-
-
-def _flag(hp: dict[str, Any], key: str) -> bool:
-    """Pop the on/off hyperparameter ``key`` (default off); anything but true/false is an error
-    (so that a quoted ``"false"`` or a ``0.5`` is not silently read as on)."""
-    value = hp.pop(key, False)
-    if not isinstance(value, bool):
-        raise TrainConfigurationError(f"{key} must be true or false, got {value!r}",
-                                      argument="--hyperparams")
-    return value
 
 
 def _as_number(value: Any) -> Any:
@@ -218,15 +234,6 @@ def check_number(key: str, value: Any, *, integer: bool = False, low: float | No
 def _number(hp: dict[str, Any], key: str, default: float, **limits: Any) -> Any:
     """Pop the numeric hyperparameter ``key`` (``default`` if absent), checked."""
     return check_number(key, hp.pop(key, default), **limits)
-
-
-def _choice(hp: dict[str, Any], key: str, default: str, valid: tuple[str, ...]) -> str:
-    """Pop the hyperparameter ``key`` (``default`` if absent): one of ``valid``."""
-    value = hp.pop(key, default)
-    if value not in valid:
-        raise TrainConfigurationError(f"{key} must be one of {', '.join(valid)}, got {value!r}",
-                                      argument="--hyperparams")
-    return str(value)
 
 
 def _mapping(hp: dict[str, Any], key: str, default: dict[str, Any]) -> dict[str, Any]:
@@ -348,23 +355,14 @@ ZOO_CLASSES = {"env_wrapper": ("agents.zoo.FeasibleStarts",),
                "vec_env_wrapper": ("agents.zoo.PerRobotView", "agents.zoo.PerBlockView",
                                    "agents.zoo.PerBlockCommandView"),
                "callback": ("agents.zoo.ScriptedPrefill",)}
-HEIGHT = "a height in [0, 0.2] m"
-#: the per-block view's options as ``per_block_<name>`` shorthands: (default, check_number limits
-#: or "flag" or the valid choices); see :class:`agents.per_block.PerBlockOptions`
-PER_BLOCK_SHORTHANDS: dict[str, tuple[Any, Any]] = {
-    "scale": (6.67, {"positive": True}), "reach": (0.5, {"low": 0}),
-    "disturb": (0.0, {"low": 0}), "grip_offset": (0.0, {"low": 0}),
-    "success_bonus": (0.0, {"low": 0}), "max_steps": (150, {"integer": True, "low": 1}),
-    "fine": (False, "flag"), "prefix_starts": (0.0, {"low": 0, "high": 1}),
-    "prefix_max": (400, {"integer": True, "low": 1}), "success_truncates": (False, "flag"),
-    "fault_penalty": (0.0, {"low": 0, "high": 100}), "select": ("furthest", "select"),
-    "scripted_order": ("dependency", "order"), "no_regrip": (False, "flag"),
-    "auto_place": (0.0, {"low": 0, "high": 0.2, "what": HEIGHT}), "auto_grip": (False, "flag"),
-}
-#: removed per-block options (agents/NOTES.md records what they gave)
-REMOVED_KEYS = ("per_block_suction", "per_block_release_noise", "per_block_lift",
-                "per_block_auto_release", "per_block_release_goal", "per_block_hold_cost",
-                "bc_steps")
+#: each view's table of options (its dataclass: defaults, checks and documentation)
+VIEW_OPTIONS: dict[str, Any] = {"agents.zoo.PerRobotView": PerRobotOptions,
+                                "agents.zoo.PerBlockView": PerBlockOptions,
+                                "agents.zoo.PerBlockCommandView": PerBlockCommandOptions}
+#: the environment each view applies to
+VIEW_ENVS = {"agents.zoo.PerRobotView": "Jabberwocky-Robots-v0",
+             "agents.zoo.PerBlockView": "Jabberwocky-Manipulator-v0",
+             "agents.zoo.PerBlockCommandView": "Jabberwocky-Manipulator-v0"}
 
 
 def _zoo_specs(value: Any, key: str) -> list[tuple[str, dict[str, Any]]]:
@@ -387,117 +385,120 @@ def _zoo_specs(value: Any, key: str) -> list[tuple[str, dict[str, Any]]]:
     return out
 
 
-def _per_block_shorthand(key: str, value: Any) -> Any:
-    """One per-block option (``key`` without its ``per_block_`` prefix), checked, with the
-    error naming ``per_block_<key>``."""
-    from agents.per_block import SELECT_RULES
-    from alice_gym.core.solver import SOLVE_ORDERS
+def _set_option(params: dict[str, Any], key: str, value: Any) -> None:
+    """Apply one dotted override ``KEY.OPTION=VALUE`` to ``params`` (in place): an entry of a
+    mapping (:data:`DOTTED_MAPPINGS`) or an option of the entry's one class of a Zoo key
+    (:data:`ZOO_CLASSES`)."""
+    base, _, option = key.partition(".")
+    if base not in (*DOTTED_MAPPINGS, *ZOO_CLASSES) or not option.isidentifier():
+        raise TrainConfigurationError(
+            f"expected KEY=VALUE or KEY.OPTION=VALUE with KEY one of "
+            f"{choices_text((*DOTTED_MAPPINGS, *ZOO_CLASSES))}, got {key!r:.80}",
+            argument="--hyperparams")
+    current = params.get(base)
+    if base in DOTTED_MAPPINGS:
+        if current is not None and not isinstance(current, dict):
+            raise TrainConfigurationError(f"{base} must be a mapping ({{key: value, ...}}), got "
+                                          f"{current!r:.60}", argument="--hyperparams")
+        params[base] = {**(current or {}), option: value}
+        return
+    specs = _zoo_specs(current, base)
+    if len(specs) != 1:
+        raise TrainConfigurationError(
+            f"{key} sets an option of the entry's {base}, which names "
+            f"{'no class' if not specs else f'{len(specs)} classes'}; give {base}=NAME first",
+            argument="--hyperparams")
+    name, kwargs = specs[0]
+    params[base] = [{name: {**kwargs, option: value}}]
 
-    name, (_, limits) = f"per_block_{key}", PER_BLOCK_SHORTHANDS[key]
-    if limits == "flag":
-        return _flag({name: value}, name)
-    if limits in ("select", "order"):
-        return _choice({name: value}, name, "", SELECT_RULES if limits == "select" else SOLVE_ORDERS)
-    return check_number(name, value, **limits)
+
+def apply_overrides(params: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:
+    """``params`` (an entry) updated by the ``--hyperparams`` overrides, in their order:
+    ``KEY=VALUE`` sets the key, ``KEY.OPTION=VALUE`` one option of it (module doc)."""
+    out = dict(params)
+    options_set: dict[str, str] = {}  # a key -> the first of its options set so far
+    for key, value in overrides.items():
+        if "." in key:
+            _set_option(out, key, value)
+            options_set.setdefault(key.partition(".")[0], key)
+        elif key in options_set:  # would silently drop the options given before it
+            raise TrainConfigurationError(
+                f"{key}={value!r:.60} replaces the {key} whose option {options_set[key]} is set "
+                f"before it; give {key} first, then its options", argument="--hyperparams")
+        else:
+            out[key] = value
+    return out
+
+
+def _view_options(name: str, kwargs: dict[str, Any]) -> dict[str, Any]:
+    """The options ``kwargs`` of view ``name`` checked by its table (:data:`VIEW_OPTIONS`), as
+    ``config.json`` records them; a removed option or a bad value is one line."""
+    removed = removed_option(kwargs)
+    if removed is not None:
+        raise TrainConfigurationError(removed, argument="--hyperparams")
+    try:
+        options = VIEW_OPTIONS[name].from_mapping({k: _as_number(v) for k, v in kwargs.items()})
+    except (TypeError, ValueError) as exc:
+        raise TrainConfigurationError(f"{name}: {exc}", argument="--hyperparams") from exc
+    return dataclasses.asdict(options)
+
+
+def _scripted_episodes(prefill: dict[str, dict[str, Any]], per_block: bool,
+                       overridden: set[str]) -> int:
+    """The scripted episodes of the entry's ``agents.zoo.ScriptedPrefill`` callback (0 without
+    it).  It needs the per-block view; when ``--hyperparams`` turned the view off and left the
+    entry's callback, the callback lapses with the view."""
+    kwargs = prefill.get("agents.zoo.ScriptedPrefill")
+    if kwargs is None:
+        return 0
+    try:
+        episodes = check_number("episodes", kwargs.get("episodes", 0), integer=True, low=0)
+    except TrainConfigurationError as exc:
+        raise TrainConfigurationError(f"agents.zoo.ScriptedPrefill: {exc.reason}",
+                                      argument="--hyperparams") from exc
+    if episodes and not per_block:
+        if "vec_env_wrapper" in overridden and "callback" not in overridden:
+            return 0
+        raise TrainConfigurationError("agents.zoo.ScriptedPrefill needs the per-block view "
+                                      "(vec_env_wrapper: agents.zoo.PerBlockView)",
+                                      argument="--hyperparams")
+    return int(episodes) if per_block else 0
 
 
 def _read_views(hp: dict[str, Any], overrides: dict[str, Any], env_id: str) -> dict[str, Any]:
-    """Pop the entry's views from ``hp``: its Zoo keys (``env_wrapper``, ``vec_env_wrapper``,
-    ``callback``; agents/zoo.py), then the shorthands (``per_robot``, ``per_robot_scale``,
-    ``per_block``, ``per_block_<option>``, ``scripted_episodes``, ``feasible_starts``), which
-    override them.  Options of a view that the command line turned off lapse with it; the
-    same options given on the command line without the view are an error."""
-    removed = sorted(k for k in hp if k in REMOVED_KEYS)
-    if removed:
-        raise TrainConfigurationError(f"{removed[0]} was removed (it measured no gain; "
-                                      "agents/NOTES.md records what it gave)",
-                                      argument="--hyperparams")
+    """Pop the entry's views from ``hp``: its Zoo keys ``env_wrapper``, ``vec_env_wrapper`` and
+    ``callback`` (agents/zoo.py), as the ``config.json`` entries ``feasible_starts``,
+    ``per_robot`` / ``per_robot_scale``, ``per_block`` / ``per_block_kwargs`` /
+    ``scripted_episodes`` and ``per_block_commands`` / ``per_block_commands_kwargs``."""
+    removed = removed_option(hp)
+    if removed is not None:
+        raise TrainConfigurationError(removed, argument="--hyperparams")
+    overridden = {key.partition(".")[0] for key in overrides}
     feasible = bool(_zoo_specs(hp.pop("env_wrapper", None), "env_wrapper"))
     views = dict(_zoo_specs(hp.pop("vec_env_wrapper", None), "vec_env_wrapper"))
     if len(views) > 1:
-        raise TrainConfigurationError("vec_env_wrapper: one view at a time (per-robot or "
-                                      "per-block)", argument="--hyperparams")
+        raise TrainConfigurationError("vec_env_wrapper: one view at a time (per-robot, per-block "
+                                      "or per-block command)", argument="--hyperparams")
+    options = {name: _view_options(name, kwargs) for name, kwargs in views.items()}
     prefill = dict(_zoo_specs(hp.pop("callback", None), "callback"))
-    robot_kw = views.get("agents.zoo.PerRobotView")
-    block_kw = views.get("agents.zoo.PerBlockView")
-    commands = _read_command_view(hp, views.get("agents.zoo.PerBlockCommandView"), env_id)
-    per_robot = _flag(hp, "per_robot") if "per_robot" in hp else robot_kw is not None
-    scale = dict(robot_kw or {}).get("scale", 1.0)
-    per_robot_scale = _number(hp, "per_robot_scale", scale, positive=True)
-    if set(robot_kw or {}) - {"scale"}:
-        raise TrainConfigurationError(f"agents.zoo.PerRobotView takes scale only, got "
-                                      f"{sorted(robot_kw or {})}", argument="--hyperparams")
-    per_block = _flag(hp, "per_block") if "per_block" in hp else block_kw is not None
-    options: dict[str, Any] = {}
-    for key, value in dict(block_kw or {}).items():
-        if key not in PER_BLOCK_SHORTHANDS:
-            raise TrainConfigurationError(
-                f"unknown agents.zoo.PerBlockView option {key!r}; valid: "
-                f"{choices_text(PER_BLOCK_SHORTHANDS)}", argument="--hyperparams")
-        options[key] = _per_block_shorthand(key, value)
-    for key, (default, _) in PER_BLOCK_SHORTHANDS.items():
-        if f"per_block_{key}" in hp:
-            value = _per_block_shorthand(key, hp.pop(f"per_block_{key}"))
-            options[key] = value
-            if not per_block and value != default and f"per_block_{key}" in overrides:
-                raise TrainConfigurationError(f"per_block_{key} needs per_block=true",
-                                              argument="--hyperparams")
-    episodes = dict(prefill.get("agents.zoo.ScriptedPrefill") or {}).get("episodes", 0)
-    scripted = _number(hp, "scripted_episodes", episodes, integer=True, low=0)
-    if scripted and not per_block and ("scripted_episodes" in overrides or block_kw is None):
-        raise TrainConfigurationError("scripted_episodes needs per_block=true",
-                                      argument="--hyperparams")
-    if "feasible_starts" in hp:
-        feasible = _flag(hp, "feasible_starts")
-    if per_robot and env_id != "Jabberwocky-Robots-v0":
-        raise TrainConfigurationError("per_robot applies to Jabberwocky-Robots-v0 only",
-                                      argument="--hyperparams")
-    if per_block and commands["per_block_commands"]:
-        raise TrainConfigurationError("per_block and per_block_commands are two views of the "
-                                      "manipulator; turn one off (per_block=false)",
-                                      argument="--hyperparams")
-    if per_block and env_id != "Jabberwocky-Manipulator-v0":
-        raise TrainConfigurationError("per_block applies to Jabberwocky-Manipulator-v0 only",
-                                      argument="--hyperparams")
-    if per_block:
-        from agents.per_block import PerBlockOptions
-
-        try:
-            options = PerBlockOptions(**options).as_dict()
-        except (TypeError, ValueError) as exc:
-            raise TrainConfigurationError(f"per_block_{exc}", argument="--hyperparams") from exc
-    return {"feasible_starts": feasible, "per_robot": per_robot, "per_robot_scale": per_robot_scale,
-            "per_block": per_block, "per_block_kwargs": options if per_block else None,
-            "scripted_episodes": scripted if per_block else 0, **commands}
-
-
-def _read_command_view(hp: dict[str, Any], kwargs: dict[str, Any] | None,
-                       env_id: str) -> dict[str, Any]:
-    """The per-block command view (``agents.zoo.PerBlockCommandView`` with its ``scale`` and
-    ``dead_zone``, or the shorthand ``per_block_commands``; agents/per_block_commands.py):
-    ``{"per_block_commands": bool, "per_block_commands_kwargs": dict or None}``."""
-    from agents.per_block_commands import DEFAULT_DEAD_ZONE, DEFAULT_SCALE
-
-    on = _flag(hp, "per_block_commands") if "per_block_commands" in hp else kwargs is not None
-    options = {"scale": DEFAULT_SCALE, "dead_zone": DEFAULT_DEAD_ZONE}
-    unknown = sorted(set(kwargs or {}) - set(options))
-    if unknown:
-        raise TrainConfigurationError(f"unknown agents.zoo.PerBlockCommandView option "
-                                      f"{unknown[0]!r}; valid: {choices_text(options)}",
-                                      argument="--hyperparams")
-    for key, value in dict(kwargs or {}).items():
-        options[key] = check_number(key, value, **({"positive": True} if key == "scale"
-                                                   else {"low": 0, "high": 1}))
-    if on and env_id != "Jabberwocky-Manipulator-v0":
-        raise TrainConfigurationError("per_block_commands applies to Jabberwocky-Manipulator-v0 "
-                                      "only", argument="--hyperparams")
-    return {"per_block_commands": on, "per_block_commands_kwargs": options if on else None}
+    scripted = _scripted_episodes(prefill, "agents.zoo.PerBlockView" in views, overridden)
+    for name in views:
+        if env_id != VIEW_ENVS[name]:
+            raise TrainConfigurationError(f"{name} applies to {VIEW_ENVS[name]} only",
+                                          argument="--hyperparams")
+    robot = options.get("agents.zoo.PerRobotView")
+    block = options.get("agents.zoo.PerBlockView")
+    commands = options.get("agents.zoo.PerBlockCommandView")
+    return {"feasible_starts": feasible, "per_robot": robot is not None,
+            "per_robot_scale": (robot or {}).get("scale", 1.0),
+            "per_block": block is not None, "per_block_kwargs": block, "scripted_episodes": scripted,
+            "per_block_commands": commands is not None, "per_block_commands_kwargs": commands}
 
 
 def _read_her(hp: dict[str, Any], overrides: dict[str, Any], her: bool) -> dict[str, Any] | None:
     """Pop the replay-buffer keys: the Zoo's ``replay_buffer_class: HerReplayBuffer`` and
-    ``replay_buffer_kwargs`` (``her_kwargs``, the shorthand, overrides them).  HER is on with
-    ``--her``; without it these keys are dropped.  Returns HER's kwargs, or None."""
+    ``replay_buffer_kwargs``.  HER is on with ``--her``; without it these keys are dropped.
+    Returns HER's kwargs, or None."""
     cls = hp.pop("replay_buffer_class", None)
     if cls not in (None, "HerReplayBuffer", "stable_baselines3.HerReplayBuffer"):
         raise TrainConfigurationError(f"replay_buffer_class must be HerReplayBuffer (or absent), "
@@ -507,8 +508,6 @@ def _read_her(hp: dict[str, Any], overrides: dict[str, Any], her: bool) -> dict[
                                       argument="--hyperparams")
     default = {"n_sampled_goal": 4, "goal_selection_strategy": "future"}
     kwargs = _mapping(hp, "replay_buffer_kwargs", default)
-    if "her_kwargs" in hp:
-        kwargs = _mapping(hp, "her_kwargs", default)
     return kwargs if her else None
 
 

@@ -12,11 +12,15 @@ callbacks, each with the keyword arguments the entry gives::
 
 ``agents.train`` reads the same entries (and records the view in its
 ``config.json`` as ``per_robot`` / ``per_block`` for ``agents.evaluate`` and
-the ``sb3`` generating mechanism).  Run the Zoo from the repository root, so
-that ``agents`` is importable:
+the ``sb3`` generating mechanism).  ``agents`` is installed with alice-gym, so the
+Zoo runs from any folder, given the YAML file's path::
 
     python -m rl_zoo3.train --algo sac --env Jabberwocky-Robots-v0 --gym-packages alice_gym \\
-        --conf-file agents/hyperparams/sac.yml
+        --conf-file /path/to/alice-gym/agents/hyperparams/sac.yml
+
+Each view's keyword arguments are its options table (:class:`agents.per_robot.PerRobotOptions`,
+:class:`agents.per_block.PerBlockOptions`,
+:class:`agents.per_block_commands.PerBlockCommandOptions`), checked on construction.
 
 A model the Zoo trains through a view acts in the view's spaces (one robot,
 one block); ``rl_zoo3.enjoy`` replays it through the same view.
@@ -31,8 +35,13 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
 from agents.per_block import PerBlockOptions, PerBlockVecEnv, prefill_with_scripted
-from agents.per_block_commands import DEFAULT_DEAD_ZONE, DEFAULT_SCALE, PerBlockCommandVecEnv
-from agents.per_robot import PerRobotVecEnv
+from agents.per_block_commands import (
+    DEFAULT_DEAD_ZONE,
+    DEFAULT_SCALE,
+    PerBlockCommandOptions,
+    PerBlockCommandVecEnv,
+)
+from agents.per_robot import PerRobotOptions, PerRobotVecEnv
 from agents.train import FeasibleStarts
 from alice_gym.core.errors import ConfigurationError
 
@@ -63,11 +72,12 @@ class PerRobotView(PerRobotVecEnv):
 
     Args:
         venv: the Zoo's vectorised environment (one ``Jabberwocky-Robots-v0``).
-        scale: position scale of the per-robot inputs (the tuned entry: 6.67).
+        scale: position scale of the per-robot inputs (:class:`agents.per_robot.PerRobotOptions`).
     """
 
     def __init__(self, venv: VecEnv, scale: float = 1.0) -> None:
-        super().__init__(_only_env(venv, "per-robot"), scale)
+        options = PerRobotOptions(scale)
+        super().__init__(_only_env(venv, "per-robot"), options.scale)
 
     def step_wait(self) -> Any:
         """:meth:`PerRobotVecEnv.step_wait`, its ``dones`` a :class:`TogetherDones`."""
@@ -94,13 +104,14 @@ class PerBlockCommandView(PerBlockCommandVecEnv):
     Args:
         venv: the Zoo's vectorised environment (one ``Jabberwocky-Manipulator-v0`` with
             ``env_kwargs: {control: commands}``).
-        scale: position scale of the per-block inputs.
-        dead_zone: moves within this fraction of the tolerances are stays.
+        scale, dead_zone: the view's options
+            (:class:`agents.per_block_commands.PerBlockCommandOptions`).
     """
 
     def __init__(self, venv: VecEnv, scale: float = DEFAULT_SCALE,
                  dead_zone: float = DEFAULT_DEAD_ZONE) -> None:
-        super().__init__(_only_env(venv, "per-block command"), scale, dead_zone)
+        options = PerBlockCommandOptions(scale, dead_zone)
+        super().__init__(_only_env(venv, "per-block command"), options.scale, options.dead_zone)
 
     def step_wait(self) -> Any:
         """:meth:`PerBlockCommandVecEnv.step_wait`, its ``dones`` a :class:`TogetherDones`."""

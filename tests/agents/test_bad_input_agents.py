@@ -26,7 +26,7 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from agents import benchmark, diagnose, evaluate, train  # noqa: E402
+from agents import benchmark, diagnose, evaluate, train, train_config  # noqa: E402
 from agents.sb3_generator import SB3Generator, load_model  # noqa: E402
 from alice_gym.core.errors import ConfigurationError  # noqa: E402
 
@@ -135,17 +135,26 @@ TRAIN_CASES = [
     (["--init-model", "{root}/missing.zip"], "'--init-model'"),
     (["--init-model", "{junk}"], "not a zip file"),
     (["--init-model", ""], "'--init-model'"),
-    (["--init-model", "{model}", HP, "per_robot=false"], "cannot start from"),
-    ([HP, "per_block_scale=abc"], "per_block_scale must be a number > 0, got 'abc'"),
+    (["--init-model", "{model}", HP, "vec_env_wrapper=null"], "cannot start from"),
+    ([HP, "vec_env_wrapper={agents.zoo.PerBlockView: {scale: abc}}"],
+     "agents.zoo.PerBlockView: scale must be a number > 0, got 'abc'"),
     ([HP, "per_block_release_goal=0.05"], "per_block_release_goal was removed"),
     ([HP, "per_block_hold_cost=1.0"], "per_block_hold_cost was removed"),
-    ([HP, "per_block_lift=0.2"], "per_block_lift was removed"),
+    ([HP, "per_block_lift=0.2"],
+     "per_block_lift was removed; its measurements are recorded in docs/notes/"),
+    ([HP, "vec_env_wrapper.lift=0.2"],
+     "lift was removed; its measurements are recorded in docs/notes/"),
+    ([HP, "bc_steps=100"], "bc_steps was removed"),
+    ([HP, "vec_env_wrapper.bogus=1"], "agents.zoo.PerRobotView: unknown per-robot option"),
+    ([HP, "callback.episodes=1"], "callback.episodes sets an option of the entry's callback"),
+    ([HP, "nope.x=1"], "expected KEY=VALUE or KEY.OPTION=VALUE"),
+    ([HP, "env_kwargs=3", "env_kwargs.x=1"], "env_kwargs must be a mapping"),
     ([HP, "policy_kwargs={net_arch: [64"], "value of 'policy_kwargs' is not valid YAML"),
     ([HP, 'policy_kwargs="{net_arch: [64]'], "value of 'policy_kwargs' is not valid YAML"),
     ([HP, "policy_kwargs=[64, 64]"], "policy_kwargs must be a mapping"),
     ([HP, "policy_kwargs={net_arch: abc}"], "net_arch"),
     ([HP, "env_kwargs=[1]"], "env_kwargs must be a mapping"),
-    ([HP, "her_kwargs=3", "--her"], "her_kwargs must be a mapping"),
+    ([HP, "replay_buffer_kwargs=3", "--her"], "replay_buffer_kwargs must be a mapping"),
     ([HP, "learning_rate=abc"], "learning_rate must be a number > 0"),
     ([HP, "learning_rate=lin_abc"], "learning_rate must be a number > 0"),
     ([HP, "learning_rate=-0.1"], "learning_rate must be a number > 0"),
@@ -159,10 +168,11 @@ TRAIN_CASES = [
     ([HP, "train_freq=[1, episode]"], "needs one environment"),
     ([HP, "ent_coef=auto_x"], "ent_coef must be"),
     ([HP, "use_sde=3"], "use_sde must be true or false"),
-    ([HP, "per_robot_scale=0"], "per_robot_scale must be a number > 0"),
+    ([HP, "vec_env_wrapper.scale=0"], "agents.zoo.PerRobotView: scale must be a number > 0"),
     ([HP, "n_envs=abc"], "n_envs must be an integer"),
     ([HP, "n_timesteps=-3"], "n_timesteps must be an integer >= 1"),
-    ([HP, "scripted_episodes=abc"], "scripted_episodes must be an integer >= 0"),
+    ([HP, "callback={agents.zoo.ScriptedPrefill: {episodes: abc}}"],
+     "agents.zoo.ScriptedPrefill: episodes must be an integer >= 0"),
     ([HP, "action_noise=abc"], "action_noise must be a number >= 0"),
     ([HP, "seed=3"], "set by agents.train"),
     ([HP, "normalize=true"], "normalize is not supported"),
@@ -212,11 +222,11 @@ def test_train_subprocess_exit_status_and_a_single_line(tmp_path: Path, args: li
 def test_train_checks_hyperparameter_values_it_accepts() -> None:
     """The checks read YAML's ``1e-3`` string as the number it spells, keep ``lin_`` schedules
     and ``[n, episode]`` frequencies, and accept ``--eval-freq off`` (0)."""
-    hp = train.check_algo_hyperparams("sac", {"learning_rate": "1e-3", "gamma": 1,
+    hp = train_config.check_algo_hyperparams("sac", {"learning_rate": "1e-3", "gamma": 1,
                                               "train_freq": [2, "episode"], "ent_coef": "auto_0.1"})
     assert hp["learning_rate"] == 0.001 and hp["gamma"] == 1.0
     assert hp["train_freq"] == (2, "episode") and hp["ent_coef"] == "auto_0.1"
-    schedule = train.check_algo_hyperparams("ppo", {"clip_range": "lin_0.2"})["clip_range"]
+    schedule = train_config.check_algo_hyperparams("ppo", {"clip_range": "lin_0.2"})["clip_range"]
     assert schedule(0.5) == pytest.approx(0.1)
     args = train.build_parser().parse_args(["--out", "x", "--eval-freq", "off"])
     assert args.eval_freq == 0
@@ -455,8 +465,8 @@ def test_tqc_without_sb3_contrib_names_the_extra_for_training_and_loading(
     from agents.sb3_generator import algorithm_class
 
     monkeypatch.setitem(sys.modules, "sb3_contrib", None)  # import fails
-    with pytest.raises(train.TrainConfigurationError, match=r"sb3-contrib.*\[rl\]") as exc:
-        train.algo_class("tqc")
+    with pytest.raises(train_config.TrainConfigurationError, match=r"sb3-contrib.*\[rl\]") as exc:
+        train_config.algo_class("tqc")
     assert exc.value.argument == "--algo"
     with pytest.raises(ConfigurationError, match="sb3-contrib") as exc2:
         algorithm_class("tqc")

@@ -92,6 +92,31 @@ def test_benchmark_cli_writes_outputs_and_rejects_bad_generator(tmp_path: Path,
     assert len(err) == 1 and "unknown generating mechanism 'nope'" in err[0]
 
 
+def test_benchmark_markdown_writes_the_header_and_the_tables(tmp_path: Path,
+                                                            capsys: pytest.CaptureFixture[str]) -> None:
+    """``--markdown PATH``: a BENCHMARK.md-style file, the command line, its date and grid, then
+    results.md's tables; a bad path fails before any task runs."""
+    argv = ["--platforms", "robots", "--generators", "analytic", "--seeds", "1", "--exposures", "1",
+            "--backend", "serial", "--out", str(tmp_path / "out"),
+            "--markdown", str(tmp_path / "BENCHMARK.md")]
+    assert benchmark.main(argv) == 0
+    text = (tmp_path / "BENCHMARK.md").read_text()
+    results = (tmp_path / "out" / "results.md").read_text()
+    head, body = text.split("\nGrid: ", 1)
+    assert head.startswith("# The benchmark of generating mechanisms\n")
+    assert f"python -m agents.benchmark {' '.join(argv)}" in head and " UTC:" in head
+    grid, tables = body.split("\n\n", 1)
+    assert "platforms `robots`" in grid and "generators `analytic`" in grid and "1 seeds" in grid
+    assert tables == results.split("\n", 1)[1].lstrip("\n")
+    capsys.readouterr()
+    (tmp_path / "folder").mkdir()
+    assert benchmark.main([*argv[:-4], "--out", str(tmp_path / "other"),
+                           "--markdown", str(tmp_path / "folder")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "'--markdown'" in err[0], err
+    assert not (tmp_path / "other").exists()
+
+
 SMALL = dict(platforms=["robots", "manipulator"], generators=["analytic", "random"], metrics=None,
              seeds=1, exposures=1)
 

@@ -13,7 +13,7 @@ pytest.importorskip("stable_baselines3")
 
 import gymnasium as gym  # noqa: E402
 
-from agents import train  # noqa: E402
+from agents import train, train_config  # noqa: E402
 from agents.per_block import (  # noqa: E402
     HybridRules,
     PerBlockOptions,
@@ -84,7 +84,7 @@ def test_rewards_equal_compute_reward_from_the_stored_info() -> None:
                                final["desired_goal"][None], [infos[0]], indices=[0])[0]
         np.testing.assert_allclose(again, reward, rtol=1e-5, atol=1e-6)
         shaping_seen.append(infos[0]["reach"] + infos[0]["disturb"])
-        assert "lift" not in infos[0]  # the lift cost was removed (agents/NOTES.md)
+        assert "lift" not in infos[0]  # the lift cost was removed (agents.removed)
         bonus_seen |= bool(reward[0] > 0.5)
         obs = new_obs
     assert max(shaping_seen) > 0.0 and bonus_seen
@@ -103,11 +103,12 @@ def test_per_block_training_smoke_and_errors(tmp_path: Path, capsys) -> None:
             "--env-kwargs", json.dumps({"granularity": "end", "imitator_start": "random",
                                         "max_episode_steps": 60}),
             "--eval-freq", "60", "--eval-episodes", "1", "--final-eval-episodes", "1",
-            "--no-progress", "--hyperparams", "per_block=true", "scripted_episodes=0",
-            "per_block_prefix_starts=0",  # the evaluation rows at exactly 60 and 120 steps
-            "per_block_select=furthest", "per_block_no_regrip=false",  # overridden below
-            "per_block_disturb=1.0", "per_block_fine=true",
-            "per_block_grip_offset=0.05", "per_block_max_steps=30", "learning_starts=100",
+            "--no-progress", "--hyperparams", "callback.episodes=0",
+            "vec_env_wrapper.prefix_starts=0",  # the evaluation rows at exactly 60 and 120 steps
+            "vec_env_wrapper.select=furthest", "vec_env_wrapper.no_regrip=false",  # overridden below
+            "vec_env_wrapper.disturb=1.0", "vec_env_wrapper.fine=true",
+            "vec_env_wrapper.grip_offset=0.05", "vec_env_wrapper.max_steps=30",
+            "learning_starts=100",
             "batch_size=16", "buffer_size=2000", "policy_kwargs={net_arch: [16, 16]}"]
     assert train.main(argv) == 0
     config = json.loads((out / "config.json").read_text())
@@ -153,13 +154,14 @@ def test_per_block_training_smoke_and_errors(tmp_path: Path, capsys) -> None:
     from agents.evaluate import load_run_policy
 
     policy = load_run_policy(out / "model.zip", 1, None, json.loads(view))[-1]
-    assert (policy.auto_place, policy.no_regrip, policy.view.select) == (0.005, True,
+    assert (policy.rules.auto_place, policy.rules.no_regrip, policy.view.select) == (0.005, True,
                                                                         "free_target")
     assert load_run_policy(out / "model.zip", 1)[-1].view.select == "furthest"  # the run's
     capsys.readouterr()
     for bad, word in (('{"reach": 1}', "valid: no_regrip, select"),
                       ('{"select": "nearest"}', "furthest, free_target"),
-                      ('{"auto_release": 0.03}', "auto_release was removed"),
+                      ('{"auto_release": 0.03}', "auto_release was removed; its measurements "
+                                                 "are recorded in docs/notes/"),
                       ('{"auto_place": 0.5}', "auto_place"), ("[1]", "object"),
                       ('{"no_regrip": "false"}', "true or false")):
         assert evaluate.main([str(out / "model.zip"), "--per-block-kwargs", bad]) == 2
@@ -205,10 +207,11 @@ def test_per_block_training_smoke_and_errors(tmp_path: Path, capsys) -> None:
             targets=robots.targets, rng=np.random.default_rng(0), max_steps=5))
     capsys.readouterr()
     bad = ["--env", "Jabberwocky-Robots-v0", "--algo", "sac", "--timesteps", "10", "--out",
-           str(tmp_path / "bad"), "--no-progress", "--hyperparams", "per_block=true"]
+           str(tmp_path / "bad"), "--no-progress", "--hyperparams",
+           "vec_env_wrapper=agents.zoo.PerBlockView"]
     assert train.main(bad) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "per_block" in err[0]
+    assert len(err) == 1 and "PerBlockView applies to Jabberwocky-Manipulator-v0 only" in err[0]
     # continuing from a model: a missing file, or one of other spaces, is a one-line error
     again = [*argv[:argv.index("--out") + 1], str(tmp_path / "again"), *argv[argv.index("--out") + 2:]]
     assert train.main([*again, "--init-model", str(tmp_path / "none.zip")]) == 2
@@ -303,9 +306,9 @@ def test_prefill_stores_the_controllers_own_actions_without_the_hybrids_rules() 
 
 def test_scripted_episodes_need_the_per_block_view(tmp_path: Path, capsys) -> None:
     argv = ["--env", ENV_ID, "--algo", "sac", "--timesteps", "10", "--out", str(tmp_path / "x"),
-            "--no-progress", "--hyperparams", "per_block=false", "scripted_episodes=2"]
+            "--no-progress", "--hyperparams", "vec_env_wrapper=null", "callback.episodes=2"]
     assert train.main(argv) == 2
-    assert "per_block" in capsys.readouterr().err
+    assert "ScriptedPrefill needs the per-block view" in capsys.readouterr().err
 
 
 def test_scripted_prefix_starts_move_the_start_and_are_counted() -> None:
@@ -360,8 +363,9 @@ def test_training_budget_counts_the_prefix_steps(tmp_path: Path, capsys) -> None
             "--env-kwargs", json.dumps({"granularity": "end", "imitator_start": "random",
                                         "max_episode_steps": 80}),
             "--eval-freq", "100", "--eval-episodes", "1", "--final-eval-episodes", "1",
-            "--no-progress", "--hyperparams", "per_block=true", "scripted_episodes=0",
-            "per_block_prefix_starts=1.0", "per_block_prefix_max=40", "per_block_max_steps=20",
+            "--no-progress", "--hyperparams", "callback.episodes=0",
+            "vec_env_wrapper.prefix_starts=1.0", "vec_env_wrapper.prefix_max=40",
+            "vec_env_wrapper.max_steps=20",
             "learning_starts=50", "batch_size=8", "buffer_size=2000",
             "policy_kwargs={net_arch: [8]}"]
     assert train.main(argv) == 0
@@ -375,9 +379,9 @@ def test_training_budget_counts_the_prefix_steps(tmp_path: Path, capsys) -> None
     stamps = [int(r["timesteps"]) for r in rows]
     assert stamps == sorted(stamps) and stamps[-1] == 300
     capsys.readouterr()
-    for bad, word in (("per_block_prefix_starts=2", "prefix_starts"),
-                      ("per_block_prefix_max=0", "prefix_max"),
-                      ("per_block=false", "per_block")):
+    for bad, word in (("vec_env_wrapper.prefix_starts=2", "prefix_starts"),
+                      ("vec_env_wrapper.prefix_max=0", "prefix_max"),
+                      ("vec_env_wrapper=null", "give vec_env_wrapper first")):
         assert train.main([*argv, bad]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and word in err[0], err
@@ -501,14 +505,15 @@ def test_no_regrip_keeps_the_suction_off_over_a_placed_block(tmp_path: Path, cap
             break
     assert infos[0]["env_is_success"]
     argv = ["--env", ENV_ID, "--algo", "sac", "--timesteps", "10", "--out", str(tmp_path / "x"),
-            "--no-progress", "--hyperparams", "per_block=false", "per_block_no_regrip=true"]
+            "--no-progress", "--hyperparams", "vec_env_wrapper=null",
+            "vec_env_wrapper.no_regrip=true"]
     assert train.main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "per_block_no_regrip needs per_block=true" in err[0], err
+    assert len(err) == 1 and "vec_env_wrapper.no_regrip sets an option" in err[0], err
     for value in ("0.5", "'false'"):  # an on/off flag takes true or false only
-        assert train.main([*argv[:-2], "per_block=true", f"per_block_no_regrip={value}"]) == 2
+        assert train.main([*argv[:-2], f"vec_env_wrapper.no_regrip={value}"]) == 2
         err = capsys.readouterr().err.strip().splitlines()
-        assert len(err) == 1 and "per_block_no_regrip must be true or false" in err[0], err
+        assert len(err) == 1 and "PerBlockView: no_regrip must be true or false" in err[0], err
 
 
 def test_over_placed_follows_the_blocks_footprint_and_yaw() -> None:
@@ -585,10 +590,10 @@ def test_free_target_selection_moves_the_occupier_first(tmp_path: Path, capsys) 
     with pytest.raises(ValueError, match="free_target"):
         BlockView(env, select="nearest")
     argv = ["--env", ENV_ID, "--algo", "sac", "--timesteps", "10", "--out", str(tmp_path / "x"),
-            "--no-progress", "--hyperparams", "per_block=true", "per_block_select=nearest"]
+            "--no-progress", "--hyperparams", "vec_env_wrapper.select=nearest"]
     assert train.main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "per_block_select must be one of furthest, free_target" in err[0]
+    assert len(err) == 1 and "PerBlockView: select must be one of furthest, free_target" in err[0]
 
 
 def test_scripted_order_reaches_the_prefill_and_the_prefixes(tmp_path: Path, capsys) -> None:
@@ -613,10 +618,10 @@ def test_scripted_order_reaches_the_prefill_and_the_prefixes(tmp_path: Path, cap
     with pytest.raises(ValueError, match="dependency, objects, search"):
         PerBlockVecEnv(gym.make(ENV_ID), scripted_order="best")
     argv = ["--env", ENV_ID, "--algo", "sac", "--timesteps", "10", "--out", str(tmp_path / "x"),
-            "--no-progress", "--hyperparams", "per_block=true", "per_block_scripted_order=best"]
+            "--no-progress", "--hyperparams", "vec_env_wrapper.scripted_order=best"]
     assert train.main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "per_block_scripted_order must be one of" in err[0], err
+    assert len(err) == 1 and "PerBlockView: scripted_order must be one of" in err[0], err
 
 
 def test_auto_place_lowers_and_releases_a_block_held_within_tolerance(tmp_path: Path,
@@ -670,10 +675,10 @@ def test_auto_place_lowers_and_releases_a_block_held_within_tolerance(tmp_path: 
     with pytest.raises(ValueError, match="auto_place"):
         PerBlockVecEnv(env, auto_place=0.5)
     argv = ["--env", ENV_ID, "--algo", "sac", "--timesteps", "10", "--out", str(tmp_path / "x"),
-            "--no-progress", "--hyperparams", "per_block=true", "per_block_auto_place=0.5"]
+            "--no-progress", "--hyperparams", "vec_env_wrapper.auto_place=0.5"]
     assert train.main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "per_block_auto_place must be a height" in err[0], err
+    assert len(err) == 1 and "PerBlockView: auto_place must be a height" in err[0], err
 
 
 @pytest.mark.parametrize("truncates", [False, True])
@@ -708,14 +713,15 @@ def test_fault_penalty_charges_a_block_pushed_off_the_table(truncates: bool) -> 
         PerBlockVecEnv(gym.make(ENV_ID), fault_penalty=-1.0)
 
 
-@pytest.mark.parametrize("value, message", [("-2", "per_block_fault_penalty must be in [0, 100]"),
-                                            ("1", "per_block_fault_penalty needs per_block=true")])
+@pytest.mark.parametrize("value, message", [
+    ("-2", "PerBlockView: fault_penalty must be in [0, 100]"),
+    ("1", "vec_env_wrapper.fault_penalty sets an option of the entry's vec_env_wrapper")])
 def test_fault_penalty_bad_values_fail_in_one_line(tmp_path: Path, capsys, value: str,
                                                    message: str) -> None:
-    """agents.train checks per_block_fault_penalty before it builds anything."""
-    view = ["per_block=true" if value == "-2" else "per_block=false"]
+    """agents.train checks the view's fault_penalty before it builds anything."""
+    view = [] if value == "-2" else ["vec_env_wrapper=null"]
     argv = ["--env", ENV_ID, "--algo", "sac", "--timesteps", "10", "--out", str(tmp_path / "x"),
-            "--no-progress", "--hyperparams", *view, f"per_block_fault_penalty={value}"]
+            "--no-progress", "--hyperparams", *view, f"vec_env_wrapper.fault_penalty={value}"]
     assert train.main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and message in err[0], err
@@ -772,32 +778,33 @@ def test_auto_grip_lowers_the_cup_onto_the_block_beneath_it(tmp_path: Path, caps
     placed = dict(parts, held=-1, desired=parts["achieved"].copy())
     assert view.grip_action(placed, 0, np.zeros(5, np.float32)) is None
     argv = ["--env", ENV_ID, "--algo", "sac", "--timesteps", "10", "--out", str(tmp_path / "x"),
-            "--no-progress", "--hyperparams", "per_block=true", "per_block_auto_grip=0.5"]
+            "--no-progress", "--hyperparams", "vec_env_wrapper.auto_grip=0.5"]
     assert train.main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "per_block_auto_grip must be true or false" in err[0], err
+    assert len(err) == 1 and "PerBlockView: auto_grip must be true or false" in err[0], err
 
 
 def test_the_entrys_per_block_options_lapse_with_the_view(tmp_path: Path, capsys) -> None:
-    """The YAML entry sets the hybrid's per-block options; per_block=false on the command line
-    turns the view off and those options with it (no error), while the same option given on
-    the command line without the view is an error."""
-    entry = train.resolve_hyperparams("sac", ENV_ID, {})
+    """The YAML entry sets the hybrid's per-block options; vec_env_wrapper=null on the command
+    line turns the view off and those options with it, and the entry's scripted prefill (no
+    error), while an option of the view given on the command line without it is an error."""
+    entry = train_config.resolve_hyperparams("sac", ENV_ID, {})
     view = entry["vec_env_wrapper"][0]["agents.zoo.PerBlockView"]
     assert view["auto_grip"] is True and view["prefix_starts"] > 0
     out = tmp_path / "plain"
     argv = ["--env", ENV_ID, "--algo", "sac", "--timesteps", "20", "--out", str(out),
             "--eval-freq", "20", "--eval-episodes", "1", "--final-eval-episodes", "1",
             "--env-kwargs", '{"max_episode_steps": 10}', "--no-progress", "--hyperparams",
-            "per_block=false", "scripted_episodes=0", "learning_starts=10", "batch_size=8",
+            "vec_env_wrapper=null", "learning_starts=10", "batch_size=8",
             "buffer_size=500", "policy_kwargs={net_arch: [8]}"]
     assert train.main(argv) == 0
     config = json.loads((out / "config.json").read_text())
     assert config["per_block"] is False and config["per_block_kwargs"] is None
+    assert config["scripted_episodes"] == 0
     capsys.readouterr()
-    assert train.main([*argv, "per_block_auto_grip=true"]) == 2
+    assert train.main([*argv, "vec_env_wrapper.auto_grip=true"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "per_block_auto_grip needs per_block=true" in err[0], err
+    assert len(err) == 1 and "vec_env_wrapper.auto_grip sets an option" in err[0], err
 
 
 def test_the_primitives_are_the_command_layers_steps() -> None:
@@ -839,7 +846,7 @@ def test_options_are_checked_and_removed_ones_refused() -> None:
            "hold_cost": 0.0, "reach": 0.7}
     assert PerBlockOptions.from_mapping(old).reach == 0.7
     env = gym.make(ENV_ID)
-    assert PerBlockPolicy.from_kwargs(None, env, old).auto_place == 0.0
+    assert PerBlockPolicy.from_kwargs(None, env, old).rules.auto_place == 0.0
     for key, value in (("suction", "bernoulli"), ("auto_release", 0.03), ("lift", 0.2),
                        ("release_goal", 0.05), ("hold_cost", 1.0)):
         with pytest.raises(ValueError, match=f"{key} was removed"):

@@ -261,8 +261,8 @@ def test_training_through_agents_train_and_the_sb3_mechanism(tmp_path: Path) -> 
     argv = ["--env", "Jabberwocky-Manipulator-v0", "--algo", "sac", "--her", "--timesteps", "40",
             "--out", str(out), "--env-kwargs", json.dumps({**KWARGS, "max_episode_steps": 12}),
             "--eval-freq", "20", "--eval-episodes", "1", "--final-eval-episodes", "1",
-            "--no-progress", "--hyperparams", "per_block=false", "scripted_episodes=0",
-            "per_block_commands=true", "learning_starts=30", "batch_size=8", "buffer_size=500",
+            "--no-progress", "--hyperparams", "vec_env_wrapper=agents.zoo.PerBlockCommandView",
+            "callback=null", "learning_starts=30", "batch_size=8", "buffer_size=500",
             "policy_kwargs={net_arch: [8]}"]
     assert train.main(argv) == 0
     config = json.loads((out / "config.json").read_text())
@@ -303,9 +303,10 @@ def test_training_through_agents_train_and_the_sb3_mechanism(tmp_path: Path) -> 
 def test_per_block_commands_needs_the_manipulator(capsys: pytest.CaptureFixture[str],
                                                   tmp_path: Path) -> None:
     assert train.main(["--env", "Jabberwocky-Robots-v0", "--algo", "sac", "--out", str(tmp_path),
-                       "--timesteps", "10", "--hyperparams", "per_robot=false",
-                       "per_block_commands=true"]) == 2
-    assert "per_block_commands applies to Jabberwocky-Manipulator-v0" in capsys.readouterr().err
+                       "--timesteps", "10", "--hyperparams",
+                       "vec_env_wrapper=agents.zoo.PerBlockCommandView"]) == 2
+    assert ("agents.zoo.PerBlockCommandView applies to Jabberwocky-Manipulator-v0"
+            in capsys.readouterr().err)
 
 
 def test_tqc_trains_through_the_view_and_loads_for_evaluation(tmp_path: Path) -> None:
@@ -328,10 +329,11 @@ def test_tqc_trains_through_the_view_and_loads_for_evaluation(tmp_path: Path) ->
 
 def test_two_manipulator_views_at_once_are_refused(capsys: pytest.CaptureFixture[str],
                                                    tmp_path: Path) -> None:
-    """sac.yml's manipulator entry has the per-block view: turning the command view on
-    beside it is an error, not a silent choice of one."""
+    """Two views in one vec_env_wrapper (the per-block view and the command view beside it)
+    are an error, not a silent choice of one."""
     assert train.main(["--env", "Jabberwocky-Manipulator-v0", "--algo", "sac", "--out",
                        str(tmp_path / "x"), "--timesteps", "10", "--hyperparams",
-                       "per_block_commands=true"]) == 2
-    assert "turn one off" in capsys.readouterr().err
+                       "vec_env_wrapper=[agents.zoo.PerBlockView, "
+                       "agents.zoo.PerBlockCommandView]"]) == 2
+    assert "one view at a time" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()

@@ -46,7 +46,8 @@ def test_per_robot_training_and_sb3_generator(tmp_path: Path) -> None:
             "--out", str(out), "--env-kwargs", json.dumps({"max_episode_steps": 40,
                                                            "imitator_start": "random"}),
             "--eval-freq", "80", "--eval-episodes", "1", "--final-eval-episodes", "1",
-            "--no-progress", "--hyperparams", "per_robot=true", "per_robot_scale=6.67", "learning_starts=150",
+            "--no-progress", "--hyperparams", "vec_env_wrapper=agents.zoo.PerRobotView",
+            "vec_env_wrapper.scale=6.67", "learning_starts=150",
             "batch_size=16", "buffer_size=2000", "policy_kwargs={net_arch: [16, 16]}"]
     assert train.main(argv) == 0
     assert json.loads((out / "config.json").read_text())["per_robot"] is True
@@ -69,8 +70,9 @@ def test_per_robot_training_and_sb3_generator(tmp_path: Path) -> None:
 def test_per_robot_rejected_on_the_manipulator(tmp_path: Path,
                                                capsys: pytest.CaptureFixture[str]) -> None:
     assert train.main(["--env", "Jabberwocky-Manipulator-v0", "--algo", "sac", "--out",
-                       str(tmp_path), "--timesteps", "10", "--hyperparams", "per_robot=true"]) == 2
-    assert "per_robot applies to Jabberwocky-Robots-v0 only" in capsys.readouterr().err
+                       str(tmp_path), "--timesteps", "10", "--hyperparams",
+                       "vec_env_wrapper=agents.zoo.PerRobotView"]) == 2
+    assert "agents.zoo.PerRobotView applies to Jabberwocky-Robots-v0 only" in capsys.readouterr().err
 
 
 def test_per_robot_view_counts_the_physics_steps_of_commands(tmp_path: Path) -> None:
@@ -83,7 +85,8 @@ def test_per_robot_view_counts_the_physics_steps_of_commands(tmp_path: Path) -> 
             "--out", str(out), "--env-kwargs", json.dumps({"control": "commands",
                                                            "imitator_start": "random"}),
             "--eval-freq", "20", "--eval-episodes", "1", "--final-eval-episodes", "1",
-            "--no-progress", "--hyperparams", "per_robot=true", "learning_starts=30",
+            "--no-progress", "--hyperparams", "vec_env_wrapper=agents.zoo.PerRobotView",
+            "learning_starts=30",
             "batch_size=8", "buffer_size=500", "policy_kwargs={net_arch: [8]}"]
     assert train.main(argv) == 0
     rows = (out / "eval.csv").read_text().splitlines()

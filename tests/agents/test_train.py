@@ -14,7 +14,7 @@ pytest.importorskip("stable_baselines3")
 
 import gymnasium as gym  # noqa: E402
 
-from agents import train  # noqa: E402
+from agents import train, train_config  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 TINY = ["buffer_size=2000", "batch_size=16", "policy_kwargs={net_arch: [16, 16]}"]
@@ -41,7 +41,7 @@ def _argv(tmp_path: Path, env: str, algo: str, her: bool, steps: int = 150) -> l
     if algo == "ppo":
         argv += ["--n-envs", "1"]
     if algo == "sac" and env == "Jabberwocky-Manipulator-v0":
-        argv += ["scripted_episodes=1"]  # the YAML's per-block entry, with one scripted episode
+        argv += ["callback.episodes=1"]  # the YAML's per-block entry, with one scripted episode
     return argv + (["--her"] if her else [])
 
 
@@ -99,18 +99,18 @@ def test_yaml_default_env_entry_and_overrides(tmp_path: Path) -> None:
     (tmp_path / "sac.yml").write_text(
         "default:\n  batch_size: 64\n  gamma: 0.9\n"
         "Jabberwocky-Robots-v0:\n  gamma: 0.95\n  tau: 0.01\n")
-    hp = train.resolve_hyperparams("sac", "Jabberwocky-Robots-v0",
-                                   train.parse_overrides(["tau=0.02", "policy_kwargs={net_arch: [8]}"]),
+    hp = train_config.resolve_hyperparams("sac", "Jabberwocky-Robots-v0",
+                                   train_config.parse_overrides(["tau=0.02", "policy_kwargs={net_arch: [8]}"]),
                                    tmp_path)
     assert hp == {"batch_size": 64, "gamma": 0.95, "tau": 0.02, "policy_kwargs": {"net_arch": [8]}}
-    other = train.resolve_hyperparams("sac", "Jabberwocky-Manipulator-v0", {}, tmp_path)
+    other = train_config.resolve_hyperparams("sac", "Jabberwocky-Manipulator-v0", {}, tmp_path)
     assert other == {"batch_size": 64, "gamma": 0.9}
 
 
 def test_shipped_yaml_files_resolve() -> None:
-    for algo in train.ALGOS:
+    for algo in train_config.ALGOS:
         for env in ENVS:
-            hp = train.resolve_hyperparams(algo, env, {})
+            hp = train_config.resolve_hyperparams(algo, env, {})
             assert hp["policy"] == "MultiInputPolicy"
 
 
@@ -175,7 +175,7 @@ def test_scenario_and_variant_flags_reach_the_environment(tmp_path: Path,
             "--scenario", "report-run2", "--variant", "TestJitter", "--eval-freq", "off",
             "--final-eval-episodes", "1", "--no-progress", "--env-kwargs",
             '{"max_episode_steps": 20}', "--hyperparams", "learning_starts=10", "batch_size=8",
-            "buffer_size=200", "policy_kwargs={net_arch: [8]}", "per_robot=false"]
+            "buffer_size=200", "policy_kwargs={net_arch: [8]}", "vec_env_wrapper=null"]
     assert train.main(argv) == 0
     kwargs = json.loads((out / "config.json").read_text())["env_kwargs"]
     assert kwargs["scenario"] == "report-run2" and kwargs["variant"] == "TestJitter"

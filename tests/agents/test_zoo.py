@@ -19,8 +19,8 @@ from stable_baselines3.common.monitor import Monitor  # noqa: E402
 from stable_baselines3.common.vec_env import DummyVecEnv  # noqa: E402
 
 import alice_gym  # noqa: E402,F401  (registers the ids)
-from agents import train  # noqa: E402
-from agents.per_block import PerBlockVecEnv  # noqa: E402
+from agents import train, train_config  # noqa: E402
+from agents.per_block import PerBlockOptions, PerBlockVecEnv  # noqa: E402
 from agents.per_robot import PerRobotVecEnv  # noqa: E402
 from agents.zoo import PerBlockCommandView, PerBlockView, PerRobotView, ScriptedPrefill  # noqa: E402
 
@@ -56,12 +56,12 @@ def _view(entry: dict, env_id: str) -> tuple[object, int]:
     return venv, episode
 
 
-@pytest.mark.parametrize("algo,folder", [(a, "") for a in train.ALGOS]
+@pytest.mark.parametrize("algo,folder", [(a, "") for a in train_config.ALGOS]
                          + [("sac", "commands"), ("tqc", "commands"), ("ppo", "commands")])
 def test_every_entry_is_complete_and_zoo_clean(algo: str, folder: str) -> None:
     """Each env id's entry alone has what the Zoo needs, and after the Zoo's own keys only
     constructor arguments of the algorithm remain (the Zoo passes them on as they are)."""
-    accepted = set(inspect.signature(train.algo_class(algo).__init__).parameters) - {"self", "env"}
+    accepted = set(inspect.signature(train_config.algo_class(algo).__init__).parameters) - {"self", "env"}
     for env_id in ENV_IDS:
         entry = _entries(algo, folder)[env_id]
         assert {"policy", "n_timesteps"} <= set(entry), (algo, env_id)
@@ -98,7 +98,7 @@ def test_agents_train_reads_the_zoo_form_of_the_views() -> None:
     def run(env_id: str, *hp: str) -> dict:
         args = train.build_parser().parse_args(["--env", env_id, "--her", "--out", "x",
                                                 "--hyperparams", *hp])
-        return train.resolve_run(args)
+        return train_config.resolve_run(args)
 
     robots = run("Jabberwocky-Robots-v0")
     assert robots["per_robot"] is True and robots["per_robot_scale"] == 6.67
@@ -109,14 +109,36 @@ def test_agents_train_reads_the_zoo_form_of_the_views() -> None:
     for key, value in wrapper["agents.zoo.PerBlockView"].items():
         assert manip["per_block_kwargs"][key] == value, key
     assert manip["per_block"] is True and manip["scripted_episodes"] == 100
-    # the shorthands override the entry's view; per_block=false lapses its options
-    assert run("Jabberwocky-Manipulator-v0", "per_block_auto_grip=false",
-               "scripted_episodes=3")["per_block_kwargs"]["auto_grip"] is False
-    plain = run("Jabberwocky-Manipulator-v0", "per_block=false")
+    # KEY.OPTION overrides set one option of the entry's view; vec_env_wrapper=null lapses its
+    # options and the entry's scripted prefill with it
+    tuned = run("Jabberwocky-Manipulator-v0", "vec_env_wrapper.auto_grip=false",
+                "callback.episodes=3")
+    assert tuned["per_block_kwargs"]["auto_grip"] is False and tuned["scripted_episodes"] == 3
+    assert {k: v for k, v in tuned["per_block_kwargs"].items() if k != "auto_grip"} == {
+        k: v for k, v in manip["per_block_kwargs"].items() if k != "auto_grip"}
+    plain = run("Jabberwocky-Manipulator-v0", "vec_env_wrapper=null")
+    assert plain["per_block"] is False
     assert plain["per_block_kwargs"] is None and plain["scripted_episodes"] == 0
-    with pytest.raises(train.TrainConfigurationError, match="NOTES.md"):
+    fresh = run("Jabberwocky-Manipulator-v0", "vec_env_wrapper=agents.zoo.PerBlockView")
+    assert fresh["per_block_kwargs"] == PerBlockOptions().as_dict()
+    assert fresh["scripted_episodes"] == 100
+    listed = run("Jabberwocky-Manipulator-v0",
+                 "vec_env_wrapper=[{agents.zoo.PerBlockView: {auto_place: 0}}]")
+    assert listed["per_block_kwargs"] == {**PerBlockOptions().as_dict(), "auto_place": 0.0}
+    robots = run("Jabberwocky-Robots-v0", "vec_env_wrapper.scale=2",
+                 "env_wrapper=agents.zoo.FeasibleStarts", "replay_buffer_kwargs.n_sampled_goal=8")
+    assert robots["per_robot_scale"] == 2.0 and robots["feasible_starts"] is True
+    assert robots["her_kwargs"] == {"n_sampled_goal": 8, "goal_selection_strategy": "future"}
+    with pytest.raises(train_config.TrainConfigurationError, match="docs/notes/"):
         run("Jabberwocky-Manipulator-v0", "per_block_auto_release=0.005")
-    with pytest.raises(train.TrainConfigurationError, match="agents.zoo.PerBlockView"):
+    with pytest.raises(train_config.TrainConfigurationError, match="auto_release was removed"):
+        run("Jabberwocky-Manipulator-v0", "vec_env_wrapper.auto_release=0.005")
+    with pytest.raises(train_config.TrainConfigurationError, match="needs the per-block view"):
+        run("Jabberwocky-Manipulator-v0", "vec_env_wrapper=null", "callback.episodes=2")
+    with pytest.raises(train_config.TrainConfigurationError, match="one view at a time"):
+        run("Jabberwocky-Manipulator-v0", "vec_env_wrapper=[agents.zoo.PerBlockView, "
+            "agents.zoo.PerBlockCommandView]")
+    with pytest.raises(train_config.TrainConfigurationError, match="agents.zoo.PerBlockView"):
         run("Jabberwocky-Manipulator-v0", "vec_env_wrapper=agents.zoo.NoSuchView")
 
 
@@ -171,11 +193,27 @@ def test_scripted_prefill_callback_fills_the_buffer_and_counts_the_budget() -> N
         plain.learn(10, callback=ScriptedPrefill(1))
 
 
-def _zoo(module: str, *args: str) -> subprocess.Popen[str]:
-    env = {**os.environ, "MUJOCO_GL": "egl", "PYTHONPATH": str(ROOT)}
+def _zoo(module: str, *args: str, cwd: Path = ROOT) -> subprocess.Popen[str]:
+    env = {**os.environ, "MUJOCO_GL": "egl"}
+    if cwd == ROOT:
+        env["PYTHONPATH"] = str(ROOT)
     return subprocess.Popen([sys.executable, "-m", module, "--algo", "sac", "--gym-packages",
-                             "alice_gym", "--seed", "0", *args], cwd=ROOT, env=env, text=True,
+                             "alice_gym", "--seed", "0", *args], cwd=cwd, env=env, text=True,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+
+
+def test_rl_zoo_reads_our_yaml_by_absolute_path_from_another_folder(tmp_path: Path) -> None:
+    """The installed ``agents`` serves the Zoo from any folder: the YAML by its absolute path,
+    its views imported as ``agents.zoo.*`` without the checkout on the path."""
+    work = tmp_path / "elsewhere"
+    work.mkdir()
+    proc = _zoo("rl_zoo3.train", "--env", "Jabberwocky-Robots-v0", "--conf-file",
+                str(ROOT / "agents" / "hyperparams" / "sac.yml"), "-f", str(tmp_path / "logs"),
+                "--eval-freq", "-1", "-n", "200",
+                cwd=work)
+    out, _ = proc.communicate(timeout=300)
+    assert proc.returncode == 0, out[-3000:]
+    assert (tmp_path / "logs" / "sac" / "Jabberwocky-Robots-v0_1").is_dir(), out[-2000:]
 
 
 def test_rl_zoo_trains_and_replays_both_platforms_with_our_yaml(tmp_path: Path) -> None:
