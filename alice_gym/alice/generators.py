@@ -51,6 +51,7 @@ from alice_gym.alice.protocol import ImitationEnv, ImitatorBody
 from alice_gym.core.errors import ConfigurationError, WorkspaceError, choices_text
 from alice_gym.core.motion import BLOCKED_POLICIES
 from alice_gym.core.solver import SOLVE_ORDERS, solve
+from alice_gym.core.validate import check_fraction
 
 __all__ = [
     "GeneratingMechanism",
@@ -246,7 +247,7 @@ class RandomMechanism:
             raise ConfigurationError(
                 f"must be an integer >= 1, got {min_length!r}", argument="min_length"
             )
-        _check_fraction(perturb_std, "perturb_std")
+        check_fraction(perturb_std, "perturb_std")
         self.min_length = min_length
         self.perturb_std = float(perturb_std)
 
@@ -263,12 +264,6 @@ class RandomMechanism:
         length = int(situation.rng.integers(lo, situation.max_steps + 1))
         actions = situation.rng.uniform(low, high, size=(length, low.shape[0]))
         return _as_sequence(env, actions)
-
-
-def _check_fraction(value: Any, argument: str, hi: float = math.inf) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
-            0.0 <= float(value) <= hi):
-        raise ConfigurationError(f"must be a number in [0, {hi}], got {value!r}", argument=argument)
 
 
 @dataclass(frozen=True)
@@ -316,7 +311,7 @@ class SearchOptions:
                                 ("smoothing", self.smoothing, 1.0),
                                 ("warm_std", self.warm_std, math.inf),
                                 ("command_std", self.command_std, math.inf)):
-            _check_fraction(fvalue, arg, hi)
+            check_fraction(fvalue, arg, hi)
             object.__setattr__(self, arg, float(fvalue))
         retries = self.retries
         if isinstance(retries, bool) or not isinstance(retries, int) or not 0 <= retries <= 10:

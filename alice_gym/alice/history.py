@@ -29,10 +29,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from alice_gym.alice._checks import positive_int
 from alice_gym.alice.library import RETENTION_RULES, CorrespondenceLibrary
 from alice_gym.core.angles import angle_diff
 from alice_gym.core.errors import ConfigurationError, choices_text
+from alice_gym.core.validate import positive_int
 
 __all__ = ["History", "HistoryMechanism", "HistoryMatches"]
 

@@ -63,7 +63,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 import alice_gym  # noqa: F401  (registers the environment ids that run() accepts)
-from alice_gym.alice._checks import positive_int
 from alice_gym.alice.generators import (
     GeneratingMechanism,
     Situation,
@@ -83,6 +82,7 @@ from alice_gym.alice.protocol import ImitationEnv
 from alice_gym.core.errors import ConfigurationError, choices_text
 from alice_gym.core.io import atomic_write_text
 from alice_gym.core.solver import target_function
+from alice_gym.core.validate import positive_int
 
 __all__ = ["run", "LoopConfig", "Record", "EffectKey", "RECORD_COLUMNS", "EFFECT_FRAMES", "SELECTIONS"]
 
