@@ -405,7 +405,7 @@ class _Agent:
 
 
 def _mechanism_names() -> list[str]:
-    return sorted(set(generators.names()) | set(generators._PLUGINS))
+    return generators.available_names()
 
 
 def _resolve_agent(agent: Any) -> _Agent:
