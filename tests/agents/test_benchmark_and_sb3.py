@@ -5,6 +5,9 @@ from __future__ import annotations
 import csv
 import importlib.util
 import json
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -60,6 +63,26 @@ def test_sb3_in_a_short_alice_loop(robots_model: Path) -> None:
                       history=True, seed=0, max_steps_per_subgoal=20, progress=False)
     assert len(record.rows) == 2
     assert record.rows[-1]["library_size"] >= 1 and record.rows[0]["generator_calls"] >= 1
+
+
+def test_installed_sb3_mechanism_works_from_another_folder(tmp_path: Path) -> None:
+    """The installed package serves ``sb3:NAME`` from any folder (the entry point of the
+    ``alice_gym.generators`` group, no checkout on the path), and ``import agents`` alone
+    imports neither torch nor stable-baselines3."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    env["MUJOCO_GL"] = "egl"
+    light = ("import sys, agents\n"
+             "assert 'torch' not in sys.modules and 'stable_baselines3' not in sys.modules\n")
+    res = subprocess.run([sys.executable, "-c", light], cwd=tmp_path, env=env,
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-2000:]
+    code = ("from alice_gym.cli import main\n"  # agents is not imported: the entry point loads it
+            "raise SystemExit(main(['evaluate', 'sb3:robots-commands', '--env', 'robots', "
+            "'--control', 'commands', '--granularity', 'fine', '--episodes', '1', '--quiet']))\n")
+    res = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env,
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert "| sb3:robots-commands | Jabberwocky-Robots-v0 |" in res.stdout, res.stdout
 
 
 def test_sb3_loader_errors(tmp_path: Path) -> None:
