@@ -43,7 +43,7 @@ from alice_gym.bodies.task import (
     resolve_scenario,
     total_reward,
 )
-from alice_gym.bodies.variant_env import count_range, count_scenario
+from alice_gym.bodies.variant_env import count_scenario
 from alice_gym.bodies.variants import VARIANT_ASPECTS, check_variant, variant_start_mode
 from alice_gym.core.errors import ConfigurationError, InputError, choices_text
 from alice_gym.core.metrics import MetricSpec, parse_metrics
@@ -55,10 +55,6 @@ from alice_gym.core.types import Scenario, Subgoals, check_poses_array
 from alice_gym.core.workspace import Workspace, configuration_problems
 
 __all__ = ["JabberwockyEnv", "EnvOptions", "encode_poses", "decode_poses", "GRANULARITIES"]
-
-#: The old private name of :func:`~alice_gym.bodies.variant_env.count_range`
-#: (``alice_gym.suite.grid`` imports it from here).
-_count_range = count_range
 
 START_MODES = ("scenario", "random")
 #: Keys :meth:`JabberwockyEnv.reset` accepts in ``options``.
