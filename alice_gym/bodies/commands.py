@@ -10,42 +10,14 @@ and returns.  Observations, goals, rewards, success and ``info`` keep their
 meaning; ``info["sim_steps"]`` says how many low-level control steps the
 command took, so budgets compare across levels.
 
-Each body's layer lives beside its embodiment
-(:class:`~alice_gym.bodies.robots.commands.RobotsCommandLayer`,
-:class:`~alice_gym.bodies.manipulator.commands.ManipulatorCommandLayer`); its
-environment class names it (``command_layer_class``).
-
 Commands are parameterised so that a wrong command is physically meaningful,
 never an error, and so that a stored command sequence transfers to other
 starts where the metric allows it (the ALICE library keys sequences by the
-model's effect):
-
-========================  ====================================================
-robots                    per robot ``(forward, left)`` of its next way-point
-                          in the robot's own frame at the command's start,
-                          times ``reach`` (plus a heading change times pi with
-                          ``match_orientation``); all robots drive at once and
-                          the command ends when all have arrived (the report's
-                          synchronised platform).  Way-points are clamped onto
-                          the table; a blocked robot stops where it is stopped.
-                          Transfers: displacement effects (any start and
-                          heading, collisions aside), since the way-point turns
-                          with the robot.
-manipulator               ``(select, dx, dy, dtheta)``: pick the block
-                          ``select`` names (``[-1, 1]`` split into N equal
-                          bins, report order) and place it displaced by
-                          ``(dx, dy)`` times ``reach`` and turned by ``dtheta``
-                          times pi, relative to its pose at the pick; the arm
-                          goes approach, descend, suction on, lift, carry,
-                          rotate, place, release, retreat.  Place poses are
-                          clamped onto the table and into the arm's reach.
-                          Transfers: ``relative_displacement`` and ``rotation``
-                          effects (any start, collisions aside); absolute
-                          metrics (``absolute_displacement``,
-                          ``orientation``) and ``relative_position`` depend on
-                          the start, so a stored sequence transfers only from
-                          similar starts.
-========================  ====================================================
+model's effect).  Each body's layer lives beside its embodiment, with its
+vocabulary and what transfers documented there
+(:mod:`alice_gym.bodies.robots.commands`: way-points;
+:mod:`alice_gym.bodies.manipulator.commands`: pick-and-place); its environment
+class names it (``command_layer_class``).
 
 A command whose displacement and turn are negligible (below
 :data:`NOOP_DISTANCE` and :data:`NOOP_ANGLE`) does nothing and takes no

@@ -20,21 +20,11 @@ extractor (NatureCNN) needs at least 36 x 36.
 The image is an orthographic top-down view of the table, ``x`` to the right
 and ``y`` up, the table centred with the same metres per pixel in both
 directions and a 2 cm margin, so that a pixel's position is a fixed linear
-function of table coordinates (:meth:`TopDownRenderer.pixel_of`):
-
-Each body's renderer lives beside its embodiment and its environment class names
-it (``renderer_class``):
-
-- robots (:class:`~alice_gym.bodies.robots.render.RobotsTopDown`): drawn with numpy into a cached background
-  (grey surround, table, dark edge): each robot a filled square of its colour
-  with a white stripe from its centre to its front edge.  Only the current
-  poses are drawn (no trails), so the image is a function of the state.
-- manipulator (:class:`~alice_gym.bodies.manipulator.render.MujocoTopDown`): one ``mujoco.Renderer`` per
-  environment, a free orthographic camera looking straight down at the table
-  centre; shadows, reflections, the skybox and multisampling are off (they
-  cost most of the frame on a CPU renderer).  The arm's two links are drawn
-  translucent (``ARM_ALPHA``) so that they do not hide a block beneath
-  them; the tool (yellow cylinder, suction cup) and the blocks are opaque.
+function of table coordinates (:meth:`TopDownRenderer.pixel_of`).  Each body's
+renderer lives beside its embodiment and its environment class names it
+(``renderer_class``): :class:`~alice_gym.bodies.robots.render.RobotsTopDown` draws
+the robots with numpy, :class:`~alice_gym.bodies.manipulator.render.MujocoTopDown`
+renders the arm and blocks with MuJoCo.
 
 Renderers are created at the first pixel observation and freed by
 ``env.close()`` (a later observation creates a new one).

@@ -1,5 +1,16 @@
 """The manipulator's command layer: one pick-and-place per step
-(see :mod:`alice_gym.bodies.commands`)."""
+(see :mod:`alice_gym.bodies.commands`).
+
+An action is ``(select, dx, dy, dtheta)``: pick the block ``select`` names
+(``[-1, 1]`` split into N equal bins, report order) and place it displaced by
+``(dx, dy)`` times ``reach`` and turned by ``dtheta`` times pi, relative to its
+pose at the pick; the arm goes approach, descend, suction on, lift, carry,
+rotate, place, release, retreat.  Place poses are clamped onto the table and
+into the arm's reach.  Transfers: ``relative_displacement`` and ``rotation``
+effects (any start, collisions aside); absolute metrics
+(``absolute_displacement``, ``orientation``) and ``relative_position`` depend on
+the start, so a stored sequence transfers only from similar starts.
+"""
 
 from __future__ import annotations
 

@@ -1,4 +1,12 @@
-"""The manipulator's top-down image, from a MuJoCo renderer (see :mod:`alice_gym.bodies.render`)."""
+"""The manipulator's top-down image, from a MuJoCo renderer (see :mod:`alice_gym.bodies.render`).
+
+One ``mujoco.Renderer`` per environment, a free orthographic camera looking
+straight down at the table centre; shadows, reflections, the skybox and
+multisampling are off (they cost most of the frame on a CPU renderer).  The
+arm's two links are drawn translucent (:data:`ARM_ALPHA`) so that they do not
+hide a block beneath them; the tool (yellow cylinder, suction cup) and the
+blocks are opaque.
+"""
 
 from __future__ import annotations
 

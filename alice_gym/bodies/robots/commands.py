@@ -1,5 +1,14 @@
 """The robots' command layer: one synchronised set of way-points per step
-(see :mod:`alice_gym.bodies.commands`)."""
+(see :mod:`alice_gym.bodies.commands`).
+
+An action is, per robot, ``(forward, left)`` of its next way-point in the
+robot's own frame at the command's start, times ``reach`` (plus a heading
+change times pi with ``match_orientation``); all robots drive at once and the
+command ends when all have arrived (the report's synchronised platform).
+Way-points are clamped onto the table; a blocked robot stops where it is
+stopped.  Transfers: displacement effects (any start and heading, collisions
+aside), since the way-point turns with the robot.
+"""
 
 from __future__ import annotations
 

@@ -1,4 +1,10 @@
-"""The robots' top-down image, drawn with numpy (see :mod:`alice_gym.bodies.render`)."""
+"""The robots' top-down image, drawn with numpy (see :mod:`alice_gym.bodies.render`).
+
+A cached background (grey surround, table, dark edge), and each robot a
+filled square of its colour with a white stripe from its centre to its front
+edge.  Only the current poses are drawn (no trails), so the image is a
+function of the state.
+"""
 
 from __future__ import annotations
 
