@@ -74,13 +74,22 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 from numpy.typing import NDArray
 
-from agents import CliParser
+import alice_gym  # noqa: F401  (registers the environment ids)
+from agents import CliParser, cli_main
+from agents.sb3_generator import shipped_models
+from alice_gym.alice import generators, loop
+from alice_gym.bodies.variants import check_variant
+from alice_gym.core import scenarios
 from alice_gym.core.errors import AliceGymError, ConfigurationError, choices_text
-from alice_gym.core.io import atomic_write_text, staged_output_dir
+from alice_gym.core.io import atomic_write_text, check_out, staged_output_dir
+from alice_gym.core.metrics import parse_metrics
 from alice_gym.core.numeric import int_option
+from alice_gym.core.score import episode_score
+from alice_gym.core.validate import check_int
 from alice_gym.core.viz import save_figure
 from alice_gym.suite.evaluation import wilson_interval
 
@@ -140,9 +149,6 @@ def make_generator(spec: str) -> Any:
         BenchmarkConfigurationError: naming ``--generators``, for an unknown name, a
             missing path or a model zip that cannot be loaded (corrupt, not a zip).
     """
-    import agents  # noqa: F401  (registers "sb3")
-    from alice_gym.alice import generators
-
     name, sep, arg = spec.partition(":")
     if name == "sb3":
         if not sep or not arg.strip():
@@ -169,8 +175,6 @@ def _env_control(platform: str, control: str) -> str:
 
 def _shipped(platform: str, control: str) -> str | None:
     """``sb3:NAME`` of the model shipped for a platform and level, or None."""
-    from agents.sb3_generator import shipped_models
-
     name = f"{platform}-{'commands' if control == 'commands' else 'low'}"
     return f"sb3:{name}" if name in shipped_models() else None
 
@@ -178,10 +182,6 @@ def _shipped(platform: str, control: str) -> str | None:
 def check_generators(tasks: list[Task]) -> None:
     """Build every task's generating mechanism once, in this process, before any task runs;
     a learned one is also checked against each platform it is paired with (its spaces)."""
-    import gymnasium as gym
-
-    import alice_gym  # noqa: F401  (registers the environment ids)
-
     platforms: dict[str, set[tuple[str, str]]] = {}
     for t in tasks:
         platforms.setdefault(t.generator, set()).add((t.platform, t.control))
@@ -203,11 +203,6 @@ def check_generators(tasks: list[Task]) -> None:
 
 def run_task(task: Task) -> list[dict[str, Any]]:
     """Run one task in this process; its rows (task columns + record columns)."""
-    import gymnasium as gym
-
-    import alice_gym  # noqa: F401  (registers the environment ids)
-    from alice_gym.alice import loop
-
     if task.generator.startswith("sb3"):  # one torch thread per task: the tasks share the cores
         import torch
 
@@ -227,8 +222,6 @@ def run_task(task: Task) -> list[dict[str, Any]]:
     head = {"platform": task.platform, "scenario": task.scenario, "variant": task.variant or "",
             "control": task.control, "metrics": task.metrics,
             "generator": task.generator, "history": bool(task.history), "seed": task.seed}
-    from alice_gym.core.score import episode_score
-
     return [{**head, **{c: _plain(row[c]) for c in RECORD_COLUMNS if c != "score"},
              "score": episode_score(row["subgoals_achieved"], len(row["subgoal_success"]))}
             for row in record.rows]
@@ -316,8 +309,6 @@ class Grid:
 
     def tasks(self) -> tuple[list[Task], list[str]]:
         """The grid's tasks, sorted; also the notes on what was skipped and why."""
-        import alice_gym  # noqa: F401
-
         self._check_scenarios_and_variants()
         tasks: list[Task] = []
         notes: list[str] = []
@@ -334,9 +325,6 @@ class Grid:
     def _check_scenarios_and_variants(self) -> None:
         """Every scenario names a bundled run or a family, every variant is one the
         environments know: checked here, before any task runs."""
-        from alice_gym.bodies.variants import check_variant
-        from alice_gym.core import scenarios
-
         for scenario in self.scenarios:
             if not scenarios.is_spec(scenario):
                 raise BenchmarkConfigurationError(
@@ -352,8 +340,6 @@ class Grid:
 
     def _specs(self, platform: str, scenario: str, notes: list[str]) -> list[str]:
         """The metric specs to run on ``platform`` for ``scenario`` (unmatchable ones noted)."""
-        from alice_gym.core.metrics import parse_metrics
-
         specs = list(self.metrics) if self.metrics is not None else [
             _default_metrics(platform, scenario)]
         kept = []
@@ -401,8 +387,6 @@ class Grid:
 
 def _default_metrics(platform: str, scenario: str) -> str:
     """The report's spec per platform for its runs; a family's intended spec otherwise."""
-    from alice_gym.core import scenarios
-
     if scenario in ("report-run1", "report-run2"):
         return DEFAULT_METRICS[platform]
     try:
@@ -763,8 +747,6 @@ def build_parser() -> argparse.ArgumentParser:
 def check_args(args: argparse.Namespace) -> Path:
     """Validate the command line before any work (``--out`` first); fills in the defaults
     of the options ``--quick`` sets, and returns the output folder."""
-    from agents import check_int, check_out
-
     out = check_out(args.out, kind="dir")
     if args.markdown is not None:
         check_out(args.markdown, kind="file", argument="--markdown")
@@ -834,8 +816,6 @@ def benchmark_command(args: argparse.Namespace,
 def main(argv: list[str] | None = None,
          runner: Callable[..., list[dict[str, Any]]] | None = None) -> int:
     """Entry point: 0 on success, 2 (after one line on stderr) on a bad configuration."""
-    from agents import cli_main
-
     return cli_main(build_parser(), argv, lambda args: benchmark_command(args, runner, argv))
 
 

@@ -42,6 +42,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from agents import CliParser, cli_main
+from alice_gym.core.errors import ConfigurationError
+from alice_gym.core.io import atomic_write, atomic_write_text, check_out
+
 __all__ = ["SeedCurve", "GroupCurves", "first_index", "read_group", "add_runs", "plot_group", "summary_rows",
            "write_all", "main"]
 
@@ -67,8 +71,6 @@ class SeedCurve:
 
 def read_curve(path: Path, seed: int) -> SeedCurve:
     """A :class:`SeedCurve` from an ``eval.csv`` (error naming the file and the column)."""
-    from alice_gym.core.errors import ConfigurationError
-
     with open(path, newline="") as fh:
         rows = list(csv.DictReader(fh))
     if not rows:
@@ -141,8 +143,6 @@ def first_index(success: NDArray[np.float64], aim: float = AIM) -> int | None:
 
 def read_group(folder: Path) -> GroupCurves:
     """The :class:`GroupCurves` of a group folder (its ``seed-<S>.csv`` files)."""
-    from alice_gym.core.errors import ConfigurationError
-
     seeds = sorted((int(m.group(1)), p) for p in folder.iterdir()
                    if (m := _SEED_FILE.match(p.name)))
     if not seeds:
@@ -160,9 +160,6 @@ def read_group(folder: Path) -> GroupCurves:
 
 def add_runs(group: str, runs: list[Path], into: Path) -> list[int]:
     """Copy each run's ``eval.csv`` and ``config.json`` into ``into/group``; the seeds added."""
-    from alice_gym.core.errors import ConfigurationError
-    from alice_gym.core.io import atomic_write_text
-
     if not _GROUP_NAME.match(group):
         raise ConfigurationError(f"{group!r} is not a group name (letters, digits, '_', '.', "
                                  "'-')", argument="GROUP")
@@ -216,8 +213,6 @@ def plot_group(group: GroupCurves, path: Path) -> None:
     axes[0].legend(fontsize=7)
     fig.suptitle(f"{group.name}: {len(group.seeds)} training seeds", fontsize=9)
     fig.tight_layout()
-    from alice_gym.core.io import atomic_write
-
     atomic_write(path, lambda fh: fig.savefig(fh, format="png", dpi=100))
     plt.close(fig)
 
@@ -258,9 +253,6 @@ def write_all(into: Path, out: Path) -> dict[str, list[str]]:
 
     Returns each group's README section (its Markdown lines), by group name.
     """
-    from alice_gym.core.errors import ConfigurationError
-    from alice_gym.core.io import atomic_write_text
-
     groups = sorted(p for p in into.iterdir() if p.is_dir()) if into.is_dir() else []
     if not groups:
         raise ConfigurationError(f"{into}: no group folders (add runs first)", argument="--into")
@@ -280,8 +272,6 @@ def write_all(into: Path, out: Path) -> dict[str, list[str]]:
 
 def build_parser() -> argparse.ArgumentParser:
     """The command line of ``python -m agents.curves``."""
-    from agents import CliParser
-
     parser = CliParser(prog="python -m agents.curves", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
     add = sub.add_parser("add", help="copy run folders' eval.csv and config.json into a group")
@@ -297,16 +287,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point: 0 on success, 2 (after one line on stderr) on a bad argument."""
-    from agents import cli_main
-
     def command(args: argparse.Namespace) -> int:
         """``add`` or ``plot``."""
         if args.command == "add":
             seeds = add_runs(args.group, args.runs, args.into)
             print(f"{args.into / args.group}: seeds {', '.join(map(str, seeds))}")
         else:
-            from agents import check_out
-
             check_out(args.out or args.into, kind="dir", argument="--out")
             names = write_all(args.into, args.out or args.into)
             print(f"{args.out or args.into}/README.md: {', '.join(names)}")

@@ -59,6 +59,10 @@ from typing import Any
 import numpy as np
 
 import alice_gym  # noqa: F401  (registers the environment ids)
+from agents import cli_main
+from agents.evaluate import load_run_policy, model_parser, run_model_command
+from agents.per_block import select_block
+from agents.sb3_generator import _config
 from alice_gym.core.errors import ConfigurationError
 
 __all__ = ["diagnose_model", "diagnose_commands", "main"]
@@ -88,10 +92,6 @@ def diagnose_model(path: str | Path, episodes: int = 5, seed: int = 50_000,
     """The per-episode and summed measurements of the module doc for the model at ``path``
     (``view_kwargs``: the release rule, grip gate and selection rule, as
     ``agents.evaluate``'s ``--per-block-kwargs``)."""
-    from agents.evaluate import load_run_policy
-    from agents.per_block import select_block
-    from agents.sb3_generator import _config
-
     p = Path(path)
     if not p.is_file():
         raise ConfigurationError(f"no model file at {str(p)!r}", argument="path")
@@ -248,16 +248,11 @@ def diagnose_commands(policy: Any, env: Any, episodes: int, seed: int) -> dict[s
 
 def build_parser() -> argparse.ArgumentParser:
     """The command-line interface."""
-    from agents.evaluate import model_parser
-
     return model_parser("python -m agents.diagnose", __doc__.splitlines()[0], 5)
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point: 0 on success, 2 (after one line on stderr) on a bad argument."""
-    from agents import cli_main
-    from agents.evaluate import run_model_command
-
     return cli_main(build_parser(), argv, lambda args: run_model_command(args, diagnose_model))
 
 

@@ -39,14 +39,15 @@ from typing import Any
 import gymnasium as gym
 
 import alice_gym  # noqa: F401  (registers the environment ids)
-from agents import SEED_MAX, CliParser, check_int, check_out, cli_main
+from agents import SEED_MAX, CliParser, cli_main
 from agents.removed import removed_option
 from agents.sb3_generator import _config, load_model, model_policy
 from agents.train import start_is_feasible
 from agents.train_config import check_env_id
 from alice_gym.core.errors import AliceGymError, ConfigurationError
-from alice_gym.core.io import atomic_write_text, parse_json_object
+from alice_gym.core.io import atomic_write_text, check_out, parse_json_object
 from alice_gym.core.numeric import int_option
+from alice_gym.core.validate import check_int
 from alice_gym.suite.evaluation import evaluate_env
 
 __all__ = ["evaluate_model", "load_run_policy", "model_parser", "check_model_args",

@@ -47,7 +47,7 @@ distractors):
 * The *hybrid* (:class:`HybridRules`): a grip gate (``no_regrip``) and the
   command layer's grip and place phases as low-level primitives
   (``auto_grip``, ``auto_place``;
-  :meth:`~alice_gym.bodies.commands.ManipulatorCommandLayer.grip_step`
+  :meth:`~alice_gym.bodies.manipulator.commands.ManipulatorCommandLayer.grip_step`
   and ``place_step``) take over parts of the action.
 
 The options are those of the best low-level configuration (the
@@ -83,9 +83,10 @@ from numpy.typing import NDArray
 
 from agents.removed import removed_option, without_removed
 from agents.views import OneEnvVecEnv
-from alice_gym.bodies.commands import ManipulatorCommandLayer
+from alice_gym.bodies.manipulator.commands import ManipulatorCommandLayer
 from alice_gym.bodies.manipulator.embodiment import ManipulatorEmbodiment
 from alice_gym.core.solver import SOLVE_ORDERS
+from alice_gym.core.validate import check_in_range, check_one_of, check_true_false
 from alice_gym.core.workspace import OVERLAP_AREA_TOLERANCE, overlap_area
 
 __all__ = ["PerBlockVecEnv", "PerBlockPolicy", "PerBlockOptions", "HybridRules", "BlockView",
@@ -99,29 +100,6 @@ _FINE_FEATURES = 5
 _FINE_POSITION_GAIN = 30.0  # 1/m: tanh(30 * 1 cm) = 0.29, tanh(30 * 5 cm) = 0.91
 _FINE_ANGLE_GAIN = 6.0  # 1/rad: tanh(6 * 5 degrees) = 0.48
 _MAX_RULE_HEIGHT = 0.2  # m
-
-
-def _check_flag(name: str, value: Any) -> bool:
-    if not isinstance(value, (bool, np.bool_)):
-        raise ValueError(f"{name} must be true or false, got {value!r}")
-    return bool(value)
-
-
-def _check_in(name: str, value: Any, low: float, high: float | None = None,
-              what: str | None = None) -> float:
-    ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
-    ok = ok and math.isfinite(float(value)) and float(value) >= low
-    ok = ok and (high is None or float(value) <= high)
-    if not ok:
-        rng = f"in [{low:g}, {high:g}]" if high is not None else f">= {low:g}"
-        raise ValueError(f"{name} must be {what or rng}, got {value!r}")
-    return float(value)
-
-
-def _check_choice(name: str, value: Any, valid: tuple[str, ...]) -> str:
-    if value not in valid:
-        raise ValueError(f"{name} must be one of {', '.join(valid)}, got {value!r}")
-    return str(value)
 
 
 def _drop_removed(kwargs: Mapping[str, Any]) -> dict[str, Any]:
@@ -164,9 +142,9 @@ class HybridRules:
     auto_grip: bool = False
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "no_regrip", _check_flag("no_regrip", self.no_regrip))
-        object.__setattr__(self, "auto_grip", _check_flag("auto_grip", self.auto_grip))
-        object.__setattr__(self, "auto_place", _check_in(
+        object.__setattr__(self, "no_regrip", check_true_false("no_regrip", self.no_regrip))
+        object.__setattr__(self, "auto_grip", check_true_false("auto_grip", self.auto_grip))
+        object.__setattr__(self, "auto_place", check_in_range(
             "auto_place", self.auto_place, 0.0, _MAX_RULE_HEIGHT,
             what=f"a height in [0, {_MAX_RULE_HEIGHT:g}] m"))
 
@@ -253,7 +231,7 @@ class PerBlockOptions:
                    "grip_offset": (0.0, None), "success_bonus": (0.0, None),
                    "prefix_starts": (0.0, 1.0), "fault_penalty": (0.0, 100.0)}
         for key, (low, high) in numbers.items():
-            value = _check_in(key, getattr(self, key), low, high,
+            value = check_in_range(key, getattr(self, key), low, high,
                               what="a number > 0" if key == "scale" else None)
             if key == "scale" and value <= 0.0:
                 raise ValueError(f"scale must be a number > 0, got {getattr(self, key)!r}")
@@ -264,9 +242,9 @@ class PerBlockOptions:
                 raise ValueError(f"{key} must be at least 1, got {value!r}")
             object.__setattr__(self, key, int(value))
         for key in ("fine", "success_truncates"):
-            object.__setattr__(self, key, _check_flag(key, getattr(self, key)))
-        _check_choice("select", self.select, SELECT_RULES)
-        _check_choice("scripted_order", self.scripted_order, SOLVE_ORDERS)
+            object.__setattr__(self, key, check_true_false(key, getattr(self, key)))
+        check_one_of("select", self.select, SELECT_RULES)
+        check_one_of("scripted_order", self.scripted_order, SOLVE_ORDERS)
         HybridRules(self.no_regrip, self.auto_place, self.auto_grip)  # checks them
         object.__setattr__(self, "auto_place", float(self.auto_place))
 
@@ -390,7 +368,7 @@ class BlockView:
                      action: NDArray[np.float32]) -> NDArray[np.float32] | None:
         """The place primitive (``auto_place``): while block ``i`` is held within both
         tolerances of its target, the command layer's place step
-        (:meth:`~alice_gym.bodies.commands.ManipulatorCommandLayer.place_step`:
+        (:meth:`~alice_gym.bodies.manipulator.commands.ManipulatorCommandLayer.place_step`:
         straight down, suction on, and off once the cup face is at most ``height`` m above
         a resting block's top); None otherwise (the learner's ``action`` stands)."""
         if height <= 0.0 or parts["held"] != i:
@@ -416,7 +394,7 @@ class BlockView:
                     action: NDArray[np.float32]) -> NDArray[np.float32] | None:
         """The grip primitive (``auto_grip``): while nothing is held, block ``i`` is not
         placed and the cup's centre lies over its top face, the command layer's grip step
-        (:meth:`~alice_gym.bodies.commands.ManipulatorCommandLayer.grip_step`: straight
+        (:meth:`~alice_gym.bodies.manipulator.commands.ManipulatorCommandLayer.grip_step`: straight
         down, at most one step's travel, to 1 mm above the top face, suction on), so that
         the cup attaches on arrival; None otherwise (the learner's ``action`` stands)."""
         if parts["held"] >= 0 or self.done(parts, i) or not self.over_block(parts, i):
@@ -800,7 +778,7 @@ class PerBlockPolicy:
             raise ValueError(f"unknown per-block option(s) {', '.join(map(repr, unknown))}; "
                              f"valid: {', '.join(POLICY_OPTIONS)}")
         for key in ("fine", "no_regrip", "auto_grip"):
-            _check_flag(key, kw.get(key, False))
+            check_true_false(key, kw.get(key, False))
         picked = {k: kw[k] for k in POLICY_OPTIONS if k in kw}
         scale, fine = float(picked.pop("scale", 6.67)), bool(picked.pop("fine", False))
         return cls(model, env, scale, fine, **picked)
@@ -839,7 +817,7 @@ def prefill_with_scripted(model: Any, vec: PerBlockVecEnv, episodes: int,
     """
     u = vec.env.unwrapped
     emb = u.embodiment
-    zero = np.zeros(vec.action_space.shape, dtype=np.float32)
+    zero = np.zeros(vec.action_space.shape or (), dtype=np.float32)
     enabled, vec._prefix_enabled = vec._prefix_enabled, False  # demonstrations from true starts
     rules, vec._rules_enabled = vec._rules_enabled, False  # the controller's own actions
     try:
@@ -857,6 +835,7 @@ def prefill_with_scripted(model: Any, vec: PerBlockVecEnv, episodes: int,
                         vec.end_env_episode()
                 buffer_action = np.asarray(action, dtype=np.float32)[None]
                 model._last_obs = obs
+                new_obs: Any
                 new_obs, reward, done, infos = vec.step(buffer_action)
                 model._store_transition(model.replay_buffer, buffer_action, new_obs, reward, done, infos)
                 obs = new_obs

@@ -22,7 +22,7 @@ then contradict it.  The network sees both goals and forms their difference.
 
 Action ``(3,)`` per block: ``dx, dy, dtheta``, the place pose relative to the
 block's pose, in the command layer's units (``reach`` metres and pi radians at
-1.0; :class:`~alice_gym.bodies.commands.ManipulatorCommandLayer`).  A block
+1.0; :class:`~alice_gym.bodies.manipulator.commands.ManipulatorCommandLayer`).  A block
 *stays* when its move lies inside the *dead zone*, ``dead_zone`` (default 0.5)
 times the environment's position and angle tolerances (0.5 cm and 2.5 degrees
 by default): such a move could not take a block from outside the tolerances to
@@ -67,7 +67,6 @@ free-target preference matters where several blocks move in one sub-goal
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -79,6 +78,7 @@ from numpy.typing import NDArray
 from agents.per_block import BlockView, covering_blocks, target_free
 from agents.views import OneEnvVecEnv
 from alice_gym.core.errors import ConfigurationError
+from alice_gym.core.validate import check_in_range
 
 __all__ = ["PerBlockCommandOptions", "PerBlockCommandVecEnv", "PerBlockCommandPolicy", "command_block_spaces",
            "DEFAULT_SCALE", "DEFAULT_DEAD_ZONE", "PARK_CLEARANCE", "PARK_GRID"]
@@ -92,11 +92,6 @@ PARK_CLEARANCE = 0.01
 #: spacing (m) of the candidate parking spots on the table
 PARK_GRID = 0.01
 _CENTER = 0.25
-
-
-def _is_number(value: Any) -> bool:
-    return (isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
-            and math.isfinite(float(value)))
 
 
 @dataclass(frozen=True)
@@ -114,12 +109,10 @@ class PerBlockCommandOptions:
     dead_zone: float = DEFAULT_DEAD_ZONE
 
     def __post_init__(self) -> None:
-        if not (_is_number(self.scale) and float(self.scale) > 0):
+        if check_in_range("scale", self.scale, 0.0, what="a number > 0") <= 0.0:
             raise ValueError(f"scale must be a number > 0, got {self.scale!r}")
-        if not (_is_number(self.dead_zone) and 0.0 <= float(self.dead_zone) <= 1.0):
-            raise ValueError(f"dead_zone must be in [0, 1], got {self.dead_zone!r}")
         object.__setattr__(self, "scale", float(self.scale))
-        object.__setattr__(self, "dead_zone", float(self.dead_zone))
+        object.__setattr__(self, "dead_zone", check_in_range("dead_zone", self.dead_zone, 0.0, 1.0))
 
     @classmethod
     def from_mapping(cls, kwargs: Mapping[str, Any] | None) -> PerBlockCommandOptions:

@@ -28,7 +28,6 @@ robots cannot match orientation anyway).
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -38,6 +37,7 @@ from gymnasium import spaces
 from numpy.typing import NDArray
 
 from agents.views import OneEnvVecEnv
+from alice_gym.core.validate import check_in_range
 
 __all__ = ["PerRobotOptions", "PerRobotVecEnv", "PerRobotPolicy", "split_observation", "robot_spaces"]
 
@@ -56,11 +56,9 @@ class PerRobotOptions:
     scale: float = 1.0
 
     def __post_init__(self) -> None:
-        value = self.scale
-        ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
-        if not (ok and math.isfinite(float(value)) and float(value) > 0):
-            raise ValueError(f"scale must be a number > 0, got {value!r}")
-        object.__setattr__(self, "scale", float(value))
+        if check_in_range("scale", self.scale, 0.0, what="a number > 0") <= 0.0:
+            raise ValueError(f"scale must be a number > 0, got {self.scale!r}")
+        object.__setattr__(self, "scale", float(self.scale))
 
     @classmethod
     def from_mapping(cls, kwargs: Mapping[str, Any] | None) -> PerRobotOptions:

@@ -1,8 +1,10 @@
 """The ``sb3`` generating mechanism: a trained stable-baselines3 policy proposes the actions.
 
     from alice_gym.alice import generators
-    import agents  # registers "sb3"
     mechanism = generators.get("sb3", path="runs/robots-sac-her/model.zip")
+
+(``alice_gym`` loads this package through its ``alice_gym.generators`` entry
+point, ``sb3 = "agents:register_sb3"``, on first use of the name.)
 
 A name without a folder or suffix, ``generators.get("sb3", path="robots-commands")``
 (``--generator sb3:robots-commands``), is a model shipped in this repository's
@@ -26,6 +28,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from alice_gym.alice import generators
 from alice_gym.core.errors import ConfigurationError, choices_text
 
 __all__ = ["SB3Generator", "register_sb3", "load_model", "algorithm_class", "model_policy",
@@ -118,13 +121,14 @@ def algorithm_class(name: str, argument: str = "algo") -> Any:
                                  argument=argument)
     if name == "tqc":
         try:
-            import sb3_contrib as module
+            import sb3_contrib
         except ImportError as exc:
             raise ConfigurationError("tqc needs sb3-contrib (pip install -e '.[rl]')",
                                      argument=argument) from exc
-    else:
-        import stable_baselines3 as module
-    return getattr(module, name.upper())
+        return sb3_contrib.TQC
+    import stable_baselines3
+
+    return getattr(stable_baselines3, name.upper())
 
 
 def load_model(path: str | Path, algo: str | None = None) -> Any:
@@ -189,13 +193,15 @@ def model_policy(model: Any, path: Path, env: Any, config: dict[str, Any]) -> An
                                  "(dict) observations", argument="path")
     n = int(env.n_objects)
     platform = getattr(getattr(env, "embodiment", None), "name", "?")
-    env_kwargs = config.get("env_kwargs") if isinstance(config.get("env_kwargs"), dict) else {}
+    env_kwargs: dict[str, Any] = (config["env_kwargs"] if isinstance(config.get("env_kwargs"), dict)
+                                  else {})
     trained = "commands" if env_kwargs.get("control") == "commands" else "low"
     acting = "commands" if getattr(env, "command_layer", None) is not None else "low"
     if config and trained != acting:  # same shapes, other meaning: wheel speeds vs way-points
         raise ConfigurationError(f"the model {str(path)!r} was trained at the {trained} control "
                                  f"level; the environment is at the {acting} level "
                                  "(control='commands' or a low-level mode)", argument="path")
+    # the views need stable-baselines3 (an optional dependency): imported when a model is used
     if config.get("per_robot"):
         from agents.per_robot import PerRobotPolicy, robot_spaces
 
@@ -328,12 +334,6 @@ class SB3Generator:
 
 
 def register_sb3() -> None:
-    """Register :class:`SB3Generator` as ``"sb3"`` with :mod:`alice_gym.alice.generators`.
-
-    Does nothing if that module is not importable (an older alice-gym).
-    """
-    try:
-        from alice_gym.alice import generators
-    except ImportError:
-        return
+    """Register :class:`SB3Generator` as ``"sb3"`` with :mod:`alice_gym.alice.generators`
+    (the ``alice_gym.generators`` entry point)."""
     generators.register("sb3", SB3Generator, replace=True)

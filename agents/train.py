@@ -68,7 +68,10 @@ import gymnasium as gym
 import numpy as np
 
 import alice_gym  # noqa: F401  (registers the environment ids)
-from agents import SEED_MAX, CliParser, check_int, check_out, cli_main
+from agents import SEED_MAX, CliParser, cli_main
+from agents.per_block import PerBlockPolicy, PerBlockVecEnv, prefill_with_scripted
+from agents.per_block_commands import PerBlockCommandPolicy, PerBlockCommandVecEnv
+from agents.per_robot import PerRobotPolicy, PerRobotVecEnv
 from agents.train_config import (
     ALGOS,
     HYPERPARAMS_DIR,
@@ -79,8 +82,10 @@ from agents.train_config import (
     resolve_run,
 )
 from alice_gym.core.errors import AliceGymError
-from alice_gym.core.io import atomic_write_text
+from alice_gym.core.io import atomic_write_text, check_out
 from alice_gym.core.numeric import int_option
+from alice_gym.core.solver import ideal_targets
+from alice_gym.core.validate import check_int
 
 __all__ = ["start_is_feasible", "FeasibleStarts", "make_env", "evaluate", "init_from_model",
            "make_callbacks", "plot_learning_curve", "build_parser", "check_args", "build_envs",
@@ -96,8 +101,6 @@ def start_is_feasible(env: gym.Env[Any, Any]) -> bool:
     every target lies inside the table by at least half the object's footprint
     (within the position tolerance).  Call right after ``reset``.
     """
-    from alice_gym.core.solver import ideal_targets
-
     u: Any = env.unwrapped
     poses = np.asarray(u.get_state()["start"], dtype=np.float64)
     half = 0.5 * np.max(u.footprints, axis=1)
@@ -461,18 +464,12 @@ def build_envs(run: dict[str, Any]) -> tuple[Any, gym.Env[Any, Any]]:
     made: list[Any] = []
     try:
         if run["per_robot"]:  # one environment seen as N single-robot environments
-            from agents.per_robot import PerRobotVecEnv
-
             made.append(make_env(env_id, env_kwargs, feasible))
             train_env: Any = PerRobotVecEnv(made[-1], run["per_robot_scale"])
         elif run["per_block"]:  # one block at a time (agents/per_block.py)
-            from agents.per_block import PerBlockVecEnv
-
             made.append(make_env(env_id, env_kwargs, feasible))
             train_env = PerBlockVecEnv(made[-1], **run["per_block_kwargs"])
         elif run["per_block_commands"]:  # every block its own goal (agents/per_block_commands.py)
-            from agents.per_block_commands import PerBlockCommandVecEnv
-
             made.append(make_env(env_id, env_kwargs, feasible))
             train_env = PerBlockCommandVecEnv(made[-1], **run["per_block_commands_kwargs"])
         else:
@@ -560,25 +557,17 @@ def _learn(run: dict[str, Any], args: argparse.Namespace, out: Path, model: Any,
     per_robot, per_block = run["per_robot"], run["per_block"]
     factor, wrap = 1, None  # type: tuple[int, Any]
     if per_robot:
-        from agents.per_robot import PerRobotPolicy
-
         factor = train_env.num_envs
         wrap = lambda m: PerRobotPolicy(m, factor, run["per_robot_scale"])  # noqa: E731
     elif per_block:
-        from agents.per_block import PerBlockPolicy
-
         wrap = lambda m: PerBlockPolicy.from_kwargs(m, eval_env, run["per_block_kwargs"])  # noqa: E731
     elif run["per_block_commands"]:
-        from agents.per_block_commands import PerBlockCommandPolicy
-
         factor = train_env.num_envs
         view = run["per_block_commands_kwargs"]
         wrap = lambda m: PerBlockCommandPolicy(m, eval_env, view["scale"], view["dead_zone"])  # noqa: E731
     t0, cpu0 = time.perf_counter(), time.process_time()
     scripted_steps = 0
     if run["scripted_episodes"]:  # demonstrations of the scripted controller in the replay buffer
-        from agents.per_block import prefill_with_scripted
-
         scripted_steps = prefill_with_scripted(model, train_env, run["scripted_episodes"])
         _write_json(out / "config.json", {**config, "scripted_steps": scripted_steps})
     learn_steps = max(run["timesteps"] - scripted_steps, 1)

@@ -373,7 +373,7 @@ def _zoo_specs(value: Any, key: str) -> list[tuple[str, dict[str, Any]]]:
     items = [] if value is None else value if isinstance(value, list) else [value]
     out: list[tuple[str, dict[str, Any]]] = []
     for item in items:
-        name, kwargs = item, {}
+        name, kwargs = item, {}  # type: tuple[Any, Any]
         if isinstance(item, dict) and len(item) == 1:
             name, kwargs = next(iter(item.items()))
             kwargs = {} if kwargs is None else kwargs

@@ -811,8 +811,8 @@ def test_the_primitives_are_the_command_layers_steps() -> None:
     """The grip and place primitives are the command layer's grip and place steps (one
     definition), at the pick-and-place's own grasp clearance."""
     from agents.per_block import BlockView
-    from alice_gym.bodies.commands import GRASP_CLEARANCE, ManipulatorCommandLayer
     from alice_gym.bodies.manipulator import embodiment as manipulator
+    from alice_gym.bodies.manipulator.commands import GRASP_CLEARANCE, ManipulatorCommandLayer
 
     assert GRASP_CLEARANCE == manipulator._GRASP_CLEARANCE
     env = gym.make(ENV_ID, granularity="end")
