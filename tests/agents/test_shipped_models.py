@@ -42,6 +42,8 @@ def test_shipped_model_fits_and_performs(name):
     short = evaluate_model(folder / "model.zip", episodes=SHORT, seed=shipped["seed"])
     # the first SHORT starts of the shipped evaluation: within sampling error of its rate
     assert short["success_rate"] >= shipped["success_rate"] - 0.25, (short, shipped)
+    # the model inside the repository is recorded by its repo-relative path, from anywhere
+    assert short["model"] == shipped["model"] == f"agents/trained/{name}/model.zip"
 
 
 def test_an_unknown_bare_name_lists_the_shipped_models():
