@@ -83,9 +83,9 @@ def test_installed_wheel_works_from_another_directory(wheel, tmp_path):
     )
     assert res.returncode == 0, res.stderr
     code = (
-        "import alice_gym, alice_gym.core.scenarios, gymnasium as gym\n"
+        "import alice_gym, gymnasium as gym\n"
         f"assert alice_gym.__file__.startswith({str(target)!r}), alice_gym.__file__\n"
-        "sc = alice_gym.core.scenarios.load('report-run1')\n"
+        "sc = alice_gym.scenarios.load('report-run1')\n"
         "env = gym.make('Jabberwocky-Manipulator-v0')\n"
         "obs, info = env.reset(seed=0)\n"
         "env2 = gym.make('alice_gym:Jabberwocky-Robots-v0')\n"

@@ -31,7 +31,6 @@ history mechanism (:meth:`KeyBuilder.history_key_fn`).
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
@@ -40,6 +39,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from alice_gym.core.angles import angle_diff, wrap_angle
 from alice_gym.core.errors import ConfigurationError, choices_text
+from alice_gym.core.validate import check_positive
 
 __all__ = ["KeyBuilder", "KEY_PARTS", "ANGLE_ENCODINGS", "KEY_BUILDER_FORMAT"]
 
@@ -55,18 +55,6 @@ _VERSION = 1
 KEY_CONFIG_EFFECT_FRAMES = ("world", "imitator")
 
 KeyFn = Callable[..., NDArray[np.float64]]
-
-
-def _positive(value: Any, name: str) -> float:
-    if isinstance(value, bool):
-        raise ConfigurationError(f"must be a number, got {value!r}", argument=name)
-    try:
-        v = float(value)
-    except (TypeError, ValueError, OverflowError) as exc:
-        raise ConfigurationError(f"must be a number, got {value!r:.60}", argument=name) from exc
-    if not math.isfinite(v) or v <= 0:
-        raise ConfigurationError(f"must be finite and > 0, got {value!r}", argument=name)
-    return v
 
 
 def _poses(value: Any, name: str) -> NDArray[np.float64]:
@@ -140,13 +128,13 @@ class KeyBuilder:
                     f"unknown key part {name!r}; expected {choices_text(KEY_PARTS)}",
                     argument="weights",
                 )
-            w[name] = _positive(val, f"weights[{name!r}]")
+            w[name] = check_positive(val, f"weights[{name!r}]")
         self.parts: tuple[str, ...] = parts
-        self.length_scale = _positive(length_scale, "length_scale")
-        self.angle_scale = _positive(angle_scale, "angle_scale")
+        self.length_scale = check_positive(length_scale, "length_scale")
+        self.angle_scale = check_positive(angle_scale, "angle_scale")
         self.angle_encoding = angle_encoding
         self.weights = w
-        self.proprioception_scale = _positive(proprioception_scale, "proprioception_scale")
+        self.proprioception_scale = check_positive(proprioception_scale, "proprioception_scale")
 
     def __repr__(self) -> str:
         return f"KeyBuilder({self.to_dict()!r})"

@@ -64,6 +64,7 @@ from alice_gym.core.io import (
     parse_json_text,
     read_npz,
 )
+from alice_gym.core.validate import check_finite, check_int_bounds
 
 __all__ = [
     "ActionSequence",
@@ -147,16 +148,16 @@ class ActionSequence:
         self.actions = _check_actions(self.actions)
         if not isinstance(self.source, str) or not self.source:
             raise ConfigurationError("must be a non-empty string", argument="source")
-        self.created = _check_int(self.created, "created")
+        self.created = check_int_bounds(self.created, "created")
         if self.created_step is not None:
-            self.created_step = _check_int(self.created_step, "created_step")
-        self.uses = _check_int(self.uses, "uses", minimum=0)
-        self.successes = _check_int(self.successes, "successes", minimum=0)
+            self.created_step = check_int_bounds(self.created_step, "created_step")
+        self.uses = check_int_bounds(self.uses, "uses", minimum=0)
+        self.successes = check_int_bounds(self.successes, "successes", minimum=0)
         if self.successes > self.uses:
             raise ConfigurationError(
                 f"{self.successes} exceeds uses {self.uses}", argument="successes"
             )
-        values = [_check_value(v, "recent_values") for v in self.recent_values]
+        values = [check_finite(v, "recent_values") for v in self.recent_values]
         self.recent_values = values[-RECENT_VALUES:]
 
     @property
@@ -178,7 +179,7 @@ class ActionSequence:
 
     def add_value(self, value: float) -> None:
         """Remember a metric value, keeping only the last :data:`RECENT_VALUES`."""
-        self.recent_values.append(_check_value(value, "value"))
+        self.recent_values.append(check_finite(value, "value"))
         del self.recent_values[:-RECENT_VALUES]
 
 
@@ -214,27 +215,6 @@ class Entry:
 
 # ------------------------------------------------------------------ validation
 
-
-def _check_int(
-    value: Any, name: str, *, minimum: int | None = None, maximum: int | None = None
-) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise ConfigurationError(f"must be an integer, got {value!r:.60}", argument=name)
-    if minimum is not None and value < minimum:
-        raise ConfigurationError(f"must be >= {minimum}, got {value!r:.30}", argument=name)
-    if maximum is not None and value > maximum:
-        raise ConfigurationError(f"must be <= {maximum}, got {value!r:.30}", argument=name)
-    return int(value)
-
-
-def _check_value(value: Any, name: str) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError, OverflowError) as exc:
-        raise ConfigurationError(f"must be a number, got {value!r:.60}", argument=name) from exc
-    if not math.isfinite(v):
-        raise ConfigurationError(f"must be finite, got {v}", argument=name)
-    return v
 
 
 def _check_actions(actions: Any, name: str = "actions") -> NDArray[np.floating[Any]]:
@@ -313,12 +293,12 @@ class CorrespondenceLibrary:
                 f"unknown metric {metric!r}; expected {choices_text(METRICS)}", argument="metric"
             )
         if key_dim is not None:
-            key_dim = _check_int(key_dim, "key_dim", minimum=1, maximum=MAX_KEY_DIM)
+            key_dim = check_int_bounds(key_dim, "key_dim", minimum=1, maximum=MAX_KEY_DIM)
         self._threshold = thr
         self._metric = metric
         self._p = METRICS[metric]
         self._key_dim: int | None = key_dim
-        self.max_sequences = _check_int(max_sequences, "max_sequences", minimum=1)
+        self.max_sequences = check_int_bounds(max_sequences, "max_sequences", minimum=1)
         self.selection = self._check_criterion(selection, "selection")
         if retention not in RETENTION_RULES:
             raise ConfigurationError(
@@ -447,9 +427,9 @@ class CorrespondenceLibrary:
         seq = ActionSequence(
             actions=_check_actions(actions, "action_sequence"),
             source=source,
-            created=_check_int(exposure, "exposure"),
+            created=check_int_bounds(exposure, "exposure"),
             created_step=created_step,
-            recent_values=[] if value is None else [_check_value(value, "value")],
+            recent_values=[] if value is None else [check_finite(value, "value")],
         )
         a = seq.actions.shape[1]
         if self._action_dim is not None and a != self._action_dim:
@@ -745,7 +725,7 @@ class CorrespondenceLibrary:
         if isinstance(sequence_index, ActionSequence):
             idx = entry.index_of(sequence_index)
         else:
-            idx = _check_int(sequence_index, "sequence_index")
+            idx = check_int_bounds(sequence_index, "sequence_index")
             if not 0 <= idx < len(entry.sequences):
                 raise ConfigurationError(
                     f"must be in [0, {len(entry.sequences)}), got {idx}", argument="sequence_index"
@@ -802,7 +782,7 @@ class CorrespondenceLibrary:
         self._own(entry)
         seq = self._make_sequence(action_sequence, source, exposure, value, created_step)
         if value is not None and incumbent_value is not None:
-            if not value < _check_value(incumbent_value, "incumbent_value"):
+            if not value < check_finite(incumbent_value, "incumbent_value"):
                 return False
         if entry.find(seq) is not None:
             return False
@@ -849,7 +829,7 @@ class CorrespondenceLibrary:
             )
         if retention == "best" and value is None:
             raise ConfigurationError("is required with retention 'best'", argument="value")
-        cap = self.max_sequences if keep is None else _check_int(keep, "keep", minimum=1)
+        cap = self.max_sequences if keep is None else check_int_bounds(keep, "keep", minimum=1)
         cap = min(cap, self.max_sequences)
         seq = self._make_sequence(action_sequence, "history", exposure, value, created_step)
         if entry.find(seq) is not None:
@@ -1015,7 +995,7 @@ class CorrespondenceLibrary:
         )
         action_dim = doc["action_dim"]
         if action_dim is not None:
-            action_dim = _check_int(action_dim, "action_dim", minimum=1)
+            action_dim = check_int_bounds(action_dim, "action_dim", minimum=1)
         _check_key_config(lib.key_config, lib.key_dim)
         entries = doc["entries"]
         if not isinstance(entries, list):

@@ -26,7 +26,6 @@ simulation step.
 
 from __future__ import annotations
 
-import importlib
 import math
 from collections.abc import Iterator
 from typing import Any
@@ -159,21 +158,3 @@ class CommandLayer:
                 out[t + 1 :] = out[t]
                 return out, total, True
         return out, total, False
-
-
-#: Names that moved to a body's own module: ``name -> module``; see :func:`__getattr__`.
-_MOVED = {
-    "ManipulatorCommandLayer": "alice_gym.bodies.manipulator.commands",
-    "GRASP_CLEARANCE": "alice_gym.bodies.manipulator.commands",
-    "RobotsCommandLayer": "alice_gym.bodies.robots.commands",
-}
-
-
-def __getattr__(name: str) -> Any:
-    """The old home of the bodies' own layers: ``alice_gym.bodies.commands.ManipulatorCommandLayer``
-    still resolves, to its module in the body's folder (imported on first use, since a body's
-    module imports this one)."""
-    if name not in _MOVED:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    module = importlib.import_module(_MOVED[name])
-    return getattr(module, name)

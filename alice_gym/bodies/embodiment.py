@@ -7,16 +7,14 @@ each; the ALICE loop reaches it only through the environment.
 
 from __future__ import annotations
 
-import math
 from abc import ABC, abstractmethod
 from collections.abc import Mapping, Sequence
-from dataclasses import fields
-from typing import Any, TypeVar
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from alice_gym.core.errors import ConfigurationError, InputError
+from alice_gym.core.errors import InputError
 from alice_gym.core.numeric import fmt
 from alice_gym.core.workspace import Workspace
 
@@ -24,83 +22,17 @@ __all__ = [
     "Embodiment",
     "ScriptedController",
     "ASPECTS",
-    "check_range",
-    "check_flag",
     "snapshot_keys",
     "snapshot_array",
     "snapshot_int",
     "finite_array",
     "check_masses_and_frictions",
-    "keyword_options",
 ]
 
 #: Effect aspects an embodiment may be able to match.
 ASPECTS = ("displacement", "orientation")
 
 
-def check_range(value: Any, argument: str, low: float, high: float, *, integer: bool = False,
-                unit: str = "", low_open: bool = False) -> Any:
-    """A constructor number checked against its documented range ``[low, high]``.
-
-    Args:
-        value: the argument's value; ``bool`` is never a number here.
-        argument: its name, for the message.
-        low, high: the valid range (``(low, high]`` with ``low_open``).
-        integer: require an ``int`` (or numpy integer) instead of a real number.
-        unit: the unit, for the message (``"m"``, ``"s"``).
-
-    Returns:
-        ``int(value)`` or ``float(value)``.
-
-    Raises:
-        ConfigurationError: wrong type, not finite or out of range; the message
-            names the argument, the expected type and the range.
-    """
-    kind = "an integer" if integer else "a number"
-    types: tuple[type, ...] = (int, np.integer) if integer else (int, float, np.integer, np.floating)
-    opening = "(" if low_open else "["
-    where = f"{kind} in {opening}{fmt(low)}, {fmt(high)}]" + (f" {unit}" if unit else "")
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, types):
-        raise ConfigurationError(f"must be {where}, got {type(value).__name__} {value!r:.40}",
-                                 argument=argument)
-    raw: Any = value  # a real number now (isinstance narrowed it to object)
-    try:
-        number = int(raw) if integer else float(raw)
-    except OverflowError:  # an int beyond any float
-        number = math.inf if raw > 0 else -math.inf
-    if integer or math.isfinite(number):
-        inside = (low < number if low_open else low <= number) and number <= high
-    else:
-        inside = False
-    if not inside:
-        raise ConfigurationError(f"must be {where}, got {fmt(value)}", argument=argument)
-    return number
-
-
-_Options = TypeVar("_Options")
-
-
-def keyword_options(cls: type[_Options], owner: str, kwargs: dict[str, Any]) -> _Options:
-    """The dataclass ``cls`` of a constructor's keyword options, from its ``**kwargs``.
-
-    Raises:
-        TypeError: a keyword that is not a field of ``cls``, worded as Python words it
-            (``RobotsEnv.__init__() got an unexpected keyword argument 'x'``; ``owner``
-            names the class being built).
-    """
-    names = {f.name for f in fields(cls)}  # type: ignore[arg-type]
-    for key in kwargs:
-        if key not in names:
-            raise TypeError(f"{owner}.__init__() got an unexpected keyword argument {key!r}")
-    return cls(**kwargs)
-
-
-def check_flag(value: Any, argument: str) -> bool:
-    """``value`` as a bool; anything but ``True``/``False`` (or numpy bools) is a ConfigurationError."""
-    if not isinstance(value, (bool, np.bool_)):
-        raise ConfigurationError(f"must be True or False, got {type(value).__name__} {value!r:.40}",
-                                 argument=argument)
-    return bool(value)
 
 
 def snapshot_keys(state: Any, keys: Sequence[str], what: str, argument: str = "state") -> None:

@@ -21,7 +21,7 @@ from gymnasium import spaces
 from numpy.typing import NDArray
 
 from alice_gym.bodies.commands import CommandLayer
-from alice_gym.bodies.embodiment import Embodiment, check_range, keyword_options
+from alice_gym.bodies.embodiment import Embodiment
 from alice_gym.bodies.render import (
     DEFAULT_PIXEL_SIZE,
     PixelObserver,
@@ -52,6 +52,7 @@ from alice_gym.core.solver import solve, solve_order
 from alice_gym.core.subgoals import GRANULARITIES, extract_subgoals
 from alice_gym.core.taxonomy import classify
 from alice_gym.core.types import Scenario, Subgoals, check_poses_array
+from alice_gym.core.validate import check_range, resolve_options
 from alice_gym.core.workspace import Workspace, configuration_problems
 
 __all__ = ["JabberwockyEnv", "EnvOptions", "encode_poses", "decode_poses", "GRANULARITIES"]
@@ -97,7 +98,7 @@ class EnvOptions:
             TypeError: a keyword that is not a field, worded as Python words it for a
                 constructor (``RobotsEnv.__init__() got an unexpected keyword argument 'x'``).
         """
-        return keyword_options(cls, owner, kwargs)
+        return resolve_options(f"{owner}.__init__", cls, None, kwargs)
 
     def init_kwargs(self, order: tuple[str, ...], **own: Any) -> dict[str, Any]:
         """The constructor's keyword arguments: these options and the platform's ``own``,

@@ -40,8 +40,8 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
-from alice_gym.bodies.embodiment import check_range
 from alice_gym.core.errors import ConfigurationError, choices_text
+from alice_gym.core.validate import check_range
 from alice_gym.core.workspace import Workspace
 
 __all__ = [

@@ -26,6 +26,8 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from strategies import json_paths
+from strategies import json_values as shared_json_values
 
 from alice_gym.alice.keys import KeyBuilder
 from alice_gym.alice.library import ActionSequence, CorrespondenceLibrary
@@ -428,25 +430,7 @@ def test_fuzz_byte_flips_and_truncations(tmp_path: Path, saved, suffix, flips, c
     _check_outcome(path)
 
 
-def _paths(node: Any, prefix: tuple = ()) -> list[tuple]:
-    """Every path to a value inside a JSON document."""
-    out = [prefix]
-    if isinstance(node, dict):
-        for k, v in node.items():
-            out += _paths(v, (*prefix, k))
-    elif isinstance(node, list):
-        for i, v in enumerate(node):
-            out += _paths(v, (*prefix, i))
-    return out
-
-
-json_values = st.recursive(
-    st.none() | st.booleans() | st.floats() | st.text(max_size=6)
-    | st.integers(-(10**30), 10**30) | st.sampled_from([0, -1, 1, 2**63, 10**400, 1e308, -0.0]),
-    lambda inner: st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=6), inner,
-                                                                max_size=3),
-    max_leaves=6,
-)  # fmt: skip
+json_values = shared_json_values([0, -1, 1, 2**63, 10**400, 1e308, -0.0])
 
 
 @st.composite
@@ -454,7 +438,7 @@ def document_edits(draw: st.DrawFn, doc: Any) -> Any:
     """A copy of ``doc`` with a few values deleted or replaced."""
     doc = copy.deepcopy(doc)
     for _ in range(draw(st.integers(1, 3))):
-        paths = _paths(doc)[1:]
+        paths = json_paths(doc)[1:]
         if not paths:
             break
         where = draw(st.sampled_from(paths))

@@ -79,7 +79,7 @@ def test_reset_restores_the_start(env_id):
     np.testing.assert_array_equal(obs0["observation"], obs1["observation"])
     np.testing.assert_array_equal(obs0["desired_goal"], obs1["desired_goal"])
     np.testing.assert_allclose(env.unwrapped.embodiment.object_poses(),
-                               alice_gym.core.scenarios.load("report-run1").imitator_start, atol=1e-9)
+                               alice_gym.scenarios.load("report-run1").imitator_start, atol=1e-9)
 
 
 def _stepped(env_id: str, seed: int, steps: int):

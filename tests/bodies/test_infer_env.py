@@ -20,7 +20,7 @@ SCENARIO = "triangle:seed=1,demonstrations=3"
 
 @pytest.fixture(scope="module")
 def scenario():
-    return alice_gym.core.scenarios.load(SCENARIO)
+    return alice_gym.scenarios.load(SCENARIO)
 
 
 def test_manipulator_infers_and_records_the_spec(scenario):
@@ -79,7 +79,7 @@ def test_alice_run_cli_with_metrics_infer(tmp_path):
     config = json.loads((out / "config.json").read_text())
     inferred = config["metrics_inferred"]
     assert config["metrics"] != "infer"
-    assert config["metrics"] == alice_gym.core.metrics.parse_metrics(
+    assert config["metrics"] == alice_gym.metrics.parse_metrics(
         config["metrics"], ("red", "green", "blue")).to_string()
     assert inferred["n_demonstrations"] == 3
     assert inferred["spec"].startswith("red=relative_displacement")

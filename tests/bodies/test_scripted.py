@@ -17,7 +17,7 @@ from alice_gym.suite.imitate import _displacement_only, imitate
 
 CASES = []
 for _run in ("report-run1", "report-run2"):
-    _sc = alice_gym.core.scenarios.load(_run)
+    _sc = alice_gym.scenarios.load(_run)
     for _spec in _sc.metrics:
         CASES.append((_run, "manipulator", _spec))
     for _spec in dict.fromkeys(_displacement_only(s, _sc) for s in _sc.metrics):

@@ -68,9 +68,7 @@ from alice_gym.bodies.embodiment import (
     Embodiment,
     ScriptedController,
     check_masses_and_frictions,
-    check_range,
     finite_array,
-    keyword_options,
     snapshot_array,
     snapshot_int,
     snapshot_keys,
@@ -78,6 +76,7 @@ from alice_gym.bodies.embodiment import (
 from alice_gym.core.angles import wrap_angle
 from alice_gym.core.errors import ConfigurationError, InputError, choices_text
 from alice_gym.core.numeric import fmt
+from alice_gym.core.validate import check_range, resolve_options
 from alice_gym.core.workspace import Workspace, default_footprint, footprint_corners
 
 __all__ = [
@@ -1037,7 +1036,7 @@ class ManipulatorController(ScriptedController):
     def __init__(self, commands: dict[str, Any], control: str = "cartesian",
                  **pace: Any) -> None:
         """See the class docstring's Args; ``pace`` holds the others (:class:`ControllerPace`)."""
-        o = keyword_options(ControllerPace, type(self).__name__, pace)
+        o = resolve_options(f"{type(self).__name__}.__init__", ControllerPace, None, pace)
         if control not in CONTROL_MODES:
             raise ConfigurationError(
                 f"unknown control mode {control!r}; choose {choices_text(CONTROL_MODES)}",

@@ -65,16 +65,14 @@ from PIL import Image, ImageDraw
 from alice_gym.bodies.embodiment import (
     Embodiment,
     ScriptedController,
-    check_flag,
     check_masses_and_frictions,
-    check_range,
     finite_array,
-    keyword_options,
     snapshot_array,
     snapshot_int,
     snapshot_keys,
 )
 from alice_gym.core.errors import ConfigurationError, InputError, choices_text
+from alice_gym.core.validate import check_flag, check_range, resolve_options
 from alice_gym.core.workspace import Workspace, footprint_corners
 
 __all__ = [
@@ -267,7 +265,7 @@ class RobotsEmbodiment(Embodiment):
         **drive: Any,
     ) -> None:
         """See the class docstring's Args; ``drive`` holds the robots' numbers (:class:`RobotsDrive`)."""
-        d = keyword_options(RobotsDrive, type(self).__name__, drive)
+        d = resolve_options(f"{type(self).__name__}.__init__", RobotsDrive, None, drive)
         robot_size, max_wheel_speed, wheel_base = d.robot_size, d.max_wheel_speed, d.wheel_base
         control_dt, substeps = d.control_dt, d.substeps
         objs = _checked_names(objects)
