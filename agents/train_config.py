@@ -46,6 +46,7 @@ import dataclasses
 import inspect
 import math
 import re
+import shlex
 import sys
 from pathlib import Path
 from typing import Any
@@ -580,4 +581,4 @@ def resolve_run(args: argparse.Namespace) -> dict[str, Any]:
             "eval": {"freq": args.eval_freq, "episodes": args.eval_episodes,
                      "final_episodes": args.final_eval_episodes, "seed": args.eval_seed},
             "init_model": None if args.init_model is None else str(args.init_model),
-            "command": " ".join(sys.argv), "kwargs": kwargs}
+            "command": shlex.join(["python", "-m", "agents.train", *sys.argv[1:]]), "kwargs": kwargs}

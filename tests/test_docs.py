@@ -118,3 +118,17 @@ def test_forbidden_pattern():
     assert FORBIDDEN.search("see issue 15") and FORBIDDEN.search("(issue #17)")
     assert FORBIDDEN.search("the closing notes of the ALICE issue")
     assert not FORBIDDEN.search("an issue with the grip") and not FORBIDDEN.search("issues")
+
+
+#: an absolute path of a machine (a POSIX root folder, a home, a Windows drive)
+_ABSOLUTE = re.compile(r"(?<![\w.])(/(?:work|tmp|home|root|Users|var|opt)/|[A-Za-z]:\\)")
+
+
+def test_shipped_records_hold_paths_relative_to_the_repo():
+    """The shipped models' and curves' JSON name files relative to the checkout."""
+    found = []
+    for path in sorted((ROOT / "agents").rglob("*.json")):
+        for lineno, line in enumerate(path.read_text().splitlines(), 1):
+            if _ABSOLUTE.search(line):
+                found.append(f"{path.relative_to(ROOT)}:{lineno}")
+    assert not found, found
