@@ -18,7 +18,10 @@ layer), :mod:`~alice_gym.bodies.render` (pixel observations),
 Adding a body means adding one folder, ``bodies/<name>/``, holding:
 
 - ``embodiment.py``: an :class:`~alice_gym.bodies.embodiment.Embodiment` subclass
-  (with a unique ``name``) and its :class:`~alice_gym.bodies.embodiment.ScriptedController`;
+  (with a unique ``name``, its platform name, and the class attributes that describe
+  it where it differs from the base's defaults: ``aspects``, ``blocked_move_policy``,
+  ``plot_style``, ``effect_frame``, and ``tool_path`` for a body with a tool) and its
+  :class:`~alice_gym.bodies.embodiment.ScriptedController`;
 - ``commands.py``: a :class:`~alice_gym.bodies.commands.CommandLayer` subclass
   (``control="commands"``);
 - ``render.py``: a :class:`~alice_gym.bodies.render.TopDownRenderer` subclass
@@ -26,14 +29,15 @@ Adding a body means adding one folder, ``bodies/<name>/``, holding:
 - ``variants.py``: its variant ranges and ``draw_properties`` (TestFootprint,
   TestDynamics), around the embodiment's ``physical_properties``;
 - ``env.py``: a :class:`~alice_gym.bodies.env.JabberwockyEnv` subclass naming its
-  ``command_layer_class`` and ``renderer_class``, taking its own keywords and
+  ``embodiment_class``, ``command_layer_class`` and ``renderer_class``, its ``controls``
+  (the default low-level mode first) and ``default_metrics``, taking its own keywords and
   ``**options`` (:class:`~alice_gym.bodies.env.EnvOptions`), with the Gymnasium
   docstring table (action and observation spaces, reward, starting state, episode
   end, arguments);
 - ``__init__.py`` (empty), and any assets;
 
-and registering it: one line ``"<Id>-v0": "alice_gym.bodies.<name>.env:<Class>"`` in
-:data:`~alice_gym.bodies.registration.ENV_IDS`.
+and registering it: one line ``Body("<name>", "<Id>-v0", "alice_gym.bodies.<name>.env:<Class>")``
+in :data:`~alice_gym.bodies.registration.BODIES`, the one table of bodies.
 """
 
 from __future__ import annotations

@@ -158,6 +158,15 @@ class Embodiment(ABC):
             (the report's 9.3 simulation: it cannot), ``"clamp"`` (it lifts the block over
             them), ``"plan"`` (it drives around them).  The analytic generating mechanism
             plans with it (:class:`alice_gym.alice.generators.AnalyticMechanism`).
+        plot_style: how the recipe figures draw its objects (``style`` of
+            :func:`alice_gym.core.viz.plot_recipe`): ``"blocks"`` (footprint outlines,
+            the default) or ``"robots"`` (circles).
+        effect_frame: the frame its effect keys use when the loop's ``effect_frame``
+            is ``"auto"`` (:class:`alice_gym.alice.loop.LoopConfig`): ``"world"`` (the
+            default) or ``"imitator"``.
+
+    A subclass's class-level :attr:`aspects` are those it matches when built with
+    its default arguments (what ``alice-gym imitate`` runs).
     """
 
     name: str = "embodiment"
@@ -166,6 +175,8 @@ class Embodiment(ABC):
     aspects: frozenset[str] = frozenset(ASPECTS)
     control_dt: float = 0.02
     blocked_move_policy: str = "stop"
+    plot_style: str = "blocks"
+    effect_frame: str = "world"
 
     @property
     @abstractmethod
@@ -247,6 +258,11 @@ class Embodiment(ABC):
     @abstractmethod
     def controller(self, commands: dict[str, Any]) -> ScriptedController:
         """A scripted controller that executes ``commands`` (the analytic generating mechanism)."""
+
+    def tool_path(self, commands: dict[str, Any]) -> NDArray[np.float64] | None:
+        """``(M, 2)`` way-points (x, y) of a tool that ``commands`` move, in order, for the
+        commands figure; None (the default) for a body without one."""
+        return None
 
     def close(self) -> None:  # noqa: B027 - optional hook, a no-op by default
         """Release simulator resources (renderers)."""

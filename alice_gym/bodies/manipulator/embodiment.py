@@ -980,6 +980,10 @@ class ManipulatorEmbodiment(Embodiment):
         """A :class:`ManipulatorController` executing ``commands`` on this embodiment."""
         return ManipulatorController(commands, control=self.control)
 
+    def tool_path(self, commands: dict[str, Any]) -> NDArray[np.float64]:
+        """The suction cup's way-points (:func:`tool_path_xy`)."""
+        return tool_path_xy(commands)
+
 
 def tool_path_xy(commands: dict[str, Any]) -> NDArray[np.float64]:
     """``(M, 2)`` tool way-points (x, y) of a command path, in order (for plotting)."""

@@ -149,6 +149,10 @@ class ManipulatorEnv(JabberwockyEnv):
     steps_per_subgoal = 600
     default_metrics = "relative_displacement+rotation"
 
+    #: its embodiment class, whose class attributes describe the body
+    embodiment_class = ManipulatorEmbodiment
+    #: its control levels, the default low-level mode first
+    controls = CONTROLS
     command_layer_class = ManipulatorCommandLayer
     renderer_class = MujocoTopDown
     #: :attr:`_init_kwargs`' order: the constructor's arguments as they were listed

@@ -253,6 +253,12 @@ class RobotsEmbodiment(Embodiment):
     name = "robots"
     #: the robots drive around one another (:attr:`Embodiment.blocked_move_policy`)
     blocked_move_policy = "plan"
+    #: without ``match_orientation`` the robots match displacement only
+    aspects = frozenset({"displacement"})
+    #: drawn as circles in the recipe figures
+    plot_style = "robots"
+    #: effect keys in the robot's own frame by default
+    effect_frame = "imitator"
 
     def __init__(
         self,

@@ -145,6 +145,10 @@ class RobotsEnv(JabberwockyEnv):
     steps_per_subgoal = 100
     default_metrics = "relative_displacement"
 
+    #: its embodiment class, whose class attributes describe the body
+    embodiment_class = RobotsEmbodiment
+    #: its control levels, the default low-level mode first
+    controls = CONTROLS
     command_layer_class = RobotsCommandLayer
     renderer_class = RobotsTopDown
     #: :attr:`_init_kwargs`' order: the constructor's arguments as they were listed
