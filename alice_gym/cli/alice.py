@@ -32,6 +32,7 @@ from alice_gym.alice import generators
 from alice_gym.alice.library import CorrespondenceLibrary
 from alice_gym.alice.loop import run
 from alice_gym.alice.plots import load_run, plot_growth
+from alice_gym.bodies.registration import PLATFORM_ENV_IDS
 from alice_gym.bodies.variants import VARIANTS
 from alice_gym.cli.common import check_out, check_path_argument, resolve_source
 from alice_gym.core.errors import ConfigurationError
@@ -149,7 +150,7 @@ def register(sub: Any) -> None:
 
     r = alice.add_parser("run", help="run repeated exposures, write record.csv and library.json")
     r.add_argument("scenario", metavar="SCENARIO", help="bundled scenario or demonstration file")
-    r.add_argument("--platform", choices=("robots", "manipulator"), required=True)
+    r.add_argument("--platform", choices=tuple(PLATFORM_ENV_IDS), required=True)
     r.add_argument("--generator", required=True, metavar="NAME",
                    help="generating mechanism: analytic, random, random_search, sb3:MODEL.zip, "
                    "or any registered NAME[:PATH]")

@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from alice_gym.bodies.registration import PLATFORM_ENV_IDS
 from alice_gym.cli.common import check_out
 from alice_gym.core.errors import ConfigurationError, InputError
 from alice_gym.core.io import parse_json_object
@@ -66,7 +67,7 @@ def register(sub: Any) -> None:
     actions = p.add_subparsers(dest="dataset_command", required=True, metavar="ACTION")
     c = actions.add_parser("create", help="write a Minari dataset of a mechanism's imitations")
     c.add_argument("--scenario", required=True, metavar="S", help="bundled scenario")
-    c.add_argument("--platform", choices=("robots", "manipulator"), required=True)
+    c.add_argument("--platform", choices=tuple(PLATFORM_ENV_IDS), required=True)
     c.add_argument("--control", default=None, metavar="C",
                    help="control level: commands or a low-level mode (default: the environment's)")
     c.add_argument("--episodes", type=int_option, required=True, metavar="N",

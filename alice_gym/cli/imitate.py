@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from alice_gym.bodies.registration import PLATFORMS
 from alice_gym.cli.common import check_out, check_path_argument, resolve_source
 from alice_gym.core.errors import ConfigurationError
 from alice_gym.core.io import parse_json_object
@@ -16,9 +17,6 @@ from alice_gym.core.subgoals import GRANULARITIES
 from alice_gym.suite.imitate import check_env_kwargs, imitate
 
 __all__ = ["register"]
-
-PLATFORM_NAMES = ("manipulator", "robots")
-
 
 #: environment keyword arguments that an option of ``alice-gym imitate`` sets
 OPTION_ENV_KWARGS = {"scenario": "SCENARIO", "metrics": "--metrics", "granularity": "--granularity",
@@ -56,7 +54,7 @@ def register(sub: Any) -> None:
     """Add the ``imitate`` sub-command to the ``alice-gym`` parser."""
     p = sub.add_parser("imitate", help="execute the recipe on a simulated platform and capture it")
     p.add_argument("source", metavar="SCENARIO", help="bundled scenario or demonstration file")
-    p.add_argument("--platform", choices=sorted(PLATFORM_NAMES), required=True)
+    p.add_argument("--platform", choices=sorted(PLATFORMS), required=True)
     p.add_argument("--metrics", required=True, metavar="SPEC")
     p.add_argument("--start", help="imitator start configuration CSV")
     p.add_argument("--granularity", choices=GRANULARITIES, default=None)

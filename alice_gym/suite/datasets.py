@@ -75,6 +75,7 @@ import numpy as np
 
 from alice_gym import __version__
 from alice_gym.alice.generators import MechanismPolicy, from_spec
+from alice_gym.bodies.registration import PLATFORMS
 from alice_gym.core import scenarios
 from alice_gym.core.demonstration import format_csv
 from alice_gym.core.errors import AliceGymError, ConfigurationError, choices_text
@@ -82,7 +83,6 @@ from alice_gym.core.io import check_output_path
 from alice_gym.core.score import SCORE_VERSION, episode_score
 from alice_gym.core.validate import check_range, resolve_options
 from alice_gym.suite.evaluation import MAX_SEED, make_evaluation_env
-from alice_gym.suite.imitate import PLATFORMS
 
 __all__ = ["create_dataset", "DatasetRequest", "load_dataset", "parse_dataset_id", "dataset_path",
            "DATASET_FORMAT", "DATASET_VERSION", "MAX_EPISODES", "MAX_ATTEMPTS"]

@@ -68,14 +68,13 @@ import numpy as np
 
 from alice_gym.alice import generators
 from alice_gym.alice.generators import GeneratingMechanism, Situation, from_spec
-from alice_gym.bodies.registration import ENV_IDS
+from alice_gym.bodies.registration import ENV_IDS, PLATFORM_ENV_IDS, PLATFORMS
 from alice_gym.core.errors import AliceGymError, ConfigurationError, choices_text
 from alice_gym.core.io import atomic_write_text, check_output_path
 from alice_gym.core.score import SCORE_VERSION, episode_score
 from alice_gym.core.solver import target_function
 from alice_gym.core.types import Scenario
 from alice_gym.core.validate import check_range
-from alice_gym.suite.imitate import PLATFORMS
 
 __all__ = ["evaluate", "evaluate_env", "wilson_interval", "EvaluationReport", "EpisodeResult",
            "markdown_table", "resolve_env_id", "make_evaluation_env", "AGENT_KINDS", "EVALUATION_FORMAT",
@@ -656,8 +655,7 @@ def resolve_env_id(env_id: str) -> str:
     """
     import gymnasium as gym
 
-    by_platform = {p: next(i for i, e in ENV_IDS.items() if e == entry)
-                   for p, entry in PLATFORMS.items()}
+    by_platform = {p: PLATFORM_ENV_IDS[p] for p in PLATFORMS}
     if isinstance(env_id, str) and env_id in by_platform:
         return by_platform[env_id]
     if isinstance(env_id, str) and env_id in gym.registry:

@@ -25,6 +25,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from alice_gym.bodies.registration import ENV_IDS, load
 from alice_gym.bodies.variant_env import count_range
 from alice_gym.bodies.variants import VARIANTS
 from alice_gym.core import scenarios
@@ -115,9 +116,10 @@ def _family_specs(family: str) -> list[str]:
     return [str(intended)] if intended else [str(s) for s in scenario.metrics]
 
 
-def _specs(specs: list[str], robots: bool) -> list[str]:
-    """The grid's specs on one embodiment (displacement terms only on the robots)."""
-    if robots:
+def _specs(specs: list[str], env_id: str) -> list[str]:
+    """The grid's specs on one embodiment (displacement terms only where its body, built
+    with its defaults, cannot match orientation)."""
+    if "orientation" not in load(ENV_IDS[env_id]).embodiment_class.aspects:
         specs = [_displacement_only(s) for s in specs]
     return list(dict.fromkeys(specs))
 
@@ -135,7 +137,7 @@ def canonical_grid() -> list[SuiteEntry]:
         count = _allows_count(family)
         variants = [v for v in VARIANTS if v != "TestCount" or count]
         for env_id in SUITE_ENV_IDS:
-            specs = _specs(family_specs, robots=env_id == "Jabberwocky-Robots-v0")
+            specs = _specs(family_specs, env_id)
             for variant in variants:
                 for spec in specs:
                     grid.append(SuiteEntry(family, env_id, variant, spec))

@@ -23,7 +23,6 @@ platform's Gymnasium environment, and writes into a folder:
 
 from __future__ import annotations
 
-import importlib
 import json
 import math
 from dataclasses import dataclass
@@ -34,8 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from alice_gym.alice.generators import MechanismPolicy, from_spec
-from alice_gym.bodies.manipulator.embodiment import tool_path_xy
-from alice_gym.bodies.registration import ENV_IDS
+from alice_gym.bodies.registration import PLATFORMS, env_class
 from alice_gym.core import viz
 from alice_gym.core.demonstration import Demonstration
 from alice_gym.core.errors import ConfigurationError, InputError, choices_text
@@ -47,11 +45,6 @@ from alice_gym.core.validate import resolve_options
 __all__ = ["imitate", "ImitateOptions", "imitate_all", "PLATFORMS", "make_env", "resample", "check_env_kwargs",
            "OWN_ENV_KWARGS"]
 
-#: platform name -> environment entry point
-PLATFORMS = {
-    "manipulator": ENV_IDS["Jabberwocky-Manipulator-v0"],
-    "robots": ENV_IDS["Jabberwocky-Robots-v0"],
-}
 CAPTURE_RATE_HZ = 240.0
 #: zero-action steps allowed after the last command for the body to come to rest
 SETTLE_STEPS = 25
@@ -63,10 +56,9 @@ def make_env(platform: str, **kwargs: Any) -> Any:
         raise ConfigurationError(
             f"unknown platform {platform!r}; valid: {choices_text(PLATFORMS)}", argument="platform"
         )
-    module, cls = PLATFORMS[platform].split(":")
-    env_class = getattr(importlib.import_module(module), cls)
+    cls = env_class(platform)
     try:
-        return env_class(**kwargs)
+        return cls(**kwargs)
     except TypeError as exc:  # an unknown keyword argument
         raise ConfigurationError(f"{exc}", argument="env_kwargs") from exc
 
@@ -285,13 +277,13 @@ def _write_outputs(out: Path, env: Any, recipe: Any, commands: Any, run: dict[st
     capture, clipped = _capture(env.objects, t_arr, p_arr, footprints, env.workspace)
     summary["capture_clipped_to_table"] = clipped
     capture.save(out / "imitation.csv")
-    style = "robots" if platform == "robots" else "blocks"
     spec = viz.compact_spec(env.metric_spec.to_string())
     fig, ax = plt.subplots(figsize=(4.2, 4.2))
-    viz.plot_recipe(recipe, ax, workspace=env.workspace, footprints=env.footprints, style=style,
+    viz.plot_recipe(recipe, ax, workspace=env.workspace, footprints=env.footprints, style=emb.plot_style,
                     title=f"{platform}: commands\n{spec}")
-    if platform == "manipulator":
-        viz.plot_tool_path(tool_path_xy(commands), ax, markers=tool_path_xy(commands))
+    tool_path = emb.tool_path(commands)
+    if tool_path is not None:
+        viz.plot_tool_path(tool_path, ax, markers=tool_path)
     viz.save_figure(fig, out / "commands.png")
     fig, ax = plt.subplots(figsize=(4.2, 4.2))
     viz.plot_demonstration(capture, ax, title=f"{platform}: imitative behaviour\n{spec}")
@@ -396,7 +388,7 @@ def imitate_all(run: str, scenario: Any, platforms: list[str], folder: Path, *,
         lines += [f"### {run} on the {platform} platform", "",
                   "| metrics | success | commands | behaviour |", "|---|---|---|---|"]
         specs = list(scenario.metrics)
-        if platform == "robots":  # the robots ignore angular metrics (report 9.4.1)
+        if "orientation" not in env_class(platform).embodiment_class.aspects:
             specs = list(dict.fromkeys(_displacement_only(s, scenario) for s in specs))
         first = True
         for spec in tqdm(specs, desc=f"{run}/{platform}", leave=False):
