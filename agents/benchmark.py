@@ -82,6 +82,7 @@ import alice_gym  # noqa: F401  (registers the environment ids)
 from agents import CliParser, cli_main
 from agents.sb3_generator import shipped_models
 from alice_gym.alice import generators, loop
+from alice_gym.bodies.registration import PLATFORM_ENV_IDS, env_class
 from alice_gym.bodies.variants import check_variant
 from alice_gym.core import scenarios
 from alice_gym.core.errors import AliceGymError, ConfigurationError, choices_text
@@ -93,8 +94,8 @@ from alice_gym.core.validate import check_int
 from alice_gym.core.viz import save_figure
 from alice_gym.suite.evaluation import wilson_interval
 
-PLATFORMS = {"robots": "Jabberwocky-Robots-v0", "manipulator": "Jabberwocky-Manipulator-v0"}
-DEFAULT_METRICS = {"robots": "relative_displacement", "manipulator": "relative_displacement+rotation"}
+#: platform name -> environment id
+PLATFORMS = PLATFORM_ENV_IDS
 BACKENDS = ("local", "ray", "serial")
 #: columns of results.csv: the task, then the loop's record (without wall time first)
 TASK_COLUMNS = ("platform", "scenario", "variant", "control", "metrics", "generator", "history",
@@ -102,11 +103,7 @@ TASK_COLUMNS = ("platform", "scenario", "variant", "control", "metrics", "genera
 RECORD_COLUMNS = ("exposure", "library_size", "created", "modified", "history_updates", "hits",
                   "mean_metric", "final_metric", "actions", "generator_calls", "success",
                   "env_steps", "sim_steps", "score", "wall_time")
-#: ``--control`` levels: ``low`` is each platform's default low-level mode
-LOW_LEVEL = {"robots": "wheels", "manipulator": "cartesian"}
-CONTROLS = {"robots": ("low", "wheels", "commands"),
-            "manipulator": ("low", "cartesian", "joint", "commands")}
-QUICK = {"platforms": "robots,manipulator", "generators": "analytic,random", "seeds": 2,
+QUICK = {"platforms": ",".join(PLATFORMS), "generators": "analytic,random", "seeds": 2,
          "exposures": 2}
 
 
@@ -168,9 +165,15 @@ def make_generator(spec: str) -> Any:
         raise BenchmarkConfigurationError(reason, argument="--generators") from exc
 
 
+def _controls(platform: str) -> tuple[str, ...]:
+    """The ``--control`` levels of ``platform``: ``low`` (its default low-level mode), then
+    its environment's control levels."""
+    return ("low", *env_class(platform).controls)
+
+
 def _env_control(platform: str, control: str) -> str:
     """The environment's ``control`` argument for a ``--control`` level."""
-    return LOW_LEVEL[platform] if control == "low" else control
+    return str(env_class(platform).controls[0]) if control == "low" else control
 
 
 def _shipped(platform: str, control: str) -> str | None:
@@ -289,8 +292,8 @@ def run_ray(tasks: list[Task], address: str | None,
 class Grid:
     """The benchmark's grid: every combination of its lists is one :class:`Task` per seed.
 
-    ``metrics=None`` takes one spec per platform and scenario: :data:`DEFAULT_METRICS`
-    for the report's runs, the scenario's ``intended_metrics`` for a task family.
+    ``metrics=None`` takes one spec per platform and scenario: its environment's
+    ``default_metrics`` for the report's runs, the scenario's ``intended_metrics`` for a task family.
     ``variants`` holds ``None`` for the environments' default (the scenario's start,
     or random starts with ``random_starts``).
     """
@@ -349,9 +352,10 @@ class Grid:
             except AliceGymError as exc:
                 raise BenchmarkConfigurationError(f"bad metric spec {spec!r}: {exc}",
                                                   argument="--metrics") from exc
-            if platform == "robots" and parsed.uses_angle:
-                notes.append(f"robots, {scenario}: skipped {spec!r} (the robots cannot match "
-                             "orientation)")
+            if parsed.uses_angle and \
+                    "orientation" not in env_class(platform).embodiment_class.aspects:
+                notes.append(f"{platform}, {scenario}: skipped {spec!r} (the {platform} cannot "
+                             "match orientation)")
                 continue
             kept.append(spec)
         return kept
@@ -360,10 +364,10 @@ class Grid:
         """Every control level, generator, history setting, variant and seed of one cell."""
         out = []
         for control in self.controls:
-            if control not in CONTROLS[platform]:
+            if control not in _controls(platform):
                 raise BenchmarkConfigurationError(
                     f"{platform} has no control level {control!r}; valid: "
-                    f"{choices_text(CONTROLS[platform])}", argument="--control")
+                    f"{choices_text(_controls(platform))}", argument="--control")
             for gen in self.generators:
                 if gen == "sb3":  # the model shipped for this platform and level
                     shipped = _shipped(platform, control)
@@ -388,12 +392,12 @@ class Grid:
 def _default_metrics(platform: str, scenario: str) -> str:
     """The report's spec per platform for its runs; a family's intended spec otherwise."""
     if scenario in ("report-run1", "report-run2"):
-        return DEFAULT_METRICS[platform]
+        return str(env_class(platform).default_metrics)
     try:
         sc = scenarios.load(scenario)
     except AliceGymError as exc:
         raise BenchmarkConfigurationError(str(exc), argument="--scenarios") from exc
-    return str(getattr(sc, "intended_metrics", "") or DEFAULT_METRICS[platform])
+    return str(getattr(sc, "intended_metrics", "") or env_class(platform).default_metrics)
 
 
 def build_tasks(platforms: Iterable[str], generators: Iterable[str],
@@ -693,7 +697,7 @@ MAX_SEEDS = 10_000
 MAX_EXPOSURES = 100_000
 
 #: the defaults of the options that ``--quick`` sets
-FULL = {"platforms": "robots,manipulator", "generators": "analytic,random,random_search",
+FULL = {"platforms": ",".join(PLATFORMS), "generators": "analytic,random,random_search",
         "seeds": 5, "exposures": 10}
 
 

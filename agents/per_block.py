@@ -756,6 +756,9 @@ class PerBlockPolicy:
     :class:`HybridRules`) apply as in training.
     """
 
+    #: the platform this view acts on
+    platform = ManipulatorEmbodiment.name
+
     def __init__(self, model: Any, env: Any, scale: float = 6.67, fine: bool = False, *,
                  no_regrip: bool = False, select: str = "furthest", auto_place: float = 0.0,
                  auto_grip: bool = False) -> None:

@@ -77,6 +77,7 @@ from numpy.typing import NDArray
 
 from agents.per_block import BlockView, covering_blocks, target_free
 from agents.views import OneEnvVecEnv
+from alice_gym.bodies.manipulator.embodiment import ManipulatorEmbodiment
 from alice_gym.core.errors import ConfigurationError
 from alice_gym.core.validate import check_in_range
 
@@ -92,6 +93,8 @@ PARK_CLEARANCE = 0.01
 #: spacing (m) of the candidate parking spots on the table
 PARK_GRID = 0.01
 _CENTER = 0.25
+#: the platform the view acts on
+VIEW_PLATFORM = ManipulatorEmbodiment.name
 
 
 @dataclass(frozen=True)
@@ -138,7 +141,7 @@ def command_block_spaces(n: int) -> tuple[spaces.Dict, spaces.Box]:
 def _check_view_env(env: Any) -> Any:
     """The unwrapped manipulator environment at command level, or a ConfigurationError."""
     u = env.unwrapped
-    if getattr(getattr(u, "embodiment", None), "name", None) != "manipulator" or \
+    if getattr(getattr(u, "embodiment", None), "name", None) != VIEW_PLATFORM or \
             getattr(u, "command_layer", None) is None:
         raise ConfigurationError("the per-block command view needs Jabberwocky-Manipulator-v0 "
                                  "with control='commands'", argument="env")
@@ -321,6 +324,9 @@ class PerBlockCommandPolicy:
         scale: the position scale the model was trained with.
         dead_zone: the dead zone it was trained with.
     """
+
+    #: the platform this view acts on
+    platform = VIEW_PLATFORM
 
     def __init__(self, model: Any, env: Any, scale: float = DEFAULT_SCALE,
                  dead_zone: float = DEFAULT_DEAD_ZONE) -> None:

@@ -37,6 +37,7 @@ from gymnasium import spaces
 from numpy.typing import NDArray
 
 from agents.views import OneEnvVecEnv
+from alice_gym.bodies.robots.embodiment import RobotsEmbodiment
 from alice_gym.core.validate import check_in_range
 
 __all__ = ["PerRobotOptions", "PerRobotVecEnv", "PerRobotPolicy", "split_observation", "robot_spaces"]
@@ -164,6 +165,9 @@ class PerRobotPolicy:
     ``predict(obs)`` takes the environment's observation and returns the
     ``(2N,)`` action, like an SB3 model's ``predict``.
     """
+
+    #: the platform this view acts on
+    platform = RobotsEmbodiment.name
 
     def __init__(self, model: Any, n: int = 3, scale: float = 1.0) -> None:
         self.model = model

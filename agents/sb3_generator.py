@@ -171,6 +171,14 @@ def load_model(path: str | Path, algo: str | None = None) -> Any:
                                  f"{reason[:160]})", path=p) from exc
 
 
+def _require_platform(view: Any, what: str, platform: str, path: Path) -> None:
+    """``platform`` (the environment's) must be the one the ``what`` view acts on
+    (its ``platform``)."""
+    if platform != view.platform:
+        raise ConfigurationError(f"the {what} model {str(path)!r} acts on the {view.platform} "
+                                 f"platform, not {platform!r}", argument="path")
+
+
 def _require_view(model: Any, path: Path, view_space: Any, what: str, n: int) -> None:
     """The model's observation must be the per-robot / per-block view's for ``n`` objects."""
     if model.observation_space["observation"].shape != view_space["observation"].shape:
@@ -205,17 +213,13 @@ def model_policy(model: Any, path: Path, env: Any, config: dict[str, Any]) -> An
     if config.get("per_robot"):
         from agents.per_robot import PerRobotPolicy, robot_spaces
 
-        if platform != "robots":
-            raise ConfigurationError(f"the per-robot model {str(path)!r} acts on the robots "
-                                     f"platform, not {platform!r}", argument="path")
+        _require_platform(PerRobotPolicy, "per-robot", platform, path)
         _require_view(model, path, robot_spaces(n)[0], "robots", n)
         return PerRobotPolicy(model, n, config_number(config, "per_robot_scale", 1.0, path))
     if config.get("per_block"):
         from agents.per_block import PerBlockPolicy, block_spaces
 
-        if platform != "manipulator":
-            raise ConfigurationError(f"the per-block model {str(path)!r} acts on the manipulator "
-                                     f"platform, not {platform!r}", argument="path")
+        _require_platform(PerBlockPolicy, "per-block", platform, path)
         kwargs = config.get("per_block_kwargs") or {}
         if not isinstance(kwargs, dict):
             raise ConfigurationError(f"bad per_block_kwargs: must be an object, got {kwargs!r:.60}",
@@ -234,9 +238,7 @@ def model_policy(model: Any, path: Path, env: Any, config: dict[str, Any]) -> An
             command_block_spaces,
         )
 
-        if platform != "manipulator":
-            raise ConfigurationError(f"the per-block command model {str(path)!r} acts on the "
-                                     f"manipulator platform, not {platform!r}", argument="path")
+        _require_platform(PerBlockCommandPolicy, "per-block command", platform, path)
         kwargs = config.get("per_block_commands_kwargs") or {}
         if not isinstance(kwargs, dict):
             raise ConfigurationError("bad per_block_commands_kwargs: must be an object, got "
