@@ -571,7 +571,7 @@ class _Loop:
         self.max_steps = max_steps
         frame = cfg.effect_frame
         if frame == "auto":
-            frame = str(getattr(base.embodiment, "effect_frame", "world"))
+            frame = base.embodiment.effect_frame
         self.effect_frame = frame
         builder = cfg.key_builder if cfg.key_builder is not None else default_key_builder(base)
         self.keys = EffectKey(builder, frame)

@@ -70,6 +70,11 @@ class ImitatorBody(Protocol):
         ...
 
     @property
+    def effect_frame(self) -> str:
+        """The frame of its effect keys when the loop's ``effect_frame`` is ``"auto"``."""
+        ...
+
+    @property
     def blocked_move_policy(self) -> str:
         """How this body gets a block past others (the solver's ``on_blocked``)."""
         ...

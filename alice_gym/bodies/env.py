@@ -117,13 +117,17 @@ class JabberwockyEnv(StateEnv):
     (:class:`~alice_gym.bodies.variant_env.VariantEnv`) and the snapshots
     (:class:`~alice_gym.bodies.state.StateEnv`); this class adds construction, the
     Gymnasium loop (``reset``, ``step``), observations and rendering.  A platform's class
-    names its ``command_layer_class`` and ``renderer_class``.
+    names its ``embodiment_class``, ``controls``, ``command_layer_class`` and ``renderer_class``.
     """
 
     metadata: dict[str, Any] = {"render_modes": ["rgb_array", "human"], "render_fps": 25}
     observation_space: spaces.Dict  # type: ignore[assignment]
     action_space: spaces.Box  # type: ignore[assignment]
     embodiment: Any
+    #: the body's :class:`~alice_gym.bodies.embodiment.Embodiment` subclass
+    embodiment_class: type[Embodiment]
+    #: the control levels ``control=`` accepts, the default low-level mode first
+    controls: tuple[str, ...]
     #: the constructor's keyword arguments (pickling rebuilds the environment from them)
     _init_kwargs: dict[str, Any]
     #: the body's command layer at ``control="commands"`` (:mod:`alice_gym.bodies.commands`)
