@@ -65,17 +65,20 @@ import csv
 import datetime
 import io
 import json
+import multiprocessing as mp
 import os
 import shlex
 import sys
 import time
 from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from matplotlib.figure import Figure
 from numpy.typing import NDArray
 
 import alice_gym  # noqa: F401  (registers the environment ids)
@@ -243,8 +246,6 @@ def _plain(value: Any) -> Any:
 # --------------------------------------------------------------------------- backends
 def run_local(tasks: list[Task], workers: int) -> list[list[dict[str, Any]]]:
     """A spawn-started process pool over the local cores."""
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
 
     with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
         return list(pool.map(run_task, tasks))
@@ -608,14 +609,9 @@ def _label(spec: str, gen: str, hist: bool, specs: int) -> str:
 
 def plot_growth(rows: list[dict[str, Any]], path: Path) -> None:
     """Library size against exposure, one panel per platform and level, mean over seeds."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     panels = _panels(rows)
-    fig, axes = plt.subplots(1, max(1, len(panels)), figsize=(5.5 * max(1, len(panels)), 4),
-                             squeeze=False)
+    fig = Figure(figsize=(5.5 * max(1, len(panels)), 4))
+    axes = fig.subplots(1, max(1, len(panels)), squeeze=False)
     groups = _groups(rows)
     specs = len({k[4] for k in groups})
     for ax, panel in zip(axes[0], panels):
@@ -635,14 +631,10 @@ def plot_growth(rows: list[dict[str, Any]], path: Path) -> None:
 def plot_learning(rows: list[dict[str, Any]], path: Path) -> None:
     """Success rate (top) and mean metric (bottom) against exposure, one column per platform
     and level, one line per mechanism and history setting: mean over seeds, min-max band."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     panels = _panels(rows)
     cols = max(1, len(panels))
-    fig, axes = plt.subplots(2, cols, figsize=(5.0 * cols, 7), squeeze=False, sharex="col")
+    fig = Figure(figsize=(5.0 * cols, 7))
+    axes = fig.subplots(2, cols, squeeze=False, sharex="col")
     groups = _groups(rows)
     specs = len({k[4] for k in groups})
     for c, panel in enumerate(panels):

@@ -40,6 +40,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from matplotlib.figure import Figure
 from numpy.typing import NDArray
 
 from agents import CliParser, cli_main
@@ -49,7 +50,7 @@ from alice_gym.core.io import atomic_write, atomic_write_text, check_out
 __all__ = ["SeedCurve", "GroupCurves", "first_index", "read_group", "add_runs", "plot_group", "summary_rows",
            "write_all", "main"]
 
-#: the success rate whose first crossing the summary reports (the issue's aim)
+#: the success rate whose first crossing the summary reports (the aim a learned mechanism is held to)
 AIM = 0.95
 _GROUP_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 _SEED_FILE = re.compile(r"^seed-(\d+)\.csv$")
@@ -188,17 +189,13 @@ def add_runs(group: str, runs: list[Path], into: Path) -> list[int]:
 
 def plot_group(group: GroupCurves, path: Path) -> None:
     """``path`` (a PNG): success against learner steps, environment steps and ``sim_steps``."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     success = group.at_common("success")
     mean, std = success.mean(axis=0), success.std(axis=0)
     panels = (("timesteps", "learner steps (the view's steps)"),
               ("env_steps", "environment steps"),
               ("sim_steps", "physics control steps (sim_steps)"))
-    fig, axes = plt.subplots(1, 3, figsize=(14, 3.8), sharey=True)
+    fig = Figure(figsize=(14, 3.8))
+    axes = fig.subplots(1, 3, sharey=True)
     for ax, (field, label) in zip(axes, panels):
         xs = group.at_common(field)
         for seed, x, y in zip(group.seeds, xs, success):
@@ -214,7 +211,6 @@ def plot_group(group: GroupCurves, path: Path) -> None:
     fig.suptitle(f"{group.name}: {len(group.seeds)} training seeds", fontsize=9)
     fig.tight_layout()
     atomic_write(path, lambda fh: fig.savefig(fh, format="png", dpi=100))
-    plt.close(fig)
 
 
 def summary_rows(group: GroupCurves) -> list[str]:

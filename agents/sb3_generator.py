@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from gymnasium import spaces
 from numpy.typing import NDArray
 
 from alice_gym.alice import generators
@@ -194,7 +195,6 @@ def model_policy(model: Any, path: Path, env: Any, config: dict[str, Any]) -> An
     Raises:
         ConfigurationError: when the model's spaces do not fit the environment's.
     """
-    from gymnasium import spaces
 
     if not isinstance(getattr(model, "observation_space", None), spaces.Dict):
         raise ConfigurationError(f"the model {str(path)!r} does not take goal-conditioned "

@@ -66,6 +66,8 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from matplotlib.figure import Figure
+from tqdm import tqdm
 
 import alice_gym  # noqa: F401  (registers the environment ids)
 from agents import SEED_MAX, CliParser, cli_main
@@ -248,7 +250,6 @@ def make_callbacks(model_env_steps: int, args: argparse.Namespace, eval_env: gym
     ``model_env_steps`` steps are reached in all.
     """
     from stable_baselines3.common.callbacks import BaseCallback, CallbackList
-    from tqdm import tqdm
 
     def hidden() -> int:
         return int(unseen()) if unseen is not None else 0
@@ -335,11 +336,6 @@ def _save_model(model: Any, path: Path) -> None:
 
 def plot_learning_curve(out: Path, title: str) -> None:
     """``learning_curve.png`` from ``eval.csv`` (matplotlib, Agg backend)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     with open(out / "eval.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
     if not rows:
@@ -347,7 +343,8 @@ def plot_learning_curve(out: Path, title: str) -> None:
     steps = [int(r["timesteps"]) for r in rows]
     if all(r.get("env_steps") not in (None, "") for r in rows):  # older eval.csv files lack it
         steps = [int(r["env_steps"]) for r in rows]  # a view's step may take several
-    fig, (ax1, ax2, ax3) = plt.subplots(1, 3, figsize=(14, 3.8))
+    fig = Figure(figsize=(14, 3.8))
+    ax1, ax2, ax3 = fig.subplots(1, 3)
     ax1.plot(steps, [float(r["success_rate"]) for r in rows], "o-", label="all random starts")
     ax1.plot(steps, [float(r["success_rate_feasible"]) for r in rows], "s--", label="feasible starts")
     ax1.set(xlabel="environment steps", ylabel="success rate", ylim=(-0.02, 1.02))
@@ -361,7 +358,6 @@ def plot_learning_curve(out: Path, title: str) -> None:
     fig.suptitle(title, fontsize=9)
     fig.tight_layout()
     fig.savefig(out / "learning_curve.png", dpi=110)
-    plt.close(fig)
 
 
 # --------------------------------------------------------------------------- main

@@ -55,11 +55,12 @@ import gymnasium as gym
 import yaml
 
 import alice_gym  # noqa: F401  (registers the environment ids)
-from agents.per_block import PerBlockOptions
-from agents.per_block_commands import PerBlockCommandOptions
-from agents.per_robot import PerRobotOptions
+from agents.per_block import PerBlockOptions, PerBlockPolicy
+from agents.per_block_commands import PerBlockCommandOptions, PerBlockCommandPolicy
+from agents.per_robot import PerRobotOptions, PerRobotPolicy
 from agents.removed import removed_option
 from agents.sb3_generator import ALGOS, OFF_POLICY, algorithm_class
+from alice_gym.bodies.registration import PLATFORM_ENV_IDS
 from alice_gym.core.errors import ConfigurationError, choices_text
 from alice_gym.core.io import parse_json_object
 
@@ -360,10 +361,11 @@ ZOO_CLASSES = {"env_wrapper": ("agents.zoo.FeasibleStarts",),
 VIEW_OPTIONS: dict[str, Any] = {"agents.zoo.PerRobotView": PerRobotOptions,
                                 "agents.zoo.PerBlockView": PerBlockOptions,
                                 "agents.zoo.PerBlockCommandView": PerBlockCommandOptions}
-#: the environment each view applies to
-VIEW_ENVS = {"agents.zoo.PerRobotView": "Jabberwocky-Robots-v0",
-             "agents.zoo.PerBlockView": "Jabberwocky-Manipulator-v0",
-             "agents.zoo.PerBlockCommandView": "Jabberwocky-Manipulator-v0"}
+#: the environment each view applies to (its policy's platform, in the table of bodies)
+VIEW_ENVS = {view: PLATFORM_ENV_IDS[policy.platform]
+             for view, policy in (("agents.zoo.PerRobotView", PerRobotPolicy),
+                                  ("agents.zoo.PerBlockView", PerBlockPolicy),
+                                  ("agents.zoo.PerBlockCommandView", PerBlockCommandPolicy))}
 
 
 def _zoo_specs(value: Any, key: str) -> list[tuple[str, dict[str, Any]]]:

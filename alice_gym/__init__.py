@@ -37,7 +37,6 @@ _SUBMODULES = {
     "subgoals": "alice_gym.core.subgoals",
     "solver": "alice_gym.core.solver",
     "alice": "alice_gym.alice",
-    "envs": "alice_gym.bodies",
 }
 
 __all__ = sorted(list(_LAZY) + list(_SUBMODULES))

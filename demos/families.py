@@ -22,6 +22,8 @@ import sys
 import time
 from pathlib import Path
 
+from tqdm import tqdm
+
 from alice_gym.cli.common import Source
 from alice_gym.core import scenarios
 from alice_gym.core.errors import AliceGymError
@@ -38,7 +40,6 @@ def families_section(out: Path, platforms: list[str], *, prefix: str = "families
     ``prefix`` is ``out`` relative to the page (for the image links);
     ``platforms`` may be empty (figures only).
     """
-    from tqdm import tqdm
 
     t0 = time.perf_counter()
     lines = ["## Task families", "",

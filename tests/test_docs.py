@@ -51,14 +51,15 @@ def sentences(paragraph: str) -> list[str]:
 
 
 def shipped_files() -> list[Path]:
-    """Text files that ship or that the project writes for its users."""
+    """Text files that ship, that the project writes for its users, or that it keeps (tests,
+    notes, scripts): every one a user can read."""
     files = [README]
     files += [p for p in (ROOT / "agents").rglob("*") if p.suffix in {".md", ".yml", ".yaml"}]
     files += list((ROOT / "agents" / "trained").glob("*/*.json"))
-    for folder in ("alice_gym", "demos"):
+    for folder in ("alice_gym", "demos", "benchmarks", "docs", "tests"):
         files += [p for p in (ROOT / folder).rglob("*")
                   if p.is_file() and p.suffix in SHIPPED_TEXT and "__pycache__" not in p.parts]
-    return sorted(set(files))
+    return sorted(set(files) - {Path(__file__).resolve()})
 
 
 def test_sentence_splitting_skips_code_and_tables():

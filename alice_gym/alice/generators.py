@@ -39,7 +39,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from dataclasses import replace as _replace
 from importlib.metadata import entry_points
 from typing import Any, Protocol, runtime_checkable
@@ -51,7 +51,7 @@ from alice_gym.alice.protocol import ImitationEnv, ImitatorBody
 from alice_gym.core.errors import ConfigurationError, WorkspaceError, choices_text
 from alice_gym.core.motion import BLOCKED_POLICIES
 from alice_gym.core.solver import SOLVE_ORDERS, solve
-from alice_gym.core.validate import check_fraction
+from alice_gym.core.validate import check_fraction, positive_int, resolve_options
 
 __all__ = [
     "GeneratingMechanism",
@@ -106,14 +106,7 @@ class Situation:
     warm_start: NDArray[np.float32] | None = None
 
     def __post_init__(self) -> None:
-        if isinstance(self.max_steps, bool) or not isinstance(self.max_steps, (int, np.integer)):
-            raise ConfigurationError(
-                f"must be an integer >= 1, got {self.max_steps!r}", argument="max_steps"
-            )
-        if self.max_steps < 1:
-            raise ConfigurationError(
-                f"must be an integer >= 1, got {self.max_steps!r}", argument="max_steps"
-            )
+        positive_int(self.max_steps, "max_steps")
         if not isinstance(self.rng, np.random.Generator):
             raise ConfigurationError("must be a numpy.random.Generator", argument="rng")
         self.targets = np.asarray(self.targets, dtype=np.float64)
@@ -319,7 +312,6 @@ class SearchOptions:
                                      argument="retries")
 
 
-_SEARCH_FIELDS = tuple(f.name for f in fields(SearchOptions))
 
 
 class RandomSearchMechanism:
@@ -350,17 +342,9 @@ class RandomSearchMechanism:
 
     name = "random_search"
 
-    def __init__(self, options: SearchOptions | None = None, **overrides: Any) -> None:
-        for key in overrides:
-            if key not in _SEARCH_FIELDS:
-                raise TypeError(
-                    f"RandomSearchMechanism.__init__() got an unexpected keyword argument {key!r}"
-                )
-        if options is None:
-            options = SearchOptions(**overrides)
-        elif overrides:
-            options = _replace(options, **overrides)
-        self.options = options
+    def __init__(self, *, options: SearchOptions | None = None, **overrides: Any) -> None:
+        self.options = resolve_options("RandomSearchMechanism.__init__", SearchOptions, options,
+                                       overrides)
 
     def _expand(self, params: NDArray[np.float64], length: int) -> NDArray[np.float64]:
         hold = math.ceil(length / params.shape[0])

@@ -61,6 +61,7 @@ from typing import Any, cast
 import gymnasium as gym
 import numpy as np
 from numpy.typing import NDArray
+from tqdm.auto import tqdm
 
 import alice_gym  # noqa: F401  (registers the environment ids that run() accepts)
 from alice_gym.alice.generators import (
@@ -866,7 +867,6 @@ def run(
     record = Record(library=loop.library, config=loop.config())
     bar = None
     if cfg.progress:
-        from tqdm.auto import tqdm
 
         bar = tqdm(total=cfg.exposures, desc=f"ALICE {record.config['generator']}",
                    unit="exposure")  # fmt: skip

@@ -12,6 +12,8 @@ import importlib
 from dataclasses import dataclass
 from typing import Any
 
+import gymnasium as gym
+
 __all__ = ["Body", "BODIES", "ENV_IDS", "PLATFORMS", "PLATFORM_ENV_IDS", "load", "env_class",
            "register_envs"]
 
@@ -59,7 +61,6 @@ def env_class(platform: str) -> Any:
 
 def register_envs() -> None:
     """Register every id (idempotent); the environments enforce their own time limit."""
-    import gymnasium as gym
 
     for env_id, entry_point in ENV_IDS.items():
         if env_id not in gym.registry:

@@ -34,9 +34,9 @@ from alice_gym.alice.loop import run
 from alice_gym.alice.plots import load_run, plot_growth
 from alice_gym.bodies.registration import PLATFORM_ENV_IDS
 from alice_gym.bodies.variants import VARIANTS
-from alice_gym.cli.common import check_out, check_path_argument, resolve_source
+from alice_gym.cli.common import check_path_argument, resolve_source
 from alice_gym.core.errors import ConfigurationError
-from alice_gym.core.io import atomic_write_text, parse_json_object, staged_output_dir
+from alice_gym.core.io import atomic_write_text, check_out, parse_json_object, staged_output_dir
 from alice_gym.core.numeric import float_option, int_option
 from alice_gym.core.subgoals import GRANULARITIES
 from alice_gym.core.viz import figure_suffixes

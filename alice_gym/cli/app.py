@@ -34,18 +34,17 @@ from alice_gym.cli import dataset as dataset_command
 from alice_gym.cli import evaluate as evaluate_command
 from alice_gym.cli import imitate as imitate_command
 from alice_gym.cli import infer as infer_command
-from alice_gym.cli.common import Source, check_out, check_path_argument, resolve_source
+from alice_gym.cli.common import resolve_source
 from alice_gym.cli.scenarios import print_families
 from alice_gym.core.errors import AliceGymError, InputError
-from alice_gym.core.io import staged_output_dir
+from alice_gym.core.io import check_out, staged_output_dir
 from alice_gym.core.motion import BLOCKED_POLICIES
 from alice_gym.core.numeric import float_option
 from alice_gym.core.reproduce import check_core_figures, write_core_figures
 from alice_gym.core.solver import SOLVE_ORDERS, solve
 from alice_gym.core.subgoals import GRANULARITIES, extract_subgoals
 
-__all__ = ["main", "build_parser", "resolve_source", "Source", "check_out", "check_path_argument",
-           "error_message"]
+__all__ = ["main", "build_parser", "error_message"]
 
 _Handler = Callable[[argparse.Namespace], int]
 

@@ -10,9 +10,8 @@ import numpy as np
 from alice_gym.core import scenarios
 from alice_gym.core.demonstration import Demonstration, read_start_csv
 from alice_gym.core.errors import ConfigurationError, InputError, choices_text
-from alice_gym.core.io import check_out
 
-__all__ = ["Source", "check_out", "check_path_argument", "resolve_source"]
+__all__ = ["Source", "check_path_argument", "resolve_source"]
 
 
 class Source:

@@ -22,9 +22,8 @@ import argparse
 from typing import Any
 
 from alice_gym.bodies.registration import PLATFORM_ENV_IDS
-from alice_gym.cli.common import check_out
 from alice_gym.core.errors import ConfigurationError, InputError
-from alice_gym.core.io import parse_json_object
+from alice_gym.core.io import check_out, parse_json_object
 from alice_gym.core.numeric import int_option
 from alice_gym.core.subgoals import GRANULARITIES
 from alice_gym.suite.datasets import create_dataset, load_dataset

@@ -20,9 +20,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from alice_gym.cli.common import check_out
 from alice_gym.core.errors import ConfigurationError, InputError
-from alice_gym.core.io import atomic_write_text, parse_json_object
+from alice_gym.core.io import atomic_write_text, check_out, parse_json_object
 from alice_gym.core.numeric import int_option
 from alice_gym.core.subgoals import GRANULARITIES
 from alice_gym.suite.evaluation import MAX_EPISODES, MAX_SEED, evaluate, resolve_env_id

@@ -8,9 +8,9 @@ from typing import Any
 import numpy as np
 
 from alice_gym.bodies.registration import PLATFORMS
-from alice_gym.cli.common import check_out, check_path_argument, resolve_source
+from alice_gym.cli.common import check_path_argument, resolve_source
 from alice_gym.core.errors import ConfigurationError
-from alice_gym.core.io import parse_json_object
+from alice_gym.core.io import check_out, parse_json_object
 from alice_gym.core.motion import BLOCKED_POLICIES
 from alice_gym.core.solver import SOLVE_ORDERS
 from alice_gym.core.subgoals import GRANULARITIES

@@ -22,12 +22,12 @@ import json
 from pathlib import Path
 from typing import Any
 
-from alice_gym.cli.common import check_out, check_path_argument
+from alice_gym.cli.common import check_path_argument
 from alice_gym.core import scenarios
 from alice_gym.core.demonstration import Demonstration
 from alice_gym.core.errors import ConfigurationError, InputError
 from alice_gym.core.inference import infer_metrics
-from alice_gym.core.io import atomic_write_text
+from alice_gym.core.io import atomic_write_text, check_out
 from alice_gym.core.numeric import float_option
 from alice_gym.core.subgoals import GRANULARITIES
 

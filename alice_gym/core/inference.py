@@ -91,6 +91,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.stats import chi2 as chi2_dist
 
 from alice_gym.core import subgoals as sg
 from alice_gym.core.angles import angle_diff
@@ -697,7 +698,6 @@ def _aspect_marginals(keys: Sequence[str], post: FloatArray) -> dict[str, float]
 
 def _object_result(ev: _Evidence, o: int, opts: _Options) -> _ObjectResult:
     """Score table, fit, ambiguity and aspect marginals of object ``o`` over all steps."""
-    from scipy.stats import chi2 as chi2_dist
 
     res, names, k_demos = ev.residuals, ev.names, ev.k_demos
     inf_steps = tuple(int(k) for k in np.nonzero(ev.moves[:, o])[0])

@@ -73,7 +73,7 @@ def write_core_figures(
 
     Args:
         source: an object with ``name``, ``demonstration``, ``start`` and
-            ``workspace`` (:class:`alice_gym.cli.common.Source`).
+            ``workspace`` (such as the command line's ``Source``).
         out: output directory (created).
         metrics: metric spec strings.
         granularity: sub-goal granularity preset.

@@ -29,6 +29,7 @@ from pathlib import Path
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.axes import Axes  # noqa: E402
+from matplotlib.backend_bases import FigureCanvasBase  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.patches import Circle, Polygon  # noqa: E402
 from numpy.typing import ArrayLike, NDArray  # noqa: E402
@@ -294,8 +295,6 @@ def figure_suffixes() -> tuple[str, ...]:
     Pass them as ``suffixes=`` to :func:`alice_gym.core.io.check_output_path` to
     check a figure's ``--out`` before any work is done.
     """
-    from matplotlib.backend_bases import FigureCanvasBase
-
     return tuple(sorted("." + s for s in FigureCanvasBase.get_supported_filetypes()))
 
 

@@ -72,6 +72,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from tqdm.auto import tqdm
 
 from alice_gym import __version__
 from alice_gym.alice.generators import MechanismPolicy, from_spec
@@ -521,7 +522,6 @@ def _collect(env: Any, mechanisms: list[Any], names: list[str], episodes: int, s
              attempts: int, progress: bool) -> list[dict[str, Any]]:
     bar = None
     if progress:
-        from tqdm.auto import tqdm
 
         bar = tqdm(total=episodes * len(mechanisms), desc="dataset", unit="episode")
     collected = []

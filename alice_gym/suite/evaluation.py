@@ -64,7 +64,9 @@ from dataclasses import dataclass, field
 from os import PathLike
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
+from tqdm.auto import tqdm
 
 from alice_gym.alice import generators
 from alice_gym.alice.generators import GeneratingMechanism, Situation, from_spec
@@ -618,7 +620,6 @@ def evaluate_env(agent: Any, env: Any, *, episodes: int = 10, seed: int = 0,
                   for k in range(len(u.subgoals))] if resolved.kind == "mechanism" else []
     bar = None
     if progress:
-        from tqdm.auto import tqdm
 
         bar = tqdm(total=episodes, desc=f"evaluate {resolved.name}", unit="episode")
     t0 = time.perf_counter()
@@ -653,7 +654,6 @@ def resolve_env_id(env_id: str) -> str:
     Raises:
         ConfigurationError: neither (the message lists the alice-gym ids and platforms).
     """
-    import gymnasium as gym
 
     by_platform = {p: PLATFORM_ENV_IDS[p] for p in PLATFORMS}
     if isinstance(env_id, str) and env_id in by_platform:
@@ -668,7 +668,6 @@ def make_evaluation_env(env_id: str, *, scenario: Any = None, variant: str | Non
                         **env_kwargs: Any) -> Any:
     """``gym.make(env_id, **env_kwargs)`` with ``scenario`` and ``variant`` passed only when
     given; a constructor's TypeError (an unknown keyword) becomes a ConfigurationError."""
-    import gymnasium as gym
 
     kwargs = dict(env_kwargs)
     if scenario is not None:

@@ -38,7 +38,8 @@ __all__ = ["SUITE_NAME", "SUITE_VERSION", "SUITE_ENV_IDS", "SuiteEntry", "canoni
 SUITE_NAME = "alice-gym suite"
 #: Its version: a change to the grid's definition is a new version.
 SUITE_VERSION = 1
-#: The embodiments of the grid, as environment ids.
+#: The embodiments of the grid, as environment ids: written out, not derived from the table of
+#: bodies, because they define version 1 (a new body enters the grid with a new version).
 SUITE_ENV_IDS = ("Jabberwocky-Manipulator-v0", "Jabberwocky-Robots-v0")
 
 

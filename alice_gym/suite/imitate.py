@@ -29,8 +29,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import imageio.v2 as imageio
 import numpy as np
 from numpy.typing import NDArray
+from tqdm import tqdm
 
 from alice_gym.alice.generators import MechanismPolicy, from_spec
 from alice_gym.bodies.registration import PLATFORMS, env_class
@@ -118,7 +120,6 @@ def _capture(objects: tuple[str, ...], times: NDArray[np.float64], poses: NDArra
 def _write_video(frames: list[NDArray[np.uint8]], out: Path, fps: int) -> Path | None:
     if not frames:
         return None
-    import imageio.v2 as imageio
 
     path = out / "video.mp4"
     try:
@@ -381,7 +382,6 @@ def imitate_all(run: str, scenario: Any, platforms: list[str], folder: Path, *,
     Writes one video per run and platform (the first spec's) and returns
     Markdown lines for the index.
     """
-    from tqdm import tqdm
 
     lines: list[str] = []
     for platform in platforms:

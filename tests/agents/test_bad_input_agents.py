@@ -4,7 +4,7 @@ Each table row is a hostile argument list; the test runs the command's ``main`` 
 process and checks the exit status, that stderr holds exactly one line naming the
 argument (or file) at fault, that no output file or folder was created and that
 no RuntimeWarning was raised on the way.  The output-path test runs every command
-that takes ``--out`` over the path cases of the issue (a directory where a file is
+that takes ``--out`` over the bad path cases (a directory where a file is
 expected and the reverse, a parent that is a file, an empty string, an unwritable
 location, a FIFO, a device); ``--out`` is checked before anything else.
 """

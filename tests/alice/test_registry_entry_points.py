@@ -85,12 +85,16 @@ def test_search_options_are_the_mechanisms_keywords():
     opts = generators.SearchOptions(population=8, elites=2)
     with pytest.raises(dataclasses.FrozenInstanceError):
         opts.population = 9  # type: ignore[misc]
-    mech = generators.RandomSearchMechanism(opts, iterations=2)
+    mech = generators.RandomSearchMechanism(options=opts, iterations=2)
     assert mech.options == generators.SearchOptions(population=8, elites=2, iterations=2)
     assert generators.RandomSearchMechanism(population=8, elites=2).options == opts
     assert isinstance(mech.options.init_std, float)
     with pytest.raises(ConfigurationError, match="retries"):
         generators.RandomSearchMechanism(retries=11)
+    with pytest.raises(TypeError):  # the old first positional argument (knots) is not options
+        generators.RandomSearchMechanism(6)  # type: ignore[misc]
+    with pytest.raises(TypeError, match="options must be a SearchOptions"):
+        generators.RandomSearchMechanism(options=6)  # type: ignore[arg-type]
     with pytest.raises(ConfigurationError, match="smoothing"):
         generators.SearchOptions(smoothing=np.float64(2.0))
     with pytest.raises(ConfigurationError, match="bad arguments for generating mechanism "

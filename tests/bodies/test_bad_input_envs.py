@@ -1,6 +1,6 @@
 """Bad input to both environments (and their embodiments), through the public API.
 
-Issue 13: constructor numbers have documented ranges, ``set_state`` rejects
+Constructor numbers have documented ranges, ``set_state`` rejects
 anything but a snapshot of this environment, a non-finite action ends the
 episode the same way at every control level, a wrong-shape action names the
 expected shape, ``set_state`` of a good snapshot clears an old fault, and a

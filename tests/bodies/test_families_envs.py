@@ -1,4 +1,4 @@
-"""Every scenario family works on every embodiment and control level (issue 16).
+"""Every scenario family works on every embodiment and control level.
 
 For every family on its default seed (with few blocks, to keep this quick),
 the analytic generating mechanism achieves every sub-goal of the Demo variant

@@ -1,4 +1,4 @@
-"""``metrics="infer"`` in the environments and the ALICE loop (issue 17).
+"""``metrics="infer"`` in the environments and the ALICE loop.
 
 The inferred spec replaces "infer" wherever a spec is recorded: the
 environment's ``metric_spec``, the analytic recipe and the loop's run config.

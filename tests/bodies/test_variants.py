@@ -1,4 +1,4 @@
-"""The named test variants (``variant=``) of both environments (issue 16, Variants).
+"""The named test variants (``variant=``) of both environments.
 
 Both checkers pass for every variant at the default control level and at
 ``control="commands"``; the default is today's behaviour; draws are seeded,

@@ -1,6 +1,6 @@
 """Bad input to every ``alice-gym`` sub-command: exit 2, one line, nothing written.
 
-One table per sub-command (issue #13): usage errors, empty paths named as the
+One table per sub-command: usage errors, empty paths named as the
 argument they are, out-of-range and non-finite numbers, conflicting
 ``--env-kwargs`` / ``--generator-kwargs``.  Rows marked ``early`` must fail
 before any environment is built (``make_env`` is a tripwire there).  Plus the
@@ -201,7 +201,7 @@ def test_imitate_api_rejects_conflicting_env_kwargs(tmp_path, monkeypatch, kwarg
 
 
 def test_write_core_figures_checks_every_spec_first(tmp_path, monkeypatch):
-    from alice_gym.cli.app import resolve_source
+    from alice_gym.cli.common import resolve_source
     from alice_gym.core import scenarios
     from alice_gym.core.errors import MetricSpecError
     from alice_gym.core.reproduce import slug, write_core_figures

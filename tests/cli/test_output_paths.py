@@ -1,7 +1,7 @@
 """Every ``--out`` of ``alice-gym``: checked before any work, never replacing a FIFO or device.
 
 For each sub-command that writes (``solve``, ``plot``, ``imitate``, ``alice run``,
-``alice plot``) and each bad path (issue #13, section 1), the command exits 2
+``alice plot``) and each bad path, the command exits 2
 with one line naming ``--out``, creates nothing, and has not started its work:
 the first step of the work is replaced by a tripwire that fails the test.
 A symlink is written through; an error exit leaves no output folder.

@@ -2,7 +2,7 @@
 
 Table-driven, one table per loader (demonstration CSV, LIBERTY, start CSV,
 metric spec, workspace header) plus the wrong-type arguments of the public core
-functions (issue 13, sections 2, 3 and 5).
+functions.
 """
 
 from __future__ import annotations
@@ -562,7 +562,7 @@ def test_number_options_use_the_one_grammar() -> None:
 def _recipe_doc() -> dict[str, Any]:
     import json
 
-    from alice_gym.cli.app import resolve_source
+    from alice_gym.cli.common import resolve_source
     from alice_gym.core.solver import solve
 
     src = resolve_source("report-run1")

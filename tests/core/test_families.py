@@ -1,4 +1,4 @@
-"""Task families (issue 16): generated, seeded scenarios loadable by name or spec string."""
+"""Task families: generated, seeded scenarios loadable by name or spec string."""
 
 from __future__ import annotations
 

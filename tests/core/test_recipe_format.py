@@ -1,4 +1,4 @@
-"""Bad recipe files (issue 13, section 4): every one is a RecipeError naming the file.
+"""Bad recipe files: every one is a RecipeError naming the file.
 
 Table-driven bad inputs through :meth:`Recipe.from_json` (files and strings) and
 :meth:`Recipe.from_dict`, and Hypothesis fuzzing: for any bytes, and for

@@ -4,7 +4,7 @@
   suction cup.  World x, y equal the workspace x, y; the table top is at z = 0.
 
   Blocks and their suction welds are added programmatically by
-  alice_gym.embodiments.manipulator (one free body and one inactive weld per object).
+  alice_gym.bodies.manipulator.embodiment (one free body and one inactive weld per object).
 
   Kinematics (all hinge axes vertical):
     shoulder at (0.25, -0.12, 0.30), link 1 = 0.40 m, link 2 = 0.35 m,
