@@ -91,7 +91,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.stats import chi2 as chi2_dist
+from scipy.special import chdtrc
 
 from alice_gym.core import subgoals as sg
 from alice_gym.core.angles import angle_diff
@@ -712,7 +712,8 @@ def _object_result(ev: _Evidence, o: int, opts: _Options) -> _ObjectResult:
         math.sqrt(float(res.sq_ang[:, o, c].sum()) / count),
         float(res.chi[:, o, c].sum()) / k_demos, dof) for c in _ranking(ll))
     best_c = _choose(ll)
-    fit_ok = n_inf == 0 or float(chi2_dist.sf(rows[0].chi2, dof)) >= opts.fit_p_value
+    # chdtrc(dof, x) is the chi-square survival function, chi2.sf(x, dof)
+    fit_ok = n_inf == 0 or float(chdtrc(dof, rows[0].chi2)) >= opts.fit_p_value
     cred = _credible(names, post, opts.confidence)
     ambiguous = None
     if len(cred) > 1 or not fit_ok:
