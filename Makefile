@@ -8,6 +8,8 @@ EXTRAS      ?= rl,ray,datasets,dev
 PY          := $(VENV)/bin/python
 STAMP       := $(VENV)/.installed-$(EXTRAS)
 PYTEST_ARGS ?=
+# the default run spreads test files over both cores (pytest-xdist); PYTEST_WORKERS=0 runs in one process
+PYTEST_WORKERS ?= 2
 export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 
@@ -35,7 +37,7 @@ typecheck: $(STAMP)
 	$(PY) -m mypy
 
 test: lint typecheck
-	$(PY) -m pytest $(PYTEST_ARGS)
+	$(PY) -m pytest -n $(PYTEST_WORKERS) --dist loadfile $(PYTEST_ARGS)
 
 bench: $(STAMP)
 	$(PY) benchmarks/core.py
