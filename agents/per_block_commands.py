@@ -66,7 +66,6 @@ free-target preference matters where several blocks move in one sub-goal
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -79,7 +78,7 @@ from agents.per_block import BlockView, covering_blocks, target_free
 from agents.views import OneEnvVecEnv
 from alice_gym.bodies.manipulator.embodiment import ManipulatorEmbodiment
 from alice_gym.core.errors import ConfigurationError
-from alice_gym.core.validate import check_in_range
+from alice_gym.core.validate import check_in_range, options_from_mapping
 
 __all__ = ["PerBlockCommandOptions", "PerBlockCommandVecEnv", "PerBlockCommandPolicy", "command_block_spaces",
            "DEFAULT_SCALE", "DEFAULT_DEAD_ZONE", "PARK_CLEARANCE", "PARK_GRID"]
@@ -120,12 +119,7 @@ class PerBlockCommandOptions:
     @classmethod
     def from_mapping(cls, kwargs: Mapping[str, Any] | None) -> PerBlockCommandOptions:
         """Options from a mapping; an unknown key is an error naming the valid ones."""
-        valid = [f.name for f in dataclasses.fields(cls)]
-        unknown = sorted(str(k) for k in set(kwargs or {}) - set(valid))
-        if unknown:
-            raise ValueError(f"unknown per-block command option(s) "
-                             f"{', '.join(map(repr, unknown))}; valid: {', '.join(valid)}")
-        return cls(**dict(kwargs or {}))
+        return options_from_mapping(cls, kwargs, "per-block command")
 
 
 def command_block_spaces(n: int) -> tuple[spaces.Dict, spaces.Box]:

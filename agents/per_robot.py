@@ -27,7 +27,6 @@ robots cannot match orientation anyway).
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -38,7 +37,7 @@ from numpy.typing import NDArray
 
 from agents.views import OneEnvVecEnv
 from alice_gym.bodies.robots.embodiment import RobotsEmbodiment
-from alice_gym.core.validate import check_in_range
+from alice_gym.core.validate import check_in_range, options_from_mapping
 
 __all__ = ["PerRobotOptions", "PerRobotVecEnv", "PerRobotPolicy", "split_observation", "robot_spaces"]
 
@@ -64,12 +63,7 @@ class PerRobotOptions:
     @classmethod
     def from_mapping(cls, kwargs: Mapping[str, Any] | None) -> PerRobotOptions:
         """Options from a mapping; an unknown key is an error naming the valid ones."""
-        valid = [f.name for f in dataclasses.fields(cls)]
-        unknown = sorted(str(k) for k in set(kwargs or {}) - set(valid))
-        if unknown:
-            raise ValueError(f"unknown per-robot option(s) {', '.join(map(repr, unknown))}; "
-                             f"valid: {', '.join(valid)}")
-        return cls(**dict(kwargs or {}))
+        return options_from_mapping(cls, kwargs, "per-robot")
 
 
 def robot_spaces(n: int) -> tuple[spaces.Dict, spaces.Box]:

@@ -32,6 +32,7 @@ __all__ = [
     "check_true_false",
     "check_in_range",
     "check_one_of",
+    "options_from_mapping",
 ]
 
 _Options = TypeVar("_Options")
@@ -232,3 +233,14 @@ def check_one_of(name: str, value: Any, valid: tuple[str, ...]) -> str:
     if value not in valid:
         raise ValueError(f"{name} must be one of {', '.join(valid)}, got {value!r}")
     return str(value)
+
+
+def options_from_mapping(cls: type[_Options], kwargs: Mapping[str, Any] | None, what: str) -> _Options:
+    """The dataclass ``cls`` built from ``kwargs``; a key that is not one of its fields is
+    ``ValueError("unknown WHAT option(s) 'key'; valid: ...")``."""
+    valid = [f.name for f in dataclasses.fields(cls)]  # type: ignore[arg-type]
+    unknown = sorted(str(k) for k in set(kwargs or {}) - set(valid))
+    if unknown:
+        raise ValueError(f"unknown {what} option(s) {', '.join(map(repr, unknown))}; "
+                         f"valid: {', '.join(valid)}")
+    return cls(**dict(kwargs or {}))
