@@ -30,6 +30,7 @@ from typing import Any, NoReturn
 import numpy as np
 
 from alice_gym.cli import alice as alice_command
+from alice_gym.cli import benchmark as benchmark_command
 from alice_gym.cli import dataset as dataset_command
 from alice_gym.cli import evaluate as evaluate_command
 from alice_gym.cli import imitate as imitate_command
@@ -166,8 +167,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _register_extensions(sub: Any) -> None:
     """Sub-commands of the upper layers (environments, ALICE, datasets, inference)."""
-    for module in (imitate_command, alice_command, evaluate_command, dataset_command,
-                   infer_command):
+    for module in (imitate_command, alice_command, evaluate_command, benchmark_command,
+                   dataset_command, infer_command):
         module.register(sub)
 
 

@@ -1,0 +1,126 @@
+"""``alice-gym benchmark``: the leaderboard over a named grid of the suite.
+
+::
+
+    alice-gym benchmark --grid suite-v1 --mechanisms analytic,random,random_search,sb3 \\
+        [--episodes N] [--workers W] --out DIR [--families line-up,sort] [--bodies robots] \\
+        [--variants Demo,TestStart] [--controls commands] [--backend local|serial|ray] \\
+        [--address ADDR] [--list] [--quiet]
+
+Runs :func:`alice_gym.suite.leaderboard.run_leaderboard` (see its module for the
+grid, the seeds, the columns and the tables) and prints where the files are.
+``--list`` prints the selected cells with their seeds and episodes and exits.
+The same ``--out`` with the same options resumes a run; other options are an
+error.  Bad input prints one line ``alice-gym: error: ...`` and exits with
+status 2 before any work.
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from alice_gym.core.errors import ConfigurationError, InputError
+from alice_gym.core.io import check_out
+from alice_gym.core.numeric import int_option
+from alice_gym.suite.leaderboard import (
+    BACKENDS,
+    GRIDS,
+    LeaderboardOptions,
+    plan_jobs,
+    run_leaderboard,
+    select_cells,
+)
+
+__all__ = ["register"]
+
+#: API argument names -> this command's options, for error messages
+_OPTIONS = {"grid": "--grid", "mechanisms": "--mechanisms", "episodes": "--episodes",
+            "families": "--families", "bodies": "--bodies", "variants": "--variants",
+            "controls": "--controls", "backend": "--backend", "workers": "--workers",
+            "address": "--address", "out": "--out"}
+
+
+def _names(text: str | None, option: str) -> tuple[str, ...]:
+    """A comma-separated list option (None: empty); an empty item is an error."""
+    if text is None:
+        return ()
+    items = tuple(item.strip() for item in text.split(","))
+    if not all(items):
+        raise ConfigurationError(f"has an empty item in {text!r}", argument=option)
+    return items
+
+
+def _options(args: argparse.Namespace) -> LeaderboardOptions:
+    return LeaderboardOptions(
+        grid=args.grid, mechanisms=_names(args.mechanisms, "--mechanisms"),
+        episodes=args.episodes, families=_names(args.families, "--families"),
+        bodies=_names(args.bodies, "--bodies"), variants=_names(args.variants, "--variants"),
+        controls=_names(args.controls, "--controls"))
+
+
+def _list(options: LeaderboardOptions) -> int:
+    cells = select_cells(options)
+    print("family\tbody\tenv_id\tvariant\tcontrol\tmetrics\tseed\tepisodes")
+    for c in cells:
+        print(f"{c.family}\t{c.body}\t{c.env_id}\t{c.variant}\t{c.control}\t{c.metrics}\t"
+              f"{c.seed}\t{c.episodes}")
+    print(f"# {len(cells)} cells of {options.grid}, {sum(c.episodes for c in cells)} episodes "
+          "per mechanism")
+    return 0
+
+
+def _cmd_benchmark(args: argparse.Namespace) -> int:
+    try:
+        options = _options(args)
+        if args.workers is not None and args.backend == "serial":
+            raise ConfigurationError("does not go with --backend serial", argument="--workers")
+        if args.address is not None and args.backend != "ray":
+            raise ConfigurationError("needs --backend ray", argument="--address")
+        plan_jobs(options)  # every option checked before the run folder is touched
+        if args.list:
+            return _list(options)
+        if args.out is None:
+            raise ConfigurationError("is required (unless --list)", argument="--out")
+        out = check_out(args.out, kind="dir")
+        workers = 1 if args.workers is None else args.workers
+        rows = run_leaderboard(options, out, backend=args.backend, workers=workers,
+                               address=args.address, progress=not args.quiet)
+    except InputError as exc:
+        if exc.path is None and exc.argument in _OPTIONS:
+            raise ConfigurationError(exc.reason, argument=_OPTIONS[exc.argument]) from exc
+        raise
+    na = sum(r["status"] == "n/a" for r in rows)
+    print(f"wrote {out}: results.csv, results.json, leaderboard.md, leaderboard.png "
+          f"({len(rows)} rows, {na} n/a)")
+    return 0
+
+
+def register(sub: Any) -> None:
+    """Add the ``benchmark`` sub-command to the ``alice-gym`` parser."""
+    p = sub.add_parser("benchmark", help="the leaderboard: mechanisms over a grid of the suite "
+                                         "(CSV, JSON, Markdown tables, heat map; resumable)")
+    p.add_argument("--grid", choices=tuple(GRIDS), default="suite-v1",
+                   help="the named grid (default suite-v1)")
+    p.add_argument("--mechanisms", default="analytic,random,random_search,sb3", metavar="LIST",
+                   help="comma-separated mechanism specs; sb3 alone is each cell's shipped model "
+                        "(default analytic,random,random_search,sb3)")
+    p.add_argument("--episodes", type=int_option, default=None, metavar="N",
+                   help="episodes of every cell (default: 10 for Demo and TestStart, else 5)")
+    p.add_argument("--workers", type=int_option, default=None, metavar="W",
+                   help="worker processes (local) or CPUs of a local Ray (default 1)")
+    p.add_argument("--out", default=None, metavar="DIR",
+                   help="output folder (the same folder and options resume a run)")
+    p.add_argument("--families", default=None, metavar="LIST", help="keep these families")
+    p.add_argument("--bodies", default=None, metavar="LIST",
+                   help="keep these bodies (robots, manipulator)")
+    p.add_argument("--variants", default=None, metavar="LIST", help="keep these variants")
+    p.add_argument("--controls", default=None, metavar="LIST",
+                   help="keep these control levels (commands, low)")
+    p.add_argument("--backend", choices=BACKENDS, default="local",
+                   help="local process pool (default), serial, or a Ray cluster")
+    p.add_argument("--address", default=None, metavar="ADDR",
+                   help="Ray cluster address (--backend ray; default: start a local one)")
+    p.add_argument("--list", action="store_true", help="print the cells, seeds and episodes")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_benchmark)

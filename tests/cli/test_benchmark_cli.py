@@ -1,0 +1,76 @@
+"""``alice-gym benchmark``: a tiny leaderboard, ``--list``, and bad input (exit 2, one line)."""
+
+from __future__ import annotations
+
+import csv
+
+import pytest
+
+from alice_gym.cli.app import main
+from alice_gym.suite.leaderboard import COLUMNS
+
+TINY = ["benchmark", "--families", "debug", "--bodies", "robots", "--controls", "commands",
+        "--variants", "Demo,TestStart", "--episodes", "2", "--mechanisms", "analytic,random"]
+
+
+def test_benchmark_writes_the_leaderboard_of_a_tiny_grid(tmp_path, capsys):
+    out = tmp_path / "board"
+    assert main([*TINY, "--workers", "1", "--out", str(out), "--quiet"]) == 0
+    assert "4 rows, 0 n/a" in capsys.readouterr().out
+    with open(out / "results.csv", newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    assert tuple(rows[0]) == COLUMNS and len(rows) == 4
+    assert [(r["variant"], r["mechanism"]) for r in rows] == [
+        ("Demo", "analytic"), ("Demo", "random"), ("TestStart", "analytic"),
+        ("TestStart", "random")]
+    assert "| analytic | 1.00 [0.34, 1.00] |" in (out / "leaderboard.md").read_text()
+    assert (out / "leaderboard.png").is_file() and (out / "results.json").is_file()
+    # the same command again resumes: nothing is left to run, the same rows
+    assert main([*TINY, "--backend", "serial", "--out", str(out), "--quiet"]) == 0
+    with open(out / "results.csv", newline="") as handle:
+        assert list(csv.DictReader(handle)) == rows
+
+
+def test_list_prints_the_cells_with_their_seeds_and_episodes(capsys):
+    assert main(["benchmark", "--list", "--families", "debug,move-one", "--bodies", "robots"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].split("\t") == ["family", "body", "env_id", "variant", "control", "metrics",
+                                    "seed", "episodes"]
+    cells = [line.split("\t") for line in lines[1:-1]]
+    assert len(cells) == 13 and lines[-1].startswith("# 13 cells of suite-v1")
+    assert cells[0][:5] == ["debug", "robots", "Jabberwocky-Robots-v0", "Demo", "commands"]
+    assert cells[0][7] == "10" and cells[2][7] == "5" and cells[-1][4] == "low"
+    assert cells[-1][6] == cells[5][6]  # move-one Demo: the same seed at both levels
+
+
+@pytest.mark.parametrize(("extra", "text"), [
+    (["--families", "debug,nope"], "argument '--families': unknown family 'nope'; valid:"),
+    (["--mechanisms", "analytic,,random"], "argument '--mechanisms': has an empty item"),
+    (["--workers", "0"], "argument '--workers': must be an integer >= 1, got 0"),
+    (["--address", "127.0.0.1:6379"], "argument '--address': needs --backend ray"),
+    (["--variants", "TestAll"], "argument '--variants': unknown variant 'TestAll'"),
+])
+def test_bad_input_is_one_line_and_exit_2_before_any_work(tmp_path, capsys, extra, text):
+    out = tmp_path / "board"
+    argv = [*TINY, "--out", str(out), "--quiet"]
+    for i in range(0, len(extra), 2):  # replace an option of TINY, or add it
+        if extra[i] in argv:
+            argv[argv.index(extra[i]) + 1] = extra[i + 1]
+        else:
+            argv += extra[i:i + 2]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("alice-gym: error: ") and text in err
+    assert not out.exists()
+
+
+def test_resuming_with_other_options_names_the_option(tmp_path, capsys):
+    out = tmp_path / "board"
+    small = ["benchmark", "--families", "debug", "--bodies", "robots", "--variants", "Demo",
+             "--controls", "commands", "--mechanisms", "analytic", "--episodes", "2"]
+    assert main([*small, "--backend", "serial", "--out", str(out), "--quiet"]) == 0
+    capsys.readouterr()
+    small[small.index("--episodes") + 1] = "3"
+    assert main([*small, "--backend", "serial", "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "argument '--episodes': differs from the run in" in err and "episodes=2" in err
