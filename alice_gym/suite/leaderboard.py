@@ -23,7 +23,9 @@ cells, order and seeds on every machine; a change is a new grid name.
 the shipped model ``sb3:{platform}-{control}`` of the cell; where none is
 shipped or it does not fit the cell (``evaluate`` raises a
 :class:`~alice_gym.core.errors.ConfigurationError`, e.g. another number of
-objects), the row has status ``n/a`` and the reason.  Jobs run in this process
+objects), the row has status ``n/a`` and the reason.  Any other spec is passed
+to ``evaluate`` as it is: built once before the run where it names a file
+(:func:`check_builds`), and ``n/a`` on a cell it cannot act on.  Jobs run in this process
 (``serial``), in a spawn-started process pool (``local``) or on a Ray cluster
 (``ray``; Ray is imported only then).
 
@@ -108,7 +110,7 @@ from alice_gym.suite.evaluation import MAX_EPISODES, evaluate, wilson_interval
 from alice_gym.suite.grid import canonical_grid
 
 __all__ = ["Cell", "Job", "LeaderboardOptions", "GRIDS", "COLUMNS", "BACKENDS", "CONTROLS",
-           "DEFAULT_EPISODES", "SB3", "cell_seed", "grid_cells", "select_cells", "plan_jobs",
+           "DEFAULT_EPISODES", "SB3", "cell_seed", "check_builds", "grid_cells", "select_cells", "plan_jobs",
            "run_job", "run_leaderboard", "build_outputs", "markdown_tables", "OPEN_MARK"]
 
 #: ``format`` of the files this module writes (``run.json``, the job files, ``results.json``)
@@ -362,6 +364,22 @@ class Job:
         return f"{c.family}/{c.body}/{c.variant}/{c.control}/{self.mechanism}"
 
 
+def check_builds(mechanisms: Sequence[str]) -> None:
+    """Build every spec with a path (``sb3:MODEL.zip``) once, so that a missing or
+    corrupt model stops the run before any job (the bare :data:`SB3` is per cell).
+
+    Raises:
+        ConfigurationError: a spec that cannot be built (argument ``mechanisms``).
+    """
+    for spec in mechanisms:
+        if ":" in spec:
+            try:
+                generators.from_spec(spec)
+            except ConfigurationError as exc:
+                why = str(exc) if exc.path is not None else exc.reason
+                raise ConfigurationError(f"{spec!r}: {why}", argument="mechanisms") from exc
+
+
 def plan_jobs(options: LeaderboardOptions) -> list[Job]:
     """Every job of ``options``: the selected cells in grid order, each with every mechanism.
 
@@ -386,8 +404,10 @@ def _base_row(job: Job) -> dict[str, Any]:
 def run_job(job: Job) -> dict[str, Any]:
     """Evaluate one job (in whichever process runs it): its row of :data:`COLUMNS`.
 
-    A :data:`SB3` job whose shipped model is missing or does not fit the cell
-    gives an ``n/a`` row with the reason; any other error propagates.
+    A :data:`SB3` job whose shipped model is missing or does not fit the cell,
+    or a mechanism that cannot act on the cell's environment (its ``check``
+    fails: another number of objects, another body), gives an ``n/a`` row with
+    the reason; any other error propagates.
     """
     row = _base_row(job)
     wall0, cpu0 = time.perf_counter(), time.process_time()
@@ -395,7 +415,7 @@ def run_job(job: Job) -> dict[str, Any]:
         report = evaluate(job.agent, job.cell.env_id, episodes=job.cell.episodes,
                           seed=job.cell.seed, **job.cell.env_kwargs())
     except ConfigurationError as exc:
-        if job.mechanism != SB3:
+        if job.mechanism != SB3 and exc.argument != "agent":  # "agent": does not fit the cell
             raise
         row.update(status="n/a", reason=" ".join(str(exc).split()))
     else:
@@ -582,6 +602,7 @@ def run_leaderboard(options: LeaderboardOptions, out: str | PathLike[str], *,
         raise ConfigurationError("needs the ray backend", argument="address")
     jobs = plan_jobs(options)
     folder = check_output_path(out, argument="out", kind="dir")
+    check_builds(options.mechanisms)
     _check_run_file(folder, options)
     cells = folder / "cells"
     cells.mkdir(exist_ok=True)

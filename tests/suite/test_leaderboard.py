@@ -178,10 +178,16 @@ def test_a_resume_with_other_options_stops_before_any_work(tiny_run):
                     reason="needs the rl extra (stable-baselines3)")
 def test_sb3_without_a_fitting_shipped_model_is_an_na_row(tmp_path):
     # the shipped robots-commands model acts per robot for another number of robots than debug's
-    options = lb.LeaderboardOptions(mechanisms=("sb3",), episodes=1, families=("debug",),
-                                    bodies=("robots",), variants=("Demo",),
+    # (and so does the same model named explicitly)
+    options = lb.LeaderboardOptions(mechanisms=("sb3", "sb3:robots-commands"), episodes=1,
+                                    families=("debug",), bodies=("robots",), variants=("Demo",),
                                     controls=("commands",))
-    (row,) = lb.run_leaderboard(options, tmp_path, backend="serial", progress=False)
-    assert row["status"] == "n/a" and row["agent"] == "sb3:robots-commands"
-    assert "number of robots" in row["reason"] and row["score"] is None
+    rows = lb.run_leaderboard(options, tmp_path, backend="serial", progress=False)
+    assert [r["agent"] for r in rows] == ["sb3:robots-commands"] * 2
+    for row in rows:
+        assert row["status"] == "n/a" and row["score"] is None
+        assert "number of robots" in row["reason"]
     assert "| sb3 | n/a | n/a |" in (tmp_path / "leaderboard.md").read_text()
+    with pytest.raises(ConfigurationError, match="no model file at") as info:
+        lb.check_builds(["analytic", "sb3:no-such-model"])
+    assert info.value.argument == "mechanisms"
