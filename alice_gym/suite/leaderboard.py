@@ -619,9 +619,14 @@ def run_leaderboard(options: LeaderboardOptions, out: str | PathLike[str], *,
                 bar.update(1)
     finally:
         bar.close()
-    final = [row for row in (rows[job] for job in jobs) if row is not None]
-    build_outputs(final, folder, options)
-    return final
+    final = [_load_job_file(cells / job.file_name(), job) for job in jobs]  # from the files
+    missing = [job.label() for job, row in zip(jobs, final) if row is None]
+    if missing:
+        raise OSError(f"the job files of {', '.join(missing[:3])} vanished from {cells} "
+                      "during the run")
+    rows_out = [row for row in final if row is not None]
+    build_outputs(rows_out, folder, options)
+    return rows_out
 
 
 # ------------------------------------------------------------------------ outputs
