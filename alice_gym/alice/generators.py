@@ -50,6 +50,7 @@ from numpy.typing import NDArray
 from alice_gym.alice.protocol import ImitationEnv, ImitatorBody
 from alice_gym.core.errors import ConfigurationError, WorkspaceError, choices_text
 from alice_gym.core.motion import BLOCKED_POLICIES
+from alice_gym.core.rearrange import rearrange
 from alice_gym.core.solver import SOLVE_ORDERS, solve
 from alice_gym.core.validate import check_fraction, positive_int, resolve_options
 
@@ -598,6 +599,14 @@ class AnalyticMechanism:
     commands (:meth:`~alice_gym.bodies.commands.CommandLayer.recipe_actions`),
     one per step.
 
+    From random starts the solver's recipe often leaves a move blocked (a block's target
+    is occupied by a block that has not moved yet, or two blocks need each other's
+    place), and the robots, which move together, may collide on the way.  Where the
+    recipe is blocked or its execution ends outside the tolerances, the mechanism
+    also executes :func:`alice_gym.core.rearrange.rearrange`'s plan to the situation's
+    targets (one block at a time, parking a block where needed) and keeps whichever
+    ends nearer the targets (:meth:`propose`).
+
     Args:
         on_blocked: the solver's blocked-move policy (``"stop"``, ``"clamp"``
             or ``"plan"``), or ``"auto"`` (the default): the embodiment's own
@@ -664,19 +673,30 @@ class AnalyticMechanism:
                 break
         return best
 
-    def propose(self, env: ImitationEnv, situation: Situation) -> NDArray[np.float32]:
-        """Record the scripted controller's actions for this sub-goal (restores the snapshot)."""
+    def _rearranged(self, env: ImitationEnv, situation: Situation) -> Any:
+        """The plan of :func:`alice_gym.core.rearrange.rearrange` to the situation's targets
+        (one block at a time, parking a block where needed), or ``None``.  The blocks'
+        footprints are the body's ``planning_footprints`` where it declares them (the
+        robots' swept circles), else the demonstration's."""
+        emb = env.embodiment
+        footprints = getattr(emb, "planning_footprints", None)
+        if footprints is None:
+            footprints = env.footprints
+        try:
+            return rearrange(env.metric_spec, emb.object_poses(), situation.targets, footprints,
+                             env.workspace, policy=self.blocked_policy(emb))
+        except WorkspaceError:
+            return None
+
+    def _record(self, env: ImitationEnv, situation: Situation, recipe: Any
+                ) -> tuple[list[NDArray[np.float32]], float, bool]:
+        """Execute ``recipe`` with ``env.step`` from the snapshot and record the actions;
+        returns them with the final ``(cost, within tolerance)`` of the situation's targets
+        (the snapshot is restored)."""
         env.set_state(situation.snapshot)
         emb = env.embodiment
-        k = int(situation.subgoal)
-        sg = env.subgoals
-        idx = [k] if k == 0 else [k - 1, k]
-        local = _replace(sg, frames=sg.frames[idx], times=sg.times[idx], poses=sg.poses[idx])
         low, high = _bounds(env)
         actions: list[NDArray[np.float32]] = []
-        recipe = self._plan(env, local)
-        if recipe is None:  # no valid plan from here: stay still
-            return _as_sequence(env, np.clip(np.zeros_like(low), low, high))
         layer = env.command_layer
         if layer is not None:  # command level: the recipe as the body's own commands
             source = layer.recipe_actions(recipe)
@@ -684,6 +704,8 @@ class AnalyticMechanism:
         else:
             controller = emb.controller(emb.commands(recipe))
             next_action = lambda: controller.act(emb)  # noqa: E731
+        cost_of = env.metric_spec.cost_function(env.angle_weight, env.position_tolerance,
+                                                env.angle_tolerance)
         try:
             while len(actions) < situation.max_steps:
                 a = next_action()
@@ -693,12 +715,39 @@ class AnalyticMechanism:
                 actions.append(a)
                 _, _, _, _, info = env.step(a)
                 if "fault" in info:
-                    break
+                    return actions, math.inf, False
+            cost, ok = cost_of(np.asarray(env.safe_poses(), dtype=np.float64),
+                               np.asarray(situation.targets, dtype=np.float64))
         finally:
             env.set_state(situation.snapshot)
-        if not actions:  # nothing to do: one still action (zero, clipped into range)
-            actions.append(np.clip(np.zeros_like(low), low, high))
-        return _as_sequence(env, np.stack(actions))
+        return actions, float(cost), bool(ok)
+
+    def propose(self, env: ImitationEnv, situation: Situation) -> NDArray[np.float32]:
+        """Record the scripted controller's actions for this sub-goal (restores the snapshot).
+
+        The solver's recipe (:meth:`_plan`) is executed first; where it leaves a move blocked
+        or ends outside the tolerances, the rearranging plan (:meth:`_rearranged`) is
+        executed too, and the actions of whichever ends nearer the targets are returned.
+        """
+        env.set_state(situation.snapshot)
+        k = int(situation.subgoal)
+        sg = env.subgoals
+        idx = [k] if k == 0 else [k - 1, k]
+        local = _replace(sg, frames=sg.frames[idx], times=sg.times[idx], poses=sg.poses[idx])
+        best: tuple[list[NDArray[np.float32]], float, bool] | None = None
+        recipe = self._plan(env, local)
+        if recipe is not None:
+            best = self._record(env, situation, recipe)
+        if best is None or not best[2] or _plan_rank(recipe)[0] > 0:
+            fallback = self._rearranged(env, situation)
+            if fallback is not None:
+                tried = self._record(env, situation, fallback)
+                if best is None or (tried[2], -tried[1]) > (best[2], -best[1]):
+                    best = tried
+        if best is None or not best[0]:  # no plan, or nothing to do: one still action
+            low, high = _bounds(env)
+            return _as_sequence(env, np.clip(np.zeros_like(low), low, high))
+        return _as_sequence(env, np.stack(best[0]))
 
 
 # -------------------------------------------------------------- registry

@@ -33,7 +33,7 @@ def test_spaces_and_episode_limit(env_id):
     env = make(env_id)
     n = env.n_objects
     assert env.action_space.shape == ((4,) if env_id.startswith("Jabberwocky-Man") else (2 * n,))
-    assert env.default_sequence_length == (2 * n if "Manip" in env_id else 4)
+    assert env.default_sequence_length == (2 * n if "Manip" in env_id else 3 * n)
     assert env.max_episode_steps == env.default_sequence_length * len(env.subgoals)
     low = gym.make(env_id).unwrapped
     assert env.observation_space == low.observation_space  # goals keep their meaning for HER

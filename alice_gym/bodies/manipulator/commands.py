@@ -24,12 +24,17 @@ from numpy.typing import NDArray
 from alice_gym.bodies.commands import NOOP_ANGLE, NOOP_DISTANCE, CommandLayer
 from alice_gym.bodies.manipulator.embodiment import CARTESIAN_STEP, ManipulatorController
 from alice_gym.core.angles import wrap_angle
+from alice_gym.core.motion import Obstacles
 
 __all__ = ["ManipulatorCommandLayer", "GRASP_CLEARANCE"]
 
 #: The cup face's height (m) above a block's top face where a pick-and-place switches the
 #: suction on (the ``descend`` way-point of ``ManipulatorEmbodiment.pick_and_place_commands``).
 GRASP_CLEARANCE = 0.001
+#: The gap (m) an intermediate place pose of a long move keeps from the other blocks
+#: (:meth:`ManipulatorCommandLayer.hop`), and how many poses along the line it tries.
+HOP_CLEARANCE = 0.01
+HOP_SAMPLES = 20
 
 
 class ManipulatorCommandLayer(CommandLayer):
@@ -104,7 +109,32 @@ class ManipulatorCommandLayer(CommandLayer):
                     if (math.hypot(goal[0] - now[0], goal[1] - now[1]) < 2 * NOOP_DISTANCE
                             and abs(float(wrap_angle(goal[2] - now[2]))) < 2 * NOOP_ANGLE):
                         break
-                    yield self.action_for_move(i, goal)
+                    yield self.action_for_move(i, self.hop(i, goal))
+
+    def hop(self, i: int, goal: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Where one pick-and-place should put block ``i`` on its way to ``goal``: ``goal`` if
+        it is within ``reach`` on both axes, else the farthest pose within reach along the
+        straight line (the goal's orientation) whose footprint is clear of the other blocks,
+        so that a long move never sets a block down on another.  If none is clear, the
+        clipped place pose (what :meth:`action_for_move` alone names)."""
+        emb = self.embodiment
+        poses = emb.object_poses()
+        start = poses[i]
+        delta = goal[:2] - start[:2]
+        over = float(np.max(np.abs(delta))) / self.reach
+        if over <= 1.0:
+            return goal
+        others = [j for j in range(self.n) if j != i]
+        obstacles = Obstacles(poses[others], emb.footprints[others] + 2 * HOP_CLEARANCE,
+                              emb.workspace)
+        fractions = np.linspace(1.0 / over, 0.0, HOP_SAMPLES, endpoint=False)
+        candidates = np.column_stack([start[0] + fractions * delta[0],
+                                      start[1] + fractions * delta[1],
+                                      np.full(len(fractions), goal[2])])
+        free = np.flatnonzero(obstacles.free(candidates, emb.footprints[i]))
+        if len(free) == 0:
+            return goal
+        return candidates[free[0]]
 
     @staticmethod
     def grip_step(cup_lift: float) -> NDArray[np.float32]:

@@ -102,6 +102,8 @@ REACH_TOLERANCE = 0.002
 ORIENTATION_TOLERANCE = math.radians(1.0)
 #: A robot centre further than this (m) inside an edge means it tunnelled through the edge.
 TUNNEL_TOLERANCE = 0.005
+#: m: the gap the analytic fallback keeps between two robots' swept circles (``planning_footprints``)
+PLANNING_CLEARANCE = 0.01
 
 #: Largest ``substeps`` (pymunk steps per :meth:`RobotsEmbodiment.step`).
 MAX_SUBSTEPS = 1000
@@ -451,6 +453,14 @@ class RobotsEmbodiment(Embodiment):
         self._trail[idx] = self._xy_flat
         self._trail_steps[idx] = self.step_count
         self._trail_count += 1
+
+    @property
+    def planning_footprints(self) -> NDArray[np.float64]:
+        """``(N, 2)`` the squares the analytic fallback plans a robot's moves with
+        (:func:`alice_gym.core.rearrange.rearrange`): a robot turns to face where it drives,
+        so it sweeps its circumscribed circle; its diagonal plus :data:`PLANNING_CLEARANCE`."""
+        side = self.robot_size * math.sqrt(2.0) + PLANNING_CLEARANCE
+        return np.full((len(self.objects), 2), side)
 
     @property
     def bodies(self) -> tuple[pymunk.Body, ...]:

@@ -122,7 +122,7 @@ class RobotsEnv(JabberwockyEnv):
     ``"random"``, an ``(N, 3)`` array, or None: the variant's), ``variant`` (see Variants),
     ``position_tolerance`` (m, in ``(0, 1]``, default 0.01), ``angle_tolerance``
     (rad, in ``(0, pi]``, default 5 degrees), ``max_episode_steps`` (an integer
-    in ``[1, 10^9]``, default 100 per sub-goal, or 4 commands per sub-goal at
+    in ``[1, 10^9]``, default 100 per sub-goal, or 3 N commands per sub-goal at
     ``control="commands"``), ``angle_weight`` (m/rad, in
     ``[0, 1000]``), ``render_mode``
     (``"rgb_array"``, ``"human"``: a top-down image with coloured trails as in
@@ -181,6 +181,13 @@ class RobotsEnv(JabberwockyEnv):
         size = self.embodiment.robot_size
         #: footprints of the captured imitation (the robots' own 4 x 4 cm)
         self.embodiment.imitation_footprints = np.full((self.n_objects, 2), size)
+
+    def _commands_per_subgoal(self) -> int:
+        """Three commands per robot and sub-goal: the robots move together in one command where
+        their paths allow; from a random start the analytic mechanism may move them one at a
+        time, with a detour or a parking move and a correction each
+        (:class:`~alice_gym.alice.generators.AnalyticMechanism`)."""
+        return 3 * self.n_objects
 
     def _draw_properties(self, footprint: bool, dynamics: bool) -> dict[str, NDArray[np.float64]]:
         """The body's draw (:func:`~alice_gym.bodies.robots.variants.draw_properties`)
