@@ -9,7 +9,9 @@ the recipes on the manipulator and the three robots, with one video per run
 and platform.  Then an ALICE section: the learning curves of the ``analytic``,
 ``random`` and ``random_search`` generating mechanisms, with and without the
 history mechanism, on both platforms at command level (report-run1, fine
-granularity, random starts; ``agents.benchmark`` with a small grid), and the
+granularity, random starts; ``agents.benchmark`` with a small grid), a small
+grid of the suite's leaderboard (``alice-gym benchmark``: three families, both
+bodies, Demo and TestStart, 3 episodes), and the
 learned mechanisms' training curves over seeds (``agents/curves``, committed,
 plotted by :mod:`agents.curves`).  Before it,
 the task families' page (``demos/families.py``): every generated family's
@@ -40,6 +42,12 @@ from alice_gym.core.io import atomic_write_text, check_output_path, staged_outpu
 from alice_gym.core.numeric import int_option
 from alice_gym.core.reproduce import slug, write_core_figures
 from alice_gym.suite.imitate import imitate_all
+from alice_gym.suite.leaderboard import LeaderboardOptions, run_leaderboard
+
+#: the small leaderboard of the page: three families, both bodies, command level
+DEMO_BOARD = LeaderboardOptions(mechanisms=("analytic", "random"), episodes=3,
+                                families=("move-one", "swap", "triangle"),
+                                variants=("Demo", "TestStart"), controls=("commands",))
 
 #: the repository this demo belongs to (its agents/ is not an installed package)
 CHECKOUT = Path(__file__).resolve().parents[1]
@@ -69,6 +77,8 @@ def _reproduce(args: argparse.Namespace, out: Path) -> None:
         index += _families_section(out / "families", platforms)
     if platforms and not args.no_alice:
         index += _alice_section(out / "alice", platforms, args.alice_seeds, args.alice_exposures)
+    if platforms and not args.no_alice:
+        index += _leaderboard_section(out / "leaderboard")
     if not args.no_alice:
         index += _learned_section(out / "learned")
     index.append(f"_generated in {time.perf_counter() - t0:.1f} s_")
@@ -105,6 +115,23 @@ def _alice_section(out: Path, platforms: list[str], seeds: int, exposures: int) 
             "`agents/BENCHMARK.md` and the notes in `docs/notes/`.", "",
             "![learning curves](alice/learning_curves.png)", "",
             "![library growth](alice/library_growth.png)", "", body, ""]
+
+
+def _leaderboard_section(out: Path) -> list[str]:
+    """A small grid of the suite's leaderboard (:data:`DEMO_BOARD`) into ``out``; the README
+    lines."""
+    t0 = time.perf_counter()
+    run_leaderboard(DEMO_BOARD, out, workers=2, progress=False)
+    text = (out / "leaderboard.md").read_text(encoding="utf-8").split("\n", 1)[1]
+    tables = "\n".join("#" + line if line.startswith("#") else line for line in text.split("\n"))
+    o = DEMO_BOARD
+    command = (f"alice-gym benchmark --mechanisms {','.join(o.mechanisms)} --episodes "
+               f"{o.episodes} --families {','.join(o.families)} --variants "
+               f"{','.join(o.variants)} --controls commands --workers 2 --out out/leaderboard")
+    return ["## The suite's leaderboard, in small", "",
+            f"`{command}` ({time.perf_counter() - t0:.0f} s); the whole grid is in "
+            "`agents/BENCHMARK.md` and `docs/leaderboard.md` says how to read it.", "",
+            "![leaderboard](leaderboard/leaderboard.png)", "", tables, ""]
 
 
 def _learned_section(out: Path) -> list[str]:
