@@ -32,9 +32,12 @@ to ``evaluate`` as it is: built once before the run where it names a file
 **Resume.**  Each finished job is written at once, atomically, as one JSON
 file in ``OUT/cells/``; ``OUT/run.json`` holds the run's options
 (:meth:`LeaderboardOptions.to_dict`).  A run started again on the same folder
-with the same options skips the jobs already written; with other options it
-stops before any work, naming the option that differs.  The result files are
-rebuilt from the job files at the end.
+skips the jobs already written.  It may add mechanisms or change the filters
+(e.g. a second pass with ``random_search`` over the cells of a first, or a
+larger grid after a small one): each job file names its cell, seed, episodes
+and mechanism, and only a matching file is reused.  A different ``grid`` or
+``episodes`` stops before any work, naming the option.  The result files are
+rebuilt at the end from the job files of the current options.
 
 **Columns** of ``results.csv`` and of the rows of ``results.json``
 (:data:`COLUMNS`), one row per cell and mechanism in grid order:
@@ -509,12 +512,17 @@ RUNNERS: dict[str, Runner] = {"local": run_local, "serial": run_serial, "ray": r
 # ------------------------------------------------------------------------- resume
 
 
+#: the options a resumed run must share with the folder's run (the others may change)
+_RESUME_KEYS = ("grid", "episodes")
+
+
 def _check_run_file(out: Path, options: LeaderboardOptions) -> None:
-    """Compare ``out/run.json`` with ``options`` (first run: write it).
+    """Compare ``out/run.json`` with ``options`` on :data:`_RESUME_KEYS`, then record
+    ``options`` there.
 
     Raises:
-        ConfigurationError: the folder holds a run of other options (argument: the
-            first option that differs), or an unreadable ``run.json``.
+        ConfigurationError: the folder holds a run of another grid or episode count
+            (argument: the option that differs), or an unreadable ``run.json``.
     """
     path = out / "run.json"
     wanted = options.to_dict()
@@ -528,13 +536,13 @@ def _check_run_file(out: Path, options: LeaderboardOptions) -> None:
         if not isinstance(old, dict) or recorded.get("format") != RUN_FORMAT:
             raise ConfigurationError(f"{path} is not a leaderboard run file; give another "
                                      "folder", argument="out")
-        for key, value in wanted.items():
+        for key in _RESUME_KEYS:
+            value = wanted[key]
             if old.get(key) != value:
                 raise ConfigurationError(
                     f"differs from the run in {str(out)!r}: it was started with {key}="
                     f"{_show(old.get(key))}, now {_show(value)}; resume with the same options "
                     "or give another --out", argument=key)
-        return
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(path, json.dumps({"format": RUN_FORMAT, "version": FORMAT_VERSION,
                                         "options": wanted}, indent=1, sort_keys=True) + "\n")

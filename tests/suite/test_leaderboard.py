@@ -163,15 +163,33 @@ def test_a_resume_with_other_options_stops_before_any_work(tiny_run):
     def tripwire(jobs, workers, address):
         raise AssertionError("a job ran")
 
-    for change, argument in (({"episodes": 3}, "episodes"), ({"mechanisms": ("analytic",)},
-                                                             "mechanisms")):
-        options = lb.LeaderboardOptions(**{**TINY.to_dict(), **change})
-        with pytest.raises(ConfigurationError, match="differs from the run") as info:
-            lb.run_leaderboard(options, out, progress=False, runner=tripwire)
-        assert info.value.argument == argument
+    options = lb.LeaderboardOptions(**{**TINY.to_dict(), "episodes": 3})
+    with pytest.raises(ConfigurationError, match="differs from the run") as info:
+        lb.run_leaderboard(options, out, progress=False, runner=tripwire)
+    assert info.value.argument == "episodes"
     assert sorted(p.name for p in (out / "cells").iterdir()) == before
     # the same options: nothing left to run
     lb.run_leaderboard(TINY, out, progress=False, runner=tripwire)
+
+
+def test_a_resume_may_narrow_or_add_mechanisms_and_reuses_the_jobs_written(tiny_run):
+    out, rows = tiny_run
+
+    def tripwire(jobs, workers, address):
+        raise AssertionError(f"{len(jobs)} jobs ran")
+
+    narrow = lb.LeaderboardOptions(**{**TINY.to_dict(), "mechanisms": ("analytic",)})
+    kept = lb.run_leaderboard(narrow, out, progress=False, runner=tripwire)
+    assert _untimed(kept) == _untimed([r for r in rows if r["mechanism"] == "analytic"])
+    ran = []
+
+    def counting(jobs, workers, address):
+        ran.extend(jobs)
+        return lb.run_serial(jobs, workers, address)
+
+    wider = lb.LeaderboardOptions(**{**TINY.to_dict(), "mechanisms": ("analytic", "random")})
+    lb.run_leaderboard(wider, out, progress=False, runner=counting)
+    assert not ran  # every job of the wider run was written by the first
 
 
 @pytest.mark.skipif(importlib.util.find_spec("stable_baselines3") is None,
