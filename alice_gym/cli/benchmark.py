@@ -5,23 +5,27 @@
     alice-gym benchmark --grid suite-v1 --mechanisms analytic,random,random_search,sb3 \\
         [--episodes N] [--workers W] --out DIR [--families line-up,sort] [--bodies robots] \\
         [--variants Demo,TestStart] [--controls commands] [--backend local|serial|ray] \\
-        [--address ADDR] [--list] [--quiet]
+        [--address ADDR] [--list] [--quiet] [--markdown FILE]
 
 Runs :func:`alice_gym.suite.leaderboard.run_leaderboard` (see its module for the
 grid, the seeds, the columns and the tables) and prints where the files are.
 ``--list`` prints the selected cells with their seeds and episodes and exits.
-The same ``--out`` with the same options resumes a run; other options are an
-error.  Bad input prints one line ``alice-gym: error: ...`` and exits with
+``--markdown FILE`` also writes the tables under a header with the command that
+reproduces them and the date (``agents/BENCHMARK.md`` is one).  The same
+``--out`` resumes a run; it may add mechanisms or change the filters, while
+another grid or episode count is an error.  Bad input prints one line ``alice-gym: error: ...`` and exits with
 status 2 before any work.
 """
 
 from __future__ import annotations
 
 import argparse
+import datetime
+from pathlib import Path
 from typing import Any
 
 from alice_gym.core.errors import ConfigurationError, InputError
-from alice_gym.core.io import check_out
+from alice_gym.core.io import atomic_write_text, check_out
 from alice_gym.core.numeric import int_option
 from alice_gym.suite.leaderboard import (
     BACKENDS,
@@ -70,6 +74,32 @@ def _list(options: LeaderboardOptions) -> int:
     return 0
 
 
+def command_line(args: argparse.Namespace) -> str:
+    """The ``alice-gym benchmark`` command that reproduces ``args``' tables (canonical order)."""
+    parts = ["alice-gym benchmark", f"--grid {args.grid}", f"--mechanisms {args.mechanisms}"]
+    for flag in ("episodes", "families", "bodies", "variants", "controls"):
+        value = getattr(args, flag)
+        if value is not None:
+            parts.append(f"--{flag} {value}")
+    if args.backend != "local":
+        parts.append(f"--backend {args.backend}")
+    if args.workers is not None:
+        parts.append(f"--workers {args.workers}")
+    parts.append(f"--out {args.out}")
+    return " ".join(parts)
+
+
+def write_markdown(path: Path, args: argparse.Namespace, tables: str) -> None:
+    """``--markdown``: the tables of ``leaderboard.md`` under a header naming the command."""
+    body = tables.split("\n", 1)[1] if tables.startswith("# ") else tables
+    when = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d")
+    header = [f"# Leaderboard of the alice-gym suite ({args.grid})", "",
+              "Written by (the same command on the same folder resumes, so it re-runs only "
+              "what is missing):", "", "```", command_line(args), "```", "",
+              f"on {when}; `docs/leaderboard.md` says how to read the tables.", ""]
+    atomic_write_text(path, "\n".join(header) + body)
+
+
 def _cmd_benchmark(args: argparse.Namespace) -> int:
     try:
         options = _options(args)
@@ -83,6 +113,8 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
         if args.out is None:
             raise ConfigurationError("is required (unless --list)", argument="--out")
         out = check_out(args.out, kind="dir")
+        markdown = (None if args.markdown is None
+                    else check_out(args.markdown, kind="file", argument="--markdown"))
         workers = 1 if args.workers is None else args.workers
         rows = run_leaderboard(options, out, backend=args.backend, workers=workers,
                                address=args.address, progress=not args.quiet)
@@ -90,6 +122,8 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
         if exc.path is None and exc.argument in _OPTIONS:
             raise ConfigurationError(exc.reason, argument=_OPTIONS[exc.argument]) from exc
         raise
+    if markdown is not None:
+        write_markdown(Path(markdown), args, (Path(out) / "leaderboard.md").read_text("utf-8"))
     na = sum(r["status"] == "n/a" for r in rows)
     print(f"wrote {out}: results.csv, results.json, leaderboard.md, leaderboard.png "
           f"({len(rows)} rows, {na} n/a)")
@@ -123,4 +157,6 @@ def register(sub: Any) -> None:
                    help="Ray cluster address (--backend ray; default: start a local one)")
     p.add_argument("--list", action="store_true", help="print the cells, seeds and episodes")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--markdown", default=None, metavar="FILE",
+                   help="also write the tables with this command on top (agents/BENCHMARK.md)")
     p.set_defaults(func=_cmd_benchmark)

@@ -779,7 +779,27 @@ def markdown_tables(rows: list[dict[str, Any]], grid: str = "suite-v1") -> str:
         out += ["### Variants (mean over families)", "", *_variant_table(panel), ""]
     if any_open:
         out += [OPEN_NOTE, ""]
+    out += ["## Cost", "", "Per mechanism, body and control level: the episodes run, their wall "
+            "and CPU time summed over the jobs (each job in one process), and the wall time per "
+            "episode.", "", *_cost_table(rows), ""]
     return "\n".join(out)
+
+
+def _cost_table(rows: list[dict[str, Any]]) -> list[str]:
+    """Episodes, summed wall and CPU time, and wall seconds per episode, per mechanism x panel."""
+    lines = ["| mechanism | body | control | episodes | wall [s] | CPU [s] | s / episode |",
+             "|---|---|---|---|---|---|---|"]
+    for m in _ordered(r["mechanism"] for r in rows):
+        for body, control, panel in _panels(rows):
+            mine = [r for r in panel if r["mechanism"] == m and r["status"] == "ok"]
+            if not mine:
+                continue
+            episodes = sum(int(r["episodes"]) for r in mine)
+            wall = sum(float(r["wall_time"]) for r in mine)
+            cpu = sum(float(r["cpu_time"]) for r in mine)
+            lines.append(f"| {m} | {body} | {control} | {episodes} | {wall:.0f} | {cpu:.0f} | "
+                         f"{wall / episodes:.2f} |")
+    return lines
 
 
 def heat_map(rows: list[dict[str, Any]]) -> Figure:

@@ -25,10 +25,20 @@ def test_benchmark_writes_the_leaderboard_of_a_tiny_grid(tmp_path, capsys):
         ("TestStart", "random")]
     assert "| analytic | 1.00 [0.34, 1.00] |" in (out / "leaderboard.md").read_text()
     assert (out / "leaderboard.png").is_file() and (out / "results.json").is_file()
+    assert "| analytic | robots | commands | 4 |" in (out / "leaderboard.md").read_text()  # cost
     # the same command again resumes: nothing is left to run, the same rows
-    assert main([*TINY, "--backend", "serial", "--out", str(out), "--quiet"]) == 0
+    page = tmp_path / "BENCHMARK.md"
+    assert main([*TINY, "--backend", "serial", "--out", str(out), "--quiet",
+                 "--markdown", str(page)]) == 0
     with open(out / "results.csv", newline="") as handle:
         assert list(csv.DictReader(handle)) == rows
+    text = page.read_text()
+    command = ("alice-gym benchmark --grid suite-v1 --mechanisms analytic,random --episodes 2 "
+               "--families debug --bodies robots --variants Demo,TestStart --controls commands "
+               f"--backend serial --out {out}")
+    assert text.startswith("# Leaderboard of the alice-gym suite (suite-v1)")
+    assert command in text
+    assert text.split("```", 2)[2].split("\n", 3)[3].lstrip().startswith("Each entry:")
 
 
 def test_list_prints_the_cells_with_their_seeds_and_episodes(capsys):
