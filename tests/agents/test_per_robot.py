@@ -83,7 +83,8 @@ def test_per_robot_view_counts_the_physics_steps_of_commands(tmp_path: Path) -> 
     out = tmp_path / "run"
     argv = ["--env", "Jabberwocky-Robots-v0", "--algo", "sac", "--her", "--timesteps", "40",
             "--out", str(out), "--env-kwargs", json.dumps({"control": "commands",
-                                                           "imitator_start": "random"}),
+                                                           "imitator_start": "random",
+                                                           "max_episode_steps": 10}),
             "--eval-freq", "20", "--eval-episodes", "1", "--final-eval-episodes", "1",
             "--no-progress", "--hyperparams", "vec_env_wrapper=agents.zoo.PerRobotView",
             "learning_starts=30",
