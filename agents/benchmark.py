@@ -37,7 +37,7 @@ Output in ``--out``:
   mechanism and history setting: the mean over seeds with a min-max band.
 
 With ``--markdown PATH`` the command also writes a ``BENCHMARK.md``-style file
-(``agents/BENCHMARK.md`` is one): a short header saying what was run (the
+(``agents/ALICE_BENCHMARK.md`` is one): a short header saying what was run (the
 command line, the date and the grid), then the tables of ``results.md``.
 
 A metric spec that a platform cannot match (angular metrics on the robots) is

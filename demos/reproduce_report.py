@@ -112,7 +112,7 @@ def _alice_section(out: Path, platforms: list[str], seeds: int, exposures: int) 
     return ["## ALICE: generating mechanisms learning over exposures", "",
             "`python -m agents.benchmark --control commands --random-starts --granularity fine "
             f"--seeds {seeds} --exposures {exposures}` in small; the full figures are in "
-            "`agents/BENCHMARK.md` and the notes in `docs/notes/`.", "",
+            "`agents/ALICE_BENCHMARK.md` and the notes in `docs/notes/`.", "",
             "![learning curves](alice/learning_curves.png)", "",
             "![library growth](alice/library_growth.png)", "", body, ""]
 
