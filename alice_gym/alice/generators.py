@@ -37,6 +37,7 @@ calls :func:`register`, loaded the first time :func:`get` is asked for ``NAME``
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -290,6 +291,8 @@ class SearchOptions:
     warm_std: float = 0.1
     command_std: float = 0.1
     retries: int = 2
+    probe: float = 0.1
+    newton_steps: int = 4
 
     def __post_init__(self) -> None:
         for arg, value in (("knots", self.knots), ("population", self.population),
@@ -307,6 +310,14 @@ class SearchOptions:
                                 ("command_std", self.command_std, math.inf)):
             check_fraction(fvalue, arg, hi)
             object.__setattr__(self, arg, float(fvalue))
+        check_fraction(self.probe, "probe", 1.0)
+        if not self.probe > 0:
+            raise ConfigurationError(f"must be > 0, got {self.probe!r}", argument="probe")
+        object.__setattr__(self, "probe", float(self.probe))
+        steps = self.newton_steps
+        if isinstance(steps, bool) or not isinstance(steps, int) or not 0 <= steps <= 100:
+            raise ConfigurationError(f"must be an integer in 0..100, got {steps!r}",
+                                     argument="newton_steps")
         retries = self.retries
         if isinstance(retries, bool) or not isinstance(retries, int) or not 0 <= retries <= 10:
             raise ConfigurationError(f"must be an integer in 0..10, got {retries!r}",
@@ -485,16 +496,20 @@ class RandomSearchMechanism:
                     best_cost, best = c, option[None].copy()
         return best, best_cost
 
-    def _propose_commands(self, env: ImitationEnv, situation: Situation) -> NDArray[np.float32]:
-        """Command level: a CEM search for each command in turn, from where the previous left off.
+    # ---------------------------------------------------- command level: the local model
 
-        Each stage searches one command from the state the commands chosen so
-        far reach; the search stops when the sub-goal is within tolerance, when
-        a stage improves nothing even with its spread halved ``retries`` times
-        (a finer correction), or after ``max_steps`` commands.  With a warm
-        start, stage ``s`` searches around its ``s``-th command, and the
-        proposal is whichever of the warm sequence and the search's result
-        scores better.
+    def _propose_commands(self, env: ImitationEnv, situation: Situation) -> NDArray[np.float32]:
+        """Command level: one command at a time, each from where the previous left off.
+
+        Each stage chooses one command from the state the commands chosen so far
+        reach (:meth:`_model_stage`: a finite-difference model of the command's
+        effect on the objects' poses, Newton steps on the metric's residuals, each
+        verified by a rollout; the CEM stage of :meth:`_search_command` where that
+        improves nothing).  The search stops when the sub-goal is within tolerance,
+        when a stage improves nothing even with the CEM's spread halved ``retries``
+        times, or after ``max_steps`` commands.  With a warm start, stage ``s``
+        starts from its ``s``-th command, and the proposal is whichever of the warm
+        sequence and the search's result scores better.
         """
         dim = _bounds(env)[0].shape[0]
         cost_of = env.metric_spec.cost_function(env.angle_weight, env.position_tolerance,
@@ -502,35 +517,275 @@ class RandomSearchMechanism:
         warm = situation.warm_start
         chosen: list[NDArray[np.float64]] = []
         stage = _replace(situation)  # rollouts from each stage's own snapshot
-        value, ok = cost_of(env.embodiment.object_poses(), situation.targets)
+        env.set_state(situation.snapshot)
+        poses = np.asarray(env.embodiment.object_poses(), dtype=np.float64).copy()
+        value, ok = cost_of(poses, situation.targets)
+        model = _CommandModel(env, situation.targets, self.options.probe)
         scale = 1.0
         while len(chosen) < situation.max_steps and not ok:
             s = len(chosen)
-            base = (np.zeros((1, dim)) if warm is None or s >= len(warm)
-                    else np.asarray(warm[s : s + 1], dtype=np.float64))
-            step, cost = self._search_command(env, stage, base[0], scale=scale,
-                                              cold=warm is None or s >= len(warm))
-            if not cost < value - 1e-9:
-                if scale <= 0.5 ** self.options.retries:
+            cold = warm is None or s >= len(warm)
+            start = None if cold else np.asarray(warm[s], dtype=np.float64)
+            found = None
+            if scale == 1.0 and self.options.newton_steps:
+                found = self._model_stage(env, stage, model, poses, value, start)
+            if found is None:  # the model improves nothing: the CEM stage
+                base = np.zeros(dim) if start is None else start
+                step, cost = self._search_command(env, stage, base, scale=scale, cold=cold)
+                if not cost < value - 1e-9:
+                    if scale <= 0.5 ** self.options.retries:
+                        break
+                    scale *= 0.5  # nothing better within this spread: look closer
+                    continue
+                after, fault = rollout_poses(env, stage, step[:1], restore=False)
+                if fault:
                     break
-                scale *= 0.5  # nothing better within this spread: look closer
-                continue
+                found = (step[0], after[-1].copy(), env.get_state())
             scale = 1.0
-            chosen.append(step[0])
-            poses, fault = rollout_poses(env, stage, step[:1], restore=False)
-            if fault:
-                break
-            value, ok = cost_of(poses[-1], situation.targets)
-            stage.snapshot = env.get_state()
+            action, poses, state = found
+            chosen.append(action)
+            value, ok = cost_of(poses, situation.targets)
+            stage.snapshot = state
+            model.moved_on()
         situation.env_steps, situation.sim_steps = stage.env_steps, stage.sim_steps
         env.set_state(situation.snapshot)
         result = np.asarray(chosen) if chosen else np.zeros((1, dim))
         if warm is not None:
-            poses, fault = rollout_poses(env, situation, warm)
-            warm_value = math.inf if fault else cost_of(poses[-1], situation.targets)[0]
+            after, fault = rollout_poses(env, situation, warm)
+            warm_value = math.inf if fault else cost_of(after[-1], situation.targets)[0]
             if not chosen or warm_value <= value:
                 result = np.asarray(warm, dtype=np.float64)
         return _as_sequence(env, result)
+
+    def _model_stage(self, env: ImitationEnv, stage: Situation, model: _CommandModel,
+                     poses: NDArray[np.float64], value: float, start: NDArray[np.float64] | None
+                     ) -> tuple[NDArray[np.float64], NDArray[np.float64], dict[str, Any]] | None:
+        """One command from ``stage.snapshot`` by the local model: ``(action, poses after it,
+        state after it)``, or None if no category's model steps lower ``value``.
+
+        The categories (each combination of the categorical dimensions' values) are
+        ranked by how far off the objects they move are (:meth:`_CommandModel.ranked`:
+        one probe rollout per category not probed yet).  For each in turn, its Jacobian
+        is fitted by finite differences (or the one fitted at an earlier stage reused,
+        and fitted again here if that improves nothing), and up to ``newton_steps``
+        Gauss-Newton steps on the residuals from the no-op (or the warm start's
+        command) are each verified by a rollout, the Jacobian updated by Broyden's rule
+        and the step halved where it made things worse.  The first category whose best
+        rollout lowers ``value`` gives the command; a rollout within the tolerances is
+        taken at once.
+        """
+        cost_of = env.metric_spec.cost_function(env.angle_weight, env.position_tolerance,
+                                                env.angle_tolerance)
+
+        def trial(action: NDArray[np.float64]) -> tuple[Any, ...] | None:
+            after, fault = rollout_poses(env, stage, action[None], restore=False)
+            if fault:
+                return None
+            c, ok = cost_of(after[-1], stage.targets)
+            return after[-1].copy(), float(c), bool(ok), env.get_state()
+
+        warm = None if start is None else model.combo_of(start)
+        for combo in model.ranked(env, stage, poses, first=warm):
+            for refit in (False, True):
+                if (refit and model.fresh(combo)) or not model.fit(env, stage, combo, poses,
+                                                                    refit=refit):
+                    break
+                best: tuple[NDArray[np.float64], NDArray[np.float64], dict[str, Any]] | None = None
+                best_cost = value
+                a, p, c = model.action(combo), poses, value
+                if start is not None and combo == warm and not refit:
+                    tried = trial(start)
+                    if tried is not None:
+                        a, p, c = start.copy(), tried[0], tried[1]
+                        if tried[2] or c < best_cost - 1e-9:
+                            best, best_cost = (a.copy(), p, tried[3]), c
+                            if tried[2]:
+                                return best
+                shrink = 1.0
+                for _ in range(self.options.newton_steps):
+                    new = model.newton(combo, a, p, shrink)
+                    if float(np.max(np.abs(new - a))) < 1e-6:
+                        break
+                    tried = trial(new)
+                    if tried is None:
+                        shrink *= 0.5
+                        continue
+                    model.update(combo, a, p, new, tried[0])
+                    if tried[2] or tried[1] < best_cost - 1e-9:
+                        best, best_cost = (new.copy(), tried[0], tried[3]), tried[1]
+                        if tried[2]:
+                            return best
+                    if tried[1] < c:
+                        a, p, c, shrink = new, tried[0], tried[1], 1.0
+                    else:
+                        shrink *= 0.5
+                if best is not None:
+                    return best
+        return None
+
+
+class _CommandModel:
+    """The local model of one command's effect that :meth:`RandomSearchMechanism._model_stage`
+    steps on: per category (a combination of the categorical dimensions' values) and per
+    action group, the Jacobian of the group's objects' poses with respect to its continuous
+    dimensions, by finite differences from the range's centre (the no-op) and updated by
+    Broyden's rule from the rollouts that verify each step.
+
+    Generic: it knows the action space's bounds, groups and categorical dimensions, and the
+    metric's aspects (which objects' positions and angles count, the angle weight, which
+    are half-turn symmetric); the residuals are the poses' offsets from the situation's
+    targets in those aspects, weighted as the metric weighs them.
+    """
+
+    def __init__(self, env: ImitationEnv, targets: NDArray[np.float64], probe: float) -> None:
+        layer = env.command_layer
+        assert layer is not None  # (a command-level search only)
+        low, high = _bounds(env)
+        self.lo, self.hi = low.astype(np.float64), high.astype(np.float64)
+        self.centre = (self.lo + self.hi) / 2
+        self.delta = probe * (self.hi - self.lo)  # the finite-difference steps
+        self.cats = [(int(d), np.asarray(v, dtype=np.float64)) for d, v in layer.categorical()]
+        fixed = {d for d, _ in self.cats}
+        dims = np.arange(self.lo.shape[0])
+        self.groups = [(np.array([d for d in dims[sl] if d not in fixed], dtype=int),
+                        np.asarray(objects, dtype=int)) for sl, objects in layer.groups()]
+        self.width = max((len(d) for d, _ in self.groups), default=0)
+        use_pos, use_ang, sym = env.metric_spec.aspect_masks()
+        self.weights = np.column_stack([use_pos, use_pos, use_ang * float(env.angle_weight)]
+                                       ).astype(np.float64)
+        self.sym = sym
+        self.targets = np.asarray(targets, dtype=np.float64)
+        self.values = lambda p: env.metric_spec.batch_values(p, self.targets,
+                                                             angle_weight=env.angle_weight)
+        self.moved_tol = np.array([0.1 * env.position_tolerance] * 2 + [0.1 * env.angle_tolerance])
+        self.combos = list(itertools.product(*(tuple(v.tolist()) for _, v in self.cats)))
+        self.moved: dict[tuple[float, ...], NDArray[np.bool_]] = {}
+        self.first: dict[tuple[float, ...], tuple[int, NDArray[np.float64]]] = {}
+        self.jac: dict[tuple[float, ...], tuple[int, list[NDArray[np.float64]]]] = {}
+        self.stage = 0
+
+    def moved_on(self) -> None:
+        """A command was chosen: the models fitted so far are from an earlier state."""
+        self.stage += 1
+
+    def action(self, combo: tuple[float, ...]) -> NDArray[np.float64]:
+        """The category's no-op: the range's centre with its categorical values."""
+        a = self.centre.copy()
+        for (d, _), v in zip(self.cats, combo):
+            a[d] = v
+        return a
+
+    def combo_of(self, action: NDArray[np.float64]) -> tuple[float, ...]:
+        """The category nearest ``action``'s categorical dimensions."""
+        return tuple(float(v[int(np.argmin(np.abs(v - action[d])))]) for d, v in self.cats)
+
+    def residuals(self, poses: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``(N, 3)`` weighted offsets of ``poses`` from the targets (zero where unused)."""
+        d = poses - self.targets
+        ang = np.where(self.sym, np.remainder(d[:, 2] + np.pi / 2, np.pi) - np.pi / 2,
+                       np.remainder(d[:, 2] + np.pi, 2 * np.pi) - np.pi)
+        return np.column_stack([d[:, 0], d[:, 1], ang]) * self.weights
+
+    @staticmethod
+    def _offset(after: NDArray[np.float64], before: NDArray[np.float64]) -> NDArray[np.float64]:
+        d = after - before
+        d[:, 2] = np.remainder(d[:, 2] + np.pi, 2 * np.pi) - np.pi
+        return d
+
+    def _probe(self, env: ImitationEnv, stage: Situation, combo: tuple[float, ...], k: int,
+               poses: NDArray[np.float64]) -> NDArray[np.float64] | None:
+        """The poses' offsets after the ``k``-th probe (0: every continuous dimension of
+        every group; ``k >= 1``: each group's ``k``-th), or None on a fault."""
+        a = self.action(combo)
+        for dims, _ in self.groups:
+            pick = dims if k == 0 else dims[k : k + 1]
+            a[pick] = np.clip(a[pick] + self.delta[pick], self.lo[pick], self.hi[pick])
+        after, fault = rollout_poses(env, stage, a[None], restore=False)
+        return None if fault else self._offset(after[-1], poses)
+
+    def ranked(self, env: ImitationEnv, stage: Situation, poses: NDArray[np.float64],
+               first: tuple[float, ...] | None = None) -> list[tuple[float, ...]]:
+        """The categories worth trying, most promising first (``first`` ahead of all): one
+        probe rollout per category not probed yet says which objects it moves, and a
+        category ranks by the summed metric of the objects it moves (none: not worth it)."""
+        for combo in self.combos:
+            if combo not in self.moved:
+                off = self._probe(env, stage, combo, 0, poses) if self.width else None
+                self.moved[combo] = (np.zeros(len(poses), dtype=bool) if off is None
+                                     else np.any(np.abs(off) > self.moved_tol, axis=1))
+                if off is not None:
+                    self.first[combo] = (self.stage, off)
+        now = np.asarray(self.values(poses), dtype=np.float64)
+        gain = {c: float(now[self.moved[c]].sum()) for c in self.combos}
+        order = sorted((c for c in self.combos if gain[c] > 0), key=lambda c: -gain[c])
+        if first is not None and first in gain:
+            order = [first, *(c for c in order if c != first)]
+        return order
+
+    def fresh(self, combo: tuple[float, ...]) -> bool:
+        """Whether the category's Jacobian was fitted at the current state."""
+        return combo in self.jac and self.jac[combo][0] == self.stage
+
+    def fit(self, env: ImitationEnv, stage: Situation, combo: tuple[float, ...],
+            poses: NDArray[np.float64], *, refit: bool = False) -> bool:
+        """Make sure the category has a Jacobian (``refit``: one of the current state),
+        probing each continuous dimension once; False if a probe faulted."""
+        if combo in self.jac and not (refit and not self.fresh(combo)):
+            return True
+        cached = self.first.get(combo)
+        offsets = []
+        for k in range(self.width):
+            if k == 0 and cached is not None and cached[0] == self.stage:
+                off: NDArray[np.float64] | None = cached[1]
+            else:
+                off = self._probe(env, stage, combo, k, poses)
+            if off is None:
+                return False
+            offsets.append(off)
+        jac = []
+        for dims, objects in self.groups:
+            m = len(dims)
+            basis = np.eye(m) * self.delta[dims]  # columns: the probes' steps in these dims
+            basis[:, 0] = self.delta[dims]
+            effect = np.stack([offsets[k][objects].ravel() for k in range(m)], axis=1)
+            jac.append(effect @ np.linalg.inv(basis) if m else effect)
+        self.jac[combo] = (self.stage, jac)
+        return True
+
+    def newton(self, combo: tuple[float, ...], a: NDArray[np.float64], poses: NDArray[np.float64],
+               shrink: float) -> NDArray[np.float64]:
+        """The Gauss-Newton step from ``a`` (whose rollout gave ``poses``), ``shrink`` times
+        its length, inside the bounds (dimensions the bounds clip are held there and the
+        others solved again)."""
+        r = self.residuals(poses)
+        new = a.copy()
+        for (dims, objects), jac in zip(self.groups, self.jac[combo][1]):
+            if not len(dims):
+                continue
+            jw = jac * self.weights[objects].ravel()[:, None]
+            rg = r[objects].ravel()
+            lo, hi, x0 = self.lo[dims], self.hi[dims], a[dims]
+            x = x0 + np.linalg.lstsq(jw, -rg, rcond=1e-6)[0]
+            held = (x < lo) | (x > hi)
+            x = np.clip(x, lo, hi)
+            if held.any() and not held.all():
+                free = ~held
+                rest = rg + jw[:, held] @ (x[held] - x0[held])
+                x[free] = np.clip(x0[free] + np.linalg.lstsq(jw[:, free], -rest, rcond=1e-6)[0],
+                                  lo[free], hi[free])
+            new[dims] = x0 + shrink * (x - x0)
+        return new
+
+    def update(self, combo: tuple[float, ...], a: NDArray[np.float64], poses: NDArray[np.float64],
+               new: NDArray[np.float64], after: NDArray[np.float64]) -> None:
+        """Broyden's rank-one update of each group's Jacobian from the step ``a -> new``."""
+        moved = self._offset(after, poses)
+        for (dims, objects), jac in zip(self.groups, self.jac[combo][1]):
+            s = new[dims] - a[dims]
+            ss = float(s @ s)
+            if ss > 1e-12:
+                y = moved[objects].ravel()
+                jac += np.outer(y - jac @ s, s) / ss
 
 
 class MechanismPolicy:
