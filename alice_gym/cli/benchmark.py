@@ -11,7 +11,9 @@ Runs :func:`alice_gym.suite.leaderboard.run_leaderboard` (see its module for the
 grid, the seeds, the columns and the tables) and prints where the files are.
 ``--list`` prints the selected cells with their seeds and episodes and exits.
 ``--markdown FILE`` also writes the tables under a header with the command that
-reproduces them and the date (``agents/BENCHMARK.md`` is one).  The same
+reproduces them and the date (``agents/BENCHMARK.md`` is one), and the passes
+that ran in the folder.  ``--tables-only`` runs nothing and rebuilds the files
+from the jobs written so far (a partial board: ``-`` marks what is not run).  The same
 ``--out`` resumes a run; it may add mechanisms or change the filters, while
 another grid or episode count is an error.  Bad input prints one line ``alice-gym: error: ...`` and exits with
 status 2 before any work.
@@ -21,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import json
 from pathlib import Path
 from typing import Any
 
@@ -81,6 +84,8 @@ def command_line(args: argparse.Namespace) -> str:
         value = getattr(args, flag)
         if value is not None:
             parts.append(f"--{flag} {value}")
+    if args.tables_only:
+        parts.append("--tables-only")
     if args.backend != "local":
         parts.append(f"--backend {args.backend}")
     if args.workers is not None:
@@ -89,14 +94,19 @@ def command_line(args: argparse.Namespace) -> str:
     return " ".join(parts)
 
 
-def write_markdown(path: Path, args: argparse.Namespace, tables: str) -> None:
-    """``--markdown``: the tables of ``leaderboard.md`` under a header naming the command."""
+def write_markdown(path: Path, args: argparse.Namespace, out: Path) -> None:
+    """``--markdown``: the tables of ``out/leaderboard.md`` under a header naming the command,
+    and the passes that ran in ``out`` (``run.json``) where there were several."""
+    tables = (out / "leaderboard.md").read_text(encoding="utf-8")
     body = tables.split("\n", 1)[1] if tables.startswith("# ") else tables
+    passes = json.loads((out / "run.json").read_text(encoding="utf-8")).get("passes", [])
     when = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d")
-    header = [f"# Leaderboard of the alice-gym suite ({args.grid})", "",
-              "Written by (the same command on the same folder resumes, so it re-runs only "
-              "what is missing):", "", "```", command_line(args), "```", "",
-              f"on {when}; `docs/leaderboard.md` says how to read the tables.", ""]
+    header = [f"# Leaderboard of the alice-gym suite ({args.grid})", "", "Written by", "",
+              "```", command_line(args), "```", ""]
+    if [p for p in passes if p != command_line(args)]:
+        header += ["from the job files of these passes over the folder, in order:", "", "```",
+                   *passes, "```", ""]
+    header += [f"on {when}; `docs/leaderboard.md` says how to read the tables.", ""]
     atomic_write_text(path, "\n".join(header) + body)
 
 
@@ -117,13 +127,14 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
                     else check_out(args.markdown, kind="file", argument="--markdown"))
         workers = 1 if args.workers is None else args.workers
         rows = run_leaderboard(options, out, backend=args.backend, workers=workers,
-                               address=args.address, progress=not args.quiet)
+                               address=args.address, progress=not args.quiet,
+                               tables_only=args.tables_only, command=command_line(args))
     except InputError as exc:
         if exc.path is None and exc.argument in _OPTIONS:
             raise ConfigurationError(exc.reason, argument=_OPTIONS[exc.argument]) from exc
         raise
     if markdown is not None:
-        write_markdown(Path(markdown), args, (Path(out) / "leaderboard.md").read_text("utf-8"))
+        write_markdown(Path(markdown), args, Path(out))
     na = sum(r["status"] == "n/a" for r in rows)
     print(f"wrote {out}: results.csv, results.json, leaderboard.md, leaderboard.png "
           f"({len(rows)} rows, {na} n/a)")
@@ -157,6 +168,8 @@ def register(sub: Any) -> None:
                    help="Ray cluster address (--backend ray; default: start a local one)")
     p.add_argument("--list", action="store_true", help="print the cells, seeds and episodes")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--tables-only", action="store_true",
+                   help="run nothing: rebuild the files from the jobs written so far")
     p.add_argument("--markdown", default=None, metavar="FILE",
                    help="also write the tables with this command on top (agents/BENCHMARK.md)")
     p.set_defaults(func=_cmd_benchmark)

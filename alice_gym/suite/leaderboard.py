@@ -134,6 +134,8 @@ DEFAULT_EPISODES = {"Demo": 10, "TestStart": 10}
 OTHER_EPISODES = 5
 #: the marker of a family no mechanism but the analytic reference solves
 OPEN_MARK = "†"
+#: a table entry of a mechanism not (yet) run on the entry's cells (``--tables-only``)
+NOT_RUN = "-"
 OPEN_NOTE = (f"{OPEN_MARK} open: no mechanism but the analytic reference solves it; best "
              "non-analytic figure shown.")
 #: the columns of results.csv and of the rows of results.json (see the module docs)
@@ -516,9 +518,11 @@ RUNNERS: dict[str, Runner] = {"local": run_local, "serial": run_serial, "ray": r
 _RESUME_KEYS = ("grid", "episodes")
 
 
-def _check_run_file(out: Path, options: LeaderboardOptions) -> None:
+def _check_run_file(out: Path, options: LeaderboardOptions, command: str | None = None
+                    ) -> list[str]:
     """Compare ``out/run.json`` with ``options`` on :data:`_RESUME_KEYS`, then record
-    ``options`` there.
+    ``options`` there, with ``command`` appended to its ``passes`` (the command lines that
+    ran in the folder, in order, each once); returns the passes.
 
     Raises:
         ConfigurationError: the folder holds a run of another grid or episode count
@@ -526,6 +530,7 @@ def _check_run_file(out: Path, options: LeaderboardOptions) -> None:
     """
     path = out / "run.json"
     wanted = options.to_dict()
+    passes: list[str] = []
     if path.exists():
         try:
             recorded = load_json_file(path, error=LibraryFileError, max_bytes=1 << 20,
@@ -543,9 +548,14 @@ def _check_run_file(out: Path, options: LeaderboardOptions) -> None:
                     f"differs from the run in {str(out)!r}: it was started with {key}="
                     f"{_show(old.get(key))}, now {_show(value)}; resume with the same options "
                     "or give another --out", argument=key)
+        passes = [str(p) for p in recorded.get("passes", []) if isinstance(p, str)]
+    if command is not None and command not in passes:
+        passes.append(command)
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(path, json.dumps({"format": RUN_FORMAT, "version": FORMAT_VERSION,
-                                        "options": wanted}, indent=1, sort_keys=True) + "\n")
+                                        "options": wanted, "passes": passes}, indent=1,
+                                       sort_keys=True) + "\n")
+    return passes
 
 
 def _show(value: Any) -> str:
@@ -581,7 +591,8 @@ def _write_job_file(path: Path, job: Job, row: dict[str, Any]) -> None:
 
 def run_leaderboard(options: LeaderboardOptions, out: str | PathLike[str], *,
                     backend: str = "local", workers: int = 1, address: str | None = None,
-                    progress: bool = True, runner: Runner | None = None
+                    progress: bool = True, runner: Runner | None = None,
+                    tables_only: bool = False, command: str | None = None
                     ) -> list[dict[str, Any]]:
     """Run (or resume) the leaderboard of ``options`` into the folder ``out``.
 
@@ -593,6 +604,9 @@ def run_leaderboard(options: LeaderboardOptions, out: str | PathLike[str], *,
         address: the Ray cluster (``ray`` only; None starts a local one).
         progress: show a tqdm progress bar (jobs done / total, ETA, the last job).
         runner: run the jobs with this instead of the backend's runner (tests).
+        tables_only: run nothing: rebuild the result files from the jobs written so far
+            (a partial board; a job not yet run is missing from the rows, shown ``-``).
+        command: the command line of this pass, recorded in ``run.json``'s ``passes``.
 
     Returns:
         The rows of :data:`COLUMNS`, one per job, in grid order.
@@ -611,11 +625,13 @@ def run_leaderboard(options: LeaderboardOptions, out: str | PathLike[str], *,
     jobs = plan_jobs(options)
     folder = check_output_path(out, argument="out", kind="dir")
     check_builds(options.mechanisms)
-    _check_run_file(folder, options)
+    _check_run_file(folder, options, None if tables_only else command)
     cells = folder / "cells"
     cells.mkdir(exist_ok=True)
     rows = {job: _load_job_file(cells / job.file_name(), job) for job in jobs}
-    todo = [job for job in jobs if rows[job] is None]
+    todo = [] if tables_only else [job for job in jobs if rows[job] is None]
+    if tables_only:
+        jobs = [job for job in jobs if rows[job] is not None]
     bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), unit="job", desc="leaderboard",
                disable=not progress)
     try:
@@ -652,7 +668,8 @@ def build_outputs(rows: list[dict[str, Any]], out: Path, options: LeaderboardOpt
             "columns": list(COLUMNS), "rows": rows}
     atomic_write_text(out / "results.json",
                       json.dumps(data, indent=1, sort_keys=True, allow_nan=False) + "\n")
-    atomic_write_text(out / "leaderboard.md", markdown_tables(rows, options.grid))
+    atomic_write_text(out / "leaderboard.md",
+                      markdown_tables(rows, options.grid, options.mechanisms))
     save_figure(heat_map(rows), out / "leaderboard.png")
 
 
@@ -679,7 +696,10 @@ class _Aggregate:
         return float(np.mean(self.scores)) if self.scores else math.nan
 
     def text(self) -> str:
-        """``0.97 [0.72, 1.00]``: the mean score and the pooled success interval, or ``n/a``."""
+        """``0.97 [0.72, 1.00]``: the mean score and the pooled success interval, ``n/a``
+        (no result: the mechanism does not apply), or ``-`` (not run)."""
+        if not self.rows:
+            return NOT_RUN
         if not self.scores:
             return "n/a"
         lo, hi = wilson_interval(self.successes, self.episodes)
@@ -710,10 +730,10 @@ def _open_columns(rows: list[dict[str, Any]], mechanisms: list[str], families: l
             and not any(_pool(rows, family=f, mechanism=m).successes for m in others)}
 
 
-def _family_table(rows: list[dict[str, Any]], variants: list[str]) -> tuple[list[str], bool]:
-    """The mechanisms x families table of ``rows`` (one body and level) over ``variants``."""
+def _family_table(rows: list[dict[str, Any]], variants: list[str], mechanisms: list[str]
+                  ) -> tuple[list[str], bool]:
+    """The ``mechanisms`` x families table of ``rows`` (one body and level) over ``variants``."""
     rows = [r for r in rows if r["variant"] in variants]
-    mechanisms = _ordered(r["mechanism"] for r in rows)
     families = _ordered(r["family"] for r in rows)
     open_ = _open_columns(rows, mechanisms, families)
     header = [f + (f" {OPEN_MARK}" if f in open_ else "") for f in families]
@@ -730,14 +750,15 @@ def _family_table(rows: list[dict[str, Any]], variants: list[str]) -> tuple[list
         scores = [s for s in (_pool(rows, family=f, mechanism=m).score for f in families)
                   if math.isfinite(s)]
         total = _pool(rows, mechanism=m)
-        mean = "n/a" if not scores else (f"{np.mean(scores):.2f} " + total.text().split(" ", 1)[1])
+        mean = (NOT_RUN if not total.rows else "n/a" if not scores
+                else f"{np.mean(scores):.2f} " + total.text().split(" ", 1)[1])
         lines.append(f"| {m} | " + " | ".join(entries) + f" | {mean} |")
     return lines, bool(open_)
 
 
-def _variant_table(rows: list[dict[str, Any]]) -> list[str]:
-    """The mechanisms x variants table of ``rows`` (one body and level), mean over families."""
-    mechanisms = _ordered(r["mechanism"] for r in rows)
+def _variant_table(rows: list[dict[str, Any]], mechanisms: list[str]) -> list[str]:
+    """The ``mechanisms`` x variants table of ``rows`` (one body and level), mean over
+    families."""
     variants = _ordered(r["variant"] for r in rows)
     lines = ["| mechanism | " + " | ".join(variants) + " |", "|---|" + "---|" * len(variants)]
     for m in mechanisms:
@@ -747,7 +768,7 @@ def _variant_table(rows: list[dict[str, Any]]) -> list[str]:
                           for f in _ordered(r["family"] for r in rows if r["variant"] == v)]
             per_family = [s for s in per_family if math.isfinite(s)]
             agg = _pool(rows, mechanism=m, variant=v)
-            entries.append("n/a" if not per_family else
+            entries.append(NOT_RUN if not agg.rows else "n/a" if not per_family else
                            f"{np.mean(per_family):.2f} " + agg.text().split(" ", 1)[1])
         lines.append(f"| {m} | " + " | ".join(entries) + " |")
     return lines
@@ -759,13 +780,17 @@ def _panels(rows: list[dict[str, Any]]) -> list[tuple[str, str, list[dict[str, A
     return [(b, c, [r for r in rows if r["body"] == b and r["control"] == c]) for b, c in keys]
 
 
-def markdown_tables(rows: list[dict[str, Any]], grid: str = "suite-v1") -> str:
-    """``leaderboard.md``: per body and control level, the family and variant tables."""
+def markdown_tables(rows: list[dict[str, Any]], grid: str = "suite-v1",
+                    mechanisms: Sequence[str] = ()) -> str:
+    """``leaderboard.md``: per body and control level, the family and variant tables; one row
+    per mechanism of ``mechanisms`` (default: those of ``rows``), ``-`` where one was not run."""
     out = [f"# Leaderboard: {grid}", "",
            "Each entry: the mean score over the table's cells, with the Wilson 95% interval "
-           "of the success rate pooled over their episodes (`n/a`: no result).", ""]
+           "of the success rate pooled over their episodes (`n/a`: the mechanism does not apply; "
+           f"`{NOT_RUN}`: not run); the mean is over the families with a result.", ""]
     any_open = False
     for body, control, panel in _panels(rows):
+        names = _ordered([*mechanisms, *(r["mechanism"] for r in panel)])
         variants = _ordered(r["variant"] for r in panel)
         tests = [v for v in variants if v != "Demo"]
         out += [f"## {body}, control {control}", ""]
@@ -773,10 +798,10 @@ def markdown_tables(rows: list[dict[str, Any]], grid: str = "suite-v1") -> str:
                                                       tests)):
             if not any(r["variant"] in chosen for r in panel):
                 continue
-            lines, is_open = _family_table(panel, chosen)
+            lines, is_open = _family_table(panel, chosen, names)
             any_open |= is_open
             out += [f"### Families, {title}", "", *lines, ""]
-        out += ["### Variants (mean over families)", "", *_variant_table(panel), ""]
+        out += ["### Variants (mean over families)", "", *_variant_table(panel, names), ""]
     if any_open:
         out += [OPEN_NOTE, ""]
     out += ["## Cost", "", "Per mechanism, body and control level: the episodes run, their wall "

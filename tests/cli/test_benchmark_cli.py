@@ -38,7 +38,10 @@ def test_benchmark_writes_the_leaderboard_of_a_tiny_grid(tmp_path, capsys):
                f"--backend serial --out {out}")
     assert text.startswith("# Leaderboard of the alice-gym suite (suite-v1)")
     assert command in text
-    assert text.split("```", 2)[2].split("\n", 3)[3].lstrip().startswith("Each entry:")
+    passes = text.split("the job files of these passes over the folder, in order:")[1]
+    assert passes.split("```")[1].strip().splitlines() == [
+        command.replace("--backend serial", "--workers 1"), command]
+    assert "Each entry:" in text and "## Cost" in text
 
 
 def test_list_prints_the_cells_with_their_seeds_and_episodes(capsys):

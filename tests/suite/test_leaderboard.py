@@ -120,7 +120,10 @@ def test_the_same_run_gives_the_same_results_on_another_backend(tiny_run, tmp_pa
     out, rows = tiny_run
     again = lb.run_leaderboard(TINY, tmp_path, backend="local", workers=2, progress=False)
     assert _untimed(again) == _untimed(rows)
-    assert (tmp_path / "leaderboard.md").read_text() == (out / "leaderboard.md").read_text()
+    def untimed_tables(folder):  # the cost table holds wall and CPU times
+        return (folder / "leaderboard.md").read_text().split("## Cost")[0]
+
+    assert untimed_tables(tmp_path) == untimed_tables(out)
     columns = [c for c in lb.COLUMNS if c not in lb.TIMING_COLUMNS]
 
     def csv_rows(folder: Path):
@@ -209,3 +212,22 @@ def test_sb3_without_a_fitting_shipped_model_is_an_na_row(tmp_path):
     with pytest.raises(ConfigurationError, match="no model file at") as info:
         lb.check_builds(["analytic", "sb3:no-such-model"])
     assert info.value.argument == "mechanisms"
+
+
+def test_tables_only_runs_nothing_and_marks_what_is_not_run(tmp_path):
+    first = lb.LeaderboardOptions(mechanisms=("analytic",), episodes=1, families=("debug",),
+                                  bodies=("robots",), variants=("Demo",), controls=("commands",))
+    rows = lb.run_leaderboard(first, tmp_path, backend="serial", progress=False,
+                              command="first pass")
+
+    def tripwire(jobs, workers, address):
+        raise AssertionError("a job ran")
+
+    wider = lb.LeaderboardOptions(**{**first.to_dict(), "mechanisms": ("analytic", "random")})
+    partial = lb.run_leaderboard(wider, tmp_path, progress=False, runner=tripwire,
+                                 tables_only=True, command="not recorded")
+    assert _untimed(partial) == _untimed(rows)  # only the job written
+    table = (tmp_path / "leaderboard.md").read_text()
+    assert f"| random | {lb.NOT_RUN} | {lb.NOT_RUN} |" in table
+    run = json.loads((tmp_path / "run.json").read_text())
+    assert run["passes"] == ["first pass"]
