@@ -13,8 +13,8 @@ The plan is greedy:
 
 1. Move any pending block whose move is not blocked (lowest index first) under
    the body's blocked-move policy (:func:`alice_gym.core.motion.move_object`).
-2. When every pending block is blocked, *park* a block that occupies a pending
-   block's target: move it to the free pose nearest to it that keeps
+2. When every pending block is blocked, *park* a pending block that occupies
+   another pending block's target: move it to the free pose nearest to it that keeps
    :data:`PARK_CLEARANCE` from every other block and from every pending target.
    It stays pending and moves to its own target later.
 3. Stop when nothing is pending, when no block can be parked, or after
@@ -171,14 +171,14 @@ def _plan_moves(problem: _Rearranger, plan: _Plan) -> None:
 def _park_one(problem: _Rearranger, plan: _Plan, pending: list[int]) -> bool:
     """Park one block that sits on a pending block's target; False if none can be parked."""
     for i in pending:
-        for j in problem.occupants(plan.now, i):
+        # only a block still to move: one at its goal that covers another's target means
+        # the two targets overlap, which no parking resolves
+        for j in (j for j in problem.occupants(plan.now, i) if j in pending):
             spot = problem.parking_pose(plan.now, j, pending)
             if spot is None:
                 continue
             plan.add(j, problem.try_move(plan.now, j, spot))
             plan.parked += 1
-            if j not in pending:
-                pending.append(j)
             return True
     return False
 
