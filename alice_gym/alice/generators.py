@@ -526,10 +526,11 @@ class RandomSearchMechanism:
             s = len(chosen)
             cold = warm is None or s >= len(warm)
             start = None if cold else np.asarray(warm[s], dtype=np.float64)
-            found = None
-            if scale == 1.0 and self.options.newton_steps:
+            if self.options.newton_steps:
                 found = self._model_stage(env, stage, model, poses, value, start)
-            if found is None:  # the model improves nothing: the CEM stage
+                if found is None:  # the model improves nothing
+                    break
+            else:  # the CEM stage
                 base = np.zeros(dim) if start is None else start
                 step, cost = self._search_command(env, stage, base, scale=scale, cold=cold)
                 if not cost < value - 1e-9:
@@ -585,19 +586,21 @@ class RandomSearchMechanism:
             return after[-1].copy(), float(c), bool(ok), env.get_state()
 
         warm = None if start is None else model.combo_of(start)
+        gain = 0.1 * env.position_tolerance  # the least improvement a command must bring
+        fallback = None
         for combo in model.ranked(env, stage, poses, first=warm):
             for refit in (False, True):
                 if (refit and model.fresh(combo)) or not model.fit(env, stage, combo, poses,
                                                                     refit=refit):
                     break
                 best: tuple[NDArray[np.float64], NDArray[np.float64], dict[str, Any]] | None = None
-                best_cost = value
+                best_cost = value - gain
                 a, p, c = model.action(combo), poses, value
                 if start is not None and combo == warm and not refit:
                     tried = trial(start)
                     if tried is not None:
                         a, p, c = start.copy(), tried[0], tried[1]
-                        if tried[2] or c < best_cost - 1e-9:
+                        if tried[2] or c < best_cost:
                             best, best_cost = (a.copy(), p, tried[3]), c
                             if tried[2]:
                                 return best
@@ -611,7 +614,7 @@ class RandomSearchMechanism:
                         shrink *= 0.5
                         continue
                     model.update(combo, a, p, new, tried[0])
-                    if tried[2] or tried[1] < best_cost - 1e-9:
+                    if tried[2] or tried[1] < best_cost:
                         best, best_cost = (new.copy(), tried[0], tried[3]), tried[1]
                         if tried[2]:
                             return best
@@ -620,8 +623,11 @@ class RandomSearchMechanism:
                     else:
                         shrink *= 0.5
                 if best is not None:
-                    return best
-        return None
+                    if not model.blocks(env, stage, combo, best[1], best[2]):
+                        return best
+                    fallback = fallback or best  # it pins another category's objects
+                    break
+        return fallback
 
 
 class _CommandModel:
@@ -657,11 +663,20 @@ class _CommandModel:
         self.targets = np.asarray(targets, dtype=np.float64)
         self.values = lambda p: env.metric_spec.batch_values(p, self.targets,
                                                              angle_weight=env.angle_weight)
+        errors, tol = env.metric_spec.error_function(), (env.position_tolerance, env.angle_tolerance)
+
+        def off_target(p: NDArray[np.float64]) -> NDArray[np.float64]:
+            pos, ang = errors(p, self.targets)
+            return np.where((pos > tol[0]) | (ang > tol[1]), self.values(p), 0.0)
+
+        self.off_target = off_target
         self.moved_tol = np.array([0.1 * env.position_tolerance] * 2 + [0.1 * env.angle_tolerance])
         self.combos = list(itertools.product(*(tuple(v.tolist()) for _, v in self.cats)))
         self.moved: dict[tuple[float, ...], NDArray[np.bool_]] = {}
         self.first: dict[tuple[float, ...], tuple[int, NDArray[np.float64]]] = {}
         self.jac: dict[tuple[float, ...], tuple[int, list[NDArray[np.float64]]]] = {}
+        self.effect: dict[tuple[float, ...], NDArray[np.float64]] = {}  # the first probe's
+        self.tol = np.array([env.position_tolerance] * 2 + [env.angle_tolerance])
         self.stage = 0
 
     def moved_on(self) -> None:
@@ -707,7 +722,8 @@ class _CommandModel:
                first: tuple[float, ...] | None = None) -> list[tuple[float, ...]]:
         """The categories worth trying, most promising first (``first`` ahead of all): one
         probe rollout per category not probed yet says which objects it moves, and a
-        category ranks by the summed metric of the objects it moves (none: not worth it)."""
+        category ranks by the summed metric of the objects it moves that are outside the
+        tolerances (none: not worth it)."""
         for combo in self.combos:
             if combo not in self.moved:
                 off = self._probe(env, stage, combo, 0, poses) if self.width else None
@@ -715,12 +731,42 @@ class _CommandModel:
                                      else np.any(np.abs(off) > self.moved_tol, axis=1))
                 if off is not None:
                     self.first[combo] = (self.stage, off)
-        now = np.asarray(self.values(poses), dtype=np.float64)
+                    self.effect[combo] = off
+        now = self.off_target(poses)
         gain = {c: float(now[self.moved[c]].sum()) for c in self.combos}
         order = sorted((c for c in self.combos if gain[c] > 0), key=lambda c: -gain[c])
         if first is not None and first in gain:
             order = [first, *(c for c in order if c != first)]
         return order
+
+    def blocks(self, env: ImitationEnv, stage: Situation, combo: tuple[float, ...],
+               poses: NDArray[np.float64], state: dict[str, Any]) -> bool:
+        """Whether the command of category ``combo`` that leaves ``poses`` (in ``state``)
+        entangles another category: one whose objects are still off target and whose probe
+        from ``state`` moves other objects than its first probe did, or its own by more
+        than the tolerances differently (e.g. a block set down on another).  Otherwise
+        those probes are kept for the next stage."""
+        now = self.off_target(poses)
+        snapshot, probes = stage.snapshot, {}
+        stage.snapshot = state
+        try:
+            for other in self.combos:
+                moved = self.moved.get(other)
+                if other == combo or moved is None or not (now[moved] > 0).any():
+                    continue
+                off = self._probe(env, stage, other, 0, poses)
+                if off is None:
+                    return True
+                now_moved = np.any(np.abs(off) > self.moved_tol, axis=1)
+                if (now_moved != moved).any() or (
+                        np.abs(off[moved] - self.effect[other][moved]) > self.tol).any():
+                    return True
+                probes[other] = off
+        finally:
+            stage.snapshot = snapshot
+        for other, off in probes.items():
+            self.first[other] = (self.stage + 1, off)
+        return False
 
     def fresh(self, combo: tuple[float, ...]) -> bool:
         """Whether the category's Jacobian was fitted at the current state."""
