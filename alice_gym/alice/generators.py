@@ -21,10 +21,12 @@ Built in:
                     sub-goal's targets, executed from the snapshot and recorded
 ``random``          uniformly random valid actions of a random length (the
                     report's weakest case)
-``random_search``   the cross-entropy method over piecewise-constant action
-                    sequences, each candidate rolled out from the snapshot and
-                    scored by the sub-goal's summed metric (the best prefix of
-                    the best rollout is proposed)
+``random_search``   search by rollouts from the snapshot, scored by the
+                    sub-goal's summed metric: the cross-entropy method over
+                    piecewise-constant action sequences (the best prefix of the
+                    best rollout is proposed); at command level one command at
+                    a time by a local model fitted from probe rollouts
+                    (Gauss-Newton steps, each verified by a rollout)
 ==================  ============================================================
 
 More are added with :func:`register`; a factory receives the keyword arguments
@@ -277,8 +279,21 @@ class SearchOptions:
         command_std: initial standard deviation of a cold command-level search
             (same units; smaller than ``init_std``, since a command's reach is
             far larger than a typical sub-goal's effect).
-        retries: at command level, how often a stage that improves nothing is
-            repeated with half the spread before the search stops (``0..10``).
+        retries: at command level with ``newton_steps=0``, how often a CEM stage
+            that improves nothing is repeated with half the spread before the
+            search stops (``0..10``).
+        probe: at command level, the finite-difference step of the local model's
+            probes, as a fraction of the action range (``(0, 1]``).
+        newton_steps: at command level, the Gauss-Newton steps (each verified by
+            one rollout) per category and command (``0..100``); ``0`` searches
+            every command by the CEM instead (``population`` x ``iterations``
+            rollouts per try: the algorithm before the local model, minutes per
+            episode on the manipulator).
+
+    At the low level only ``knots`` to ``warm_std`` apply; at command level
+    ``probe`` and ``newton_steps``, or with ``newton_steps=0`` ``population``,
+    ``iterations``, ``elites``, ``min_std``, ``smoothing``, ``warm_std``,
+    ``command_std`` and ``retries``.
     """
 
     knots: int = 4
@@ -327,8 +342,10 @@ class SearchOptions:
 
 
 class RandomSearchMechanism:
-    """The cross-entropy method over piecewise-constant action sequences.
+    """Search by rollouts: the cross-entropy method over action sequences at the low level,
+    a verified local model of each command at command level.
 
+    Low level: the cross-entropy method over piecewise-constant action sequences.
     A candidate is ``knots`` actions, each held for ``ceil(max_steps / knots)``
     steps.  Each iteration draws ``population`` candidates from a Gaussian
     (clipped to the action space), rolls each out from the snapshot
@@ -344,12 +361,50 @@ class RandomSearchMechanism:
     itself is the first candidate, so the proposal is never worse than it
     from this snapshot.
 
+    Command level (``env.command_layer``): one command at a time, each from the
+    state the commands chosen so far reach (:meth:`_propose_commands`), until the
+    sub-goal is within tolerance, no command improves it, or ``max_steps``
+    commands.  A command is found by a local model of its effect
+    (:meth:`_model_stage`, :class:`_CommandModel`) that sees only the action
+    space (bounds, :meth:`~alice_gym.bodies.commands.CommandLayer.groups`,
+    :meth:`~alice_gym.bodies.commands.CommandLayer.categorical`), the poses that
+    rollouts give and the metric (``metric_spec``'s aspects, the targets, the
+    tolerances and angle weight):
+
+    1. each category (a combination of the categorical dimensions' values) is
+       probed once, from the range's centre (the no-op) with every continuous
+       dimension stepped by ``probe``; the objects it moves rank it (the summed
+       metric of those outside the tolerances);
+    2. for the best category, the Jacobian of each action group's objects' poses
+       with respect to its continuous dimensions is completed by finite
+       differences (one more probe per dimension, all groups at once; a
+       Jacobian fitted at an earlier command is reused first);
+    3. up to ``newton_steps`` Gauss-Newton steps on the residuals (the poses'
+       offsets from the targets in the metric's aspects, weighted as it weighs
+       them; the bounds respected) are each verified by a rollout, the Jacobian
+       updated by Broyden's rule and the step halved where it made things
+       worse; a rollout within the tolerances ends the search;
+    4. the best rollout is the command if it improves the sub-goal's summed
+       metric by a tenth of the position tolerance and does not entangle another
+       category whose objects are still off target (that category's probe from
+       the new state must move the same objects by the same amounts, within the
+       tolerances, as its first probe: a block set down on another fails this);
+       else the next category is tried (an entangling command is taken only if
+       no category has another).
+
+    About five to ten rollouts per command, against the CEM's
+    ``population`` x ``iterations`` + a few; ``newton_steps=0`` searches each
+    command by the CEM instead (:meth:`_search_command`, the algorithm before the
+    local model).  It never uses the analytic solver or a body's command
+    semantics.  With a warm start, stage ``s`` starts from its ``s``-th command
+    (verified first) and the warm sequence is proposed if it scores better.
+
     Args:
         options: the settings (:class:`SearchOptions`; default: its defaults).
         **overrides: any field of :class:`SearchOptions` (``knots``,
             ``population``, ``iterations``, ``elites``, ``init_std``, ``min_std``,
-            ``smoothing``, ``warm_std``, ``command_std``, ``retries``), replacing
-            ``options``'.
+            ``smoothing``, ``warm_std``, ``command_std``, ``retries``, ``probe``,
+            ``newton_steps``), replacing ``options``'.
     """
 
     name = "random_search"
@@ -524,8 +579,9 @@ class RandomSearchMechanism:
         scale = 1.0
         while len(chosen) < situation.max_steps and not ok:
             s = len(chosen)
-            cold = warm is None or s >= len(warm)
-            start = None if cold else np.asarray(warm[s], dtype=np.float64)
+            start = (None if warm is None or s >= len(warm)
+                     else np.asarray(warm[s], dtype=np.float64))
+            cold = start is None
             if self.options.newton_steps:
                 found = self._model_stage(env, stage, model, poses, value, start)
                 if found is None:  # the model improves nothing
