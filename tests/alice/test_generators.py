@@ -169,24 +169,29 @@ def test_bad_arguments():
 
 def test_analytic_mechanism_order_search_unblocks_a_start():
     """order="search" reaches the mechanism's solver: from this start green's target is under
-    blue; the default order's actions leave green short, the searched order's place it."""
+    blue; the default order's recipe leaves green's move blocked, the searched order's does
+    not.  Either way the mechanism places every block: where the recipe is blocked it falls
+    back to the rearranging plan (alice_gym.core.rearrange)."""
     import gymnasium as gym
 
     start = np.array([[0.11991725, 0.18077175, 1.13312084], [0.29643579, 0.18854621, 1.79242911],
                       [0.42759457, 0.2117012, 2.77062134]])
-    errors = {}
+    errors, blocked = {}, {}
     for order in ("dependency", "search"):
         env = gym.make("Jabberwocky-Manipulator-v0", granularity="end",
                        imitator_start=start).unwrapped
         env.reset(seed=0)
+        mech = generators.AnalyticMechanism(order=order)
+        blocked[order] = mech._plan(env, env.subgoals).info["blocked_moves"]
         sit = Situation(observation=env.observe(), snapshot=env.get_state(),
                         subgoal=env.subgoal_index, targets=env.targets,
                         rng=np.random.default_rng(0), max_steps=1000)
-        for a in generators.AnalyticMechanism(order=order).propose(env, sit):
+        for a in mech.propose(env, sit):
             env.step(a)
         poses = env.embodiment.object_poses()
         errors[order] = np.hypot(*(poses[:, :2] - env.targets[:, :2]).T)
-    assert errors["dependency"][1] > 0.02 and np.all(errors["search"] < 0.01), errors
+    assert blocked["dependency"] > 0 and blocked["search"] == 0, blocked
+    assert np.all(errors["dependency"] < 0.01) and np.all(errors["search"] < 0.01), errors
     with pytest.raises(ConfigurationError, match="'dependency', 'objects' or 'search'"):
         generators.AnalyticMechanism(order="random")
 

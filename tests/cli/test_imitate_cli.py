@@ -105,8 +105,9 @@ def test_imitate_with_a_generating_mechanism_as_controller(tmp_path):
 
 
 def test_imitate_order_search_unblocks_a_start(tmp_path):
-    """--order search: from this start green's target is under blue, so the default order
-    (red, green, blue) falls short on the manipulator; the searched order moves blue first."""
+    """--order search: from this start green's target is under blue, so the scripted
+    controller's default order (red, green, blue) falls short on the manipulator; the searched
+    order moves blue first."""
     start = tmp_path / "start.csv"
     start.write_text("object,x,y,theta\nred,0.11991725,0.18077175,1.13312084\n"
                      "green,0.29643579,0.18854621,1.79242911\nblue,0.42759457,0.2117012,2.77062134\n")
@@ -121,6 +122,7 @@ def test_imitate_order_search_unblocks_a_start(tmp_path):
         results[order, controller] = (code, summary["success"], summary["order"])
     assert results["dependency", "scripted"] == (1, False, ["red", "green", "blue"])
     assert results["search", "scripted"] == (0, True, ["red", "blue", "green"])
-    # the analytic mechanism as controller solves with the same order (none recorded)
-    assert results["dependency", "analytic"][:2] == (1, False)
+    # the analytic mechanism as controller: where its recipe is blocked it falls back to the
+    # rearranging plan (alice_gym.core.rearrange), so it places green in either order
+    assert results["dependency", "analytic"] == (0, True, None)
     assert results["search", "analytic"] == (0, True, None)
