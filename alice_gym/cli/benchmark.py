@@ -35,6 +35,7 @@ from alice_gym.suite.leaderboard import (
     GRIDS,
     LeaderboardOptions,
     plan_jobs,
+    rebuild_tables,
     run_leaderboard,
     select_cells,
 )
@@ -126,9 +127,12 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
         markdown = (None if args.markdown is None
                     else check_out(args.markdown, kind="file", argument="--markdown"))
         workers = 1 if args.workers is None else args.workers
-        rows = run_leaderboard(options, out, backend=args.backend, workers=workers,
-                               address=args.address, progress=not args.quiet,
-                               tables_only=args.tables_only, command=command_line(args))
+        if args.tables_only:
+            rows = rebuild_tables(options, out)
+        else:
+            rows = run_leaderboard(options, out, backend=args.backend, workers=workers,
+                                   address=args.address, progress=not args.quiet,
+                                   command=command_line(args))
     except InputError as exc:
         if exc.path is None and exc.argument in _OPTIONS:
             raise ConfigurationError(exc.reason, argument=_OPTIONS[exc.argument]) from exc

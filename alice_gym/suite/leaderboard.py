@@ -114,7 +114,8 @@ from alice_gym.suite.grid import canonical_grid
 
 __all__ = ["Cell", "Job", "LeaderboardOptions", "GRIDS", "COLUMNS", "BACKENDS", "CONTROLS",
            "DEFAULT_EPISODES", "SB3", "cell_seed", "check_builds", "grid_cells", "select_cells", "plan_jobs",
-           "run_job", "run_leaderboard", "build_outputs", "markdown_tables", "OPEN_MARK"]
+           "run_job", "run_leaderboard", "rebuild_tables", "build_outputs", "markdown_tables",
+           "OPEN_MARK", "NOT_RUN"]
 
 #: ``format`` of the files this module writes (``run.json``, the job files, ``results.json``)
 RUN_FORMAT = "alice-gym/leaderboard-run"
@@ -592,8 +593,7 @@ def _write_job_file(path: Path, job: Job, row: dict[str, Any]) -> None:
 def run_leaderboard(options: LeaderboardOptions, out: str | PathLike[str], *,
                     backend: str = "local", workers: int = 1, address: str | None = None,
                     progress: bool = True, runner: Runner | None = None,
-                    tables_only: bool = False, command: str | None = None
-                    ) -> list[dict[str, Any]]:
+                    command: str | None = None) -> list[dict[str, Any]]:
     """Run (or resume) the leaderboard of ``options`` into the folder ``out``.
 
     Args:
@@ -604,8 +604,6 @@ def run_leaderboard(options: LeaderboardOptions, out: str | PathLike[str], *,
         address: the Ray cluster (``ray`` only; None starts a local one).
         progress: show a tqdm progress bar (jobs done / total, ETA, the last job).
         runner: run the jobs with this instead of the backend's runner (tests).
-        tables_only: run nothing: rebuild the result files from the jobs written so far
-            (a partial board; a job not yet run is missing from the rows, shown ``-``).
         command: the command line of this pass, recorded in ``run.json``'s ``passes``.
 
     Returns:
@@ -622,16 +620,9 @@ def run_leaderboard(options: LeaderboardOptions, out: str | PathLike[str], *,
         raise ConfigurationError(f"must be an integer >= 1, got {workers!r}", argument="workers")
     if address is not None and backend != "ray":
         raise ConfigurationError("needs the ray backend", argument="address")
-    jobs = plan_jobs(options)
-    folder = check_output_path(out, argument="out", kind="dir")
-    check_builds(options.mechanisms)
-    _check_run_file(folder, options, None if tables_only else command)
+    jobs, folder, rows = _open_folder(options, out, command)
     cells = folder / "cells"
-    cells.mkdir(exist_ok=True)
-    rows = {job: _load_job_file(cells / job.file_name(), job) for job in jobs}
-    todo = [] if tables_only else [job for job in jobs if rows[job] is None]
-    if tables_only:
-        jobs = [job for job in jobs if rows[job] is not None]
+    todo = [job for job in jobs if rows[job] is None]
     bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), unit="job", desc="leaderboard",
                disable=not progress)
     try:
@@ -643,6 +634,33 @@ def run_leaderboard(options: LeaderboardOptions, out: str | PathLike[str], *,
                 bar.update(1)
     finally:
         bar.close()
+    return _finish(jobs, folder, options)
+
+
+def rebuild_tables(options: LeaderboardOptions, out: str | PathLike[str]
+                   ) -> list[dict[str, Any]]:
+    """Run nothing: rebuild the result files of ``options`` in ``out`` from the jobs written
+    so far (a partial board: a job not yet run is missing from the rows, and its table
+    entries show :data:`NOT_RUN`).  Same checks and returns as :func:`run_leaderboard`."""
+    jobs, folder, rows = _open_folder(options, out, None)
+    return _finish([job for job in jobs if rows[job] is not None], folder, options)
+
+
+def _open_folder(options: LeaderboardOptions, out: str | PathLike[str], command: str | None
+                 ) -> tuple[list[Job], Path, dict[Job, dict[str, Any] | None]]:
+    """Check the options and the folder; ``(jobs, folder, the rows written so far)``."""
+    jobs = plan_jobs(options)
+    folder = check_output_path(out, argument="out", kind="dir")
+    check_builds(options.mechanisms)
+    _check_run_file(folder, options, command)
+    cells = folder / "cells"
+    cells.mkdir(exist_ok=True)
+    return jobs, folder, {job: _load_job_file(cells / job.file_name(), job) for job in jobs}
+
+
+def _finish(jobs: list[Job], folder: Path, options: LeaderboardOptions) -> list[dict[str, Any]]:
+    """The rows of ``jobs``, read back from their files, and the result files built from them."""
+    cells = folder / "cells"
     final = [_load_job_file(cells / job.file_name(), job) for job in jobs]  # from the files
     missing = [job.label() for job, row in zip(jobs, final) if row is None]
     if missing:

@@ -220,12 +220,8 @@ def test_tables_only_runs_nothing_and_marks_what_is_not_run(tmp_path):
     rows = lb.run_leaderboard(first, tmp_path, backend="serial", progress=False,
                               command="first pass")
 
-    def tripwire(jobs, workers, address):
-        raise AssertionError("a job ran")
-
     wider = lb.LeaderboardOptions(**{**first.to_dict(), "mechanisms": ("analytic", "random")})
-    partial = lb.run_leaderboard(wider, tmp_path, progress=False, runner=tripwire,
-                                 tables_only=True, command="not recorded")
+    partial = lb.rebuild_tables(wider, tmp_path)
     assert _untimed(partial) == _untimed(rows)  # only the job written
     table = (tmp_path / "leaderboard.md").read_text()
     assert f"| random | {lb.NOT_RUN} | {lb.NOT_RUN} |" in table
