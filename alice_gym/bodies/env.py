@@ -417,7 +417,11 @@ class JabberwockyEnv(StateEnv):
         and control level so that the analytic mechanism finishes every
         sub-goal.
         """
-        return self._commands_per_subgoal() if self._commands else int(self.steps_per_subgoal)
+        return self._commands_per_subgoal() if self._commands else self._steps_per_subgoal()
+
+    def _steps_per_subgoal(self) -> int:
+        """Low-level actions allowed per sub-goal (hook; default :attr:`steps_per_subgoal`)."""
+        return int(self.steps_per_subgoal)
 
     def _commands_per_subgoal(self) -> int:
         """Commands allowed per sub-goal (hook; default :attr:`commands_per_subgoal`)."""

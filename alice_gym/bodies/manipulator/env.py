@@ -130,8 +130,8 @@ class ManipulatorEnv(JabberwockyEnv):
     variant's), ``variant`` (see Variants), ``control`` (``"cartesian"``, ``"joint"`` or ``"commands"``),
     ``position_tolerance`` (m, in ``(0, 1]``, default 0.01), ``angle_tolerance``
     (rad, in ``(0, pi]``, default 5 degrees), ``max_episode_steps`` (an integer
-    in ``[1, 10^9]``, default 600 per sub-goal, or 2N commands per sub-goal at
-    ``control="commands"``), ``render_mode``
+    in ``[1, 10^9]``, default 600 per sub-goal (200 per block from four blocks on),
+    or 2N commands per sub-goal at ``control="commands"``), ``render_mode``
     (``"rgb_array"``, ``"human"``), ``frame_skip`` (an integer in ``[1, 100]``,
     default 10 physics steps of 2 ms), ``angle_weight`` (m/rad, in
     ``[0, 1000]``), ``obs_mode`` (``"state"``, ``"pixels"`` or ``"state+pixels"``,
@@ -189,6 +189,12 @@ class ManipulatorEnv(JabberwockyEnv):
         around the default properties, from ``np_random``."""
         return draw_properties(self.np_random, self.n_objects, self.default_properties,
                                footprint, dynamics)
+
+    def _steps_per_subgoal(self) -> int:
+        """:attr:`steps_per_subgoal` (600), or 200 control steps per block where that is more
+        (four blocks or more): from a random start every block may need a pick-and-place
+        in one sub-goal, some 150-270 steps each."""
+        return max(int(self.steps_per_subgoal), 200 * self.n_objects)
 
     def _commands_per_subgoal(self) -> int:
         """Two pick-and-places per block and sub-goal (one to place it, one to correct)."""
