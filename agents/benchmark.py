@@ -96,6 +96,7 @@ from alice_gym.core.score import episode_score
 from alice_gym.core.validate import check_int
 from alice_gym.core.viz import save_figure
 from alice_gym.suite.evaluation import wilson_interval
+from alice_gym.suite.leaderboard import init_ray
 
 #: platform name -> environment id
 PLATFORMS = PLATFORM_ENV_IDS
@@ -265,21 +266,9 @@ def run_ray(tasks: list[Task], address: str | None,
         raise BenchmarkConfigurationError(
             "the ray backend needs Ray: pip install 'alice-gym[ray]' (or pip install ray)",
             argument="--backend") from exc
-    started = False
-    if not ray.is_initialized():
-        root = str(Path(__file__).resolve().parents[1])
-        init: dict[str, Any] = {"address": address, "ignore_reinit_error": True,
-                                "include_dashboard": False, "log_to_driver": False}
-        if address is None:  # a local Ray inherits this environment: make `agents` importable
-            paths = os.environ.get("PYTHONPATH", "").split(os.pathsep)
-            if root not in paths:
-                os.environ["PYTHONPATH"] = os.pathsep.join([root, *filter(None, paths)])
-        else:  # a cluster: ship the path with the job
-            init["runtime_env"] = {"env_vars": {"PYTHONPATH": root}}
-        if num_cpus is not None and address is None:
-            init["num_cpus"] = num_cpus
-        ray.init(**init)
-        started = True
+    started = not ray.is_initialized()
+    if started:
+        init_ray(ray, address, num_cpus)
     try:
         remote = ray.remote(num_cpus=1)(run_task)
         return list(ray.get([remote.remote(t) for t in tasks]))

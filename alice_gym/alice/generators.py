@@ -51,6 +51,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from alice_gym.alice.protocol import ImitationEnv, ImitatorBody
+from alice_gym.core.angles import angle_diff, wrap_angle
 from alice_gym.core.errors import ConfigurationError, WorkspaceError, choices_text
 from alice_gym.core.motion import BLOCKED_POLICIES
 from alice_gym.core.rearrange import rearrange
@@ -559,10 +560,10 @@ class RandomSearchMechanism:
         Each stage chooses one command from the state the commands chosen so far
         reach (:meth:`_model_stage`: a finite-difference model of the command's
         effect on the objects' poses, Newton steps on the metric's residuals, each
-        verified by a rollout; the CEM stage of :meth:`_search_command` where that
-        improves nothing).  The search stops when the sub-goal is within tolerance,
-        when a stage improves nothing even with the CEM's spread halved ``retries``
-        times, or after ``max_steps`` commands.  With a warm start, stage ``s``
+        verified by a rollout; with ``newton_steps=0`` the CEM stage of
+        :meth:`_search_command` instead).  The search stops when the sub-goal is within
+        tolerance, when a stage improves nothing (the CEM: even with its spread halved
+        ``retries`` times), or after ``max_steps`` commands.  With a warm start, stage ``s``
         starts from its ``s``-th command, and the proposal is whichever of the warm
         sequence and the search's result scores better.
         """
@@ -754,13 +755,13 @@ class _CommandModel:
         """``(N, 3)`` weighted offsets of ``poses`` from the targets (zero where unused)."""
         d = poses - self.targets
         ang = np.where(self.sym, np.remainder(d[:, 2] + np.pi / 2, np.pi) - np.pi / 2,
-                       np.remainder(d[:, 2] + np.pi, 2 * np.pi) - np.pi)
+                       wrap_angle(d[:, 2]))
         return np.column_stack([d[:, 0], d[:, 1], ang]) * self.weights
 
     @staticmethod
     def _offset(after: NDArray[np.float64], before: NDArray[np.float64]) -> NDArray[np.float64]:
         d = after - before
-        d[:, 2] = np.remainder(d[:, 2] + np.pi, 2 * np.pi) - np.pi
+        d[:, 2] = angle_diff(after[:, 2], before[:, 2])
         return d
 
     def _probe(self, env: ImitationEnv, stage: Situation, combo: tuple[float, ...], k: int,

@@ -37,7 +37,7 @@ from numpy.typing import ArrayLike, NDArray
 from alice_gym.core.angles import wrap_angle
 from alice_gym.core.metrics import MetricSpec
 from alice_gym.core.motion import Move, Obstacles, move_object
-from alice_gym.core.recipe import Recipe
+from alice_gym.core.recipe import STILL_ANGLE, STILL_POSITION, Recipe
 from alice_gym.core.workspace import Workspace
 
 __all__ = ["rearrange", "goal_poses", "PARK_CLEARANCE", "PARK_GRID"]
@@ -60,13 +60,11 @@ def goal_poses(spec: MetricSpec, poses: ArrayLike, targets: ArrayLike) -> NDArra
     """
     now = np.asarray(poses, dtype=np.float64)
     goal = np.asarray(targets, dtype=np.float64).copy()
-    for i, metric in enumerate(spec.per_object):
-        if not metric.uses_displacement:
-            goal[i, :2] = now[i, :2]
-        if not metric.uses_angle:
-            goal[i, 2] = now[i, 2]
-        elif metric.symmetric and abs(float(wrap_angle(goal[i, 2] - now[i, 2]))) > np.pi / 2:
-            goal[i, 2] += np.pi  # a symmetric angle: the nearer of the two orientations
+    use_pos, use_ang, sym = spec.aspect_masks()
+    goal[~use_pos, :2] = now[~use_pos, :2]
+    goal[~use_ang, 2] = now[~use_ang, 2]
+    flip = use_ang & sym & (np.abs(wrap_angle(goal[:, 2] - now[:, 2])) > np.pi / 2)
+    goal[flip, 2] += np.pi  # a symmetric angle: the nearer of the two orientations
     goal[:, 2] = wrap_angle(goal[:, 2])
     return goal
 
@@ -148,7 +146,7 @@ def _still(goal: NDArray[np.float64], now: NDArray[np.float64], i: int) -> bool:
     """Is block ``i`` at its goal already (the recipe's own no-move tolerances)?"""
     d = float(np.hypot(*(goal[i, :2] - now[i, :2])))
     a = abs(float(wrap_angle(goal[i, 2] - now[i, 2])))
-    return d <= 1e-4 and a <= np.radians(0.1)
+    return d <= STILL_POSITION and a <= STILL_ANGLE
 
 
 def _plan_moves(problem: _Rearranger, plan: _Plan) -> None:

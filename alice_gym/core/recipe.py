@@ -54,7 +54,8 @@ from alice_gym.core.motion import BLOCKED_POLICIES
 from alice_gym.core.numeric import pose_range_problem
 from alice_gym.core.subgoals import GRANULARITIES
 
-__all__ = ["Recipe", "RECIPE_FORMAT", "RECIPE_VERSION", "MAX_RECIPE_BYTES", "PATH_TOLERANCE"]
+__all__ = ["Recipe", "RECIPE_FORMAT", "RECIPE_VERSION", "MAX_RECIPE_BYTES", "PATH_TOLERANCE",
+           "STILL_POSITION", "STILL_ANGLE"]
 
 RECIPE_FORMAT = "alice-gym/recipe"
 RECIPE_VERSION = 1
@@ -64,6 +65,10 @@ MAX_RECIPE_BYTES = 64 << 20
 #: coordinates' magnitude, at least 1 m or 1 rad): the solver drops way-points
 #: within ``numpy.allclose`` of the previous one, so an end may differ slightly.
 PATH_TOLERANCE = 1e-4
+#: Within these (m, rad) of its previous pose an object does not move in a sub-goal
+#: (:meth:`Recipe.moves`).
+STILL_POSITION = 1e-4
+STILL_ANGLE = math.radians(0.1)
 
 
 @dataclass(frozen=True)
@@ -276,7 +281,8 @@ class Recipe:
 
     __hash__ = None  # type: ignore[assignment]
 
-    def moves(self, k: int, *, position_tolerance: float = 1e-4, angle_tolerance: float = math.radians(0.1)) -> list[int]:
+    def moves(self, k: int, *, position_tolerance: float = STILL_POSITION,
+              angle_tolerance: float = STILL_ANGLE) -> list[int]:
         """Indices of objects whose pose changes during sub-goal ``k``, in :attr:`order`.
 
         Objects that need no change are left out (report 9.4.2: "that object is

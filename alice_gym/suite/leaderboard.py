@@ -115,7 +115,7 @@ from alice_gym.suite.grid import canonical_grid
 __all__ = ["Cell", "Job", "LeaderboardOptions", "GRIDS", "COLUMNS", "BACKENDS", "CONTROLS",
            "DEFAULT_EPISODES", "SB3", "cell_seed", "check_builds", "grid_cells", "select_cells", "plan_jobs",
            "run_job", "run_leaderboard", "rebuild_tables", "build_outputs", "markdown_tables",
-           "OPEN_MARK", "NOT_RUN"]
+           "OPEN_MARK", "NOT_RUN", "init_ray"]
 
 #: ``format`` of the files this module writes (``run.json``, the job files, ``results.json``)
 RUN_FORMAT = "alice-gym/leaderboard-run"
@@ -466,8 +466,9 @@ def run_local(jobs: list[Job], workers: int = 1, address: str | None = None
                 future.cancel()
 
 
-def _ray_init(ray: Any, address: str | None, workers: int) -> None:
-    """Start or join a Ray cluster whose workers can import this checkout."""
+def init_ray(ray: Any, address: str | None, workers: int | None = None) -> None:
+    """Start (``address=None``: a local one of ``workers`` CPUs, all if None) or join a Ray
+    cluster whose workers can import this checkout (``alice_gym`` and ``agents``)."""
     root = str(Path(__file__).resolve().parents[2])
     init: dict[str, Any] = {"address": address, "ignore_reinit_error": True,
                             "include_dashboard": False, "log_to_driver": False}
@@ -475,7 +476,8 @@ def _ray_init(ray: Any, address: str | None, workers: int) -> None:
         paths = os.environ.get("PYTHONPATH", "").split(os.pathsep)
         if root not in paths:
             os.environ["PYTHONPATH"] = os.pathsep.join([root, *filter(None, paths)])
-        init["num_cpus"] = workers
+        if workers is not None:
+            init["num_cpus"] = workers
     else:  # a cluster: ship the path with the job
         init["runtime_env"] = {"env_vars": {"PYTHONPATH": root}}
     ray.init(**init)
@@ -495,7 +497,7 @@ def run_ray(jobs: list[Job], workers: int = 1, address: str | None = None
                                  argument="backend") from exc
     started = not ray.is_initialized()
     if started:
-        _ray_init(ray, address, workers)
+        init_ray(ray, address, workers)
     try:
         remote = ray.remote(num_cpus=1)(run_job)
         pending = {remote.remote(job): job for job in jobs}
@@ -519,11 +521,10 @@ RUNNERS: dict[str, Runner] = {"local": run_local, "serial": run_serial, "ray": r
 _RESUME_KEYS = ("grid", "episodes")
 
 
-def _check_run_file(out: Path, options: LeaderboardOptions, command: str | None = None
-                    ) -> list[str]:
+def _check_run_file(out: Path, options: LeaderboardOptions, command: str | None = None) -> None:
     """Compare ``out/run.json`` with ``options`` on :data:`_RESUME_KEYS`, then record
     ``options`` there, with ``command`` appended to its ``passes`` (the command lines that
-    ran in the folder, in order, each once); returns the passes.
+    ran in the folder, in order, each once).
 
     Raises:
         ConfigurationError: the folder holds a run of another grid or episode count
@@ -549,14 +550,13 @@ def _check_run_file(out: Path, options: LeaderboardOptions, command: str | None 
                     f"differs from the run in {str(out)!r}: it was started with {key}="
                     f"{_show(old.get(key))}, now {_show(value)}; resume with the same options "
                     "or give another --out", argument=key)
-        passes = [str(p) for p in recorded.get("passes", []) if isinstance(p, str)]
+        passes = [p for p in recorded.get("passes", []) if isinstance(p, str)]
     if command is not None and command not in passes:
         passes.append(command)
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(path, json.dumps({"format": RUN_FORMAT, "version": FORMAT_VERSION,
                                         "options": wanted, "passes": passes}, indent=1,
                                        sort_keys=True) + "\n")
-    return passes
 
 
 def _show(value: Any) -> str:
