@@ -41,6 +41,7 @@ from alice_gym.core.errors import AliceGymError, InputError
 from alice_gym.core.io import check_out, staged_output_dir
 from alice_gym.core.motion import BLOCKED_POLICIES
 from alice_gym.core.numeric import float_option
+from alice_gym.core.outputs import Interrupted
 from alice_gym.core.reproduce import check_core_figures, write_core_figures
 from alice_gym.core.solver import SOLVE_ORDERS, solve
 from alice_gym.core.subgoals import GRANULARITIES, extract_subgoals
@@ -202,7 +203,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``alice-gym`` console script; returns the exit status.
 
     Bad input of any kind (usage, values, files, ``--out``) prints one line,
-    ``alice-gym: error: ...``, on stderr and returns 2.
+    ``alice-gym: error: ...``, on stderr and returns 2.  A long command
+    stopped by SIGINT or SIGTERM prints one line, ``alice-gym: interrupted:
+    HINT`` (how to resume), and returns 130 or 143.
     """
     parser = build_parser()
     try:
@@ -212,6 +215,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     handler: _Handler = args.func
     try:
         return handler(args)
+    except Interrupted as exc:
+        print(f"alice-gym: interrupted: {' '.join(exc.hint.split())}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:  # Ctrl-C in a command that keeps no progress
+        print("alice-gym: interrupted", file=sys.stderr)
+        return 130
     except AliceGymError as exc:
         message = error_message(exc, args)
     except OSError as exc:  # the system refused a read or write (disk full, I/O error)
