@@ -21,6 +21,8 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import sys
 import zipfile
 from pathlib import Path
 from typing import Any
@@ -33,8 +35,8 @@ from alice_gym.alice import generators
 from alice_gym.core.errors import ConfigurationError, choices_text
 
 __all__ = ["SB3Generator", "register_sb3", "load_model", "algorithm_class", "model_policy",
-           "config_number", "shipped_models", "resolve_model_path", "TRAINED_DIR", "ALGOS",
-           "OFF_POLICY"]
+           "config_number", "shipped_models", "resolve_model_path", "is_model_name", "TRAINED_DIR",
+           "ALGOS", "OFF_POLICY"]
 
 #: the algorithms a model may be trained with (``agents.train --algo``) and loaded as
 ALGOS = ("sac", "td3", "ppo", "tqc")
@@ -51,23 +53,39 @@ def shipped_models() -> list[str]:
     return sorted(d.name for d in TRAINED_DIR.iterdir() if (d / "model.zip").is_file())
 
 
-def resolve_model_path(path: str | Path) -> Path:
-    """``path`` itself, or the shipped model's zip for a bare name such as ``robots-commands``.
+def is_model_name(spec: str | Path) -> bool:
+    """Whether ``spec`` names a shipped model (``robots-commands``) rather than a path: a
+    path has a folder separator or ends in ``.zip`` (``./x/model.zip``, ``model.zip``)."""
+    text = str(spec)
+    return not ("/" in text or "\\" in text or os.sep in text or text.lower().endswith(".zip"))
 
-    A bare name is one with no folder and no suffix; it must be a shipped model.
+
+def resolve_model_path(path: str | Path) -> Path:
+    """``path`` itself, or the shipped model's zip for a name such as ``robots-commands``.
+
+    A name (no folder separator, not ending in ``.zip``: :func:`is_model_name`)
+    is only ever a model shipped in :data:`TRAINED_DIR` of the installed
+    package; a file or folder of that name in the working directory does not
+    change that, and is reported on one ``warning:`` line on stderr (write
+    ``./NAME/model.zip`` to load it).  Anything else is a path, taken as written.
 
     Raises:
-        ConfigurationError: a bare name that no shipped model has (listing those there are).
+        ConfigurationError: a name that no shipped model has (listing those there are).
     """
-    p = Path(path)
-    if p.parent == Path(".") and not p.suffix and not p.exists():
-        names = shipped_models()
-        if p.name not in names:
-            raise ConfigurationError(f"no model file at {str(p)!r}, and no shipped model of "
-                                     f"that name (shipped: {choices_text(names)})",
-                                     argument="path")
-        return TRAINED_DIR / p.name / "model.zip"
-    return p
+    if not is_model_name(path):
+        return Path(path)
+    name = str(path)
+    names = shipped_models()
+    if name not in names:
+        hint = f" (for the local {name!r}, write ./{name}/model.zip)" if Path(name).exists() else ""
+        raise ConfigurationError(f"no shipped model named {name!r}; shipped: "
+                                 f"{choices_text(names)}, or give a path to a model zip{hint}",
+                                 argument="path")
+    if Path(name).exists():
+        print(f"warning: sb3:{name} is the shipped model {str(TRAINED_DIR / name)!r}, not the "
+              f"local {name!r} in the working directory (write ./{name}/model.zip for that one)",
+              file=sys.stderr)
+    return TRAINED_DIR / name / "model.zip"
 
 
 def _config(path: Path) -> dict[str, Any]:
@@ -188,6 +206,34 @@ def _require_view(model: Any, path: Path, view_space: Any, what: str, n: int) ->
             f"{what} than the environment's {n}", argument="path")
 
 
+def _require_observation(path: Path, env: Any, env_kwargs: dict[str, Any]) -> None:
+    """The environment must observe as the model's training environment did (its
+    ``config.json``'s ``env_kwargs``): the same ``obs_mode`` and ``match_orientation``."""
+    body = getattr(env, "embodiment", None)
+    seen = {"obs_mode": (getattr(env, "obs_mode", "state"), env_kwargs.get("obs_mode", "state")),
+            "match_orientation": (bool(getattr(body, "match_orientation", False)),
+                                  bool(env_kwargs.get("match_orientation", False)))}
+    for key, (acting, trained) in seen.items():
+        if acting != trained:
+            raise ConfigurationError(f"the model {str(path)!r} was trained with {key}={trained!r}; "
+                                     f"the environment has {key}={acting!r}", argument="path")
+    obs = getattr(env.observation_space, "spaces", {}).get("observation")
+    if obs is None or len(obs.shape or ()) != 1:
+        raise ConfigurationError(f"the model {str(path)!r} takes a flat state 'observation'; the "
+                                 f"environment gives shape {getattr(obs, 'shape', None)}",
+                                 argument="path")
+
+
+def _require_actions(policy: Any, path: Path, env: Any) -> Any:
+    """``policy`` if its actions have the environment's action shape, else a
+    ConfigurationError naming the model and both shapes."""
+    shape = getattr(getattr(policy, "action_space", None), "shape", None)
+    if shape is not None and shape != env.action_space.shape:
+        raise ConfigurationError(f"the model {str(path)!r} acts in shape {shape}, the "
+                                 f"environment in {env.action_space.shape}", argument="path")
+    return policy
+
+
 def model_policy(model: Any, path: Path, env: Any, config: dict[str, Any]) -> Any:
     """The policy that acts on ``env`` (unwrapped): ``model`` itself or seen through its run's
     per-robot / per-block view (``config``: the run's ``config.json``).
@@ -209,13 +255,16 @@ def model_policy(model: Any, path: Path, env: Any, config: dict[str, Any]) -> An
         raise ConfigurationError(f"the model {str(path)!r} was trained at the {trained} control "
                                  f"level; the environment is at the {acting} level "
                                  "(control='commands' or a low-level mode)", argument="path")
+    if config:
+        _require_observation(path, env, env_kwargs)
     # the views need stable-baselines3 (an optional dependency): imported when a model is used
     if config.get("per_robot"):
         from agents.per_robot import PerRobotPolicy, robot_spaces
 
         _require_platform(PerRobotPolicy, "per-robot", platform, path)
         _require_view(model, path, robot_spaces(n)[0], "robots", n)
-        return PerRobotPolicy(model, n, config_number(config, "per_robot_scale", 1.0, path))
+        return _require_actions(
+            PerRobotPolicy(model, n, config_number(config, "per_robot_scale", 1.0, path)), path, env)
     if config.get("per_block"):
         from agents.per_block import PerBlockPolicy, block_spaces
 
@@ -226,7 +275,7 @@ def model_policy(model: Any, path: Path, env: Any, config: dict[str, Any]) -> An
                                      path=path.parent / "config.json")
         _require_view(model, path, block_spaces(n, bool(kwargs.get("fine", False)))[0], "blocks", n)
         try:
-            return PerBlockPolicy.from_kwargs(model, env, kwargs)
+            return _require_actions(PerBlockPolicy.from_kwargs(model, env, kwargs), path, env)
         except (TypeError, ValueError) as exc:
             raise ConfigurationError(f"bad per_block_kwargs: {exc}",
                                      path=path.parent / "config.json") from exc
@@ -250,7 +299,7 @@ def model_policy(model: Any, path: Path, env: Any, config: dict[str, Any]) -> An
                 or not 0.0 <= dead_zone <= 1.0):
             raise ConfigurationError(f"dead_zone must be a number in [0, 1], got {dead_zone!r}",
                                      path=path.parent / "config.json")
-        return PerBlockCommandPolicy(model, env, scale, dead_zone)
+        return _require_actions(PerBlockCommandPolicy(model, env, scale, dead_zone), path, env)
     model_obs, env_obs = model.observation_space, env.observation_space
     for key, space in model_obs.spaces.items():
         if key not in env_obs.spaces or env_obs.spaces[key].shape != space.shape:
@@ -291,6 +340,10 @@ class SB3Generator:
 
     def __init__(self, path: str | Path, deterministic: bool = True, algo: str | None = None) -> None:
         self.path = resolve_model_path(path)
+        if not isinstance(deterministic, (bool, np.bool_)):
+            raise ConfigurationError("the sb3 mechanism's deterministic must be a JSON boolean, "
+                                     f"true or false, got {deterministic!r:.60}",
+                                     argument="deterministic")
         self.deterministic = bool(deterministic)
         self.config = _config(self.path)
         self.model = load_model(self.path, algo)

@@ -39,12 +39,17 @@ calls :func:`register`, loaded the first time :func:`get` is asked for ``NAME``
 
 from __future__ import annotations
 
+import importlib
+import importlib.util
 import itertools
 import math
+import os
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 from dataclasses import replace as _replace
 from importlib.metadata import entry_points
+from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -1161,8 +1166,64 @@ def available_names() -> list[str]:
     return sorted(set(_REGISTRY) | declared | set(_PLUGINS))
 
 
+def _is_cwd(entry: str) -> bool:
+    """Whether the ``sys.path`` entry ``entry`` is the working directory (``""``, ``"."``...)."""
+    try:
+        return not entry or os.path.samefile(entry, os.getcwd())
+    except OSError:
+        return False
+
+
+def _import_top_level(package: str) -> None:
+    """Import the top-level ``package`` of a plugin from where it is installed, never from
+    the working directory.
+
+    ``agents`` (this distribution's own, :data:`_PLUGINS`) is the folder next to
+    ``alice_gym``; another package is searched on ``sys.path`` without the working
+    directory (which ``python -m``/``-c`` put first).
+
+    Raises:
+        ConfigurationError: ``package`` is already imported from another place (a
+            folder of that name shadowing the installed one).
+        ImportError: ``package`` is not installed.
+    """
+    own = package in _PLUGINS.values()
+    home = Path(__file__).resolve().parent.parent.parent / package
+    module = sys.modules.get(package)
+    if module is not None:
+        origin = Path(getattr(module, "__file__", None) or "?").resolve().parent
+        if own and origin != home:
+            raise ConfigurationError(
+                f"the {package!r} package was imported from {str(origin)!r}, which shadows the "
+                f"installed one at {str(home)!r}; run from another folder", argument="generator")
+        return
+    if own and (home / "__init__.py").is_file():
+        spec = importlib.util.spec_from_file_location(
+            package, home / "__init__.py", submodule_search_locations=[str(home)])
+        if spec is None or spec.loader is None:
+            raise ImportError(f"cannot import {package!r} from {str(home)!r}")
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[package] = module
+        try:
+            spec.loader.exec_module(module)
+        except BaseException:
+            sys.modules.pop(package, None)
+            raise
+        return
+    saved = list(sys.path)
+    sys.path[:] = [entry for entry in saved if not _is_cwd(entry)]
+    try:
+        importlib.import_module(package)
+    finally:
+        sys.path[:] = saved + [entry for entry in sys.path if entry not in saved]
+
+
 def _load_plugin(name: str) -> None:
-    """Load the entry point ``name`` of :data:`ENTRY_POINT_GROUP`, which registers it."""
+    """Load the entry point ``name`` of :data:`ENTRY_POINT_GROUP`, which registers it.
+
+    Its package is imported from where it is installed (:func:`_import_top_level`):
+    a folder of that name in the working directory is never imported.
+    """
     found = list(entry_points(group=ENTRY_POINT_GROUP, name=name))
     package = found[0].module.partition(".")[0] if found else _PLUGINS.get(name)
     if package is None:  # nobody declares it: get() reports an unknown name
@@ -1170,6 +1231,7 @@ def _load_plugin(name: str) -> None:
     try:
         if not found:
             raise ImportError(f"no {name!r} entry point in the {ENTRY_POINT_GROUP!r} group")
+        _import_top_level(package)
         found[0].load()()
     except ImportError as exc:
         raise ConfigurationError(

@@ -474,3 +474,41 @@ def test_tqc_without_sb3_contrib_names_the_extra_for_training_and_loading(
     with pytest.raises(ConfigurationError, match="unknown algorithm 'her'; valid: 'sac'"):
         algorithm_class("her")
     assert algorithm_class("sac").__name__ == "SAC"
+
+
+SHIPPED_MISFITS = [
+    ({"obs_mode": "pixels"}, "trained with obs_mode='state'; the environment has "
+                             "obs_mode='pixels'"),
+    ({"match_orientation": True}, "trained with match_orientation=False; the environment has "
+                                  "match_orientation=True"),
+]
+
+
+@pytest.mark.parametrize(("env_kwargs", "needle"), SHIPPED_MISFITS,
+                         ids=[next(iter(k)) for k, _ in SHIPPED_MISFITS])
+def test_sb3_shipped_model_on_an_environment_that_does_not_fit(env_kwargs: dict[str, object],
+                                                               needle: str) -> None:
+    """``sb3:robots-commands`` where the observation or actions do not fit: one line naming
+    the model and the mismatch, from ``check`` and from ``propose`` (not a reshape error)."""
+    from alice_gym.suite.imitate import make_env
+
+    mechanism = SB3Generator("robots-commands")
+    env = make_env("robots", control="commands", **env_kwargs)
+    try:
+        for call in (lambda: mechanism.check(env), lambda: mechanism.propose(env, None)):
+            with pytest.raises(ConfigurationError) as info:
+                call()
+            text = str(info.value)
+            assert "\n" not in text and "robots-commands/model.zip" in text and needle in text
+    finally:
+        env.close()
+
+
+@pytest.mark.parametrize("value", ["false", "true", 0, 1, None, [True]])
+def test_sb3_deterministic_must_be_a_json_boolean(value: object) -> None:
+    """``--generator-kwargs '{"deterministic": "false"}'`` was taken as True."""
+    from alice_gym.alice import generators
+
+    with pytest.raises(ConfigurationError, match="deterministic.*JSON boolean, true or false"):
+        generators.from_spec("sb3:robots-commands", deterministic=value)
+    assert generators.from_spec("sb3:robots-commands", deterministic=False).deterministic is False
