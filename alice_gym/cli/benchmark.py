@@ -13,10 +13,15 @@ grid, the seeds, the columns and the tables) and prints where the files are.
 ``--markdown FILE`` also writes the tables under a header with the command that
 reproduces them and the date (``agents/BENCHMARK.md`` is one), and the passes
 that ran in the folder.  ``--tables-only`` runs nothing and rebuilds the files
-from the jobs written so far (a partial board: ``-`` marks what is not run).  The same
-``--out`` resumes a run; it may add mechanisms or change the filters, while
-another grid or episode count is an error.  Bad input prints one line ``alice-gym: error: ...`` and exits with
-status 2 before any work.
+from the jobs written so far (a partial board: ``-`` marks what is not run).
+
+Each job is written to ``DIR/cells/`` as it finishes.  A non-empty ``--out`` is
+refused unless ``--resume`` (continue the run: the jobs written are kept; it
+may add mechanisms or change the filters, while another grid or episode count
+is an error) or ``--overwrite`` (replace the folder whole).  A second run into
+the same folder at once is refused (a lock).  SIGINT or SIGTERM keeps the
+jobs written and prints the command that resumes.  Bad input prints one line
+``alice-gym: error: ...`` and exits with status 2 before any work.
 """
 
 from __future__ import annotations
@@ -30,10 +35,13 @@ from typing import Any
 from alice_gym.core.errors import ConfigurationError, InputError
 from alice_gym.core.io import atomic_write_text, check_out
 from alice_gym.core.numeric import int_option
+from alice_gym.core.outputs import OutputFolder, check_output_not_input, interruptible
 from alice_gym.suite.leaderboard import (
     BACKENDS,
     GRIDS,
     LeaderboardOptions,
+    check_builds,
+    model_inputs,
     plan_jobs,
     rebuild_tables,
     run_leaderboard,
@@ -111,6 +119,36 @@ def write_markdown(path: Path, args: argparse.Namespace, out: Path) -> None:
     atomic_write_text(path, "\n".join(header) + body)
 
 
+def _folder(args: argparse.Namespace, options: LeaderboardOptions) -> OutputFolder:
+    """``--out`` as an :class:`OutputFolder` (``--tables-only`` continues the folder's run)."""
+    inputs = model_inputs(options.mechanisms)
+    if args.markdown is not None:
+        check_out(args.markdown, kind="file", argument="--markdown")
+        check_output_not_input(args.markdown, inputs, argument="--markdown")
+    if args.tables_only:
+        if args.overwrite:
+            raise ConfigurationError("does not go with --tables-only (it would delete the jobs "
+                                     "the tables are built from)", argument="--overwrite")
+        return OutputFolder(args.out, resume=True, inputs=inputs, marker="run.json")
+    return OutputFolder(args.out, overwrite=args.overwrite, resume=args.resume, inputs=inputs,
+                        marker="run.json")
+
+
+def _run(args: argparse.Namespace, options: LeaderboardOptions, folder: OutputFolder
+         ) -> list[dict[str, Any]]:
+    """Run (or rebuild) the board into the held ``folder``, then write ``--markdown``."""
+    if args.tables_only:
+        rows = rebuild_tables(options, folder)
+    else:
+        workers = 1 if args.workers is None else args.workers
+        rows = run_leaderboard(options, folder, backend=args.backend, workers=workers,
+                               address=args.address, progress=not args.quiet,
+                               command=command_line(args))
+    if args.markdown is not None:
+        write_markdown(Path(args.markdown), args, folder.path)
+    return rows
+
+
 def _cmd_benchmark(args: argparse.Namespace) -> int:
     try:
         options = _options(args)
@@ -123,24 +161,17 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
             return _list(options)
         if args.out is None:
             raise ConfigurationError("is required (unless --list)", argument="--out")
-        out = check_out(args.out, kind="dir")
-        markdown = (None if args.markdown is None
-                    else check_out(args.markdown, kind="file", argument="--markdown"))
-        workers = 1 if args.workers is None else args.workers
-        if args.tables_only:
-            rows = rebuild_tables(options, out)
-        else:
-            rows = run_leaderboard(options, out, backend=args.backend, workers=workers,
-                                   address=args.address, progress=not args.quiet,
-                                   command=command_line(args))
+        folder = _folder(args, options)
+        check_builds(options.mechanisms)
+        with folder, interruptible(f"the jobs finished are kept in {args.out}; resume with: "
+                                   f"{command_line(args)} --resume"):
+            rows = _run(args, options, folder)
     except InputError as exc:
         if exc.path is None and exc.argument in _OPTIONS:
             raise ConfigurationError(exc.reason, argument=_OPTIONS[exc.argument]) from exc
         raise
-    if markdown is not None:
-        write_markdown(Path(markdown), args, Path(out))
     na = sum(r["status"] == "n/a" for r in rows)
-    print(f"wrote {out}: results.csv, results.json, leaderboard.md, leaderboard.png "
+    print(f"wrote {args.out}: results.csv, results.json, leaderboard.md, leaderboard.png "
           f"({len(rows)} rows, {na} n/a)")
     return 0
 
@@ -159,7 +190,11 @@ def register(sub: Any) -> None:
     p.add_argument("--workers", type=int_option, default=None, metavar="W",
                    help="worker processes (local) or CPUs of a local Ray (default 1)")
     p.add_argument("--out", default=None, metavar="DIR",
-                   help="output folder (the same folder and options resume a run)")
+                   help="output folder (must be empty or new, unless --resume or --overwrite)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the run in --out: the jobs written are kept")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace a non-empty --out whole")
     p.add_argument("--families", default=None, metavar="LIST", help="keep these families")
     p.add_argument("--bodies", default=None, metavar="LIST",
                    help="keep these bodies (robots, manipulator)")

@@ -154,6 +154,11 @@ class OutputFolder:
         self._created = False
 
     @property
+    def held(self) -> bool:
+        """True between ``__enter__`` and ``__exit__``: the lock is held by this object."""
+        return self._fd is not None
+
+    @property
     def lock_path(self) -> Path:
         """The lock file, ``PATH/.alice-gym.lock``."""
         return self.path / LOCK_NAME

@@ -31,8 +31,14 @@ to ``evaluate`` as it is: built once before the run where it names a file
 
 **Resume.**  Each finished job is written at once, atomically, as one JSON
 file in ``OUT/cells/``; ``OUT/run.json`` holds the run's options
-(:meth:`LeaderboardOptions.to_dict`).  A run started again on the same folder
-skips the jobs already written.  It may add mechanisms or change the filters
+(:meth:`LeaderboardOptions.to_dict`).  The folder is held by an
+:class:`~alice_gym.core.outputs.OutputFolder` (a lock: a second writer is
+refused) for the whole run.  ``out`` given as a path continues the run the
+folder holds (``resume=True``); the command line passes an ``OutputFolder`` of
+its own, which refuses a non-empty folder without ``--resume`` or
+``--overwrite``.  A run started again on the same folder
+skips the jobs already written, so a run killed even by SIGKILL loses only the
+jobs that were running.  It may add mechanisms or change the filters
 (e.g. a second pass with ``random_search`` over the cells of a first, or a
 larger grid after a small one): each job file names its cell, seed, episodes
 and mechanism, and only a matching file is reused.  A different ``grid`` or
@@ -91,10 +97,12 @@ import math
 import multiprocessing as mp
 import os
 import re
+import signal
 import time
 import zlib
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field, replace
 from os import PathLike
 from pathlib import Path
@@ -107,7 +115,8 @@ from tqdm.auto import tqdm
 from alice_gym.alice import generators
 from alice_gym.bodies.registration import BODIES, ENV_IDS, load
 from alice_gym.core.errors import ConfigurationError, LibraryFileError, choices_text
-from alice_gym.core.io import atomic_write_text, check_output_path, load_json_file
+from alice_gym.core.io import atomic_write_text, load_json_file
+from alice_gym.core.outputs import OutputFolder
 from alice_gym.core.viz import save_figure
 from alice_gym.suite.evaluation import MAX_EPISODES, evaluate, wilson_interval
 from alice_gym.suite.grid import canonical_grid
@@ -115,7 +124,7 @@ from alice_gym.suite.grid import canonical_grid
 __all__ = ["Cell", "Job", "LeaderboardOptions", "GRIDS", "COLUMNS", "BACKENDS", "CONTROLS",
            "DEFAULT_EPISODES", "SB3", "cell_seed", "check_builds", "grid_cells", "select_cells", "plan_jobs",
            "run_job", "run_leaderboard", "rebuild_tables", "build_outputs", "markdown_tables",
-           "OPEN_MARK", "NOT_RUN", "init_ray"]
+           "OPEN_MARK", "NOT_RUN", "init_ray", "model_inputs"]
 
 #: ``format`` of the files this module writes (``run.json``, the job files, ``results.json``)
 RUN_FORMAT = "alice-gym/leaderboard-run"
@@ -451,19 +460,35 @@ def run_serial(jobs: list[Job], workers: int = 1, address: str | None = None
         yield job, run_job(job)
 
 
+def _ignore_sigint() -> None:
+    """A pool worker's initializer: Ctrl-C (sent to the whole process group) is the main
+    process's to handle; it ends the workers itself."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def run_local(jobs: list[Job], workers: int = 1, address: str | None = None
               ) -> Iterator[tuple[Job, dict[str, Any]]]:
-    """Run the jobs in a spawn-started process pool of ``workers`` processes."""
-    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+    """Run the jobs in a spawn-started process pool of ``workers`` processes.
+
+    When the caller stops early (an error or an interruption), the jobs not
+    started are cancelled and the running ones are ended at once.
+    """
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
+                               initializer=_ignore_sigint)
+    finished = False
+    try:
         pending = {pool.submit(run_job, job): job for job in jobs}
-        try:
-            while pending:
-                done, _ = wait(pending, return_when=FIRST_COMPLETED)
-                for future in sorted(done, key=lambda f: jobs.index(pending[f])):
-                    yield pending.pop(future), future.result()
-        finally:
-            for future in pending:
-                future.cancel()
+        while pending:
+            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for future in sorted(done, key=lambda f: jobs.index(pending[f])):
+                yield pending.pop(future), future.result()
+        finished = True
+    finally:
+        running = list((getattr(pool, "_processes", None) or {}).values())
+        pool.shutdown(wait=finished, cancel_futures=True)
+        if not finished:
+            for process in running:
+                process.terminate()
 
 
 def init_ray(ray: Any, address: str | None, workers: int | None = None) -> None:
@@ -590,7 +615,7 @@ def _write_job_file(path: Path, job: Job, row: dict[str, Any]) -> None:
 # ---------------------------------------------------------------------------- run
 
 
-def run_leaderboard(options: LeaderboardOptions, out: str | PathLike[str], *,
+def run_leaderboard(options: LeaderboardOptions, out: str | PathLike[str] | OutputFolder, *,
                     backend: str = "local", workers: int = 1, address: str | None = None,
                     progress: bool = True, runner: Runner | None = None,
                     command: str | None = None) -> list[dict[str, Any]]:
@@ -598,7 +623,9 @@ def run_leaderboard(options: LeaderboardOptions, out: str | PathLike[str], *,
 
     Args:
         options: the grid, mechanisms, episodes and filters.
-        out: the output folder (created; a folder of an earlier run is resumed).
+        out: the output folder: a path (created; a folder of an earlier run is
+            resumed) or an :class:`~alice_gym.core.outputs.OutputFolder` (its
+            overwrite and resume rules apply; entered here unless it is held).
         backend: one of :data:`BACKENDS`.
         workers: processes of the ``local`` pool (CPUs of a local Ray), at least 1.
         address: the Ray cluster (``ray`` only; None starts a local one).
@@ -610,8 +637,9 @@ def run_leaderboard(options: LeaderboardOptions, out: str | PathLike[str], *,
         The rows of :data:`COLUMNS`, one per job, in grid order.
 
     Raises:
-        ConfigurationError: a bad option, named, before any job runs; or the
-            folder holds a run of other options.
+        ConfigurationError: a bad option, named, before any job runs; the
+            folder holds a run of other options, another process is writing
+            to it, or it holds one of the mechanisms' model files.
     """
     if backend not in BACKENDS:
         raise ConfigurationError(f"unknown backend {backend!r}; valid: {choices_text(BACKENDS)}",
@@ -620,42 +648,72 @@ def run_leaderboard(options: LeaderboardOptions, out: str | PathLike[str], *,
         raise ConfigurationError(f"must be an integer >= 1, got {workers!r}", argument="workers")
     if address is not None and backend != "ray":
         raise ConfigurationError("needs the ray backend", argument="address")
-    jobs, folder, rows = _open_folder(options, out, command)
-    cells = folder / "cells"
-    todo = [job for job in jobs if rows[job] is None]
-    bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), unit="job", desc="leaderboard",
-               disable=not progress)
-    try:
-        if todo:
-            for job, row in (runner or RUNNERS[backend])(todo, workers, address):
-                _write_job_file(cells / job.file_name(), job, row)
-                rows[job] = row
-                bar.set_postfix_str(job.label(), refresh=False)
-                bar.update(1)
-    finally:
-        bar.close()
-    return _finish(jobs, folder, options)
+    with _held(out, options) as folder:
+        jobs, rows = _open_folder(options, folder, command)
+        cells = folder / "cells"
+        todo = [job for job in jobs if rows[job] is None]
+        bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), unit="job",
+                   desc="leaderboard", disable=not progress)
+        try:
+            if todo:
+                for job, row in (runner or RUNNERS[backend])(todo, workers, address):
+                    _write_job_file(cells / job.file_name(), job, row)
+                    rows[job] = row
+                    bar.set_postfix_str(job.label(), refresh=False)
+                    bar.update(1)
+        finally:
+            bar.close()
+        return _finish(jobs, folder, options)
 
 
-def rebuild_tables(options: LeaderboardOptions, out: str | PathLike[str]
+def rebuild_tables(options: LeaderboardOptions, out: str | PathLike[str] | OutputFolder
                    ) -> list[dict[str, Any]]:
     """Run nothing: rebuild the result files of ``options`` in ``out`` from the jobs written
     so far (a partial board: a job not yet run is missing from the rows, and its table
     entries show :data:`NOT_RUN`).  Same checks and returns as :func:`run_leaderboard`."""
-    jobs, folder, rows = _open_folder(options, out, None)
-    return _finish([job for job in jobs if rows[job] is not None], folder, options)
+    with _held(out, options) as folder:
+        jobs, rows = _open_folder(options, folder, None)
+        return _finish([job for job in jobs if rows[job] is not None], folder, options)
 
 
-def _open_folder(options: LeaderboardOptions, out: str | PathLike[str], command: str | None
-                 ) -> tuple[list[Job], Path, dict[Job, dict[str, Any] | None]]:
-    """Check the options and the folder; ``(jobs, folder, the rows written so far)``."""
-    jobs = plan_jobs(options)
-    folder = check_output_path(out, argument="out", kind="dir")
+def model_inputs(mechanisms: Sequence[str]) -> list[str]:
+    """The files the mechanism specs name (``sb3:PATH.zip``, any spec with a slash or
+    ``.zip``): inputs no output may replace (a shipped name such as ``sb3:robots-commands``
+    is not a path)."""
+    paths = [spec.partition(":")[2] for spec in mechanisms]
+    return [p for p in paths if "/" in p or p.endswith(".zip")]
+
+
+@contextmanager
+def _held(out: str | PathLike[str] | OutputFolder, options: LeaderboardOptions
+          ) -> Iterator[Path]:
+    """The run folder, locked for the block (a path: resumed, ``run.json`` its marker).
+
+    Every option is checked first (:func:`plan_jobs`, :func:`check_builds`), so that
+    bad input creates no folder.
+    """
+    plan_jobs(options)
     check_builds(options.mechanisms)
+    if isinstance(out, OutputFolder):
+        folder = out
+    else:
+        folder = OutputFolder(out, resume=True, inputs=model_inputs(options.mechanisms),
+                              argument="out", marker="run.json")
+    if folder.held:
+        yield folder.path
+        return
+    with folder:
+        yield folder.path
+
+
+def _open_folder(options: LeaderboardOptions, folder: Path, command: str | None
+                 ) -> tuple[list[Job], dict[Job, dict[str, Any] | None]]:
+    """Check the folder's run against the options; ``(jobs, the rows written so far)``."""
+    jobs = plan_jobs(options)
     _check_run_file(folder, options, command)
     cells = folder / "cells"
     cells.mkdir(exist_ok=True)
-    return jobs, folder, {job: _load_job_file(cells / job.file_name(), job) for job in jobs}
+    return jobs, {job: _load_job_file(cells / job.file_name(), job) for job in jobs}
 
 
 def _finish(jobs: list[Job], folder: Path, options: LeaderboardOptions) -> list[dict[str, Any]]:

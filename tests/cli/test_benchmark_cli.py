@@ -26,10 +26,10 @@ def test_benchmark_writes_the_leaderboard_of_a_tiny_grid(tmp_path, capsys):
     assert "| analytic | 1.00 [0.34, 1.00] |" in (out / "leaderboard.md").read_text()
     assert (out / "leaderboard.png").is_file() and (out / "results.json").is_file()
     assert "| analytic | robots | commands | 4 |" in (out / "leaderboard.md").read_text()  # cost
-    # the same command again resumes: nothing is left to run, the same rows
+    # the same command again with --resume: nothing is left to run, the same rows
     page = tmp_path / "BENCHMARK.md"
     assert main([*TINY, "--backend", "serial", "--out", str(out), "--quiet",
-                 "--markdown", str(page)]) == 0
+                 "--markdown", str(page), "--resume"]) == 0
     with open(out / "results.csv", newline="") as handle:
         assert list(csv.DictReader(handle)) == rows
     text = page.read_text()
@@ -84,6 +84,41 @@ def test_resuming_with_other_options_names_the_option(tmp_path, capsys):
     assert main([*small, "--backend", "serial", "--out", str(out), "--quiet"]) == 0
     capsys.readouterr()
     small[small.index("--episodes") + 1] = "3"
-    assert main([*small, "--backend", "serial", "--out", str(out), "--quiet"]) == 2
+    assert main([*small, "--backend", "serial", "--out", str(out), "--quiet", "--resume"]) == 2
     err = capsys.readouterr().err
     assert "argument '--episodes': differs from the run in" in err and "episodes=2" in err
+
+
+def test_a_non_empty_out_needs_resume_or_overwrite(tmp_path, capsys):
+    out = tmp_path / "board"
+    small = ["benchmark", "--families", "debug", "--bodies", "robots", "--variants", "Demo",
+             "--controls", "commands", "--mechanisms", "analytic", "--episodes", "1",
+             "--backend", "serial", "--out", str(out), "--quiet"]
+    assert main(small) == 0
+    (out / "stale.txt").write_text("from before")
+    before = sorted(p.name for p in out.rglob("*"))
+    capsys.readouterr()
+    assert main(small) == 2  # a re-run without a flag is refused, and writes nothing
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "is not empty" in err and "--overwrite" in err
+    assert "--resume" in err and sorted(p.name for p in out.rglob("*")) == before
+    assert main([*small, "--resume", "--overwrite"]) == 2
+    assert "--overwrite and --resume cannot be given together" in capsys.readouterr().err
+    assert main([*small, "--tables-only", "--overwrite"]) == 2
+    assert "argument '--overwrite': does not go with --tables-only" in capsys.readouterr().err
+    assert main([*small, "--overwrite"]) == 0  # replaced whole: the stale file is gone
+    assert not (out / "stale.txt").exists() and (out / "results.csv").is_file()
+    assert len(list((out / "cells").iterdir())) == 1
+    assert not (out / ".alice-gym.lock").exists()
+
+
+def test_a_markdown_page_over_a_model_is_refused(tmp_path, capsys):
+    model = tmp_path / "model.zip"
+    model.write_bytes(b"PK")
+    argv = ["benchmark", "--families", "debug", "--bodies", "robots", "--variants", "Demo",
+            "--controls", "commands", "--mechanisms", f"analytic,sb3:{model}", "--episodes", "1",
+            "--out", str(tmp_path / "board"), "--markdown", str(model)]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "argument '--markdown'" in err and "is the input" in err
+    assert model.read_bytes() == b"PK" and not (tmp_path / "board").exists()

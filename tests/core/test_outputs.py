@@ -60,11 +60,14 @@ def test_overwrite_and_resume_together_are_refused(tmp_path: Path) -> None:
 
 def test_a_missing_folder_is_created_and_locked(tmp_path: Path) -> None:
     out = tmp_path / "a" / "b"
-    with OutputFolder(out) as folder:
+    folder = OutputFolder(out)
+    assert not folder.held and not out.exists()  # nothing happens before the block
+    with folder:
+        assert folder.held
         assert folder.path == out.resolve() and out.is_dir() and not folder.resuming
         assert (out / LOCK_NAME).read_text().strip() == str(os.getpid())
         (out / "result.txt").write_text("x")
-    assert (out / "result.txt").read_text() == "x"
+    assert not folder.held and (out / "result.txt").read_text() == "x"
     assert not (out / LOCK_NAME).exists()  # the lock file goes with the lock
 
 

@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 
 from alice_gym.core.errors import ConfigurationError
+from alice_gym.core.outputs import LOCK_NAME, OutputFolder
 from alice_gym.suite import leaderboard as lb
 from alice_gym.suite.grid import canonical_grid
 
@@ -210,7 +211,7 @@ def test_sb3_without_a_fitting_shipped_model_is_an_na_row(tmp_path):
         assert "number of robots" in row["reason"]
     assert "| sb3 | n/a | n/a |" in (tmp_path / "leaderboard.md").read_text()
     with pytest.raises(ConfigurationError, match="no model file at") as info:
-        lb.check_builds(["analytic", "sb3:no-such-model"])
+        lb.check_builds(["analytic", "sb3:no-such-model.zip"])
     assert info.value.argument == "mechanisms"
 
 
@@ -227,3 +228,46 @@ def test_tables_only_runs_nothing_and_marks_what_is_not_run(tmp_path):
     assert f"| random | {lb.NOT_RUN} | {lb.NOT_RUN} |" in table
     run = json.loads((tmp_path / "run.json").read_text())
     assert run["passes"] == ["first pass"]
+
+
+def _tripwire(jobs, workers, address):
+    raise AssertionError(f"{len(jobs)} jobs ran")
+
+
+def test_an_output_folder_gives_the_overwrite_and_resume_rules(tiny_run, tmp_path):
+    out, rows = tiny_run
+    with pytest.raises(ConfigurationError, match="is not empty"):  # neither flag: refused
+        lb.run_leaderboard(TINY, OutputFolder(out), progress=False, runner=_tripwire)
+    kept = lb.run_leaderboard(TINY, OutputFolder(out, resume=True), progress=False,
+                              runner=_tripwire)
+    assert _untimed(kept) == _untimed(rows)
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "notes.txt").write_text("mine")
+    with pytest.raises(ConfigurationError, match="not a run folder of this command"):
+        lb.run_leaderboard(TINY, other, progress=False, runner=_tripwire)  # a path resumes
+    assert sorted(p.name for p in other.iterdir()) == ["notes.txt"]
+    one = lb.LeaderboardOptions(**{**TINY.to_dict(), "families": ("debug",),
+                                   "mechanisms": ("analytic",)})
+    fresh = lb.run_leaderboard(one, OutputFolder(other, overwrite=True), backend="serial",
+                               progress=False)
+    assert not (other / "notes.txt").exists() and len(fresh) == len(lb.plan_jobs(one))
+
+
+def test_a_second_writer_is_refused_before_any_work(tiny_run):
+    out, _ = tiny_run
+    with OutputFolder(out, resume=True):
+        with pytest.raises(ConfigurationError, match="another run is writing to"):
+            lb.run_leaderboard(TINY, out, progress=False, runner=_tripwire)
+    assert not (out / LOCK_NAME).exists()
+
+
+def test_a_model_file_inside_the_output_folder_is_refused(tmp_path):
+    (tmp_path / "model.zip").write_bytes(b"PK")
+    options = lb.LeaderboardOptions(mechanisms=("analytic",), episodes=1, families=("debug",))
+    assert lb.model_inputs(["analytic", "sb3:robots-commands", f"sb3:{tmp_path}/model.zip",
+                            "sb3:m.zip"]) == [f"{tmp_path}/model.zip", "m.zip"]
+    with pytest.raises(ConfigurationError, match="holds the input"):
+        with OutputFolder(tmp_path, overwrite=True, inputs=[tmp_path / "model.zip"]) as folder:
+            lb.run_leaderboard(options, folder, progress=False, runner=_tripwire)
+    assert (tmp_path / "model.zip").read_bytes() == b"PK"
