@@ -91,7 +91,7 @@ from alice_gym.core import scenarios
 from alice_gym.core.errors import AliceGymError, ConfigurationError, choices_text
 from alice_gym.core.io import atomic_write_text, check_out, staged_output_dir
 from alice_gym.core.metrics import parse_metrics
-from alice_gym.core.numeric import int_option
+from alice_gym.core.numeric import MAX_EXPOSURES, MAX_SEQUENCE_LENGTH, int_option
 from alice_gym.core.score import episode_score
 from alice_gym.core.validate import check_int
 from alice_gym.core.viz import save_figure
@@ -672,10 +672,34 @@ def _split(text: str, sep: str, flag: str) -> list[str]:
     return items
 
 
-#: the most processes ``--workers``, seeds ``--seeds`` and exposures ``--exposures`` accept
+def split_scenarios(text: str) -> list[str]:
+    """The scenario specs of ``--scenarios``: comma-separated, where a ``key=value`` field
+    without ``:`` belongs to the spec before it (``'line-up:seed=3,n_objects=4,report-run1'``
+    is ``line-up:seed=3,n_objects=4`` and ``report-run1``); then as :func:`_split`."""
+    specs: list[str] = []
+    for token in text.split(","):
+        if ":" not in token and "=" in token:
+            if not specs:
+                raise BenchmarkConfigurationError(f"{token.strip()!r:.40} comes before any "
+                                                  "scenario name", argument="--scenarios")
+            specs[-1] += "," + token.strip()
+        else:
+            specs.append(token.strip())
+    items = [spec for spec in specs if spec]
+    if not items:
+        raise BenchmarkConfigurationError(f"names nothing ({text!r}); give a ','-separated "
+                                          "list", argument="--scenarios")
+    repeated = sorted({i for i in items if items.count(i) > 1})
+    if repeated:
+        raise BenchmarkConfigurationError(f"lists {', '.join(map(repr, repeated))} more than once",
+                                          argument="--scenarios")
+    return items
+
+
+#: the most processes ``--workers`` and seeds ``--seeds`` accept (``--exposures``:
+#: :data:`alice_gym.core.numeric.MAX_EXPOSURES`)
 MAX_WORKERS = 1024
 MAX_SEEDS = 10_000
-MAX_EXPOSURES = 100_000
 
 #: the defaults of the options that ``--quick`` sets
 FULL = {"platforms": ",".join(PLATFORMS), "generators": "analytic,random,random_search",
@@ -698,8 +722,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"in [1, {MAX_EXPOSURES}] (default {FULL['exposures']})")
     p.add_argument("--granularity", default=None, choices=("fine", "coarse", "end"))
     p.add_argument("--scenarios", default="report-run1",
-                   help="comma-separated scenarios or task families (alice-gym scenarios lists "
-                        "them; default: report-run1)")
+                   help="comma-separated scenarios or task families, a spec's own key=value "
+                        "fields included ('line-up:seed=3,n_objects=4,report-run1' is two; "
+                        "alice-gym scenarios lists them; default: report-run1)")
     p.add_argument("--variants", default=None,
                    help="comma-separated environment variants (Demo, TestStart, TestFootprint, "
                         "TestDynamics, TestJitter, TestCount, TestAll; default: the "
@@ -709,8 +734,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "actions), commands (its command layer), or a named mode (wheels; "
                         "cartesian, joint) (default: low)")
     p.add_argument("--max-steps-per-subgoal", type=int_option, default=None,
-                   help="at least 1 (default: the environment's default_sequence_length for "
-                        "its platform and level)")
+                   help=f"in [1, {MAX_SEQUENCE_LENGTH}] (default: the environment's "
+                        "default_sequence_length for its platform and level)")
     p.add_argument("--random-starts", action="store_true",
                    help="a new random imitator start each exposure (else the scenario's)")
     p.add_argument("--out", required=True, help="the output folder")
@@ -746,14 +771,15 @@ def check_args(args: argparse.Namespace) -> Path:
     check_int(args.seeds, "--seeds", 1, MAX_SEEDS)
     check_int(args.exposures, "--exposures", 1, MAX_EXPOSURES)
     if args.max_steps_per_subgoal is not None:
-        check_int(args.max_steps_per_subgoal, "--max-steps-per-subgoal", 1)
+        check_int(args.max_steps_per_subgoal, "--max-steps-per-subgoal", 1, MAX_SEQUENCE_LENGTH)
     if args.backend not in BACKENDS:
         raise BenchmarkConfigurationError(f"unknown backend {args.backend!r}; valid: "
                                           f"{choices_text(BACKENDS)}", argument="--backend")
     if args.workers is not None:
         check_int(args.workers, "--workers", 1, MAX_WORKERS)
-        if args.backend == "serial":
-            raise BenchmarkConfigurationError("the serial backend runs one task at a time",
+        if args.backend == "serial" and args.workers != 1:
+            raise BenchmarkConfigurationError("the serial backend runs one task at a time "
+                                              f"(--workers 1), got {args.workers}",
                                               argument="--workers")
     if args.address is not None and args.backend != "ray":
         raise BenchmarkConfigurationError("needs --backend ray", argument="--address")
@@ -771,7 +797,7 @@ def benchmark_command(args: argparse.Namespace,
                 None if args.metrics is None else tuple(_split(args.metrics, ";", "--metrics")),
                 args.seeds, args.exposures, args.granularity, args.max_steps_per_subgoal,
                 args.random_starts, tuple(_split(args.control, ",", "--control")),
-                tuple(_split(args.scenarios, ",", "--scenarios")),
+                tuple(split_scenarios(args.scenarios)),
                 (None,) if args.variants is None else tuple(_split(args.variants, ",",
                                                                    "--variants")))
     tasks, notes = grid.tasks()

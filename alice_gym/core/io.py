@@ -27,6 +27,7 @@ import os
 import shutil
 import stat
 import struct
+import sys
 import tempfile
 import zipfile
 import zlib
@@ -307,6 +308,10 @@ def parse_json_object(text: str | None, argument: str) -> dict[str, Any]:
         raise ConfigurationError(f"not valid JSON: {exc.msg}", argument=argument) from exc
     except RecursionError as exc:
         raise ConfigurationError("not valid JSON: nested too deeply", argument=argument) from exc
+    except ValueError as exc:  # an integer beyond sys.get_int_max_str_digits
+        raise ConfigurationError(f"not valid JSON here: an integer of more than "
+                                 f"{sys.get_int_max_str_digits()} digits", argument=argument
+                                 ) from exc
     if not isinstance(value, dict):
         raise ConfigurationError("must be a JSON object", argument=argument)
     return value

@@ -23,8 +23,9 @@ Valid ranges (SI units), checked at every entry point (readers, start files,
   ``MIN_TIME_STEP`` (1 microsecond, less 1 % for rounding), so that a time step is resolved to better
   than 1 part in 8 and sample rates up to 1 MHz are accepted.
 
-Numbers in messages are printed with :func:`fmt` (``:.6g``), never with a
-fixed number of decimals, so that ``1e308`` prints as ``1e+308``.
+Numbers in messages are printed with :func:`fmt`: integers exactly
+(``4294967296``), other numbers by ``:.6g``, never with a fixed number of
+decimals, so that ``1e308`` prints as ``1e+308``.
 """
 
 from __future__ import annotations
@@ -55,6 +56,10 @@ __all__ = [
     "MIN_TIME_STEP",
     "TIME_STEP_SLACK",
     "MAX_COUNT_DIGITS",
+    "MAX_EXPOSURES",
+    "MAX_SEQUENCE_LENGTH",
+    "COUNT_LIMITS",
+    "count_option",
 ]
 
 #: Largest coordinate magnitude (m) accepted anywhere.
@@ -69,6 +74,19 @@ MIN_TIME_STEP = 1e-6
 TIME_STEP_SLACK = 0.01
 #: Most digits in a count field (a LIBERTY station number or frame counter).
 MAX_COUNT_DIGITS = 15
+#: Most exposures of an ALICE run (``--exposures``, ``LoopConfig.exposures``).
+MAX_EXPOSURES = 100_000
+#: Longest action sequence per sub-goal (``--max-steps``, ``max_steps_per_subgoal``,
+#: a mechanism's ``max_steps``): far above every body's default, small enough that one
+#: proposal stays a bounded piece of work.
+MAX_SEQUENCE_LENGTH = 100_000
+#: The documented upper bound of each count that :func:`alice_gym.core.validate.positive_int`
+#: checks by name (its ``maximum`` when none is given).
+COUNT_LIMITS: dict[str, int] = {
+    "exposures": MAX_EXPOSURES,
+    "max_steps_per_subgoal": MAX_SEQUENCE_LENGTH,
+    "max_steps": MAX_SEQUENCE_LENGTH,
+}
 
 _NUMBER = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?", re.ASCII)
 _COUNT = re.compile(r"[0-9]+", re.ASCII)
@@ -81,12 +99,32 @@ _SHOW = 40
 PathArg = str | PathLike[str]
 
 
-def fmt(value: object) -> str:
-    """Compact text of a number for messages: ``:.6g`` (``1e+308``, ``0.123457``, ``nan``)."""
+def fmt(value: object, *, integer: bool = False) -> str:
+    """Compact text of a number for messages: an integer exactly (``4294967296``), a float
+    by ``:.6g`` (``1e+308``, ``0.123457``, ``nan``).
+
+    ``integer`` prints an integral float below 10^15 exactly too (a bound such as
+    ``1e9`` is ``1000000000``).  An integer of more than :data:`_SHOW`
+    digits is ``an integer of N digits`` (Python refuses to print beyond 4300).
+    """
+    if isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_)):
+        return _int_text(int(value))
+    if integer and isinstance(value, (float, np.floating)):
+        number = float(value)
+        if abs(number) < 1e15 and number.is_integer():
+            return _int_text(int(number))
     try:
         return f"{float(value):.6g}"  # type: ignore[arg-type]
     except (TypeError, ValueError, OverflowError):
         return f"{value!r:.{_SHOW}}"
+
+
+def _int_text(value: int) -> str:
+    """``value`` exactly, or ``an integer of N digits`` beyond :data:`_SHOW` digits."""
+    if abs(value) < 10**_SHOW:
+        return str(value)
+    digits = int(abs(value).bit_length() * math.log10(2)) + 1  # within one of the true count
+    return f"{'-' if value < 0 else ''}an integer of about {digits} digits"
 
 
 def quote(text: str) -> str:
@@ -203,6 +241,21 @@ def int_option(text: str) -> int:
         return parse_integer(text, "value", max_digits=100)
     except InputError as exc:
         raise argparse.ArgumentTypeError(exc.reason.removeprefix("value: ")) from None
+
+
+def count_option(maximum: int, minimum: int = 1) -> Any:
+    """An ``argparse`` ``type=`` for a count option with documented bounds: an integer (by
+    :func:`int_option`) in ``[minimum, maximum]``, else a usage error naming the option
+    and the range (``--max-steps: must be an integer in [1, 100000], got 100000000``)."""
+    def convert(text: str) -> int:
+        value = int_option(text)
+        if not minimum <= value <= maximum:
+            raise argparse.ArgumentTypeError(f"must be an integer in [{minimum}, {maximum}], "
+                                             f"got {fmt(value)}")
+        return value
+
+    convert.__name__ = "integer"
+    return convert
 
 
 def check_type(value: Any, types: type | tuple[type, ...], argument: str, expected: str,

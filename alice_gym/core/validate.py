@@ -15,7 +15,7 @@ from typing import Any, TypeVar
 import numpy as np
 
 from alice_gym.core.errors import ConfigurationError, InputError, choices_text
-from alice_gym.core.numeric import fmt
+from alice_gym.core.numeric import COUNT_LIMITS, fmt
 
 __all__ = [
     "resolve_options",
@@ -36,6 +36,19 @@ __all__ = [
 ]
 
 _Options = TypeVar("_Options")
+
+
+def _shown(value: Any) -> str:
+    """``value`` for a message: an integer exactly (:func:`~alice_gym.core.numeric.fmt`, even
+    one too long for ``repr``), a float by its shortest exact ``repr``, anything else by a
+    cut ``repr``."""
+    if isinstance(value, (bool, np.bool_)):
+        return repr(bool(value))
+    if isinstance(value, (int, np.integer)):
+        return fmt(value)
+    if isinstance(value, (float, np.floating)):
+        return repr(float(value))
+    return f"{value!r:.60}"
 
 
 def resolve_options(function: str, cls: type[_Options], options: _Options | None,
@@ -81,7 +94,8 @@ def check_range(value: Any, argument: str, low: float, high: float, *, integer: 
     kind = "an integer" if integer else "a number"
     types: tuple[type, ...] = (int, np.integer) if integer else (int, float, np.integer, np.floating)
     opening = "(" if low_open else "["
-    where = f"{kind} in {opening}{fmt(low)}, {fmt(high)}]" + (f" {unit}" if unit else "")
+    where = (f"{kind} in {opening}{fmt(low, integer=True)}, {fmt(high, integer=True)}]"
+             + (f" {unit}" if unit else ""))
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, types):
         raise ConfigurationError(f"must be {where}, got {type(value).__name__} {value!r:.40}",
                                  argument=argument)
@@ -95,7 +109,7 @@ def check_range(value: Any, argument: str, low: float, high: float, *, integer: 
     else:
         inside = False
     if not inside:
-        raise ConfigurationError(f"must be {where}, got {fmt(value)}", argument=argument)
+        raise ConfigurationError(f"must be {where}, got {_shown(value)}", argument=argument)
     return number
 
 
@@ -111,18 +125,29 @@ def check_number(value: object, argument: str, low: float, high: float,
     v = float(value)
     ok = math.isfinite(v) and (v > low if open_low else v >= low) and v < high
     if not ok:
-        raise InputError(f"must be in ({low}, {high}), got {value!r:.40}", argument=argument)
+        raise InputError(f"must be in ({fmt(low)}, {fmt(high)}), got {_shown(value)}",
+                         argument=argument)
     return v
 
 
-def positive_int(value: Any, name: str, minimum: int = 1) -> int:
-    """``value`` as an ``int`` if it is an integer (not a bool) ``>= minimum``.
+def positive_int(value: Any, name: str, minimum: int = 1, maximum: int | None = None) -> int:
+    """``value`` as an ``int`` if it is an integer (not a bool) in ``[minimum, maximum]``.
+
+    ``maximum`` defaults to the documented bound of the count ``name``
+    (:data:`alice_gym.core.numeric.COUNT_LIMITS`: ``exposures``,
+    ``max_steps_per_subgoal``, ``max_steps``), else none.
 
     Raises:
         ConfigurationError: naming ``name``, otherwise.
     """
+    high = COUNT_LIMITS.get(name) if maximum is None else maximum
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise ConfigurationError(f"must be an integer >= {minimum}, got {value!r}", argument=name)
+        bound = f">= {minimum}" if high is None else f"in [{minimum}, {high}]"
+        raise ConfigurationError(f"must be an integer {bound}, got {_shown(value)}",
+                                 argument=name)
+    if high is not None and value > high:
+        raise ConfigurationError(f"must be an integer in [{minimum}, {high}], got "
+                                 f"{_shown(value)}", argument=name)
     return int(value)
 
 
@@ -131,7 +156,8 @@ def check_int(value: Any, flag: str, low: int, high: int | None = None) -> int:
     ok = isinstance(value, int) and not isinstance(value, bool)
     if not ok or value < low or (high is not None and value > high):
         bound = f">= {low}" if high is None else f"in [{low}, {high}]"
-        raise ConfigurationError(f"must be an integer {bound}, got {value!r}", argument=flag)
+        raise ConfigurationError(f"must be an integer {bound}, got {_shown(value)}",
+                                 argument=flag)
     return int(value)
 
 
@@ -140,11 +166,11 @@ def check_int_bounds(value: Any, name: str, *, minimum: int | None = None,
     """``value`` as an ``int`` within the bounds given, else a ConfigurationError naming it
     (one message for the type, one for each bound)."""
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise ConfigurationError(f"must be an integer, got {value!r:.60}", argument=name)
+        raise ConfigurationError(f"must be an integer, got {_shown(value)}", argument=name)
     if minimum is not None and value < minimum:
-        raise ConfigurationError(f"must be >= {minimum}, got {value!r:.30}", argument=name)
+        raise ConfigurationError(f"must be >= {minimum}, got {_shown(value)}", argument=name)
     if maximum is not None and value > maximum:
-        raise ConfigurationError(f"must be <= {maximum}, got {value!r:.30}", argument=name)
+        raise ConfigurationError(f"must be <= {maximum}, got {_shown(value)}", argument=name)
     return int(value)
 
 
@@ -153,7 +179,7 @@ def check_finite(value: Any, name: str) -> float:
     try:
         v = float(value)
     except (TypeError, ValueError, OverflowError) as exc:
-        raise ConfigurationError(f"must be a number, got {value!r:.60}", argument=name) from exc
+        raise ConfigurationError(f"must be a number, got {_shown(value)}", argument=name) from exc
     if not math.isfinite(v):
         raise ConfigurationError(f"must be finite, got {v}", argument=name)
     return v
@@ -167,9 +193,9 @@ def check_positive(value: Any, name: str) -> float:
     try:
         v = float(value)
     except (TypeError, ValueError, OverflowError) as exc:
-        raise ConfigurationError(f"must be a number, got {value!r:.60}", argument=name) from exc
+        raise ConfigurationError(f"must be a number, got {_shown(value)}", argument=name) from exc
     if not math.isfinite(v) or v <= 0:
-        raise ConfigurationError(f"must be finite and > 0, got {value!r}", argument=name)
+        raise ConfigurationError(f"must be finite and > 0, got {_shown(value)}", argument=name)
     return v
 
 
@@ -178,7 +204,8 @@ def check_fraction(value: Any, argument: str, hi: float = math.inf) -> None:
     (not a bool) in ``[0, hi]``."""
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
             0.0 <= float(value) <= hi):
-        raise ConfigurationError(f"must be a number in [0, {hi}], got {value!r}", argument=argument)
+        raise ConfigurationError(f"must be a number in [0, {fmt(hi)}], got {_shown(value)}",
+                                 argument=argument)
 
 
 # --------------------------------------------------------------------------- flags and choices
@@ -223,8 +250,8 @@ def check_in_range(name: str, value: Any, low: float, high: float | None = None,
     ok = ok and math.isfinite(float(value)) and float(value) >= low
     ok = ok and (high is None or float(value) <= high)
     if not ok:
-        rng = f"in [{low:g}, {high:g}]" if high is not None else f">= {low:g}"
-        raise ValueError(f"{name} must be {what or rng}, got {value!r}")
+        rng = f"in [{fmt(low)}, {fmt(high)}]" if high is not None else f">= {fmt(low)}"
+        raise ValueError(f"{name} must be {what or rng}, got {_shown(value)}")
     return float(value)
 
 

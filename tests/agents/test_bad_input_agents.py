@@ -267,6 +267,14 @@ BENCH_CASES = [
     (["--backend", "nope"], "'--backend'"),
     (["--granularity", "nope"], "--granularity"),
     (["--quick", "--seeds", "3"], "'--quick'"),
+    (["--exposures", str(10**5 + 1)], "'--exposures': must be an integer in [1, 100000]"),
+    (["--max-steps-per-subgoal", "99999999999999999999"],
+     "'--max-steps-per-subgoal': must be an integer in [1, 100000], got 99999999999999999999"),
+    (["--max-steps-per-subgoal", "100000000"], "'--max-steps-per-subgoal'"),
+    (["--scenarios", "seed=3,line-up"], "'seed=3' comes before any scenario name"),
+    (["--scenarios", "line-up:seed=3,n_objects=4,line-up:seed=3,n_objects=4"],
+     "lists 'line-up:seed=3,n_objects=4' more than once"),
+    (["--scenarios", "line-up:seed=3,n_objects=99"], "'--scenarios'"),
 ]
 
 
@@ -312,6 +320,30 @@ def test_benchmark_outputs_appear_only_when_it_succeeds(
     assert sorted(p.name for p in out.iterdir()) == ["learning_curves.png", "library_growth.png",
                                                      "results.csv", "results.md"]
     assert [p.name for p in tmp_path.iterdir()] == ["bench"]  # no staging folder left
+
+
+@pytest.mark.parametrize(("args", "scenarios", "workers"), [
+    (["--scenarios", "line-up:seed=3,n_objects=4"], {"line-up:seed=3,n_objects=4"}, None),
+    (["--scenarios", "line-up:seed=3,n_objects=4,report-run1"],
+     {"line-up:seed=3,n_objects=4", "report-run1"}, None),
+    (["--workers", "1"], {"report-run1"}, 1),
+], ids=["a-spec-with-its-comma", "a-spec-then-another", "serial-with-one-worker"])
+def test_benchmark_takes_what_the_user_wrote(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                             args: list[str], scenarios: set[str],
+                                             workers: int | None) -> None:
+    """A scenario spec's own comma is not a list separator; ``--backend serial --workers 1``
+    is what the serial backend does, not an error."""
+    seen: dict[str, object] = {}
+
+    def runner(tasks: list[benchmark.Task], **kwargs: object) -> list[dict[str, object]]:
+        seen.update(kwargs, scenarios={t.scenario for t in tasks})
+        return []
+
+    argv = ["--out", str(tmp_path / "bench"), "--platforms", "robots", "--generators",
+            "analytic", "--metrics", "relative_displacement", "--seeds", "1", "--exposures", "1",
+            "--backend", "serial", *args]
+    assert benchmark.main(argv, runner=runner) == 0, capsys.readouterr().err
+    assert seen["scenarios"] == scenarios and seen["workers"] == workers
 
 
 # --------------------------------------------------------------------------- evaluate, diagnose
