@@ -21,7 +21,9 @@ reduced to the station number):
   (``station frame x y z azimuth elevation roll``); then the lines of one frame
   share the counter, counters increase, and frame times are
   ``(counter - first counter) / rate_hz`` (dropped frames leave gaps);
-* lines starting with ``#`` and blank lines are ignored;
+* lines starting with ``#`` and blank lines are ignored, but for the one
+  optional ``# polhemus-liberty:`` settings line (a second one, or a setting
+  given twice, is an error naming the file and line);
 * numbers are plain ASCII decimals and the station and counter plain ASCII
   digits (:mod:`alice_gym.core.numeric`); ``rate_hz`` lies in ``[MIN_RATE_HZ,
   MAX_RATE_HZ]`` (0.001 Hz to 1 MHz), and positions and angles in the ranges of

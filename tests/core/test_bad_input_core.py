@@ -146,6 +146,13 @@ LIBERTY_CASES = [
     ("# polhemus-liberty: rate_hz=1e-300\n" + LIB, {}, 1, "rate_hz must be a positive"),
     ("# polhemus-liberty: rate_hz=2_40\n" + LIB, {}, 1, "rate_hz: expected a number"),
     ("# polhemus-liberty: rate_hz=٢٤٠\n" + LIB, {}, 1, "rate_hz: expected a number"),
+    # two settings lines: not the second silently
+    ("# polhemus-liberty: length_unit=cm\n# polhemus-liberty: length_unit=in\n" + LIB, {}, 2,
+     r"a second '# polhemus-liberty:' settings line \(the first is line 1\)"),
+    ("# polhemus-liberty: rate_hz=240\n" + LIB + "# polhemus-liberty: rate_hz=120\n", {},
+     LIB.count("\n") + 2, "a second '# polhemus-liberty:' settings line"),
+    ("# polhemus-liberty: rate_hz=240 rate_hz=120\n" + LIB, {}, 1,
+     "setting 'rate_hz' is given twice"),
     (LIB, {"rate_hz": 1e30}, None, "rate_hz must be a positive number"),
     (LIB, {"rate_hz": True}, None, "rate_hz must be a number"),
     (LIB, {"rate_hz": "240"}, None, "rate_hz must be a number"),

@@ -117,8 +117,8 @@ def _liberty_records(
 ) -> tuple[list[_Record], tuple[str, int] | None, tuple[str, int] | None]:
     """The samples ``(station, counter, x, y, azimuth, line)`` (file units, degrees) and the
     ``# polhemus-liberty:`` settings ``(text, line)`` of length unit and rate."""
-    file_unit: tuple[str, int] | None = None
-    file_rate: tuple[str, int] | None = None
+    settings: dict[str, tuple[str, int]] = {}
+    header: int | None = None
     records: list[_Record] = []
     n_fields: int | None = None
     for idx, raw in enumerate(lines):
@@ -129,19 +129,12 @@ def _liberty_records(
         if s.startswith("#"):
             body = s[1:].strip()
             if body.lower().startswith(MAGIC):
-                for item in body[len(MAGIC):].split():
-                    if "=" not in item:
-                        raise DemonstrationError(f"malformed setting {quote(item)}: expected "
-                                                 "KEY=VALUE", path=path, line=lineno)
-                    key, value = item.split("=", 1)
-                    if key == "length_unit":
-                        file_unit = (value, lineno)
-                    elif key == "rate_hz":
-                        file_rate = (value, lineno)
-                    else:
-                        raise DemonstrationError(
-                            f"unknown setting {quote(key)}; valid settings are "
-                            f"{choices_text(['length_unit', 'rate_hz'])}", path=path, line=lineno)
+                if header is not None:
+                    raise DemonstrationError(
+                        f"a second '# {MAGIC}' settings line (the first is line {header}); give "
+                        "the settings once", path=path, line=lineno)
+                header = lineno
+                settings = _settings(body[len(MAGIC):], path, lineno)
             continue
         fields = s.split()
         if n_fields is None:
@@ -168,7 +161,27 @@ def _liberty_records(
         records.append((station, counter, x, y, az, lineno))
     if not records:
         raise DemonstrationError("no samples (only comments or blank lines)", path=path)
-    return records, file_unit, file_rate
+    return records, settings.get("length_unit"), settings.get("rate_hz")
+
+
+def _settings(text: str, path: PathArg | None, line: int) -> dict[str, tuple[str, int]]:
+    """The ``KEY=VALUE`` items of the settings line ``line``: key -> ``(value, line)``; an
+    unknown, malformed or repeated key is an error naming the file and line."""
+    valid = ("length_unit", "rate_hz")
+    settings: dict[str, tuple[str, int]] = {}
+    for item in text.split():
+        if "=" not in item:
+            raise DemonstrationError(f"malformed setting {quote(item)}: expected KEY=VALUE",
+                                     path=path, line=line)
+        key, value = item.split("=", 1)
+        if key not in valid:
+            raise DemonstrationError(f"unknown setting {quote(key)}; valid settings are "
+                                     f"{choices_text(valid)}", path=path, line=line)
+        if key in settings:
+            raise DemonstrationError(f"setting {quote(key)} is given twice; give it once",
+                                     path=path, line=line)
+        settings[key] = (value, line)
+    return settings
 
 
 def _coordinate(value: float, what: str, path: PathArg | None, line: int) -> float:
