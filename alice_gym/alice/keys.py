@@ -54,6 +54,10 @@ _VERSION = 1
 #: ``"auto"``, which is resolved before it is saved).
 KEY_CONFIG_EFFECT_FRAMES = ("world", "imitator")
 
+#: Key modes a ``key_config`` may name (:data:`alice_gym.alice.objects.KEY_MODES`): a
+#: per-object library says ``"object"``; a whole-scene one says nothing (or ``"scene"``).
+KEY_CONFIG_KEY_MODES = ("scene", "object")
+
 KeyFn = Callable[..., NDArray[np.float64]]
 
 
@@ -342,7 +346,9 @@ class KeyBuilder:
 
         That is :meth:`to_dict` output, optionally with the ``effect_frame``
         that :meth:`alice_gym.alice.loop.EffectKey.to_dict` adds (one of
-        :data:`KEY_CONFIG_EFFECT_FRAMES`).
+        :data:`KEY_CONFIG_EFFECT_FRAMES`) and the ``key_mode`` that
+        :meth:`alice_gym.alice.objects.ObjectKeys.to_dict` adds (one of
+        :data:`KEY_CONFIG_KEY_MODES`).
 
         Raises:
             ConfigurationError: (argument ``"key_config"``) for anything
@@ -356,4 +362,11 @@ class KeyBuilder:
                 f"{choices_text(KEY_CONFIG_EFFECT_FRAMES)}",
                 argument="key_config",
             )
-        return cls.from_dict({k: v for k, v in data.items() if k != "effect_frame"})
+        if "key_mode" in data and data["key_mode"] not in KEY_CONFIG_KEY_MODES:
+            raise ConfigurationError(
+                f"unknown key_mode {data['key_mode']!r:.60}; expected "
+                f"{choices_text(KEY_CONFIG_KEY_MODES)}",
+                argument="key_config",
+            )
+        return cls.from_dict({k: v for k, v in data.items()
+                              if k not in ("effect_frame", "key_mode")})  # fmt: skip

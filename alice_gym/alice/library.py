@@ -622,6 +622,100 @@ class CorrespondenceLibrary:
                 best_i, best_d = nt + j, dj
         return best_i, best_d
 
+    def nearest(self, key: ArrayLike, radius: float) -> tuple[Entry | None, float]:
+        """The entry nearest ``key`` within ``radius`` (any radius, not the threshold) and its
+        distance, or ``(None, inf)``; ties: the lowest id.  For warm starts from neighbours."""
+        q = self._check_key(key)
+        r = check_finite(radius, "radius")
+        n = len(self._entries)
+        if n == 0 or r < 0:
+            return None, math.inf
+        self._refresh_index()
+        cand = np.arange(self._n_tree, n)
+        if self._tree is not None and self._n_tree:
+            near = self._tree.query_ball_point(q, _inflate(r), p=self._p)
+            cand = np.concatenate([np.asarray(near, dtype=np.int64), cand])
+        if not len(cand):
+            return None, math.inf
+        d = self._dist(self._keys[cand], q)
+        ok = d <= r
+        if not np.any(ok):
+            return None, math.inf
+        dmin = float(d[ok].min())
+        return self._entries[int(cand[ok & (d == dmin)].min())], dmin
+
+    def _renumber(self, entries: list[Entry]) -> None:
+        """Keep ``entries`` (in this order) as the library: new ids ``0..M-1``, keys re-indexed."""
+        self._entries = []
+        self._keys = np.empty((0, self._key_dim or 0), dtype=np.float64)
+        for new_id, entry in enumerate(entries):
+            self._append_key(entry.key)
+            entry.id = new_id
+            self._entries.append(entry)
+        self._tree, self._n_tree = None, 0
+        self._refresh_index()
+
+    def merge_duplicates(self, radius: float | None = None) -> int:
+        """Merge near-duplicate entries: each entry within ``radius`` (default: half the
+        threshold) of an earlier one's key joins it; the earlier key stays, the sequences
+        are pooled (identical actions once, their uses and values pooled) and cut to
+        ``max_sequences`` by the retention rule, which always keeps the best one.
+
+        Returns the number of entries merged away (ids are renumbered ``0..M-1``).
+        """
+        r = self._threshold / 2 if radius is None else check_finite(radius, "radius")
+        if r < 0 or len(self._entries) < 2:
+            return 0
+        kept: list[Entry] = []
+        for entry in self._entries:
+            home = None
+            if kept:
+                d = self._dist(np.array([k.key for k in kept]), entry.key)
+                j = int(np.argmin(d))
+                home = kept[j] if d[j] <= r else None
+            if home is None:
+                kept.append(entry)
+                continue
+            for seq in entry.sequences:
+                self._pool(home, seq)
+            self._evict(home, self.max_sequences, None, self.retention)
+        merged = len(self._entries) - len(kept)
+        if merged:
+            self._renumber(kept)
+        return merged
+
+    @staticmethod
+    def _pool(entry: Entry, seq: ActionSequence) -> None:
+        """Add ``seq`` to ``entry``; a sequence with the same actions takes its statistics."""
+        i = entry.find(seq)
+        if i is None:
+            entry.sequences.append(seq)
+            return
+        own = entry.sequences[i]
+        own.uses += seq.uses
+        own.successes += seq.successes
+        for v in seq.recent_values:
+            own.add_value(v)
+
+    @staticmethod
+    def usefulness(entry: Entry) -> tuple[int, int, int]:
+        """How useful an entry has been: ``(successes, uses, newest sequence's exposure)``
+        over its sequences, compared lexicographically (higher is more useful)."""
+        return (sum(s.successes for s in entry.sequences), sum(s.uses for s in entry.sequences),
+                max(s.created for s in entry.sequences))  # fmt: skip
+
+    def evict(self, max_entries: int) -> int:
+        """Cap the library at ``max_entries``: the least useful entries go (:meth:`usefulness`;
+        ties: the older id goes).  Returns the number evicted (ids are renumbered)."""
+        cap = check_int_bounds(max_entries, "max_entries", minimum=1)
+        n = len(self._entries)
+        if n <= cap:
+            return 0
+        order = sorted(range(n), key=lambda i: (self.usefulness(self._entries[i]), i), reverse=True)
+        keep = sorted(order[:cap])
+        self._renumber([self._entries[i] for i in keep])
+        return n - cap
+
     def lookup_many(self, keys: ArrayLike) -> list[Entry | None]:
         """:meth:`lookup` for each row of ``keys`` (Q, D), vectorised."""
         ids, _ = self.nearest_ids(keys)

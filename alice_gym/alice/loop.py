@@ -79,6 +79,14 @@ from alice_gym.alice.library import (
     CorrespondenceLibrary,
     Entry,
 )
+from alice_gym.alice.objects import (
+    KEY_MODES,
+    ObjectKeys,
+    ObjectPlan,
+    Pick,
+    object_key_builder,
+    object_layer,
+)
 from alice_gym.alice.protocol import ImitationEnv
 from alice_gym.core.errors import ConfigurationError, choices_text
 from alice_gym.core.io import atomic_write_text
@@ -115,11 +123,19 @@ class Record:
             achieved (both kept in memory, not written by :meth:`to_csv`).
         library: the correspondence library at the end.
         config: the run's configuration (JSON-serialisable).
+        history: the imitator's history at the end (pass it as ``history_buffer``
+            to a later run to mine it there).
+
+    Rows also carry, in memory only, ``needing_action`` (sub-goals not achieved
+    at their start), ``served`` (those executed from the library without asking
+    the mechanism), ``search_env_steps`` and ``search_sim_steps`` (the
+    mechanism's own rollouts' steps and low-level steps).
     """
 
     rows: list[dict[str, Any]] = field(default_factory=list)
     library: CorrespondenceLibrary | None = None
     config: dict[str, Any] = field(default_factory=dict)
+    history: History | None = None
 
     def __len__(self) -> int:
         """The number of exposures recorded."""
@@ -388,6 +404,17 @@ class LoopConfig:
             platform and control level so that ``analytic`` can finish every
             sub-goal).
         progress: show a tqdm progress bar.
+        key_mode: ``"scene"`` (one key of every object's effect, the report's) or
+            ``"object"`` (each object keyed and served apart, re-targeted to the
+            object it is applied to: :mod:`alice_gym.alice.objects`; needs
+            ``control="commands"``).
+        warm_radius: on a miss, the nearest entry within this key distance hands the
+            mechanism its sequence as a warm start (re-targeted in key mode
+            ``"object"``); None: no warm start on a miss.
+        history_buffer: a :class:`History` to continue (updated in place), so that
+            the history mechanism mines experience from earlier runs (e.g. earlier
+            demonstrations of a stream); None: a new one of ``history_window``
+            steps.  In key mode ``"object"`` it holds one object per step.
     """
 
     exposures: int = 10
@@ -406,6 +433,9 @@ class LoopConfig:
     max_sequences: int = 5
     max_steps_per_subgoal: int | None = None
     progress: bool = True
+    key_mode: str = "scene"
+    warm_radius: float | None = None
+    history_buffer: History | None = None
 
     def __post_init__(self) -> None:
         set_field = object.__setattr__
@@ -424,6 +454,19 @@ class LoopConfig:
                 f"unknown mining mode {self.mine!r}; expected {choices_text(MINE_MODES)}",
                 argument="mine",
             )
+        if self.key_mode not in KEY_MODES:
+            raise ConfigurationError(
+                f"unknown key mode {self.key_mode!r}; expected {choices_text(KEY_MODES)}",
+                argument="key_mode",
+            )
+        if self.warm_radius is not None and not (
+                isinstance(self.warm_radius, (int, float)) and math.isfinite(self.warm_radius)
+                and self.warm_radius >= 0):
+            raise ConfigurationError(f"must be a finite number >= 0 or None, got "
+                                     f"{self.warm_radius!r:.60}", argument="warm_radius")
+        if self.history_buffer is not None and not isinstance(self.history_buffer, History):
+            raise ConfigurationError(f"must be a History or None, got {self.history_buffer!r:.60}",
+                                     argument="history_buffer")
         if self.effect_frame not in EFFECT_FRAMES:
             raise ConfigurationError(
                 f"unknown effect frame {self.effect_frame!r}; expected "
@@ -504,10 +547,9 @@ def _resolve_generator(generator: GeneratingMechanism | str) -> GeneratingMechan
     return gen
 
 
-def _check_library_keys(library: CorrespondenceLibrary, keys: EffectKey) -> None:
+def _check_library_keys(library: CorrespondenceLibrary, wanted: dict[str, Any]) -> None:
     """A continued library must have been keyed the way this run keys (else no key can match)."""
     stored = getattr(library, "key_config", None)
-    wanted = keys.to_dict()
     if stored and stored != wanted:
         diff = sorted(k for k in set(stored) | set(wanted) if stored.get(k) != wanted.get(k))
         raise ConfigurationError(
@@ -534,6 +576,10 @@ class _Tally:
     env_steps: int = 0
     sim_steps: int = 0
     faulted: bool = False
+    needing: int = 0
+    served: int = 0
+    search_env: int = 0
+    search_sim: int = 0
     values: list[float] = field(default_factory=list)
     oks: list[bool] = field(default_factory=list)
 
@@ -574,22 +620,33 @@ class _Loop:
         if frame == "auto":
             frame = base.embodiment.effect_frame
         self.effect_frame = frame
-        builder = cfg.key_builder if cfg.key_builder is not None else default_key_builder(base)
+        self.layer: Any = object_layer(base) if cfg.key_mode == "object" else None
+        self.objects: ObjectKeys | None = None
+        if self.layer is not None:
+            builder = cfg.key_builder if cfg.key_builder is not None else object_key_builder(base)
+            self.objects = ObjectKeys(builder, frame)
+        else:
+            builder = cfg.key_builder if cfg.key_builder is not None else default_key_builder(base)
         self.keys = EffectKey(builder, frame)
         self.n = int(base.n_objects)
         self.uses_proprio = "proprioception" in builder.parts
         self.proprio_dim = (int(np.size(base.embodiment.proprioception()))
                             if self.uses_proprio else 0)  # fmt: skip
+        self.key_config = self.keys.to_dict() if self.objects is None else self.objects.to_dict()
         self.library = self._library()
         self.history_mechanism = self._history_mechanism()
-        self.key_fn = self.keys.history_key_fn()
-        self.hist = History(cfg.history_window)
+        self.key_fn = (self.keys.history_key_fn() if self.objects is None
+                       else self.objects.history_key_fn())  # fmt: skip
+        self.hist = (cfg.history_buffer if cfg.history_buffer is not None
+                     else History(cfg.history_window))  # fmt: skip
         self.rng = np.random.default_rng(cfg.seed)
         self.counted = _StepCounter(base)
         spec = base.metric_spec
         # the summed metric and the sub-goal test of one configuration, without re-validation
         self.cost_of = spec.cost_function(base.angle_weight, base.position_tolerance,
                                           base.angle_tolerance)  # fmt: skip
+        self.errors_of = spec.error_function()
+        self.masks = list(zip(*(m.tolist() for m in spec.aspect_masks())))
         # stored sequences clipped to the action space once (their actions are read-only;
         # a replaced actions array is noticed); weak keys: a sequence the library drops
         # leaves the cache too
@@ -605,11 +662,11 @@ class _Loop:
         """The library to continue (checked against this run's keys) or a new one."""
         cfg = self.cfg
         if cfg.library is not None:
-            _check_library_keys(cfg.library, self.keys)
+            _check_library_keys(cfg.library, self.key_config)
             return cfg.library
         return CorrespondenceLibrary(cfg.threshold, max_sequences=cfg.max_sequences,
                                      selection="best_recent", retention="best",
-                                     key_config=self.keys.to_dict())  # fmt: skip
+                                     key_config=self.key_config)  # fmt: skip
 
     def _history_mechanism(self) -> HistoryMechanism:
         """The given history mechanism, or one valued by the effect mismatch."""
@@ -620,7 +677,8 @@ class _Loop:
             max_length=self.max_steps if cfg.history_max_length is None
             else cfg.history_max_length,
             retention="best", keep=self.library.max_sequences,
-            value_fn=self.keys.effect_value_fn(self.n, self.proprio_dim),
+            value_fn=self.keys.effect_value_fn(1 if self.objects is not None else self.n,
+                                               self.proprio_dim),
             use_context=self.uses_proprio,
         )
 
@@ -635,7 +693,8 @@ class _Loop:
             "generator": getattr(self.gen, "name", type(self.gen).__name__),
             "exposures": cfg.exposures, "history": bool(cfg.history), "seed": cfg.seed,
             "random_starts": bool(cfg.random_starts), "threshold": self.library.threshold,
-            "effect_frame": self.effect_frame, "key_config": self.keys.to_dict(),
+            "effect_frame": self.effect_frame, "key_config": self.key_config,
+            "key_mode": cfg.key_mode, "warm_radius": cfg.warm_radius,
             "selection": cfg.selection, "max_sequences": self.library.max_sequences,
             "max_steps_per_subgoal": self.max_steps, "history_window": cfg.history_window,
             "mine": cfg.mine, "history_max_length": self.history_mechanism.max_length,
@@ -689,6 +748,10 @@ class _Loop:
             "already_achieved": tally.already,
             "subgoal_metrics": [_float(v) for v in values],
             "subgoal_success": tally.oks,
+            "needing_action": tally.needing,
+            "served": tally.served,
+            "search_env_steps": tally.search_env,
+            "search_sim_steps": tally.search_sim,
         }
 
     def _start(self, exposure: int) -> None:
@@ -715,7 +778,11 @@ class _Loop:
             tally.score(value0, True)
             tally.already += 1
             return
+        tally.needing += 1
         snapshot = base.get_state()
+        if self.objects is not None:
+            self._object_subgoal(poses0, targets, snapshot, k, exposure, tally)
+            return
         proprio = emb.proprioception().copy() if self.uses_proprio else None
         key = self.key_fns[k](poses0, proprio)
         sit = Situation(observation=base.observe(), snapshot=snapshot, subgoal=k,
@@ -739,9 +806,14 @@ class _Loop:
 
     def _miss(self, key: NDArray[np.float64], sit: Situation, exposure: int,
               tally: _Tally) -> _Choice:
-        """A miss: the mechanism's proposal becomes a new entry."""
-        chosen = self.gen.propose(cast(ImitationEnv, self.counted), sit)
-        tally.gen_calls += 1
+        """A miss: the mechanism's proposal (warmed by the nearest entry within
+        ``warm_radius``, if any) becomes a new entry."""
+        if self.cfg.warm_radius is not None:
+            near, _ = self.library.nearest(key, self.cfg.warm_radius)
+            if near is not None:
+                warm = self.library.use(near, "best_recent").actions
+                sit.warm_start = np.asarray(warm, dtype=np.float32)[: self.max_steps]
+        chosen = self._propose(sit, tally)
         self.base.set_state(sit.snapshot)
         entry = self.library.create(key, chosen, source=self.gen.name, exposure=exposure)
         tally.created += 1
@@ -761,6 +833,8 @@ class _Loop:
         best_score, best_ok = scores[i_best]
         if not best_ok:  # the entry may be improvable
             choice = self._propose_better(choice, best_score, sit, exposure, tally)
+        else:
+            tally.served += 1
         self.base.set_state(sit.snapshot)
         return choice
 
@@ -769,8 +843,7 @@ class _Loop:
         """The proposal from the best stored sequence as a warm start; the entry is
         modified if the proposal scores better from the same snapshot."""
         sit.warm_start = np.asarray(choice.actions, dtype=np.float32)[: self.max_steps]
-        proposal = self.gen.propose(cast(ImitationEnv, self.counted), sit)
-        tally.gen_calls += 1
+        proposal = self._propose(sit, tally)
         p_score, _ = self._evaluate(sit, proposal)
         entry = choice.entry
         if p_score < best_score and self.library.modify(entry, proposal, self.gen.name,
@@ -780,6 +853,16 @@ class _Loop:
             stored = None if idx is None else entry.sequences[idx]
             return _Choice(entry, stored, np.asarray(proposal))
         return choice
+
+    def _propose(self, sit: Situation, tally: _Tally) -> NDArray[np.float32]:
+        """The mechanism's proposal; its own search cost goes into the tally."""
+        counted = self.counted
+        before = (sit.env_steps, sit.sim_steps, counted.count, counted.sim_steps)
+        proposal = self.gen.propose(cast(ImitationEnv, counted), sit)
+        tally.gen_calls += 1
+        tally.search_env += sit.env_steps - before[0] + counted.count - before[2]
+        tally.search_sim += sit.sim_steps - before[1] + counted.sim_steps - before[3]
+        return proposal
 
     def _execute(self, seq: NDArray[Any], proprio: NDArray[np.float64] | None,
                  tally: _Tally) -> NDArray[np.float64]:
@@ -808,10 +891,122 @@ class _Loop:
             tally.faulted, good = True, int(np.argmin(finite))
         tally.env_steps += done
         tally.actions += done
+        self.last_traj = traj[: good + 1]
         if good and self.cfg.history:  # (without the history mechanism nothing reads it)
-            self.hist.extend(seq[:good], traj[: good + 1],
-                             None if contexts is None else contexts[:good])  # fmt: skip
+            if self.objects is not None:
+                self.objects.record(self.hist, self.layer, seq, traj, good)
+            else:
+                self.hist.extend(seq[:good], traj[: good + 1],
+                                 None if contexts is None else contexts[:good])  # fmt: skip
         return traj[done].copy() if not tally.faulted else base.safe_poses()
+
+    # ------------------------------------------------------ key mode "object"
+
+    def _object_subgoal(self, poses0: NDArray[np.float64], targets: NDArray[np.float64],
+                        snapshot: dict[str, Any], k: int, exposure: int, tally: _Tally) -> None:
+        """Sub-goal ``k`` in key mode ``"object"``: :meth:`_object_plan`, its execution, and
+        :meth:`_object_learn` (see :mod:`alice_gym.alice.objects`)."""
+        sit = Situation(observation=self.base.observe(), snapshot=snapshot, subgoal=k,
+                        targets=targets, rng=self.rng, max_steps=self.max_steps)  # fmt: skip
+        plan = self._object_plan(poses0, targets, sit, tally)
+        self.base.set_state(snapshot)
+        assert plan.actions is not None
+        end = self._execute(np.asarray(plan.actions), None, tally)
+        value, ok = self.cost_of(end, targets)
+        tally.score(value, bool(ok))
+        tally.env_steps += sit.env_steps
+        tally.sim_steps += sit.sim_steps
+        if not tally.faulted:
+            self._object_learn(plan, poses0, end, targets, exposure, tally)
+
+    def _object_errors(self, poses: NDArray[np.float64], targets: NDArray[np.float64]
+                       ) -> tuple[list[float], list[bool]]:
+        """Per object: its metric value and whether it is within the tolerances."""
+        pos, ang = self.errors_of(poses, targets)
+        base = self.base
+        w, p_tol, a_tol = base.angle_weight, base.position_tolerance, base.angle_tolerance
+        values = [float(p + w * a) for p, a in zip(pos.tolist(), ang.tolist())]
+        oks = [bool(p <= p_tol and a <= a_tol) for p, a in zip(pos.tolist(), ang.tolist())]
+        return values, oks
+
+    def _object_pick(self, entry: Entry, i: int, sit: Situation) -> Pick:
+        """Object ``i``'s hit: the entry's best sequence applied to ``i`` alone from the
+        snapshot (by ``i``'s own metric value), or the library criterion's choice."""
+        if self.cfg.selection != "metric":
+            return Pick(entry, self.library.use(entry, self.cfg.selection, rng=self.rng))
+        best = Pick(entry, entry.sequences[0])
+        for seq in entry.sequences:
+            actions = self.layer.compose([(i, seq.actions)])
+            poses, fault = rollout_poses(self.base, sit, actions, restore=False)
+            value = math.inf if fault else self._object_errors(poses[-1], sit.targets)[0][i]
+            if value < best.value:
+                best = Pick(entry, seq, value)
+        return best
+
+    def _object_plan(self, poses0: NDArray[np.float64], targets: NDArray[np.float64],
+                     sit: Situation, tally: _Tally) -> ObjectPlan:
+        """Look each object needing action up; the hits' composition is executed if it covers
+        every such object and achieves the sub-goal from the snapshot, else the mechanism is
+        asked (warmed by the hits and the misses' neighbours) and the better of the two runs."""
+        assert self.objects is not None
+        need = [i for i, ok in enumerate(self._object_errors(poses0, targets)[1]) if not ok]
+        plan = ObjectPlan(need)
+        keys = {i: self.objects.required(poses0[i], targets[i], self.masks[i]) for i in need}
+        for i in need:
+            entry = self.library.lookup(keys[i])
+            if entry is not None:
+                tally.hits += 1
+                plan.picks[i] = self._object_pick(entry, i, sit)
+        hits = self.layer.compose([(i, p.stored.actions) for i, p in plan.picks.items()])
+        hit_value = math.inf
+        if len(hits):
+            hits = hits[: self.max_steps]
+            hit_value, hit_ok = self._evaluate(sit, hits)
+            if hit_ok and len(plan.picks) == len(need):
+                tally.served += 1
+                plan.actions = hits
+                return plan
+        warm = [(i, plan.picks[i].stored.actions) for i in need if i in plan.picks]
+        if self.cfg.warm_radius is not None:
+            for i in need:
+                near, _ = (None, 0.0) if i in plan.picks else self.library.nearest(
+                    keys[i], self.cfg.warm_radius)
+                if near is not None:
+                    warm.append((i, self.library.use(near, "best_recent").actions))
+        warm_actions = self.layer.compose(warm)[: self.max_steps]
+        sit.warm_start = warm_actions if len(warm_actions) else None
+        proposal = self._propose(sit, tally)
+        p_value = self._evaluate(sit, proposal)[0] if len(hits) else -math.inf
+        if p_value <= hit_value:
+            plan.actions, plan.generated = np.asarray(proposal, dtype=np.float32), True
+        else:
+            plan.actions = hits
+        return plan
+
+    def _object_learn(self, plan: ObjectPlan, poses0: NDArray[np.float64],
+                      end: NDArray[np.float64], targets: NDArray[np.float64], exposure: int,
+                      tally: _Tally) -> None:
+        """The library after the sub-goal: each hit's outcome recorded; from a proposal, each
+        needing object's part stored under the effect it had (a new entry, or a sequence
+        added to the entry of that effect)."""
+        assert self.objects is not None and plan.actions is not None
+        values, oks = self._object_errors(end, targets)
+        if not plan.generated:
+            for i, pick in plan.picks.items():
+                self.library.record_use(pick.entry, pick.stored, values[i], oks[i])
+            return
+        parts = self.layer.split(plan.actions)
+        for i in plan.need:
+            rows = parts[i][1]
+            if not len(rows):
+                continue
+            key = self.objects.key(poses0[i], end[i])
+            entry = self.library.lookup(key)
+            if entry is None:
+                self.library.create(key, rows, source=self.gen.name, exposure=exposure)
+                tally.created += 1
+            elif self.library.modify(entry, rows, self.gen.name, exposure=exposure):
+                tally.modified += 1
 
     def _mine(self, exposure: int, first_step: int) -> int:
         """The update from history: subsequences whose effect matches an entry's key."""
@@ -864,7 +1059,7 @@ def run(
     base = _resolve_env(env)
     cfg = _loop_config(config, given)
     loop = _Loop(base, _resolve_generator(generator), cfg)
-    record = Record(library=loop.library, config=loop.config())
+    record = Record(library=loop.library, config=loop.config(), history=loop.hist)
     bar = None
     if cfg.progress:
 

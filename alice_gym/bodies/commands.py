@@ -60,6 +60,11 @@ class CommandLayer:
     """
 
     dim: int
+    #: The width of one object's part of an action (:meth:`split`, :meth:`compose`); None
+    #: where actions do not split per object.
+    object_width: int | None = None
+    #: Whether an object's part can turn it (its last column is the turn).
+    turns: bool = False
 
     def __init__(self, embodiment: Any, reach: float, max_sim_steps: int) -> None:
         if not (isinstance(reach, (int, float)) and math.isfinite(reach) and 0 < reach <= 10):
@@ -96,6 +101,21 @@ class CommandLayer:
         """``(dimension, values)`` of action dimensions that choose among a few values
         (none by default); a search may draw them as categories."""
         return []
+
+    def split(self, actions: NDArray[np.floating[Any]]) -> list[tuple[NDArray[np.int64], NDArray[np.float32]]]:
+        """Per object, ``(step indices, (L_i, object_width) rows)``: the part of each command
+        of ``(L, dim)`` ``actions`` that acts on that object, no-op parts left out.
+
+        A part re-targeted to object ``j`` by :meth:`compose` acts on ``j`` as it acted on
+        its own object (effects relative to the object, collisions aside): what lets the
+        ALICE library store one object's sequence and apply it to another.
+        """
+        raise NotImplementedError(f"{type(self).__name__} does not split actions per object")
+
+    def compose(self, parts: list[tuple[int, NDArray[np.floating[Any]]]]) -> NDArray[np.float32]:
+        """The ``(L, dim)`` commands that perform each ``(object index, part rows)`` on that
+        object (the inverse of :meth:`split`; see there)."""
+        raise NotImplementedError(f"{type(self).__name__} does not compose per-object parts")
 
     def recipe_actions(self, recipe: Any, retries: int = 3) -> Iterator[NDArray[np.float32]]:
         """The analytic imitation at command level: the commands that execute ``recipe``.

@@ -2,15 +2,27 @@
 
 ::
 
-    alice-gym alice run SCENARIO --platform robots|manipulator --generator NAME --metrics SPEC
+    alice-gym alice run SCENARIO --platform robots|manipulator --generator NAME [--metrics SPEC]
                     --exposures N [--seed S] [--no-history] [--random-starts]
                     [--threshold T] [--granularity G] [--max-steps L]
-                    [--control C] [--variant V] [--library FILE] --out DIR
+                    [--control C] [--variant V] [--env-kwargs JSON] [--key-mode scene|object]
+                    [--warm-radius R] [--library FILE] --out DIR
+    alice-gym alice stream --scenarios 'move-one:seed=1..10,rotate-all:seed=1..10' [--shuffle SEED]
+                    --platform P [--control commands] --generator NAME --exposures E
+                    [--fresh-library] [--no-history] [--compare] [--key-mode object|scene]
+                    [--max-entries M] ... --out DIR
     alice-gym alice plot DIR [DIR ...] [--out PNG]
+
+``--metrics`` defaults to each scenario's intended spec; ``--env-kwargs`` reaches
+the environment (e.g. ``'{"match_orientation": true}'`` on the robots).
 
 ``run`` writes ``record.csv`` (one row per exposure), ``library.json`` and
 ``config.json`` into ``DIR`` (``--library FILE`` starts from a library saved
-by an earlier run, for example on another demonstration); ``plot`` draws library size and mean metric
+by an earlier run, for example on another demonstration); ``stream`` carries one
+library over a stream of demonstrations (:mod:`alice_gym.alice.stream`) and writes
+``stream.csv`` (one row per demonstration and condition), ``growth.png``, the
+library (``library.json``; ``library-CONDITION.json`` with ``--compare``) and
+``config.json``; ``plot`` draws library size and mean metric
 against exposures for several run folders side by side, with the mean and the
 spread over seeds for folders whose configurations differ only in the seed.
 
@@ -28,10 +40,21 @@ import math
 from pathlib import Path
 from typing import Any
 
+from tqdm.auto import tqdm
+
 from alice_gym.alice import generators
 from alice_gym.alice.library import CorrespondenceLibrary
-from alice_gym.alice.loop import run
+from alice_gym.alice.loop import LoopConfig, run
+from alice_gym.alice.objects import KEY_MODES
 from alice_gym.alice.plots import load_run, plot_growth
+from alice_gym.alice.stream import (
+    CONDITIONS,
+    StreamConfig,
+    parse_scenarios,
+    plot_stream,
+    run_stream,
+    shuffled,
+)
 from alice_gym.bodies.registration import PLATFORM_ENV_IDS
 from alice_gym.bodies.variants import VARIANTS
 from alice_gym.cli.common import check_path_argument, resolve_source
@@ -40,9 +63,12 @@ from alice_gym.core.io import atomic_write_text, check_out, parse_json_object, s
 from alice_gym.core.numeric import float_option, int_option
 from alice_gym.core.subgoals import GRANULARITIES
 from alice_gym.core.viz import figure_suffixes
-from alice_gym.suite.imitate import make_env
+from alice_gym.suite.imitate import check_env_kwargs, make_env
 
-__all__ = ["register"]
+__all__ = ["register", "STREAM_WARM_RADIUS"]
+
+#: ``alice stream``'s default ``--warm-radius`` (key distance: 10 cm of displacement).
+STREAM_WARM_RADIUS = 0.1
 
 
 def _check_run_values(args: argparse.Namespace) -> None:
@@ -58,6 +84,10 @@ def _check_run_values(args: argparse.Namespace) -> None:
             f"must be finite and >= 0 (0: a perfect match only), got {args.threshold!r}",
             argument="--threshold",
         )
+    if args.warm_radius is not None and not (math.isfinite(args.warm_radius)
+                                             and args.warm_radius >= 0):
+        raise ConfigurationError(f"must be finite and >= 0, got {args.warm_radius!r}",
+                                 argument="--warm-radius")
 
 
 def _generator_kwargs(args: argparse.Namespace) -> dict[str, Any]:
@@ -74,28 +104,37 @@ def _generator_kwargs(args: argparse.Namespace) -> dict[str, Any]:
     return gen_kwargs
 
 
-def _cmd_run(args: argparse.Namespace) -> int:
-    out = check_out(args.out, kind="dir")  # before any work: a run may take hours
-    _check_run_values(args)
-    resolve_source(args.scenario, argument="SCENARIO")  # validates the scenario or file early
-    gen_kwargs = _generator_kwargs(args)
+def _mechanism(args: argparse.Namespace, gen_kwargs: dict[str, Any]) -> Any:
+    """The generating mechanism of ``--generator`` (validated before any work)."""
     try:
-        mechanism = generators.from_spec(args.generator, **gen_kwargs)  # validates it early
+        return generators.from_spec(args.generator, **gen_kwargs)
     except ConfigurationError as exc:
         if exc.argument != "path" or exc.path is not None:
             raise
         # PATH came from --generator NAME:PATH or from --generator-kwargs '{"path": ...}'
         where = "--generator" if ":" in args.generator else "--generator-kwargs"
         raise ConfigurationError(exc.reason, argument=where) from exc
-    library = None
-    if args.library is not None:
-        check_path_argument(args.library, "--library", "a library.json or .npz file")
-        library = CorrespondenceLibrary.load(args.library)
-    env_kwargs: dict[str, Any] = {"control": args.control} if args.control else {}
-    if args.variant is not None:
-        env_kwargs["variant"] = args.variant
-    env = make_env(args.platform, scenario=args.scenario, metrics=args.metrics,
-                   granularity=args.granularity, **env_kwargs)  # fmt: skip
+
+
+#: Environment arguments that options of ``alice run`` / ``alice stream`` set.
+_ENV_OWNERS = {"control": "--control", "variant": "--variant", "metrics": "--metrics",
+               "granularity": "--granularity", "scenario": "SCENARIO / --scenarios"}
+
+
+def _env_kwargs(args: argparse.Namespace) -> dict[str, Any]:
+    """The environment's arguments: ``--env-kwargs`` plus the options that set one."""
+    kwargs = check_env_kwargs(parse_json_object(args.env_kwargs, "--env-kwargs"),
+                              argument="--env-kwargs", owners=_ENV_OWNERS)  # fmt: skip
+    for key in ("control", "variant", "metrics", "granularity"):
+        value = getattr(args, key, None)
+        if value is not None:
+            kwargs[key] = value
+    return kwargs
+
+
+def _make(platform: str, scenario: str, env_kwargs: dict[str, Any], mechanism: Any) -> Any:
+    """The environment of one demonstration, checked against a learned mechanism's spaces."""
+    env = make_env(platform, scenario=scenario, **env_kwargs)
     check = getattr(mechanism, "check", None)  # a learned mechanism: its spaces fit this env?
     if check is not None:
         try:
@@ -103,11 +142,32 @@ def _cmd_run(args: argparse.Namespace) -> int:
         except ConfigurationError as exc:
             env.close()
             raise ConfigurationError(exc.reason, argument="--generator") from exc
+    return env
+
+
+def _loop_config(args: argparse.Namespace, library: CorrespondenceLibrary | None = None
+                 ) -> LoopConfig:  # fmt: skip
+    """The loop's settings from the options ``alice run`` and ``alice stream`` share."""
+    return LoopConfig(exposures=args.exposures, history=not args.no_history, seed=args.seed,
+                      random_starts=args.random_starts, threshold=args.threshold,
+                      max_steps_per_subgoal=args.max_steps, progress=not args.quiet,
+                      library=library, key_mode=args.key_mode,
+                      warm_radius=args.warm_radius)  # fmt: skip
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    out = check_out(args.out, kind="dir")  # before any work: a run may take hours
+    _check_run_values(args)
+    resolve_source(args.scenario, argument="SCENARIO")  # validates the scenario or file early
+    gen_kwargs = _generator_kwargs(args)
+    mechanism = _mechanism(args, gen_kwargs)
+    library = None
+    if args.library is not None:
+        check_path_argument(args.library, "--library", "a library.json or .npz file")
+        library = CorrespondenceLibrary.load(args.library)
+    env = _make(args.platform, args.scenario, _env_kwargs(args), mechanism)
     try:
-        record = run(env, mechanism, exposures=args.exposures, history=not args.no_history,
-                     seed=args.seed, random_starts=args.random_starts, threshold=args.threshold,
-                     max_steps_per_subgoal=args.max_steps, progress=not args.quiet,
-                     library=library)  # fmt: skip
+        record = run(env, mechanism, config=_loop_config(args, library))
     finally:
         env.close()
     config = dict(record.config)
@@ -130,6 +190,72 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _conditions(args: argparse.Namespace) -> tuple[str, ...]:
+    """The stream's conditions: all four with ``--compare``, else the one the flags name."""
+    if args.compare:
+        if args.fresh_library or args.no_history:
+            raise ConfigurationError("runs every condition; drop --fresh-library and "
+                                     "--no-history", argument="--compare")  # fmt: skip
+        return CONDITIONS
+    name = ("fresh" if args.fresh_library else "carried") + ("-no-history" if args.no_history
+                                                             else "")  # fmt: skip
+    return (name,)
+
+
+def _cmd_stream(args: argparse.Namespace) -> int:
+    out = check_out(args.out, kind="dir")  # before any work: a stream may take hours
+    if args.warm_radius is None:
+        args.warm_radius = STREAM_WARM_RADIUS
+    _check_run_values(args)
+    if args.max_entries is not None and args.max_entries < 1:
+        raise ConfigurationError(f"must be >= 1, got {args.max_entries}", argument="--max-entries")
+    specs = shuffled(parse_scenarios(args.scenarios), args.shuffle)
+    gen_kwargs = _generator_kwargs(args)
+    mechanism = _mechanism(args, gen_kwargs)
+    env_kwargs = _env_kwargs(args)
+    _make(args.platform, specs[0], env_kwargs, mechanism).close()  # bad settings fail first
+    conditions = _conditions(args)
+    config = StreamConfig(_loop_config(args), conditions, max_entries=args.max_entries)
+    bar = None if args.quiet else tqdm(total=len(specs) * len(conditions), unit="demo",
+                                       desc=f"stream {args.generator}")  # fmt: skip
+
+    def progress(row: dict[str, Any]) -> None:
+        if bar is not None:
+            bar.set_postfix(condition=row["condition"], library=row["library_size"])
+            bar.update(1)
+
+    try:
+        record = run_stream(specs, lambda spec: make_env(args.platform, scenario=spec,
+                                                         **env_kwargs),
+                            mechanism, config, progress=progress)  # fmt: skip
+    finally:
+        if bar is not None:
+            bar.close()
+    meta = {**record.config, "platform": args.platform, "generator": args.generator,
+            "generator_kwargs": gen_kwargs, "env_kwargs": env_kwargs, "shuffle": args.shuffle,
+            "loop": {k: v for k, v in vars(args).items()
+                     if k in ("exposures", "seed", "threshold", "key_mode", "warm_radius",
+                              "max_steps", "random_starts")}}  # fmt: skip
+    with staged_output_dir(out) as scratch:  # every file or none
+        record.to_csv(scratch / "stream.csv")
+        for condition, library in record.libraries.items():
+            name = "library.json" if len(conditions) == 1 else f"library-{condition}.json"
+            library.save(scratch / name)
+        atomic_write_text(scratch / "config.json", json.dumps(meta, indent=1, sort_keys=True) + "\n")
+        plot_stream(record.rows, scratch / "growth.png",
+                    f"{args.platform}, {args.generator}, {len(specs)} demonstrations")
+    for condition in conditions:
+        rows = [r for r in record.rows if r["condition"] == condition]
+        tail = rows[-min(5, len(rows)):]
+        need = sum(r["needing_first"] for r in tail)
+        share = sum(r["served_first"] for r in tail) / need if need else float("nan")
+        print(f"{condition}: {len(rows)} demonstrations, {rows[-1]['library_size']} entries, "
+              f"last {len(tail)}: {share:.0%} served on the first exposure, "
+              f"{sum(r['search_sim_steps'] for r in tail)} search sim steps")
+    print(f"wrote {out}")
+    return 0
+
+
 def _cmd_plot(args: argparse.Namespace) -> int:
     for d in args.dirs:
         check_path_argument(d, "DIR", "a run folder of 'alice-gym alice run'")
@@ -143,20 +269,18 @@ def _cmd_plot(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub: Any) -> None:
-    """Add the ``alice`` sub-command (``run``, ``plot``) to the ``alice-gym`` parser."""
-    p = sub.add_parser("alice", help="the ALICE loop: library growth over repeated exposures")
-    alice = p.add_subparsers(dest="alice_command", required=True, metavar="ACTION")
-
-    r = alice.add_parser("run", help="run repeated exposures, write record.csv and library.json")
-    r.add_argument("scenario", metavar="SCENARIO", help="bundled scenario or demonstration file")
+def _loop_options(r: argparse.ArgumentParser) -> None:
+    """The options ``alice run`` and ``alice stream`` share."""
     r.add_argument("--platform", choices=tuple(PLATFORM_ENV_IDS), required=True)
     r.add_argument("--generator", required=True, metavar="NAME",
                    help="generating mechanism: analytic, random, random_search, sb3:MODEL.zip, "
                    "or any registered NAME[:PATH]")
     r.add_argument("--generator-kwargs", default=None, metavar="JSON",
                    help='arguments of the mechanism, e.g. \'{"path": "model.zip"}\'')
-    r.add_argument("--metrics", required=True, metavar="SPEC")
+    r.add_argument("--metrics", default=None, metavar="SPEC",
+                   help="metric spec (default: the scenario's intended spec)")
+    r.add_argument("--env-kwargs", default=None, metavar="JSON",
+                   help='more arguments of the environment, e.g. \'{"match_orientation": true}\'')
     r.add_argument("--exposures", type=int_option, required=True, metavar="N")
     r.add_argument("--seed", type=int_option, default=0, metavar="S")
     r.add_argument("--no-history", action="store_true", help="switch the history mechanism off")
@@ -164,22 +288,62 @@ def register(sub: Any) -> None:
                    help="a new random imitator start each exposure")
     r.add_argument("--threshold", type=float_option(), default=0.02, metavar="T",
                    help="similarity threshold of the library (key distance, default 0.02)")
+    r.add_argument("--warm-radius", type=float_option(), default=None, metavar="R",
+                   help="on a miss, warm the mechanism with the nearest entry within this key "
+                        "distance (default: none for alice run, 0.1 for alice stream)")
     r.add_argument("--granularity", choices=GRANULARITIES, default=None)
     r.add_argument("--max-steps", type=int_option, default=None, metavar="L",
                    help="longest action sequence per sub-goal (default: the environment's "
                         "default_sequence_length for its platform and control level)")
-    r.add_argument("--control", default=None, metavar="C",
-                   help="the environment's control level: commands (the body's own commands) "
-                        "or a low-level mode (default: the environment's)")
     r.add_argument("--variant", choices=VARIANTS, default=None,
                    help="the environment's test variant (alice_gym.bodies.variants; default: "
                         "Demo); with --random-starts the loop still draws every start")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.add_argument("--out", required=True, metavar="DIR")
+
+
+def _register_stream(alice: Any) -> None:
+    """``alice stream``: one library over a stream of demonstrations."""
+    r = alice.add_parser("stream", help="carry one library over a stream of demonstrations, "
+                         "write stream.csv and growth.png")  # fmt: skip
+    r.add_argument("--scenarios", required=True, metavar="SPECS",
+                   help="comma-separated scenario specs, a..b ranges expanded, e.g. "
+                        "'move-one:seed=1..10,rotate-all:seed=1..10'")
+    r.add_argument("--shuffle", type=int_option, default=None, metavar="SEED",
+                   help="shuffle the stream with this seed (default: the given order)")
+    _loop_options(r)
+    r.add_argument("--control", default="commands", metavar="C",
+                   help="the environment's control level (default: commands)")
+    r.add_argument("--key-mode", choices=KEY_MODES, default="object",
+                   help="key each object apart (object, the default here) or the whole scene")
+    r.add_argument("--fresh-library", action="store_true",
+                   help="the control: an empty library (and history) for every demonstration")
+    r.add_argument("--compare", action="store_true",
+                   help="run all four conditions: carried and fresh, with and without history")
+    r.add_argument("--max-entries", type=int_option, default=None, metavar="M",
+                   help="cap the carried library: the least useful entries go")
+    r.set_defaults(func=_cmd_stream)
+
+
+def register(sub: Any) -> None:
+    """Add the ``alice`` sub-command (``run``, ``stream``, ``plot``) to the ``alice-gym`` parser."""
+    p = sub.add_parser("alice", help="the ALICE loop: library growth over repeated exposures")
+    alice = p.add_subparsers(dest="alice_command", required=True, metavar="ACTION")
+
+    r = alice.add_parser("run", help="run repeated exposures, write record.csv and library.json")
+    r.add_argument("scenario", metavar="SCENARIO", help="bundled scenario or demonstration file")
+    _loop_options(r)
+    r.add_argument("--control", default=None, metavar="C",
+                   help="the environment's control level: commands (the body's own commands) "
+                        "or a low-level mode (default: the environment's)")
+    r.add_argument("--key-mode", choices=KEY_MODES, default="scene",
+                   help="key the whole scene (scene, the report's, the default) or each object "
+                        "apart (object; needs --control commands)")
     r.add_argument("--library", default=None, metavar="FILE",
                    help="start from a library saved by an earlier run (its hits count from "
                         "the first exposure)")
-    r.add_argument("--quiet", action="store_true", help="no progress bar")
-    r.add_argument("--out", required=True, metavar="DIR")
     r.set_defaults(func=_cmd_run)
+    _register_stream(alice)
 
     q = alice.add_parser("plot", help="library growth curves of one or more run folders")
     q.add_argument("dirs", nargs="+", metavar="DIR")

@@ -78,3 +78,75 @@ def test_unknown_scenario_exits_2(tmp_path, capsys):
     args[2] = "no-such-scenario"
     assert main([*args, "--out", str(tmp_path / "o")]) == 2
     assert "no-such-scenario" in capsys.readouterr().err
+
+
+STREAM = ["alice", "stream", "--scenarios", "move-one:seed=5..6", "--platform", "manipulator",
+          "--generator", "analytic", "--exposures", "1", "--quiet"]  # fmt: skip
+
+
+def test_stream_writes_every_file(tmp_path, capsys):
+    out = tmp_path / "stream"
+    assert main([*STREAM, "--shuffle", "3", "--out", str(out)]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["config.json", "growth.png",
+                                                     "library.json", "stream.csv"]
+    rows = list(csv.DictReader((out / "stream.csv").open()))
+    assert [r["condition"] for r in rows] == ["carried", "carried"]
+    assert sorted(r["scenario"] for r in rows) == ["move-one:seed=5", "move-one:seed=6"]
+    lib = CorrespondenceLibrary.load(out / "library.json")
+    assert len(lib) == int(rows[-1]["library_size"]) >= 1
+    assert lib.key_config["key_mode"] == "object"
+    config = json.loads((out / "config.json").read_text())
+    assert config["format"] == "alice-gym/alice-stream" and config["shuffle"] == 3
+    assert "carried: 2 demonstrations" in capsys.readouterr().out
+    fresh = tmp_path / "fresh"
+    assert main([*STREAM, "--fresh-library", "--out", str(fresh)]) == 0
+    rows = list(csv.DictReader((fresh / "stream.csv").open()))
+    assert all(r["condition"] == "fresh" and r["library_size"] == r["entries_added"]
+               for r in rows)
+
+
+def test_stream_compare_writes_each_library(tmp_path):
+    out = tmp_path / "compare"
+    assert main([*STREAM, "--compare", "--out", str(out)]) == 0
+    assert {p.name for p in out.iterdir()} == {
+        "config.json", "growth.png", "stream.csv", "library-carried.json",
+        "library-carried-no-history.json"}
+    rows = list(csv.DictReader((out / "stream.csv").open()))
+    assert len(rows) == 8
+
+
+@pytest.mark.parametrize("change, message", [
+    (["--compare", "--fresh-library"], "--compare"),
+    (["--max-entries", "0"], "--max-entries"),
+    (["--scenarios", "nope:seed=1"], "nope"),
+    (["--scenarios", "swap:seed=4..1"], "range"),
+    (["--key-mode", "object", "--control", "cartesian"], "key_mode"),
+    (["--env-kwargs", '{"control": "commands"}'], "--env-kwargs"),
+])
+def test_bad_stream_input_exits_2(tmp_path, capsys, change, message):
+    args = list(STREAM)
+    for flag, value in zip(change[::2], change[1::2]):
+        if flag in args:
+            args[args.index(flag) + 1] = value
+        elif flag in ("--compare", "--fresh-library"):
+            args.append(flag)
+            if value.startswith("--"):
+                args.append(value)
+        else:
+            args += [flag, value]
+    out = tmp_path / "out"
+    assert main([*args, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()
+
+
+def test_run_defaults_to_intended_metrics_and_takes_env_kwargs(tmp_path):
+    out = tmp_path / "rot"
+    assert main(["alice", "run", "rotate-all:seed=1", "--platform", "robots", "--control",
+                 "commands", "--generator", "analytic", "--exposures", "1", "--env-kwargs",
+                 '{"match_orientation": true}', "--quiet", "--out", str(out)]) == 0
+    config = json.loads((out / "config.json").read_text())
+    assert "rotation" in config["metrics"]
+    rows = list(csv.DictReader((out / "record.csv").open()))
+    assert rows[0]["success"] == "1"

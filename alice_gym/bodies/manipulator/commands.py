@@ -49,6 +49,8 @@ class ManipulatorCommandLayer(CommandLayer):
     """
 
     dim = 4
+    object_width = 3
+    turns = True
     #: The pick-and-place's pace (:class:`~alice_gym.bodies.manipulator.embodiment.ManipulatorController`
     #: arguments): 8 mm per step and 4-step settle and suction waits, faster than the
     #: scripted controller's defaults (6 mm per step, 8-step waits).
@@ -79,6 +81,29 @@ class ManipulatorCommandLayer(CommandLayer):
     def categorical(self) -> list[tuple[int, list[float]]]:
         """``select`` (dimension 0) names one of N blocks: the centres of their bins."""
         return [(0, [self.select_value(i) for i in range(self.n)])]
+
+    def split(self, actions: NDArray[np.floating[Any]]) -> list[tuple[NDArray[np.int64], NDArray[np.float32]]]:
+        """Per block, its pick-and-places' ``(dx, dy, dtheta)`` (see :meth:`CommandLayer.split`);
+        a command that would move its block less than the no-op bounds is left out."""
+        seq = np.asarray(actions, dtype=np.float32).reshape(-1, self.dim)
+        owner = [self.block(float(a)) for a in seq[:, 0]]
+        moving = ((np.hypot(seq[:, 1], seq[:, 2]) * self.reach >= NOOP_DISTANCE)
+                  | (np.abs(seq[:, 3]) * math.pi >= NOOP_ANGLE))
+        out = []
+        for i in range(self.n):
+            idx = np.array([t for t in range(len(seq)) if owner[t] == i and moving[t]],
+                           dtype=np.int64)
+            out.append((idx, np.ascontiguousarray(seq[idx, 1:], dtype=np.float32)))
+        return out
+
+    def compose(self, parts: list[tuple[int, NDArray[np.floating[Any]]]]) -> NDArray[np.float32]:
+        """The parts one after another, each row a pick-and-place of its block (see
+        :meth:`CommandLayer.compose`)."""
+        rows = [np.concatenate([[self.select_value(i)], row]) for i, part in parts
+                for row in np.asarray(part, dtype=np.float64).reshape(-1, 3)]
+        if not rows:
+            return np.zeros((0, self.dim), dtype=np.float32)
+        return np.clip(np.array(rows), -1.0, 1.0).astype(np.float32)
 
     def goal(self, action: NDArray[np.float32]) -> tuple[int, NDArray[np.float64]]:
         """``(block, place pose)`` an action names (before clamping onto the table)."""

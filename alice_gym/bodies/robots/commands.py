@@ -48,6 +48,7 @@ class RobotsCommandLayer(CommandLayer):
         self.turns = bool(embodiment.match_orientation)
         self.per = 3 if self.turns else 2
         self.dim = self.per * self.n
+        self.object_width = self.per
         self.settle_steps = int(settle_steps)
         self.settle_speed = float(settle_speed)
         ws = embodiment.workspace
@@ -57,6 +58,29 @@ class RobotsCommandLayer(CommandLayer):
     def groups(self) -> list[tuple[slice, list[int]]]:
         """One group per robot: its own way-point dimensions move it."""
         return [(slice(self.per * i, self.per * (i + 1)), [i]) for i in range(self.n)]
+
+    def split(self, actions: NDArray[np.floating[Any]]) -> list[tuple[NDArray[np.int64], NDArray[np.float32]]]:
+        """Per robot, its way-points ``(forward, left[, turn])`` (see
+        :meth:`CommandLayer.split`); a robot's no-op way-points are left out."""
+        seq = np.asarray(actions, dtype=np.float32).reshape(-1, self.n, self.per)
+        move = np.hypot(seq[..., 0], seq[..., 1]) * self.reach >= NOOP_DISTANCE
+        if self.turns:
+            move |= np.abs(seq[..., 2]) * math.pi >= NOOP_ANGLE
+        out = []
+        for i in range(self.n):
+            idx = np.flatnonzero(move[:, i]).astype(np.int64)
+            out.append((idx, np.ascontiguousarray(seq[idx, i, :], dtype=np.float32)))
+        return out
+
+    def compose(self, parts: list[tuple[int, NDArray[np.floating[Any]]]]) -> NDArray[np.float32]:
+        """The parts side by side, each robot's ``t``-th way-point in command ``t`` (the others
+        stay once their part ends; see :meth:`CommandLayer.compose`)."""
+        arrs = [(i, np.asarray(p, dtype=np.float64).reshape(-1, self.per)) for i, p in parts]
+        length = max((len(a) for _, a in arrs), default=0)
+        out = np.zeros((length, self.n, self.per))
+        for i, a in arrs:
+            out[: len(a), i, :] = a
+        return np.clip(out.reshape(length, self.dim), -1.0, 1.0).astype(np.float32)
 
     def waypoints(self, action: NDArray[np.float32]) -> list[tuple[float, float, float | None] | None]:
         """Per robot the absolute way-point ``(x, y, theta or None)`` an action names, or None
