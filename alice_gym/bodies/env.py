@@ -18,6 +18,7 @@ from typing import Any, SupportsFloat
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.error import ResetNeeded
 from numpy.typing import NDArray
 
 from alice_gym.bodies.commands import CommandLayer
@@ -106,6 +107,14 @@ class EnvOptions:
         values = {f.name: getattr(self, f.name) for f in fields(self)}
         values.update(own)
         return {name: values[name] for name in order}
+
+
+def _shape_text(value: Any) -> str:
+    """``value``'s shape for a message (``ragged`` for ragged nested sequences)."""
+    try:
+        return f"shape {np.shape(value)}"
+    except ValueError:
+        return f"a ragged {type(value).__name__}"
 
 
 class JabberwockyEnv(StateEnv):
@@ -401,6 +410,8 @@ class JabberwockyEnv(StateEnv):
         self._subgoal_start = np.zeros((n, 3))
         self._start = np.zeros((n, 3))
         self._fault: str | None = None
+        #: no episode yet: :meth:`step` raises until :meth:`reset` (or :meth:`set_state`)
+        self._needs_reset = True
         self._human_figure: Any = None
         #: one record per achieved sub-goal this episode: ``k``, ``step``,
         #: ``poses``, ``targets`` and per-object metric ``values``
@@ -499,7 +510,37 @@ class JabberwockyEnv(StateEnv):
         self._chain = self._target_chain(poses)
         self._set_targets(self._chain[0])
         self._advance(poses)
+        self._needs_reset = False
         return self._observation(poses), self._info()
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        """:meth:`StateEnv.set_state <alice_gym.bodies.state.StateEnv.set_state>`; a restored
+        snapshot is an episode, so :meth:`step` may follow without :meth:`reset`."""
+        super().set_state(state)
+        self._needs_reset = False
+
+    def compute_reward(
+        self, achieved_goal: NDArray[np.floating[Any]], desired_goal: NDArray[np.floating[Any]],
+        info: Any,
+    ) -> NDArray[np.float64] | float:
+        """:meth:`TaskEnv.compute_reward <alice_gym.bodies.task.TaskEnv.compute_reward>`,
+        for goals of one shape ``(..., 4N)``.
+
+        Raises:
+            InputError: ``achieved_goal`` and ``desired_goal`` of different shapes, or a
+                last axis other than ``4 * n_objects`` (the message names both shapes).
+        """
+        width = 4 * self.n_objects
+        try:
+            shapes = (np.shape(achieved_goal), np.shape(desired_goal))
+        except ValueError:  # ragged nested sequences
+            shapes = ((-1,), (-2,))
+        if shapes[0] != shapes[1] or not shapes[0] or shapes[0][-1] != width:
+            raise InputError(f"must be two goals of one shape (..., {width}) "
+                             f"({self.n_objects} objects, 4 numbers each), got "
+                             f"{_shape_text(achieved_goal)} and {_shape_text(desired_goal)}",
+                             argument="achieved_goal, desired_goal")
+        return super().compute_reward(achieved_goal, desired_goal, info)
 
     def step(
         self, action: NDArray[np.floating[Any]]
@@ -520,9 +561,14 @@ class JabberwockyEnv(StateEnv):
         non-finite action).
 
         Raises:
+            gymnasium.error.ResetNeeded: before the first :meth:`reset` (or
+                :meth:`set_state`), as Gymnasium's order-enforcing wrapper does.
             InputError: an action of another shape than ``action_space.shape``,
                 or not real-valued (strings, objects, booleans, complex numbers).
         """
+        if self._needs_reset:
+            raise ResetNeeded(f"{type(self).__name__}.step() before reset(): call reset() to "
+                              "start an episode (or set_state() to restore one)")
         try:
             a = np.asarray(action)
         except (TypeError, ValueError):  # ragged nested sequences

@@ -3,8 +3,10 @@
 Constructor numbers have documented ranges, ``set_state`` rejects
 anything but a snapshot of this environment, a non-finite action ends the
 episode the same way at every control level, a wrong-shape action names the
-expected shape, ``set_state`` of a good snapshot clears an old fault, and a
-script that used the robots leaves nothing on stderr at exit.
+expected shape, ``set_state`` of a good snapshot clears an old fault, ``step``
+before ``reset`` raises Gymnasium's ``ResetNeeded``, ``compute_reward`` of goals
+of mismatched shapes names both shapes, and a script that used the robots
+leaves nothing on stderr at exit.
 """
 
 from __future__ import annotations
@@ -362,6 +364,53 @@ def _break_physics(env):
         emb.data.qvel[:] = np.nan
     else:
         emb.bodies[0].velocity = (float("nan"), 0.0)
+
+
+# --------------------------------------------------------------- order and goals
+@pytest.mark.parametrize("cls", [RobotsEnv, ManipulatorEnv], ids=["robots", "manipulator"])
+def test_step_before_reset_is_gymnasiums_reset_needed(cls):
+    """Constructed directly (no gym.make order wrapper), step() before reset() raises
+    ResetNeeded instead of stepping against zero targets; reset() or set_state() starts."""
+    env = cls()
+    try:
+        action = np.zeros(env.action_space.shape, np.float32)
+        with pytest.raises(gym.error.ResetNeeded, match=rf"{cls.__name__}.step\(\) before reset"):
+            env.step(action)
+        env.reset(seed=0)
+        snapshot = env.get_state()
+        env.step(action)
+        again = cls()
+        again.set_state(snapshot)
+        assert np.array_equal(again.step(action)[0]["desired_goal"],
+                              env.observe()["desired_goal"])
+        again.close()
+    finally:
+        env.close()
+
+
+BAD_GOALS = [
+    # (achieved_goal, desired_goal, the shapes the message names)
+    (np.zeros(12), np.zeros(8), "got shape (12,) and shape (8,)"),
+    (np.zeros(0), np.zeros(0), "got shape (0,) and shape (0,)"),
+    (np.zeros(8), np.zeros(8), "got shape (8,) and shape (8,)"),
+    (np.zeros((2, 12)), np.zeros((2, 8)), "got shape (2, 12) and shape (2, 8)"),
+    (np.zeros((300, 12)), np.zeros((300, 8)), "got shape (300, 12) and shape (300, 8)"),
+    (np.zeros((3, 12)), np.zeros(12), "got shape (3, 12) and shape (12,)"),
+    (np.float32(0.0), np.float32(0.0), "got shape () and shape ()"),
+    ([[0.0] * 12, [0.0]], np.zeros(12), "got a ragged list and shape (12,)"),
+]
+
+
+@pytest.mark.parametrize(("achieved", "desired", "shapes"), BAD_GOALS,
+                         ids=[s.split("got ")[1] for _, _, s in BAD_GOALS])
+def test_compute_reward_of_mismatched_goals_names_both_shapes(robots, achieved, desired, shapes):
+    robots.reset(seed=0)
+    with pytest.raises(InputError) as info:
+        robots.compute_reward(achieved, desired, None)
+    _short_one_line(info.value)
+    assert info.value.argument == "achieved_goal, desired_goal"
+    assert "one shape (..., 12) (3 objects, 4 numbers each)" in str(info.value)
+    assert shapes in str(info.value)
 
 
 @pytest.mark.parametrize("env_id", [MANIPULATOR, ROBOTS])

@@ -226,7 +226,7 @@ def test_robots_reject_angular_metrics_unless_asked():
         ({"render_mode": "ascii"}, "rgb_array"),
         ({"metrics": "teleportation"}, "absolute_displacement"),
         ({"position_tolerance": -1.0}, r"position_tolerance.*\(0, 1\] m, got -1"),
-        ({"max_episode_steps": 0}, r"max_episode_steps.*integer in \[1, 1e\+09\], got 0"),
+        ({"max_episode_steps": 0}, r"max_episode_steps.*integer in \[1, 1000000000\], got 0"),
     ],
 )
 def test_invalid_constructor_arguments(kwargs, match):
