@@ -7,6 +7,7 @@
                              [--generator NAME ...] [--seed S] [--metrics SPEC]
                              [--granularity G] [--variant V] [--attempts K]
                              [--env-kwargs JSON] [--description TEXT] [--quiet]
+                             [--batch B] [--resume | --overwrite]
 
 ``DIR`` is the datasets root (what ``MINARI_DATASETS_PATH`` points at); the
 dataset lands in ``DIR/NAMESPACE/NAME-vN`` (see :mod:`alice_gym.suite.datasets`).
@@ -14,19 +15,27 @@ dataset lands in ``DIR/NAMESPACE/NAME-vN`` (see :mod:`alice_gym.suite.datasets`)
 mechanisms; each contributes ``N`` episodes from the same seeded random
 starts.  Every option is checked before the first episode; bad input prints
 one line and exits with status 2, leaving nothing under ``DIR``.
+
+The episodes are written to the dataset's folder ``B`` at a time as they are
+collected.  An existing dataset (or an unfinished run) of the id is refused
+unless ``--overwrite`` (replace it) or ``--resume`` (continue the run from its
+last complete batch, with the same options).  SIGINT or SIGTERM keeps the
+batches written and prints the command that resumes.
 """
 
 from __future__ import annotations
 
 import argparse
+import shlex
 from typing import Any
 
 from alice_gym.bodies.registration import PLATFORM_ENV_IDS
 from alice_gym.core.errors import ConfigurationError, InputError
 from alice_gym.core.io import check_out, parse_json_object
 from alice_gym.core.numeric import int_option
+from alice_gym.core.outputs import interruptible
 from alice_gym.core.subgoals import GRANULARITIES
-from alice_gym.suite.datasets import create_dataset, load_dataset
+from alice_gym.suite.datasets import BATCH_EPISODES, create_dataset, load_dataset
 
 __all__ = ["register"]
 
@@ -35,20 +44,41 @@ _OPTIONS = {"dataset_id": "--id", "out": "--out", "episodes": "--episodes", "see
             "attempts": "--attempts", "platform": "--platform", "scenario": "--scenario",
             "generators": "--generator", "generator": "--generator", "variant": "--variant",
             "env_kwargs": "--env-kwargs", "metrics": "--metrics", "granularity": "--granularity",
-            "control": "--control"}
+            "control": "--control", "batch": "--batch", "description": "--description"}
+
+#: the options of ``dataset create`` that take a value, in the order the resume hint names them
+_VALUED = ("scenario", "platform", "control", "episodes", "id", "out", "seed", "metrics",
+           "granularity", "variant", "attempts", "env_kwargs", "description", "batch")
+
+
+def resume_command(args: argparse.Namespace) -> str:
+    """The ``alice-gym dataset create ... --resume`` command that continues ``args``' run."""
+    parts = ["alice-gym", "dataset", "create"]
+    for name in _VALUED:
+        value = getattr(args, name)
+        if value is not None:
+            parts += [f"--{name.replace('_', '-')}", str(value)]
+    for generator in args.generator or ():
+        parts += ["--generator", generator]
+    if args.quiet:
+        parts.append("--quiet")
+    return shlex.join([*parts, "--resume"])
 
 
 def _cmd_create(args: argparse.Namespace) -> int:
     check_out(args.out, kind="dir")  # before any work
     env_kwargs = parse_json_object(args.env_kwargs, "--env-kwargs")
+    hint = f"the batches written are kept; resume with: {resume_command(args)}"
     try:
-        path = create_dataset(
-            args.id, args.out, scenario=args.scenario, platform=args.platform,
-            control=args.control, episodes=args.episodes,
-            generators=tuple(args.generator or ("analytic",)), seed=args.seed,
-            metrics=args.metrics, granularity=args.granularity, variant=args.variant,
-            attempts=args.attempts, env_kwargs=env_kwargs, description=args.description,
-            progress=not args.quiet)  # fmt: skip
+        with interruptible(hint):
+            path = create_dataset(
+                args.id, args.out, scenario=args.scenario, platform=args.platform,
+                control=args.control, episodes=args.episodes,
+                generators=tuple(args.generator or ("analytic",)), seed=args.seed,
+                metrics=args.metrics, granularity=args.granularity, variant=args.variant,
+                attempts=args.attempts, env_kwargs=env_kwargs, description=args.description,
+                batch=args.batch, progress=not args.quiet, overwrite=args.overwrite,
+                resume=args.resume)  # fmt: skip
     except InputError as exc:
         if exc.path is None and exc.argument in _OPTIONS:
             raise ConfigurationError(exc.reason, argument=_OPTIONS[exc.argument]) from exc
@@ -90,4 +120,10 @@ def register(sub: Any) -> None:
                    help="further environment arguments (JSON values)")
     c.add_argument("--description", default=None, metavar="TEXT")
     c.add_argument("--quiet", action="store_true", help="no progress bar")
+    c.add_argument("--batch", type=int_option, default=BATCH_EPISODES, metavar="B",
+                   help=f"episodes written per progress file (default {BATCH_EPISODES})")
+    c.add_argument("--resume", action="store_true",
+                   help="continue the unfinished run of this id from its last complete batch")
+    c.add_argument("--overwrite", action="store_true",
+                   help="replace an existing dataset (or unfinished run) of this id")
     c.set_defaults(func=_cmd_create)

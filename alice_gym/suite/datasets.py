@@ -49,6 +49,23 @@ was none).  Integers mixed with floats are stored as floats.  Anything else
 (None, lists, objects, arrays whose shape changes) is dropped, and the
 dropped keys are listed in the metadata's ``dropped_info_keys``.
 
+**Progress, resume and overwrite.**  The dataset's folder ``out/NAMESPACE/NAME-vN``
+is an :class:`~alice_gym.core.outputs.OutputFolder`, locked while a run writes to
+it.  The episodes are written there as they are collected, ``batch`` at a
+time (default :data:`BATCH_EPISODES`), each batch atomically as a JSON file
+and an ``.npz`` file of its arrays (never a pickle), beside ``progress.json``
+(what the dataset is made of).  ``resume=True`` (``--resume``) continues an
+unfinished run from its last complete batch; other options are refused,
+naming the first that differs.  ``overwrite=True`` (``--overwrite``) replaces
+an existing dataset or run of the id.  Without either, an existing dataset
+is refused ("already exists"), and so is an unfinished run.  Every episode
+depends on its seed alone, and the dataset is always built from the progress
+files, so a resumed dataset equals an uninterrupted one.  The Minari files are
+written by a child process into a hidden folder inside the dataset's folder
+and moved into place; the progress files are then removed.  A failed write (a
+full disk, a file-size limit) is one line naming the file; the hidden folder
+is removed, and so is everything when no batch was complete yet.
+
 Minari's own ``DataCollector`` wrapper needs ``jax`` (the ``minari[create]``
 extra) to append steps; the episodes are therefore gathered here and written
 with ``minari.create_dataset_from_buffers``, Minari's other way to create a
@@ -58,11 +75,14 @@ dataset, which writes the same storage.
 from __future__ import annotations
 
 import contextlib
+import gc
 import json
 import math
 import os
 import re
 import shutil
+import subprocess
+import sys
 import tempfile
 import warnings
 from collections.abc import Iterator, Sequence
@@ -80,13 +100,21 @@ from alice_gym.bodies.registration import PLATFORMS
 from alice_gym.core import scenarios
 from alice_gym.core.demonstration import format_csv
 from alice_gym.core.errors import AliceGymError, ConfigurationError, choices_text
-from alice_gym.core.io import check_output_path
+from alice_gym.core.io import (
+    atomic_write,
+    atomic_write_text,
+    check_output_path,
+    load_json_file,
+    read_npz,
+)
+from alice_gym.core.outputs import Interrupted, OutputFolder
 from alice_gym.core.score import SCORE_VERSION, episode_score
 from alice_gym.core.validate import check_range, resolve_options
 from alice_gym.suite.evaluation import MAX_SEED, make_evaluation_env
 
 __all__ = ["create_dataset", "DatasetRequest", "load_dataset", "parse_dataset_id", "dataset_path",
-           "DATASET_FORMAT", "DATASET_VERSION", "MAX_EPISODES", "MAX_ATTEMPTS"]
+           "DATASET_FORMAT", "DATASET_VERSION", "MAX_EPISODES", "MAX_ATTEMPTS", "BATCH_EPISODES",
+           "PROGRESS_FILE"]
 
 #: ``format`` and ``version`` of the ``"alice_gym"`` metadata entry.
 DATASET_FORMAT = "alice-gym/minari-dataset"
@@ -95,6 +123,14 @@ DATASET_VERSION = 1
 MAX_EPISODES = 100_000
 #: Most proposals per sub-goal before an episode is given up.
 MAX_ATTEMPTS = 100
+#: Episodes per progress file, the default of ``batch``.
+BATCH_EPISODES = 10
+#: The progress of an unfinished dataset, in its folder (removed once the dataset is written).
+PROGRESS_FILE = "progress.json"
+EPISODES_DIR = "episodes"
+PROGRESS_FORMAT = "alice-gym/dataset-progress"
+#: The most bytes of one progress file's arrays.
+MAX_BATCH_BYTES = 1 << 33
 _SEGMENT = r"[A-Za-z0-9_][-A-Za-z0-9_]*"
 _DATASET_ID = re.compile(rf"(?P<namespace>{_SEGMENT}(?:/{_SEGMENT})*)/(?P<name>{_SEGMENT}?)"
                          r"-v(?P<version>0|[1-9][0-9]{0,8})", re.ASCII)
@@ -162,7 +198,7 @@ def load_dataset(dataset_id: str, root: str | PathLike[str]) -> Any:
     if not (path / "data").is_dir():
         raise ConfigurationError(f"no dataset {dataset_id!r} under {str(root)!r} "
                                  f"(expected {str(path / 'data')!r})", argument="dataset_id")
-    with _datasets_root(Path(root)):
+    with _datasets_root(Path(os.path.abspath(os.fspath(root)))):
         return minari.load_dataset(dataset_id, download=False)
 
 
@@ -305,14 +341,13 @@ def _stack_observations(observations: list[Any]) -> Any:
 # ------------------------------------------------------------------- create
 
 
-
-
 @dataclass(frozen=True)
 class DatasetRequest:
     """What a dataset is made of: the keyword arguments of :func:`create_dataset`.
 
     The fields are :func:`create_dataset`'s arguments of the same names
-    (``progress`` aside, which changes nothing in the dataset).
+    (``progress`` aside, which changes nothing in the dataset).  ``batch`` (the
+    episodes per progress file) changes nothing in the dataset either.
     """
 
     scenario: str = "report-run1"
@@ -327,6 +362,7 @@ class DatasetRequest:
     attempts: int = 3
     env_kwargs: dict[str, Any] | None = None
     description: str | None = None
+    batch: int = BATCH_EPISODES
 
     def checked(self) -> DatasetRequest:
         """This request with its platform, scenario and counts checked (ConfigurationError)."""
@@ -339,7 +375,8 @@ class DatasetRequest:
         episodes = check_range(self.episodes, "episodes", 1, MAX_EPISODES, integer=True)
         seed = check_range(self.seed, "seed", 0, MAX_SEED - episodes + 1, integer=True)
         attempts = check_range(self.attempts, "attempts", 1, MAX_ATTEMPTS, integer=True)
-        return replace(self, episodes=episodes, seed=seed, attempts=attempts)
+        batch = check_range(self.batch, "batch", 1, MAX_EPISODES, integer=True)
+        return replace(self, episodes=episodes, seed=seed, attempts=attempts, batch=batch)
 
     def mechanisms(self) -> list[Any]:
         """The generating mechanisms of ``generators`` (ConfigurationError if bad)."""
@@ -373,18 +410,8 @@ class DatasetRequest:
 
 
 @dataclass(frozen=True)
-class _Collection:
-    """The collected episodes and what the environment tells of the dataset."""
-
-    episodes: list[dict[str, Any]]
-    env_spec: Any
-    demonstration_csv: str
-    config: dict[str, Any]
-
-
-@dataclass(frozen=True)
 class _Contents:
-    """Everything :func:`_write` stores."""
+    """Everything :func:`_write_minari` stores."""
 
     buffers: list[Any]
     env_spec: Any
@@ -393,70 +420,278 @@ class _Contents:
     algorithm: str
 
 
-def _check_target(dataset_id: str, out: str | PathLike[str]) -> tuple[Path, Path]:
-    """The checked datasets root and the dataset's folder under it (which must not exist)."""
-    parse_dataset_id(dataset_id)
-    root = check_output_path(out, argument="out", kind="dir")
-    target = root / dataset_id
-    if target.exists() or target.is_symlink():
-        raise ConfigurationError(f"a dataset {dataset_id!r} already exists under {str(out)!r} "
-                                 "(Minari datasets are never overwritten: use another version)",
-                                 argument="dataset_id")
-    return root, target
+# ------------------------------------------------------------------- progress files
 
 
-def _run(request: DatasetRequest, mechanisms: list[Any], kwargs: dict[str, Any],
-         progress: bool) -> _Collection:
-    """Make the environment, collect every mechanism's episodes in it, and close it."""
-    env = make_evaluation_env(request.platform, scenario=request.scenario,
-                              variant=request.variant, **kwargs)
+class _Codec:
+    """Episodes as JSON plus numpy arrays (an ``.npz`` file), exactly and without pickle.
+
+    Every array goes to the ``.npz`` file; JSON holds the rest: booleans,
+    integers, strings, finite floats (and ``{"float": "nan"}`` for the others),
+    tagged dicts and lists, and null for what no file can hold (an info the
+    dataset drops anyway, see :func:`_kind`).
+    """
+
+    def __init__(self, arrays: dict[str, Any] | None = None) -> None:
+        self.arrays: dict[str, Any] = {} if arrays is None else arrays
+
+    def encode(self, value: Any) -> Any:
+        """``value`` as JSON, its arrays added to :attr:`arrays`."""
+        if value is None or isinstance(value, (bool, np.bool_, str)):
+            return value if not isinstance(value, np.bool_) else bool(value)
+        if isinstance(value, (int, np.integer)):
+            return int(value)
+        if isinstance(value, (float, np.floating)):
+            number = float(value)
+            return number if math.isfinite(number) else {"float": repr(number)}
+        if isinstance(value, dict):
+            return {"dict": {str(k): self.encode(v) for k, v in value.items()}}
+        if isinstance(value, (list, tuple)):
+            return {"list": [self.encode(v) for v in value]}
+        if isinstance(value, np.ndarray) and value.dtype.kind in "biufc":
+            name = f"a{len(self.arrays)}"
+            self.arrays[name] = value
+            return {"array": name}
+        return None
+
+    def decode(self, value: Any) -> Any:
+        """The value :meth:`encode` was given (tuples come back as lists)."""
+        if not isinstance(value, dict):
+            return value
+        if "dict" in value:
+            return {k: self.decode(v) for k, v in value["dict"].items()}
+        if "list" in value:
+            return [self.decode(v) for v in value["list"]]
+        if "float" in value:
+            return float(value["float"])
+        return self.arrays[value["array"]]
+
+
+def _encode_episode(codec: _Codec, ep: dict[str, Any]) -> dict[str, Any]:
+    return {"observations": codec.encode(_stack_observations(ep["observations"])),
+            "actions": codec.encode(np.asarray(ep["actions"])),
+            "rewards": codec.encode(np.asarray(ep["rewards"], dtype=np.float64)),
+            "terminations": codec.encode(np.asarray(ep["terminations"], dtype=np.bool_)),
+            "truncations": codec.encode(np.asarray(ep["truncations"], dtype=np.bool_)),
+            "infos": codec.encode(list(ep["infos"])), "record": codec.encode(ep["record"])}
+
+
+def _decode_episode(codec: _Codec, data: dict[str, Any]) -> dict[str, Any]:
+    """An episode as :func:`_contents` takes it: observations already stacked."""
+    ep = {key: codec.decode(value) for key, value in data.items()}
+    for key in ("rewards", "terminations", "truncations"):
+        ep[key] = ep[key].tolist()
+    return ep
+
+
+#: a config entry -> the argument that sets it (named when a resume differs)
+_CONFIG_ARGUMENTS = {"episodes_per_generator": "episodes", "env_id": "platform",
+                     "format": "dataset_id", "version": "dataset_id"}
+
+
+class _Progress:
+    """The progress of an unfinished dataset in its folder: ``progress.json`` (what the
+    dataset is made of) and ``episodes/batch-START-STOP.{json,npz}`` (episodes
+    ``START..STOP-1`` of the run's order: generator by generator, seed by seed)."""
+
+    def __init__(self, folder: Path) -> None:
+        self.folder = folder
+        self.header_path = folder / PROGRESS_FILE
+        self.episodes = folder / EPISODES_DIR
+
+    def begin(self, header: dict[str, Any]) -> None:
+        """Record ``header``, or check it against the one recorded (a resume)."""
+        if self.header_path.exists():
+            old = load_json_file(self.header_path, error=ConfigurationError,
+                                 max_bytes=1 << 26, what="dataset progress file")
+            if not isinstance(old, dict) or old.get("format") != PROGRESS_FORMAT:
+                raise ConfigurationError("is not a dataset progress file; pass --overwrite",
+                                         path=self.header_path)
+            for key in sorted({*header["config"], *old.get("config", {})}):
+                was, now = old.get("config", {}).get(key), header["config"].get(key)
+                if was != now:
+                    raise ConfigurationError(
+                        f"differs from the run in {str(self.folder)!r}: it was started with "
+                        f"{key}={json.dumps(was)[:80]}, now {json.dumps(now)[:80]}; resume with "
+                        "the same options or pass --overwrite",
+                        argument=_CONFIG_ARGUMENTS.get(key, key))
+            if old.get("description") != header["description"]:
+                raise ConfigurationError(f"differs from the run in {str(self.folder)!r}",
+                                         argument="description")
+            return
+        self.episodes.mkdir(exist_ok=True)
+        text = json.dumps(header, indent=1, allow_nan=False) + "\n"
+        _os_error_names(self.header_path, lambda: atomic_write_text(self.header_path, text))
+
+    def header(self) -> dict[str, Any]:
+        """The recorded header."""
+        data: dict[str, Any] = load_json_file(self.header_path, error=ConfigurationError,
+                                              max_bytes=1 << 26, what="dataset progress file")
+        return data
+
+    def batches(self) -> list[tuple[int, int]]:
+        """The complete batches, in order, as long as they follow on from episode 0."""
+        found: dict[int, int] = {}
+        if self.episodes.is_dir():
+            for path in self.episodes.glob("batch-*-*.json"):
+                parts = path.stem.split("-")
+                if len(parts) == 3 and parts[1].isdigit() and parts[2].isdigit():
+                    found.setdefault(int(parts[1]), int(parts[2]))
+        chain, start = [], 0
+        while start in found and found[start] > start:
+            chain.append((start, found[start]))
+            start = found[start]
+        return chain
+
+    def done(self) -> int:
+        """How many episodes the complete batches hold."""
+        chain = self.batches()
+        return chain[-1][1] if chain else 0
+
+    def _name(self, start: int, stop: int) -> Path:
+        return self.episodes / f"batch-{start:07d}-{stop:07d}"
+
+    def write(self, start: int, episodes: list[dict[str, Any]]) -> None:
+        """Write one batch atomically: its arrays first, then the JSON that completes it."""
+        codec = _Codec()
+        data = [_encode_episode(codec, ep) for ep in episodes]
+        base = self._name(start, start + len(episodes))
+        kinds = {name: array.dtype.kind for name, array in codec.arrays.items()}
+        arrays = base.with_suffix(".npz")
+        _os_error_names(arrays, lambda: atomic_write(
+            arrays, lambda handle: np.savez(handle, **codec.arrays)))
+        text = json.dumps({"format": PROGRESS_FORMAT, "version": DATASET_VERSION,
+                           "start": start, "stop": start + len(episodes), "kinds": kinds,
+                           "episodes": data}, allow_nan=False)
+        meta = base.with_suffix(".json")
+        _os_error_names(meta, lambda: atomic_write_text(meta, text + "\n"))
+
+    def read(self) -> list[dict[str, Any]]:
+        """Every episode of the complete batches, in order."""
+        out: list[dict[str, Any]] = []
+        for start, stop in self.batches():
+            base = self._name(start, stop)
+            meta = load_json_file(base.with_suffix(".json"), error=ConfigurationError,
+                                  max_bytes=MAX_BATCH_BYTES, what="dataset progress file")
+            arrays = read_npz(base.with_suffix(".npz"), kinds=meta["kinds"],
+                              max_bytes=MAX_BATCH_BYTES, error=ConfigurationError)
+            codec = _Codec(dict(arrays))
+            episodes = [_decode_episode(codec, ep) for ep in meta["episodes"]]
+            if len(episodes) != stop - start:
+                raise ConfigurationError(f"holds {len(episodes)} episodes, expected "
+                                         f"{stop - start}", path=base.with_suffix(".json"))
+            out += episodes
+        return out
+
+    def clear(self) -> None:
+        """Remove the progress (the header first: without it the folder is no run)."""
+        with contextlib.suppress(FileNotFoundError):
+            self.header_path.unlink()
+        shutil.rmtree(self.episodes, ignore_errors=True)
+
+
+def _os_error_names(path: Path, write: Any) -> None:
+    """Run ``write()``; an OSError without a file name (a full disk, a size limit) names
+    ``path``."""
     try:
-        u = env.unwrapped
-        for mechanism in mechanisms:
-            check = getattr(mechanism, "check", None)
-            if check is not None:
-                check(u)
-        collected = _collect(env, mechanisms, list(request.generators), request.episodes,
-                             request.seed, request.attempts, progress)
-        env_spec = env.spec
-        demo_csv = _demonstration_csv(u.demonstration)
-        config = {
-            "format": DATASET_FORMAT, "version": DATASET_VERSION,
-            "scenario": request.scenario, "platform": request.platform,
-            "control": getattr(u, "control", request.control),
-            "env_id": env_spec.id if env_spec is not None else None, "env_kwargs": kwargs,
-            "variant": request.variant, "metrics": u.metric_spec.to_string(),
-            "granularity": u.granularity, "generators": list(request.generators),
-            "episodes_per_generator": request.episodes, "seed": request.seed,
-            "attempts": request.attempts,
-        }  # fmt: skip
-    finally:
-        env.close()
-    return _Collection(collected, env_spec, demo_csv, config)
+        write()
+    except OSError as exc:
+        if exc.filename is not None or exc.errno is None:
+            raise
+        raise OSError(exc.errno, exc.strerror or str(exc), str(path)) from None
 
 
-def _contents(request: DatasetRequest, collection: _Collection) -> _Contents:
-    """The episode buffers, metadata and description of the collected episodes."""
-    from minari.data_collector import EpisodeBuffer
+# ------------------------------------------------------------------- collection
 
-    collected, config = collection.episodes, collection.config
-    infos_all = [info for ep in collected for info in ep["infos"]]
-    schema = _schema(infos_all)
-    dropped = sorted(_dropped(schema))
-    metadata = {**config, "score_version": SCORE_VERSION, "dropped_info_keys": dropped,
-                "demonstration_csv": collection.demonstration_csv,
-                "episodes": [ep["record"] for ep in collected]}
-    buffers = [EpisodeBuffer(
-        id=j, seed=ep["record"]["seed"], observations=_stack_observations(ep["observations"]),
-        actions=ep["actions"], rewards=ep["rewards"], terminations=ep["terminations"],
-        truncations=ep["truncations"], infos=_columns(ep["infos"], schema),
-    ) for j, ep in enumerate(collected)]  # fmt: skip
+
+def _config(request: DatasetRequest, u: Any, env_spec: Any, kwargs: dict[str, Any]
+            ) -> dict[str, Any]:
+    """The ``config`` of the dataset's metadata (what a resume must share)."""
+    return {
+        "format": DATASET_FORMAT, "version": DATASET_VERSION,
+        "scenario": request.scenario, "platform": request.platform,
+        "control": getattr(u, "control", request.control),
+        "env_id": env_spec.id if env_spec is not None else None, "env_kwargs": kwargs,
+        "variant": request.variant, "metrics": u.metric_spec.to_string(),
+        "granularity": u.granularity, "generators": list(request.generators),
+        "episodes_per_generator": request.episodes, "seed": request.seed,
+        "attempts": request.attempts,
+    }  # fmt: skip
+
+
+def _header(dataset_id: str, request: DatasetRequest, env: Any, kwargs: dict[str, Any]
+            ) -> dict[str, Any]:
+    """``progress.json``: the config, description, algorithm, demonstration and env spec."""
+    u = env.unwrapped
+    config = _config(request, u, env.spec, kwargs)
     generators = request.generators
     text = request.description or (
         f"alice-gym: {', '.join(generators)} imitating {request.scenario!r} on the "
         f"{request.platform} platform ({config['control']} control), "
         f"{request.episodes} episodes each")
-    return _Contents(buffers, collection.env_spec, metadata, text, "+".join(generators))
+    return {"format": PROGRESS_FORMAT, "version": DATASET_VERSION, "dataset_id": dataset_id,
+            "config": config, "description": text, "algorithm": "+".join(generators),
+            "demonstration_csv": _demonstration_csv(u.demonstration),
+            "env_spec": env.spec.to_json() if env.spec is not None else None}
+
+
+def _collect(dataset_id: str, request: DatasetRequest, mechanisms: list[Any],
+             kwargs: dict[str, Any], store: _Progress, progress: bool) -> None:
+    """Make the environment, check the mechanisms, and collect the episodes the folder
+    does not hold yet, a batch at a time, each batch written when complete."""
+    env = make_evaluation_env(request.platform, scenario=request.scenario,
+                              variant=request.variant, **kwargs)
+    try:
+        for mechanism in mechanisms:
+            check = getattr(mechanism, "check", None)
+            if check is not None:
+                check(env.unwrapped)
+        store.begin(_header(dataset_id, request, env, kwargs))
+        order = [(m, i) for m in range(len(mechanisms)) for i in range(request.episodes)]
+        done = store.done()
+        bar = tqdm(total=len(order), initial=min(done, len(order)), desc="dataset",
+                   unit="episode", disable=not progress)
+        try:
+            for start in range(done, len(order), request.batch):
+                batch = []
+                for m, i in order[start:start + request.batch]:
+                    ep = _episode(env, mechanisms[m], request.seed + i, request.attempts)
+                    ep["record"]["generator"] = request.generators[m]
+                    batch.append(ep)
+                    bar.update(1)
+                store.write(start, batch)
+        finally:
+            bar.close()
+    finally:
+        env.close()
+
+
+def _contents(store: _Progress) -> _Contents:
+    """The episode buffers, metadata and description, from the progress files alone."""
+    from gymnasium.envs.registration import EnvSpec
+    from minari.data_collector import EpisodeBuffer
+
+    header = store.header()
+    collected = store.read()
+    config = header["config"]
+    total = len(config["generators"]) * int(config["episodes_per_generator"])
+    if len(collected) != total:
+        raise ConfigurationError(f"holds {len(collected)} of the {total} episodes",
+                                 path=store.episodes)
+    schema = _schema([info for ep in collected for info in ep["infos"]])
+    metadata = {**config, "score_version": SCORE_VERSION, "dropped_info_keys":
+                sorted(_dropped(schema)), "demonstration_csv": header["demonstration_csv"],
+                "episodes": [ep["record"] for ep in collected]}
+    buffers = [EpisodeBuffer(
+        id=j, seed=ep["record"]["seed"], observations=ep["observations"],
+        actions=ep["actions"], rewards=ep["rewards"], terminations=ep["terminations"],
+        truncations=ep["truncations"], infos=_columns(ep["infos"], schema),
+    ) for j, ep in enumerate(collected)]  # fmt: skip
+    spec = None if header["env_spec"] is None else EnvSpec.from_json(header["env_spec"])
+    return _Contents(buffers, spec, metadata, header["description"], header["algorithm"])
+
+
+# ------------------------------------------------------------------- create
 
 
 def create_dataset(
@@ -465,19 +700,20 @@ def create_dataset(
     *,
     request: DatasetRequest | None = None,
     progress: bool = False,
+    overwrite: bool = False,
+    resume: bool = False,
     **overrides: Any,
 ) -> Path:
     """Write a Minari dataset of imitations under the datasets root ``out``; its folder.
 
-    The keywords from ``scenario`` to ``description`` are the fields of
+    The keywords from ``scenario`` to ``batch`` are the fields of
     :class:`DatasetRequest`: give them one by one, or as ``request`` (a keyword given
     as well overrides its field).
 
     Args:
-        dataset_id: ``NAMESPACE/NAME-vN`` (:func:`parse_dataset_id`); must not
-            exist under ``out`` yet.
+        dataset_id: ``NAMESPACE/NAME-vN`` (:func:`parse_dataset_id`).
         out: the datasets root (what ``MINARI_DATASETS_PATH`` points at);
-            created if missing.
+            created if missing.  A relative root is resolved once, here.
         scenario: a bundled scenario name (stored in the environment's spec,
             so that ``recover_environment()`` can remake it).
         platform: ``"robots"`` or ``"manipulator"``.
@@ -493,72 +729,191 @@ def create_dataset(
             into the environment spec stored with the dataset).
         description: the dataset's description (default: one made up from
             the arguments).
+        batch: episodes per progress file (default :data:`BATCH_EPISODES`).
         progress: show a tqdm progress bar.
+        overwrite: replace an existing dataset (or unfinished run) of that id.
+        resume: continue the unfinished run of that id in its folder (the same
+            options; the batches written are kept).
 
     Returns:
         The dataset's folder, ``out/NAMESPACE/NAME-vN``.
 
     Raises:
         ConfigurationError: a bad argument (named; checked before any episode),
-            an existing dataset of that id, or Minari not installed.  Nothing is
-            left under ``out`` on any error: the dataset is built in a hidden
-            staging folder there and moved into place when complete.
+            an existing dataset of that id (without ``overwrite``), a resume
+            with other options, another process writing to the folder, or
+            Minari not installed.
+        OSError: a write failed (a full disk, a size limit), naming the file.
+
+    The episodes are written to the dataset's folder as they are collected,
+    ``batch`` at a time (:class:`_Progress`); the Minari files are then written
+    in a child process (an HDF5 failure there, even a crash, costs one line)
+    into a hidden folder inside it, moved into place, and the progress removed.
+    An error before the first batch is complete leaves nothing under ``out``.
     """
     request = resolve_options("create_dataset", DatasetRequest, request, overrides)
-    root, target = _check_target(dataset_id, out)
-    minari = _minari()
+    root, target = _check_target(dataset_id, out, overwrite=overwrite, resume=resume)
+    _minari()
     request = request.checked()
     mechanisms = request.mechanisms()
     kwargs = request.make_env_kwargs()
-    collection = _run(request, mechanisms, kwargs, progress)
-    return _write(minari, dataset_id, root, target, _contents(request, collection))
+    folder = OutputFolder(target, overwrite=overwrite, resume=resume, argument="dataset_id",
+                          marker=PROGRESS_FILE)
+    made = _missing_parents(target, root)
+    try:
+        with folder:
+            store = _Progress(folder.path)
+            try:
+                _collect(dataset_id, request, mechanisms, kwargs, store, progress)
+                _write(dataset_id, root, store)
+            except Interrupted:
+                raise
+            except BaseException:
+                if not store.batches():  # nothing worth resuming: leave nothing
+                    store.clear()
+                raise
+    finally:
+        for parent in made:  # the namespace folders made for a run that left nothing
+            with contextlib.suppress(OSError):
+                parent.rmdir()
+    return Path(out) / dataset_id
+
+
+def _check_target(dataset_id: str, out: str | PathLike[str], *, overwrite: bool,
+                  resume: bool) -> tuple[Path, Path]:
+    """The checked datasets root (absolute) and the dataset's folder under it.
+
+    A complete dataset there is refused unless ``overwrite`` (a resume has
+    nothing left to do).
+    """
+    parse_dataset_id(dataset_id)
+    check_output_path(out, argument="out", kind="dir")
+    root = Path(os.path.abspath(os.fspath(out)))
+    target = root / dataset_id
+    complete = (target / "data").is_dir() and not (target / PROGRESS_FILE).exists()
+    if complete and not overwrite:
+        what = ("is complete: nothing to resume; pass --overwrite to replace it" if resume else
+                "already exists; pass --overwrite to replace it, or use another version")
+        raise ConfigurationError(f"a dataset {dataset_id!r} under {str(out)!r} {what}",
+                                 argument="dataset_id")
+    if target.is_symlink() or (target.exists() and not target.is_dir()):
+        raise ConfigurationError(f"{str(target)!r} exists and is not a dataset folder",
+                                 argument="dataset_id")
+    return root, target
+
+
+def _missing_parents(target: Path, root: Path) -> list[Path]:
+    """The folders from ``root`` down to ``target``'s parent that do not exist yet, deepest
+    first (removed again if a failed run leaves them empty)."""
+    missing = []
+    for parent in target.parents:
+        if parent.exists() or len(parent.parts) < len(root.parts):
+            break
+        missing.append(parent)
+    return missing
 
 
 def _demonstration_csv(demo: Any) -> str:
     return format_csv(demo)
 
 
-def _collect(env: Any, mechanisms: list[Any], names: list[str], episodes: int, seed: int,
-             attempts: int, progress: bool) -> list[dict[str, Any]]:
-    bar = None
-    if progress:
-
-        bar = tqdm(total=episodes * len(mechanisms), desc="dataset", unit="episode")
-    collected = []
-    for mechanism, name in zip(mechanisms, names):
-        for i in range(episodes):
-            ep = _episode(env, mechanism, seed + i, attempts)
-            ep["record"]["generator"] = name
-            collected.append(ep)
-            if bar is not None:
-                bar.update(1)
-    if bar is not None:
-        bar.close()
-    return collected
+#: the child process that writes the Minari files: ``FOLDER STAGING DATASET_ID``
+_CHILD = ("import sys; from alice_gym.suite.datasets import _child_main; "
+          "sys.exit(_child_main(sys.argv[1:]))")
 
 
-def _write(minari: Any, dataset_id: str, root: Path, target: Path, contents: _Contents) -> Path:
-    """Write the dataset in a hidden staging root under ``root``, then move it into place."""
-    root.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=".alice-gym-dataset-", dir=root))
+def _write(dataset_id: str, root: Path, store: _Progress) -> None:
+    """Write the Minari files from the progress files (in a child process), move them into
+    the dataset's folder, add the namespace metadata Minari lists namespaces by, and remove
+    the progress."""
+    target = store.folder
+    for stale in target.glob(".staging-*"):  # left by a killed run (the lock is ours)
+        shutil.rmtree(stale, ignore_errors=True)
+    staging = Path(tempfile.mkdtemp(prefix=".staging-", dir=target))
     try:
-        with _datasets_root(staging), warnings.catch_warnings():
-            # (author, e-mail, code permalink and eval_env are left unset on purpose)
-            warnings.filterwarnings("ignore", module=r"minari(\..*)?")
-            dataset = minari.create_dataset_from_buffers(
-                dataset_id, contents.buffers, env=contents.env_spec,
-                algorithm_name=contents.algorithm, description=contents.description,
-                requirements=[f"alice-gym>={__version__}"], jpeg_encoding=False)
-            dataset.storage.update_metadata({"alice_gym": contents.metadata})
-        target.parent.mkdir(parents=True, exist_ok=True)
-        os.rename(staging / dataset_id, target)  # fails rather than merge into an existing one
+        child = subprocess.run([sys.executable, "-P", "-c", _CHILD, str(target), str(staging),
+                                dataset_id], capture_output=True, text=True, check=False)
+        if child.returncode != 0:
+            raise _child_failure(child, staging / dataset_id, target)
+        data = target / "data"
+        if data.exists():  # a run stopped after the move, before the progress was removed
+            shutil.rmtree(data)
+        os.rename(staging / dataset_id / "data", data)
         parts = parse_dataset_id(dataset_id)[0].split("/")
-        for i in range(1, len(parts) + 1):  # the namespace metadata Minari lists namespaces by
+        for i in range(1, len(parts) + 1):
             level = "/".join(parts[:i])
             src = staging / level / "namespace_metadata.json"
             dst = root / level / "namespace_metadata.json"
             if src.is_file() and not dst.exists():
                 shutil.copyfile(src, dst)
+        store.clear()
     finally:
         shutil.rmtree(staging, ignore_errors=True)
-    return target
+
+
+#: what HDF5 says of a failed write: the file, the errno and the system's message
+_HDF5_FAILURE = re.compile(r"(?:file)?name = '(?P<file>[^']*)'.*?errno = (?P<errno>\d+), "
+                           r"error message = '(?P<message>[^']*)'", re.DOTALL)
+
+
+def _child_failure(child: subprocess.CompletedProcess[str], written: Path, target: Path
+                   ) -> Exception:
+    """The one-line error of a failed Minari write, naming the file (at its final place)."""
+    kept = f"; the episodes are kept in {str(target)!r}: run again with --resume"
+    report: Any = None
+    with contextlib.suppress(ValueError, IndexError):
+        report = json.loads(child.stdout.strip().splitlines()[-1])
+    if not isinstance(report, dict):
+        match = _HDF5_FAILURE.search(child.stderr)
+        report = None if match is None else {"errno": int(match["errno"]),
+                                             "message": match["message"], "file": match["file"]}
+    if isinstance(report, dict) and report.get("file"):
+        name = str(report["file"]).replace(str(written), str(target))
+        return OSError(report.get("errno") or 0, f"{report.get('message')}{kept}", name)
+    lines = [line for line in child.stderr.splitlines() if line.strip()]
+    last = lines[-1].strip() if lines else f"exit status {child.returncode}"
+    return OSError(f"writing the Minari files failed ({last[:200]}){kept}")
+
+
+def _newest_file(folder: Path) -> Path | None:
+    """The file under ``folder`` written last (the one a failed write was writing)."""
+    files = [p for p in folder.rglob("*") if p.is_file()]
+    return max(files, key=lambda p: p.stat().st_mtime_ns) if files else None
+
+
+def _child_main(argv: list[str]) -> int:
+    """The child process of :func:`_write`: write the Minari dataset of the progress in
+    ``argv[0]`` under the datasets root ``argv[1]`` as ``argv[2]``.
+
+    A failed write prints ``{"errno", "message", "file"}`` as JSON on stdout and exits 3
+    at once (HDF5 reports a failed write only when the file is freed, and may then crash).
+    """
+    folder, staging, dataset_id = Path(argv[0]), Path(argv[1]), argv[2]
+    failures: list[str] = []
+    sys.unraisablehook = lambda hook: failures.append(f"{hook.exc_value}")
+    try:
+        _write_minari(_minari(), dataset_id, staging, _contents(_Progress(folder)))
+    except OSError as exc:
+        name = exc.filename or _newest_file(staging)
+        print(json.dumps({"errno": exc.errno, "message": exc.strerror or str(exc),
+                          "file": None if name is None else str(name)}), flush=True)
+        os._exit(3)
+    if failures:
+        sys.stderr.write(failures[0] + "\n")
+        sys.stderr.flush()
+        os._exit(3)
+    return 0
+
+
+def _write_minari(minari: Any, dataset_id: str, staging: Path, contents: _Contents) -> None:
+    """``minari.create_dataset_from_buffers`` with the datasets root ``staging``."""
+    with _datasets_root(staging), warnings.catch_warnings():
+        # (author, e-mail, code permalink and eval_env are left unset on purpose)
+        warnings.filterwarnings("ignore", module=r"minari(\..*)?")
+        dataset = minari.create_dataset_from_buffers(
+            dataset_id, contents.buffers, env=contents.env_spec,
+            algorithm_name=contents.algorithm, description=contents.description,
+            requirements=[f"alice-gym>={__version__}"], jpeg_encoding=False)
+        dataset.storage.update_metadata({"alice_gym": contents.metadata})
+        del dataset
+        gc.collect()  # close the HDF5 file here, so that a failed flush is seen
