@@ -6,9 +6,12 @@
 (``alice_gym`` loads this package through its ``alice_gym.generators`` entry
 point, ``sb3 = "agents:register_sb3"``, on first use of the name.)
 
-A name without a folder or suffix, ``generators.get("sb3", path="robots-commands")``
-(``--generator sb3:robots-commands``), is a model shipped in this repository's
-``agents/trained/NAME/`` (:func:`shipped_models` lists them).
+A name, ``generators.get("sb3", path="robots-commands")`` (``--generator
+sb3:robots-commands``: no folder separator, not ending in ``.zip``), is only ever
+a model shipped in the installed package's ``agents/trained/NAME/``
+(:func:`shipped_models` lists them); a file or folder of that name in the working
+directory is reported on one ``warning:`` line and not used.  Anything else is a
+path (``sb3:./x/model.zip``).  ``docs/models.md`` has the rules.
 
 **Security.** A stable-baselines3 model zip stores Python objects with
 cloudpickle; loading one runs code from the file.  :class:`SB3Generator` loads
