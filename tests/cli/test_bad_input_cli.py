@@ -145,6 +145,14 @@ TABLES: dict[str, list[tuple[list[str], str, bool]]] = {
         ([*RUN, "--generator", "sb3:robots-commands", "--generator-kwargs",
           '{"deterministic": "false"}', "--out", "OUT"],
          "deterministic must be a JSON boolean, true or false, got 'false'", EARLY),
+        # the shipped model on an environment whose observation it was not trained on
+        ([*RUN, "--control", "commands", "--generator", "sb3:robots-commands", "--env-kwargs",
+          '{"obs_mode": "pixels"}', "--out", "OUT"],
+         "robots-commands/model.zip' was trained with obs_mode='state'; the environment has "
+         "obs_mode='pixels'", LATE),
+        ([*RUN, "--control", "commands", "--generator", "sb3:robots-commands", "--env-kwargs",
+          '{"match_orientation": true}', "--out", "OUT"],
+         "robots-commands/model.zip' was trained with match_orientation=False", LATE),
         (["alice", "run", "report-run1"], "the following arguments are required", EARLY),
     ],
     "alice plot": [
