@@ -10,6 +10,8 @@ and platform.  Then an ALICE section: the learning curves of the ``analytic``,
 ``random`` and ``random_search`` generating mechanisms, with and without the
 history mechanism, on both platforms at command level (report-run1, fine
 granularity, random starts; ``agents.benchmark`` with a small grid), a small
+short stream of demonstrations with one library carried against a fresh one
+(``alice-gym alice stream``: eight demonstrations, both bodies), a small
 grid of the suite's leaderboard (``alice-gym benchmark``: three families, both
 bodies, Demo and TestStart, 3 episodes), and the
 learned mechanisms' training curves over seeds (``agents/curves``, committed,
@@ -35,13 +37,15 @@ from pathlib import Path
 from tqdm import tqdm
 
 from agents import benchmark, curves
+from alice_gym.alice.loop import LoopConfig
+from alice_gym.alice.stream import StreamConfig, parse_scenarios, plot_stream, run_stream, shuffled
 from alice_gym.cli.common import Source
 from alice_gym.core import scenarios
 from alice_gym.core.errors import AliceGymError, ConfigurationError, choices_text
 from alice_gym.core.io import atomic_write_text, check_output_path, staged_output_dir
 from alice_gym.core.numeric import int_option
 from alice_gym.core.reproduce import slug, write_core_figures
-from alice_gym.suite.imitate import imitate_all
+from alice_gym.suite.imitate import imitate_all, make_env
 from alice_gym.suite.leaderboard import LeaderboardOptions, run_leaderboard
 
 #: the small leaderboard of the page: three families, both bodies, command level
@@ -77,6 +81,8 @@ def _reproduce(args: argparse.Namespace, out: Path) -> None:
         index += _families_section(out / "families", platforms)
     if platforms and not args.no_alice:
         index += _alice_section(out / "alice", platforms, args.alice_seeds, args.alice_exposures)
+    if platforms and not args.no_alice:
+        index += _stream_section(out / "stream", platforms)
     if platforms and not args.no_alice:
         index += _leaderboard_section(out / "leaderboard")
     if not args.no_alice:
@@ -115,6 +121,40 @@ def _alice_section(out: Path, platforms: list[str], seeds: int, exposures: int) 
             "`agents/ALICE_BENCHMARK.md` and the notes in `docs/notes/`.", "",
             "![learning curves](alice/learning_curves.png)", "",
             "![library growth](alice/library_growth.png)", "", body, ""]
+
+
+#: the short stream of the page: eight demonstrations, shuffled, command level
+DEMO_STREAM = "move-one:seed=201..202,rotate-all:seed=201..202,swap:seed=201..202,triangle:seed=201..202"
+
+
+def _stream_section(out: Path, platforms: list[str]) -> list[str]:
+    """A short stream of demonstrations (:data:`DEMO_STREAM`) per body, carried against fresh,
+    into ``out``; the README lines."""
+    lines = ["## ALICE over a stream of demonstrations", ""]
+    for body in platforms:
+        env_kwargs = {"match_orientation": True} if body == "robots" else {}
+        t0 = time.perf_counter()
+        specs = shuffled(parse_scenarios(DEMO_STREAM), 0)
+        cfg = StreamConfig(LoopConfig(exposures=1, key_mode="object", warm_radius=0.1,
+                                      adapt=True, progress=False), ("carried", "fresh"))
+        record = run_stream(specs, lambda spec, b=body, kw=env_kwargs: make_env(
+            b, scenario=spec, control="commands", **kw), "random_search", cfg)
+        folder = out / body
+        folder.mkdir(parents=True, exist_ok=True)
+        record.to_csv(folder / "stream.csv")
+        plot_stream(record.rows, folder / "growth.png", f"{body}, random_search, 8 demonstrations")
+        kwargs = " --env-kwargs '{\"match_orientation\": true}'" if env_kwargs else ""
+        cost = {c: sum(r["search_sim_steps"] for r in record.rows if r["condition"] == c)
+                for c in ("carried", "fresh")}  # fmt: skip
+        lines += [f"`alice-gym alice stream --scenarios '{DEMO_STREAM}' --shuffle 0 --platform "
+                  f"{body}{kwargs} --generator random_search --exposures 1 --out "
+                  f"out/stream/{body}` and again with `--fresh-library` "
+                  f"({time.perf_counter() - t0:.0f} s): the mechanism's search took "
+                  f"{cost['carried']} low-level steps with the carried library, "
+                  f"{cost['fresh']} with a fresh one.", "",
+                  f"![stream {body}](stream/{body}/growth.png)", ""]
+    return lines + ["`docs/library.md` says how the library carries; the figures over 20 "
+                    "demonstrations and 3 streams are in `agents/STREAM_BENCHMARK.md`.", ""]
 
 
 def _leaderboard_section(out: Path) -> list[str]:

@@ -348,7 +348,7 @@ class KeyBuilder:
         that :meth:`alice_gym.alice.loop.EffectKey.to_dict` adds (one of
         :data:`KEY_CONFIG_EFFECT_FRAMES`) and the ``key_mode`` that
         :meth:`alice_gym.alice.objects.ObjectKeys.to_dict` adds (one of
-        :data:`KEY_CONFIG_KEY_MODES`).
+        :data:`KEY_CONFIG_KEY_MODES`), and the ``control`` level the loop adds.
 
         Raises:
             ConfigurationError: (argument ``"key_config"``) for anything
@@ -368,5 +368,8 @@ class KeyBuilder:
                 f"{choices_text(KEY_CONFIG_KEY_MODES)}",
                 argument="key_config",
             )
+        if "control" in data and not isinstance(data["control"], str):
+            raise ConfigurationError(f"control must be a string, got {data['control']!r:.60}",
+                                     argument="key_config")
         return cls.from_dict({k: v for k, v in data.items()
-                              if k not in ("effect_frame", "key_mode")})  # fmt: skip
+                              if k not in ("effect_frame", "key_mode", "control")})  # fmt: skip

@@ -78,6 +78,7 @@ __all__ = [
     "RECENT_VALUES",
     "MAX_LIBRARY_BYTES",
     "MAX_KEY_DIM",
+    "MAX_KEY_VALUE",
 ]
 
 LIBRARY_FORMAT = "alice-gym/library"
@@ -96,6 +97,9 @@ RECENT_VALUES = 5
 MAX_LIBRARY_BYTES = 1 << 30
 #: The largest key dimension ``D`` (``key_dim``) a library accepts.
 MAX_KEY_DIM = 2**31 - 1
+#: The largest magnitude of a key component (keys are effects in metres and scaled
+#: angles; beyond this, distances would overflow).
+MAX_KEY_VALUE = 1e9
 
 _SUFFIXES = (".json", ".npz")
 #: The arrays of a library npz file and the dtype kinds each may have.
@@ -316,6 +320,8 @@ class CorrespondenceLibrary:
                     f"must be JSON-serialisable: {exc}", argument="key_config"
                 ) from None
         self.key_config: dict[str, Any] | None = key_config
+        #: the file :meth:`load` read the library from (None for a library built in memory)
+        self.source: Path | None = None
         self._action_dim: int | None = None
         self._entries: list[Entry] = []
         self._keys = np.empty((0, key_dim or 0), dtype=np.float64)  # capacity buffer
@@ -326,8 +332,17 @@ class CorrespondenceLibrary:
 
     @property
     def threshold(self) -> float:
-        """The similarity threshold (distance ``<= threshold`` matches)."""
+        """The similarity threshold (distance ``<= threshold`` matches); settable (finite,
+        ``>= 0``), e.g. to look a saved library up with another threshold."""
         return self._threshold
+
+    @threshold.setter
+    def threshold(self, value: float) -> None:
+        thr = check_finite(value, "threshold")
+        if thr < 0:
+            raise ConfigurationError(f"must be finite and >= 0, got {value!r}",
+                                     argument="threshold")
+        self._threshold = thr
 
     @property
     def metric(self) -> str:
@@ -395,6 +410,9 @@ class CorrespondenceLibrary:
             )
         if not np.isfinite(arr).all():
             raise ConfigurationError("contains NaN or infinity", argument=name)
+        if np.abs(arr).max() > MAX_KEY_VALUE:
+            raise ConfigurationError(f"has a component beyond +-{MAX_KEY_VALUE:g} (keys are "
+                                     "effects in metres and scaled angles)", argument=name)
         if self._key_dim is not None and arr.shape[0] != self._key_dim:
             raise ConfigurationError(
                 f"has dimension {arr.shape[0]}, expected {self._key_dim}", argument=name
@@ -625,24 +643,30 @@ class CorrespondenceLibrary:
     def nearest(self, key: ArrayLike, radius: float) -> tuple[Entry | None, float]:
         """The entry nearest ``key`` within ``radius`` (any radius, not the threshold) and its
         distance, or ``(None, inf)``; ties: the lowest id.  For warm starts from neighbours."""
+        found = self.neighbours(key, radius, 1)
+        return found[0] if found else (None, math.inf)
+
+    def neighbours(self, key: ArrayLike, radius: float, k: int) -> list[tuple[Entry, float]]:
+        """The (at most) ``k`` entries nearest ``key`` within ``radius``, nearest first
+        (ties: the lower id), with their distances."""
         q = self._check_key(key)
         r = check_finite(radius, "radius")
+        k = check_int_bounds(k, "k", minimum=1)
         n = len(self._entries)
         if n == 0 or r < 0:
-            return None, math.inf
+            return []
         self._refresh_index()
         cand = np.arange(self._n_tree, n)
         if self._tree is not None and self._n_tree:
             near = self._tree.query_ball_point(q, _inflate(r), p=self._p)
             cand = np.concatenate([np.asarray(near, dtype=np.int64), cand])
         if not len(cand):
-            return None, math.inf
+            return []
         d = self._dist(self._keys[cand], q)
         ok = d <= r
-        if not np.any(ok):
-            return None, math.inf
-        dmin = float(d[ok].min())
-        return self._entries[int(cand[ok & (d == dmin)].min())], dmin
+        cand, d = cand[ok], d[ok]
+        order = np.lexsort((cand, d))[:k]
+        return [(self._entries[int(cand[i])], float(d[i])) for i in order]
 
     def _renumber(self, entries: list[Entry]) -> None:
         """Keep ``entries`` (in this order) as the library: new ids ``0..M-1``, keys re-indexed."""
@@ -1049,7 +1073,9 @@ class CorrespondenceLibrary:
                 doc = load_json_file(
                     target, error=LibraryFileError, max_bytes=max_bytes, what="library JSON file"
                 )
-                return cls._from_document(doc, None)
+                lib = cls._from_document(doc, None)
+                lib.source = target
+                return lib
             arrays = read_npz(
                 target, kinds=_NPZ_KINDS, max_bytes=max_bytes, error=LibraryFileError,
                 what="library .npz file",
@@ -1060,7 +1086,9 @@ class CorrespondenceLibrary:
             doc = parse_json_text(
                 str(meta_arr), error=LibraryFileError, path=target, what="library 'meta' document"
             )
-            return cls._from_document(doc, arrays)
+            lib = cls._from_document(doc, arrays)
+            lib.source = target
+            return lib
         except LibraryFileError:
             raise
         except _Corrupt as exc:

@@ -80,15 +80,17 @@ from alice_gym.alice.library import (
     Entry,
 )
 from alice_gym.alice.objects import (
+    ADAPT_CORRECTIONS,
     KEY_MODES,
     ObjectKeys,
     ObjectPlan,
     Pick,
+    adapted_part,
     object_key_builder,
     object_layer,
 )
 from alice_gym.alice.protocol import ImitationEnv
-from alice_gym.core.errors import ConfigurationError, choices_text
+from alice_gym.core.errors import ConfigurationError, LibraryFileError, choices_text
 from alice_gym.core.io import atomic_write_text
 from alice_gym.core.solver import target_function
 from alice_gym.core.validate import positive_int
@@ -128,8 +130,11 @@ class Record:
 
     Rows also carry, in memory only, ``needing_action`` (sub-goals not achieved
     at their start), ``served`` (those executed from the library without asking
-    the mechanism), ``search_env_steps`` and ``search_sim_steps`` (the
-    mechanism's own rollouts' steps and low-level steps).
+    the mechanism; ``served_adapted`` of them with a part adapted from
+    neighbours), ``search_env_steps`` and ``search_sim_steps`` (the mechanism's
+    own rollouts' steps and low-level steps) and ``library_sim_steps`` (the
+    low-level steps of the loop's own rollouts: stored and adapted sequences
+    evaluated from the snapshot).
     """
 
     rows: list[dict[str, Any]] = field(default_factory=list)
@@ -411,6 +416,10 @@ class LoopConfig:
         warm_radius: on a miss, the nearest entry within this key distance hands the
             mechanism its sequence as a warm start (re-targeted in key mode
             ``"object"``); None: no warm start on a miss.
+        adapt: in key mode ``"object"``, an object that misses is tried with a part
+            adapted from its neighbours within ``warm_radius``
+            (:func:`alice_gym.alice.objects.adapted_part`), verified by a rollout,
+            before the mechanism is asked.
         history_buffer: a :class:`History` to continue (updated in place), so that
             the history mechanism mines experience from earlier runs (e.g. earlier
             demonstrations of a stream); None: a new one of ``history_window``
@@ -436,6 +445,7 @@ class LoopConfig:
     key_mode: str = "scene"
     warm_radius: float | None = None
     history_buffer: History | None = None
+    adapt: bool = False
 
     def __post_init__(self) -> None:
         set_field = object.__setattr__
@@ -547,16 +557,40 @@ def _resolve_generator(generator: GeneratingMechanism | str) -> GeneratingMechan
     return gen
 
 
-def _check_library_keys(library: CorrespondenceLibrary, wanted: dict[str, Any]) -> None:
-    """A continued library must have been keyed the way this run keys (else no key can match)."""
+def _library_error(library: CorrespondenceLibrary, reason: str) -> Exception:
+    """The error of a continued library that does not fit the run: naming its file if any."""
+    source = getattr(library, "source", None)
+    if source is not None:
+        return LibraryFileError(f"does not fit this run: {reason}", path=source)
+    return ConfigurationError(reason, argument="library")
+
+
+def _check_library(library: CorrespondenceLibrary, wanted: dict[str, Any], key_dim: int,
+                   action_dim: int) -> None:
+    """A continued library must have been keyed the way this run keys (else no key can
+    match), at this control level, with keys and actions of this run's widths.  A
+    ``key_config`` saved before it named its ``control`` and ``key_mode`` is taken as
+    whole-scene keys at any level (its widths are still checked)."""
     stored = getattr(library, "key_config", None)
-    if stored and stored != wanted:
-        diff = sorted(k for k in set(stored) | set(wanted) if stored.get(k) != wanted.get(k))
-        raise ConfigurationError(
-            f"the library was keyed differently from this run (key_config differs in "
-            f"{choices_text(diff)}); build it with the same platform, metrics and key builder",
-            argument="library",
-        )
+    if stored:
+        stored = {"key_mode": "scene", **stored}
+        given = {"key_mode": "scene", **wanted}
+        diff = sorted(k for k in set(stored) | set(given) if stored.get(k) != given.get(k)
+                      and not (k == "control" and k not in (library.key_config or {})))
+        if diff:
+            shown = "; ".join(f"{k}: {stored.get(k)!r:.40} there, {given.get(k)!r:.40} here"
+                              for k in diff)  # fmt: skip
+            raise _library_error(library, (
+                f"the library was keyed differently from this run (key_config differs in "
+                f"{choices_text(diff)}: {shown}); build it with the same platform, control "
+                "level, metrics and key builder"))
+    if library.key_dim is not None and library.key_dim != key_dim:
+        raise _library_error(library, f"its keys have {library.key_dim} components, this "
+                                      f"run's {key_dim}")  # fmt: skip
+    if library.action_dim is not None and library.action_dim != action_dim:
+        raise _library_error(library, f"its actions are {library.action_dim} wide, this "
+                                      f"run's {action_dim} (another body, object count or "
+                                      "control level)")  # fmt: skip
 
 
 def _float(x: float) -> float:
@@ -578,6 +612,8 @@ class _Tally:
     faulted: bool = False
     needing: int = 0
     served: int = 0
+    adapted: int = 0
+    exec_sim: int = 0
     search_env: int = 0
     search_sim: int = 0
     values: list[float] = field(default_factory=list)
@@ -632,7 +668,9 @@ class _Loop:
         self.uses_proprio = "proprioception" in builder.parts
         self.proprio_dim = (int(np.size(base.embodiment.proprioception()))
                             if self.uses_proprio else 0)  # fmt: skip
-        self.key_config = self.keys.to_dict() if self.objects is None else self.objects.to_dict()
+        self.key_config = {**(self.keys.to_dict() if self.objects is None
+                              else self.objects.to_dict()),
+                           "control": str(getattr(base, "control", "low"))}  # fmt: skip
         self.library = self._library()
         self.history_mechanism = self._history_mechanism()
         self.key_fn = (self.keys.history_key_fn() if self.objects is None
@@ -662,7 +700,11 @@ class _Loop:
         """The library to continue (checked against this run's keys) or a new one."""
         cfg = self.cfg
         if cfg.library is not None:
-            _check_library_keys(cfg.library, self.key_config)
+            n_keyed = 1 if self.objects is not None else self.n
+            width = (int(self.layer.object_width) if self.layer is not None
+                     else int(np.prod(getattr(self.base.action_space, "shape", (1,)))))  # fmt: skip
+            _check_library(cfg.library, self.key_config,
+                           self.keys.builder.key_dim(n_keyed, self.proprio_dim), width)
             return cfg.library
         return CorrespondenceLibrary(cfg.threshold, max_sequences=cfg.max_sequences,
                                      selection="best_recent", retention="best",
@@ -707,7 +749,7 @@ class _Loop:
             cached = self.clipped.get(stored)
             if cached is None or cached[0] is not actions:
                 cached = self.clipped[stored] = (actions, clip_sequence(self.base, actions))
-            actions = cached[1]
+            actions = cached[1][: self.max_steps]  # (a stored sequence may be longer)
         # (rollout_poses counts its steps in sit.env_steps, not through env.step)
         poses, fault = rollout_poses(self.base, sit, actions, restore=False,
                                      clipped=stored is not None)  # fmt: skip
@@ -750,8 +792,11 @@ class _Loop:
             "subgoal_success": tally.oks,
             "needing_action": tally.needing,
             "served": tally.served,
+            "served_adapted": tally.adapted,
             "search_env_steps": tally.search_env,
             "search_sim_steps": tally.search_sim,
+            "library_sim_steps": tally.sim_steps + counted.sim_steps - tally.search_sim
+            - tally.exec_sim,
         }
 
     def _start(self, exposure: int) -> None:
@@ -829,7 +874,7 @@ class _Loop:
             cands = [self.library.use(entry, self.cfg.selection, rng=self.rng)]
         scores = [self._evaluate(sit, c.actions, c) for c in cands]
         i_best = min(range(len(cands)), key=lambda j: (scores[j][0], j))
-        choice = _Choice(entry, cands[i_best], cands[i_best].actions)
+        choice = _Choice(entry, cands[i_best], cands[i_best].actions[: self.max_steps])
         best_score, best_ok = scores[i_best]
         if not best_ok:  # the entry may be improvable
             choice = self._propose_better(choice, best_score, sit, exposure, tally)
@@ -877,7 +922,9 @@ class _Loop:
             if contexts is not None:
                 contexts[done] = proprio
             info = base.step(a)[4]
-            tally.sim_steps += int(info.get("sim_steps", 1))
+            sim = int(info.get("sim_steps", 1))
+            tally.sim_steps += sim
+            tally.exec_sim += sim
             traj[done + 1] = emb.object_poses()
             done += 1
             if "fault" in info:
@@ -932,8 +979,9 @@ class _Loop:
     def _object_pick(self, entry: Entry, i: int, sit: Situation) -> Pick:
         """Object ``i``'s hit: the entry's best sequence applied to ``i`` alone from the
         snapshot (by ``i``'s own metric value), or the library criterion's choice."""
-        if self.cfg.selection != "metric":
-            return Pick(entry, self.library.use(entry, self.cfg.selection, rng=self.rng))
+        if self.cfg.selection != "metric" or len(entry.sequences) == 1:
+            criterion = "best_recent" if self.cfg.selection == "metric" else self.cfg.selection
+            return Pick(entry, self.library.use(entry, criterion, rng=self.rng))
         best = Pick(entry, entry.sequences[0])
         for seq in entry.sequences:
             actions = self.layer.compose([(i, seq.actions)])
@@ -945,35 +993,21 @@ class _Loop:
 
     def _object_plan(self, poses0: NDArray[np.float64], targets: NDArray[np.float64],
                      sit: Situation, tally: _Tally) -> ObjectPlan:
-        """Look each object needing action up; the hits' composition is executed if it covers
-        every such object and achieves the sub-goal from the snapshot, else the mechanism is
-        asked (warmed by the hits and the misses' neighbours) and the better of the two runs."""
+        """Look each object needing action up (:meth:`_object_parts`); the composition of the
+        parts found is executed if it covers every such object and achieves the sub-goal from
+        the snapshot (:meth:`_object_served`), else the mechanism is asked (warmed by those
+        parts) and the better of its proposal and the composition runs."""
         assert self.objects is not None
         need = [i for i, ok in enumerate(self._object_errors(poses0, targets)[1]) if not ok]
         plan = ObjectPlan(need)
-        keys = {i: self.objects.required(poses0[i], targets[i], self.masks[i]) for i in need}
-        for i in need:
-            entry = self.library.lookup(keys[i])
-            if entry is not None:
-                tally.hits += 1
-                plan.picks[i] = self._object_pick(entry, i, sit)
-        hits = self.layer.compose([(i, p.stored.actions) for i, p in plan.picks.items()])
-        hit_value = math.inf
-        if len(hits):
-            hits = hits[: self.max_steps]
-            hit_value, hit_ok = self._evaluate(sit, hits)
-            if hit_ok and len(plan.picks) == len(need):
-                tally.served += 1
-                plan.actions = hits
-                return plan
-        warm = [(i, plan.picks[i].stored.actions) for i in need if i in plan.picks]
-        if self.cfg.warm_radius is not None:
-            for i in need:
-                near, _ = (None, 0.0) if i in plan.picks else self.library.nearest(
-                    keys[i], self.cfg.warm_radius)
-                if near is not None:
-                    warm.append((i, self.library.use(near, "best_recent").actions))
-        warm_actions = self.layer.compose(warm)[: self.max_steps]
+        parts = self._object_parts(plan, poses0, targets, sit, tally)
+        hits, hit_value = self._object_served(plan, parts, poses0, sit)
+        if plan.actions is not None:
+            tally.served += 1
+            tally.adapted += bool(plan.adapted)
+            return plan
+        warm_actions = self.layer.compose([(i, parts[i]) for i in need if i in parts])
+        warm_actions = warm_actions[: self.max_steps]
         sit.warm_start = warm_actions if len(warm_actions) else None
         proposal = self._propose(sit, tally)
         p_value = self._evaluate(sit, proposal)[0] if len(hits) else -math.inf
@@ -983,6 +1017,68 @@ class _Loop:
             plan.actions = hits
         return plan
 
+    def _object_parts(self, plan: ObjectPlan, poses0: NDArray[np.float64],
+                      targets: NDArray[np.float64], sit: Situation, tally: _Tally
+                      ) -> dict[int, Any]:  # fmt: skip
+        """Per object needing action, the part the library offers: a hit's stored part, else
+        (with ``adapt``) a part adapted from its neighbours, else (with ``warm_radius``) the
+        nearest neighbour's part as a warm start only."""
+        assert self.objects is not None
+        keys = {i: self.objects.required(poses0[i], targets[i], self.masks[i]) for i in plan.need}
+        parts: dict[int, Any] = {}
+        radius = self.cfg.warm_radius
+        for i in plan.need:
+            entry = self.library.lookup(keys[i])
+            if entry is not None:
+                tally.hits += 1
+                plan.picks[i] = self._object_pick(entry, i, sit)
+                parts[i] = plan.picks[i].stored.actions
+            if radius is not None and self.cfg.adapt:  # (a hit too: its key is only near)
+                adaptation = adapted_part(self.library, keys[i], radius)
+                if adaptation is not None and (entry is None or adaptation.jt is not None):
+                    plan.adapted[i] = adaptation
+                    parts[i] = adaptation.part
+            elif radius is not None and entry is None:
+                near, _ = self.library.nearest(keys[i], radius)
+                if near is not None:
+                    parts[i] = self.library.use(near, "best_recent").actions
+        return parts
+
+    def _object_served(self, plan: ObjectPlan, parts: dict[int, Any],
+                       poses0: NDArray[np.float64], sit: Situation
+                       ) -> tuple[NDArray[np.float32], float]:  # fmt: skip
+        """The composition of the hits and adapted parts and its value from the snapshot;
+        ``plan.actions`` is set when it covers every object needing action and achieves the
+        sub-goal, after up to :data:`ADAPT_CORRECTIONS` corrections of the adapted parts
+        (each one more rollout)."""
+        assert self.objects is not None
+        own = [i for i in plan.need if i in plan.picks or i in plan.adapted]  # (no warm-only)
+        covered = len(own) == len(plan.need)
+        hits = self.layer.compose([(i, parts[i]) for i in own])[: self.max_steps]
+        best = (hits, math.inf)
+        for attempt in range(ADAPT_CORRECTIONS + 1):
+            if not len(hits):
+                break
+            poses, fault = rollout_poses(self.base, sit, hits, restore=False)
+            if fault:
+                break
+            value, ok = self.cost_of(poses[-1], sit.targets)
+            if value < best[1]:
+                best = (hits, value)
+            if ok and covered:
+                plan.actions = hits
+                return best
+            fixed = False
+            for i, adaptation in plan.adapted.items():
+                step = adaptation.corrected(self.objects.key(poses0[i], poses[-1][i]))
+                if step is not None and attempt < ADAPT_CORRECTIONS:
+                    adaptation.part = parts[i] = step
+                    fixed = True
+            if not fixed:
+                break
+            hits = self.layer.compose([(i, parts[i]) for i in own])[: self.max_steps]
+        return best
+
     def _object_learn(self, plan: ObjectPlan, poses0: NDArray[np.float64],
                       end: NDArray[np.float64], targets: NDArray[np.float64], exposure: int,
                       tally: _Tally) -> None:
@@ -991,21 +1087,23 @@ class _Loop:
         added to the entry of that effect)."""
         assert self.objects is not None and plan.actions is not None
         values, oks = self._object_errors(end, targets)
+        learn = plan.need if plan.generated else list(plan.adapted)
         if not plan.generated:
             for i, pick in plan.picks.items():
-                self.library.record_use(pick.entry, pick.stored, values[i], oks[i])
-            return
+                if i not in plan.adapted:  # (an adapted part is not the stored one)
+                    self.library.record_use(pick.entry, pick.stored, values[i], oks[i])
+        source = self.gen.name if plan.generated else "adapted"
         parts = self.layer.split(plan.actions)
-        for i in plan.need:
+        for i in learn:
             rows = parts[i][1]
             if not len(rows):
                 continue
             key = self.objects.key(poses0[i], end[i])
             entry = self.library.lookup(key)
             if entry is None:
-                self.library.create(key, rows, source=self.gen.name, exposure=exposure)
+                self.library.create(key, rows, source=source, exposure=exposure)
                 tally.created += 1
-            elif self.library.modify(entry, rows, self.gen.name, exposure=exposure):
+            elif self.library.modify(entry, rows, source, exposure=exposure):
                 tally.modified += 1
 
     def _mine(self, exposure: int, first_step: int) -> int:

@@ -44,7 +44,15 @@ from alice_gym.alice.keys import KeyBuilder
 from alice_gym.alice.library import ActionSequence, CorrespondenceLibrary, Entry
 from alice_gym.core.errors import ConfigurationError, choices_text
 
-__all__ = ["KEY_MODES", "ObjectKeys", "ObjectPlan", "object_key_builder", "object_layer"]
+__all__ = ["KEY_MODES", "ObjectKeys", "ObjectPlan", "Adaptation", "adapted_part", "object_key_builder",
+           "object_layer", "ADAPT_NEIGHBOURS", "ADAPT_RIDGE", "ADAPT_CORRECTIONS"]
+
+#: How many neighbours :func:`adapted_part` fits, and its ridge (key units squared).
+ADAPT_NEIGHBOURS = 8
+ADAPT_RIDGE = 1e-4
+#: How many corrections (:meth:`Adaptation.corrected`) the loop tries after the first
+#: adapted rollout, each verified by one more rollout.
+ADAPT_CORRECTIONS = 2
 
 #: How the loop keys a sub-goal: the whole scene at once, or each object apart.
 KEY_MODES = ("scene", "object")
@@ -180,6 +188,8 @@ class ObjectPlan:
     Attributes:
         need: the objects outside their tolerances at the sub-goal's start.
         picks: per object index, its library hit.
+        adapted: per object index that missed, the part adapted from its neighbours
+            (:func:`adapted_part`).
         actions: the ``(L, dim)`` commands to execute.
         generated: whether ``actions`` is the mechanism's proposal (else the hits'
             composition).
@@ -187,17 +197,60 @@ class ObjectPlan:
 
     need: list[int]
     picks: dict[int, Pick] = field(default_factory=dict)
+    adapted: dict[int, Adaptation] = field(default_factory=dict)
     actions: NDArray[np.float32] | None = None
     generated: bool = False
 
 
-def nearest_part(library: CorrespondenceLibrary, key: NDArray[np.float64],
-                 radius: float) -> NDArray[np.float32] | None:
-    """The best-recent sequence of the entry nearest ``key`` within ``radius``, or None."""
-    if not len(library) or radius <= 0:
+@dataclass
+class Adaptation:
+    """A part adapted from the library's neighbours of a key (:func:`adapted_part`).
+
+    Attributes:
+        key: the key the part is for.
+        part: the adapted ``(L, object_width)`` part.
+        jt: the fitted linear map from key offsets to part offsets (``(D, L * w)``), or
+            None where no neighbour besides the nearest has the nearest's shape.
+    """
+
+    key: NDArray[np.float64]
+    part: NDArray[np.float64]
+    jt: NDArray[np.float64] | None = None
+
+    def corrected(self, achieved: NDArray[np.float64]) -> NDArray[np.float64] | None:
+        """The part moved by the map along the key's offset from the ``achieved`` effect's
+        key (one Newton step of the fitted inverse model), or None without a map."""
+        if self.jt is None:
+            return None
+        step = (np.asarray(self.key) - np.asarray(achieved)) @ self.jt
+        return np.asarray((self.part.ravel() + step).reshape(self.part.shape))
+
+
+def adapted_part(library: CorrespondenceLibrary, key: NDArray[np.float64], radius: float,
+                 neighbours: int = ADAPT_NEIGHBOURS, ridge: float = ADAPT_RIDGE
+                 ) -> Adaptation | None:  # fmt: skip
+    """A part for ``key`` adapted from the library's entries near it, or None if none is
+    within ``radius``.
+
+    The nearest entry's best-recent part ``a0`` (key ``k0``) is moved along a linear map
+    fitted to the other neighbours whose parts have its shape: ``a0 + (key - k0) J``, with
+    ``J`` the ridge least-squares fit of their part offsets on their key offsets from
+    ``k0`` (a local inverse model of the entries).  Alone (no such neighbour), the
+    nearest part itself.  Nothing here knows what the parts mean: the map is learnt
+    from the entries, and the loop verifies the result by a rollout before using it.
+    """
+    near = library.neighbours(key, radius, neighbours)
+    if not near:
         return None
-    ids, dists = library.nearest_ids(key[None])
-    if int(ids[0]) < 0 or not float(dists[0]) <= radius:
-        return None
-    entry = library[int(ids[0])]
-    return np.asarray(library.use(entry, "best_recent").actions, dtype=np.float32)
+    k0 = near[0][0].key
+    a0 = np.asarray(library.use(near[0][0], "best_recent").actions, dtype=np.float64)
+    others = [(e.key, np.asarray(library.use(e, "best_recent").actions, dtype=np.float64))
+              for e, _ in near[1:]]  # fmt: skip
+    others = [(k, a) for k, a in others if a.shape == a0.shape]
+    if not others:
+        return Adaptation(np.asarray(key), a0)
+    dk = np.array([k - k0 for k, _ in others])
+    da = np.array([(a - a0).ravel() for _, a in others])
+    jt = np.linalg.solve(dk.T @ dk + ridge * np.eye(dk.shape[1]), dk.T @ da)
+    part = (a0.ravel() + (np.asarray(key) - k0) @ jt).reshape(a0.shape)
+    return Adaptation(np.asarray(key), np.asarray(part), np.asarray(jt, dtype=np.float64))

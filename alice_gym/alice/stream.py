@@ -59,8 +59,9 @@ __all__ = ["CONDITIONS", "STREAM_COLUMNS", "StreamRecord", "parse_scenarios", "r
 CONDITIONS = ("carried", "fresh", "carried-no-history", "fresh-no-history")
 #: The columns of ``stream.csv``, in order.
 STREAM_COLUMNS = (
-    "condition", "index", "scenario", "seed", "exposures", "needing_first", "served_first",
-    "served_share_first", "generator_calls", "search_env_steps", "search_sim_steps",
+    "condition", "index", "scenario", "seed", "exposures", "needing_first", "hits_first",
+    "served_first", "served_adapted_first", "served_share_first", "generator_calls",
+    "search_env_steps", "search_sim_steps", "library_sim_steps", "history_updates",
     "success_first", "success_last", "library_size", "entries_added", "merged", "evicted",
     "wall_time",
 )  # fmt: skip
@@ -203,11 +204,15 @@ def _row(condition: str, index: int, spec: str, cfg: LoopConfig, rows: list[dict
     need = int(first["needing_action"])
     return {
         "condition": condition, "index": index, "scenario": spec, "seed": cfg.seed,
-        "exposures": len(rows), "needing_first": need, "served_first": int(first["served"]),
+        "exposures": len(rows), "needing_first": need, "hits_first": int(first["hits"]),
+        "served_first": int(first["served"]),
+        "served_adapted_first": int(first["served_adapted"]),
         "served_share_first": float(first["served"] / need) if need else float("nan"),
         "generator_calls": sum(int(r["generator_calls"]) for r in rows),
         "search_env_steps": sum(int(r["search_env_steps"]) for r in rows),
         "search_sim_steps": sum(int(r["search_sim_steps"]) for r in rows),
+        "library_sim_steps": sum(int(r["library_sim_steps"]) for r in rows),
+        "history_updates": sum(int(r["history_updates"]) for r in rows),
         "success_first": bool(first["success"]), "success_last": bool(rows[-1]["success"]),
         "library_size": len(library), "entries_added": added, "merged": 0, "evicted": 0,
         "wall_time": sum(float(r["wall_time"]) for r in rows),

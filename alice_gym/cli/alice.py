@@ -67,6 +67,8 @@ from alice_gym.suite.imitate import check_env_kwargs, make_env
 
 __all__ = ["register", "STREAM_WARM_RADIUS"]
 
+#: The default ``--threshold`` of a new library.
+DEFAULT_THRESHOLD = 0.02
 #: ``alice stream``'s default ``--warm-radius`` (key distance: 10 cm of displacement).
 STREAM_WARM_RADIUS = 0.1
 
@@ -79,7 +81,7 @@ def _check_run_values(args: argparse.Namespace) -> None:
         raise ConfigurationError(f"must be >= 0, got {args.seed}", argument="--seed")
     if args.max_steps is not None and args.max_steps < 1:
         raise ConfigurationError(f"must be >= 1, got {args.max_steps}", argument="--max-steps")
-    if not (math.isfinite(args.threshold) and args.threshold >= 0):
+    if args.threshold is not None and not (math.isfinite(args.threshold) and args.threshold >= 0):
         raise ConfigurationError(
             f"must be finite and >= 0 (0: a perfect match only), got {args.threshold!r}",
             argument="--threshold",
@@ -149,10 +151,11 @@ def _loop_config(args: argparse.Namespace, library: CorrespondenceLibrary | None
                  ) -> LoopConfig:  # fmt: skip
     """The loop's settings from the options ``alice run`` and ``alice stream`` share."""
     return LoopConfig(exposures=args.exposures, history=not args.no_history, seed=args.seed,
-                      random_starts=args.random_starts, threshold=args.threshold,
+                      random_starts=args.random_starts,
+                      threshold=DEFAULT_THRESHOLD if args.threshold is None else args.threshold,
                       max_steps_per_subgoal=args.max_steps, progress=not args.quiet,
                       library=library, key_mode=args.key_mode,
-                      warm_radius=args.warm_radius)  # fmt: skip
+                      warm_radius=args.warm_radius, adapt=args.adapt)  # fmt: skip
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
@@ -165,6 +168,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if args.library is not None:
         check_path_argument(args.library, "--library", "a library.json or .npz file")
         library = CorrespondenceLibrary.load(args.library)
+        if args.threshold is not None:  # the user's threshold, not the saved one
+            library.threshold = args.threshold
     env = _make(args.platform, args.scenario, _env_kwargs(args), mechanism)
     try:
         record = run(env, mechanism, config=_loop_config(args, library))
@@ -286,8 +291,9 @@ def _loop_options(r: argparse.ArgumentParser) -> None:
     r.add_argument("--no-history", action="store_true", help="switch the history mechanism off")
     r.add_argument("--random-starts", action="store_true",
                    help="a new random imitator start each exposure")
-    r.add_argument("--threshold", type=float_option(), default=0.02, metavar="T",
-                   help="similarity threshold of the library (key distance, default 0.02)")
+    r.add_argument("--threshold", type=float_option(), default=None, metavar="T",
+                   help=f"similarity threshold of the library (key distance, default "
+                        f"{DEFAULT_THRESHOLD}; with --library it replaces the library's)")
     r.add_argument("--warm-radius", type=float_option(), default=None, metavar="R",
                    help="on a miss, warm the mechanism with the nearest entry within this key "
                         "distance (default: none for alice run, 0.1 for alice stream)")
@@ -316,6 +322,9 @@ def _register_stream(alice: Any) -> None:
                    help="the environment's control level (default: commands)")
     r.add_argument("--key-mode", choices=KEY_MODES, default="object",
                    help="key each object apart (object, the default here) or the whole scene")
+    r.add_argument("--adapt", action=argparse.BooleanOptionalAction, default=True,
+                   help="try a part adapted from the neighbours within --warm-radius (verified "
+                        "by a rollout) before asking the mechanism (default: on)")
     r.add_argument("--fresh-library", action="store_true",
                    help="the control: an empty library (and history) for every demonstration")
     r.add_argument("--compare", action="store_true",
@@ -339,6 +348,9 @@ def register(sub: Any) -> None:
     r.add_argument("--key-mode", choices=KEY_MODES, default="scene",
                    help="key the whole scene (scene, the report's, the default) or each object "
                         "apart (object; needs --control commands)")
+    r.add_argument("--adapt", action="store_true",
+                   help="key mode object: try a part adapted from the neighbours within "
+                        "--warm-radius (verified by a rollout) before asking the mechanism")
     r.add_argument("--library", default=None, metavar="FILE",
                    help="start from a library saved by an earlier run (its hits count from "
                         "the first exposure)")

@@ -379,7 +379,8 @@ def _rich_library() -> CorrespondenceLibrary:
         0.1 + 0.2, metric="chebyshev", max_sequences=4, selection="best_recent",
         key_config={"parts": ["model_effect"], "angle_scale": 0.05},
     )  # fmt: skip
-    special = [0.0, -0.0, 5e-324, 1 / 3, 1e300, -2.5e-310, math.pi]
+    # (the largest key component allowed, MAX_KEY_VALUE; beyond it distances could overflow)
+    special = [0.0, -0.0, 5e-324, 1 / 3, 1e9, -2.5e-310, math.pi]
     e0 = lib.create(special, np.array([[0.1, 1 / 3], [-0.0, 5e-324]]), "analytic", exposure=2)
     lib.modify(e0, np.array([[0.1, 0.7]], dtype=np.float32), "sb3", exposure=3, value=0.25)
     lib.record_use(e0, 1, 1 / 7, True)
@@ -642,3 +643,19 @@ def test_action_sequence_validation_and_same_actions() -> None:
         ActionSequence(np.array([[1.0]]), "", 0)
     with pytest.raises(ConfigurationError):
         ActionSequence(np.array([[1.0]]), "x", 0, uses=-1)
+
+
+def test_keys_beyond_max_key_value_are_refused(tmp_path: Path) -> None:
+    lib = CorrespondenceLibrary(0.1)
+    with pytest.raises(ConfigurationError, match="beyond"):
+        lib.create([1e308, 0.0], [[0.0]])
+    good = CorrespondenceLibrary(0.1)
+    good.create([1.0, 0.0], [[0.0]])
+    path = tmp_path / "lib.json"
+    good.save(path)
+    doc = json.loads(path.read_text())
+    doc["entries"][0]["key"] = [1e308, 0.0]
+    path.write_text(json.dumps(doc))
+    with pytest.raises(LibraryFileError, match="beyond") as info:
+        CorrespondenceLibrary.load(path)
+    assert "lib.json" in str(info.value)

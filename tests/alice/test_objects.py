@@ -253,3 +253,60 @@ def test_stream_deterministic() -> None:
     for ra, rb in zip(a, b):
         ra.pop("wall_time"), rb.pop("wall_time")
     assert a == b
+
+
+# --------------------------------------------------------------- adaptation
+
+
+def _linear_library(n: int, rng: np.random.Generator) -> tuple[CorrespondenceLibrary, np.ndarray]:
+    """A library whose parts are a fixed linear function of their keys."""
+    m = rng.normal(size=(4, 3))
+    lib = CorrespondenceLibrary(0.01)
+    for _ in range(n):
+        k = rng.uniform(-0.1, 0.1, 4)
+        lib.create(k, (k @ m)[None], exposure=0)
+    return lib, m
+
+
+def test_adapted_part_recovers_a_linear_map() -> None:
+    from alice_gym.alice.objects import adapted_part
+
+    rng = np.random.default_rng(1)
+    lib, m = _linear_library(30, rng)
+    q = np.array([0.02, -0.03, 0.01, 0.05])
+    adaptation = adapted_part(lib, q, radius=1.0, ridge=1e-9)
+    assert adaptation is not None and adaptation.jt is not None
+    np.testing.assert_allclose(adaptation.part, (q @ m)[None], atol=1e-5)
+    # one Newton step from a wrong achieved key lands on the right part
+    adaptation.part = adaptation.part + 0.05
+    achieved = np.linalg.lstsq(m.T, adaptation.part[0], rcond=None)[0]
+    corrected = adaptation.corrected(achieved)
+    assert corrected is not None
+    assert np.abs(corrected - (q @ m)[None]).max() < np.abs(adaptation.part - (q @ m)[None]).max()
+    assert adapted_part(lib, np.full(4, 5.0), radius=0.1) is None
+
+
+def test_adaptation_serves_a_new_move_without_the_mechanism(tmp_path) -> None:
+    """Entries for a few moves let the loop serve moves it never saw, by adapted parts."""
+    lib = None
+    for seed in range(11, 19):
+        env = make_env("manipulator", scenario=f"move-one:seed={seed}", control="commands")
+        lib = run(env, "analytic", exposures=1, seed=0, key_mode="object", library=lib,
+                  progress=False).library
+        env.close()
+    assert lib is not None
+    lib.save(tmp_path / "lib.json")
+    rows = {}
+    for adapt in (False, True):
+        served = needing = 0
+        for seed in range(21, 25):
+            env = make_env("manipulator", scenario=f"move-one:seed={seed}", control="commands")
+            row = run(env, "analytic", exposures=1, seed=0, key_mode="object", warm_radius=0.2,
+                      adapt=adapt, library=CorrespondenceLibrary.load(tmp_path / "lib.json"),
+                      progress=False).rows[0]
+            env.close()
+            assert row["success"]
+            served, needing = served + row["served"], needing + row["needing_action"]
+            rows[adapt] = (served, needing, row)
+    assert rows[True][0] > rows[False][0]
+    assert rows[True][2]["served_adapted"] <= rows[True][2]["served"]

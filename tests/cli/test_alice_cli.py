@@ -150,3 +150,64 @@ def test_run_defaults_to_intended_metrics_and_takes_env_kwargs(tmp_path):
     assert "rotation" in config["metrics"]
     rows = list(csv.DictReader((out / "record.csv").open()))
     assert rows[0]["success"] == "1"
+
+
+def _saved_library(tmp_path, control, platform="robots", metrics="relative_displacement"):
+    out = tmp_path / f"made-{control}"
+    args = ["alice", "run", "report-run1", "--platform", platform, "--generator", "random",
+            "--metrics", metrics, "--granularity", "end", "--exposures", "1", "--quiet",
+            "--out", str(out)]  # fmt: skip
+    if control != "low":
+        args += ["--control", control]
+    assert main(args) == 0
+    return out / "library.json"
+
+
+@pytest.mark.parametrize("made, used", [("commands", "low"), ("low", "commands")])
+def test_library_of_another_control_level_is_refused_naming_the_file(tmp_path, capsys, made,
+                                                                      used):
+    lib = _saved_library(tmp_path, made)
+    args = [*RUN, "--library", str(lib), "--out", str(tmp_path / "out")]
+    if used != "low":
+        args += ["--control", used]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert "library.json" in err and "control" in err and len(err.splitlines()) == 1
+    assert not (tmp_path / "out").exists()
+
+
+def test_library_of_other_widths_is_refused_naming_the_file(tmp_path, capsys):
+    """An old-style library (empty key_config) with 3-wide actions on the robots (6 wide)."""
+    lib = CorrespondenceLibrary(0.02)
+    lib.create([0.0] * 12, [[0.1, 0.2, 0.3]])
+    path = tmp_path / "old.json"
+    lib.save(path)
+    assert main([*RUN, "--library", str(path), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "old.json" in err and "3 wide" in err and len(err.splitlines()) == 1
+
+
+def test_threshold_with_library_is_applied(tmp_path):
+    lib = _saved_library(tmp_path, "low")
+    out = tmp_path / "again"
+    assert main([*RUN, "--library", str(lib), "--threshold", "0.05", "--out", str(out)]) == 0
+    assert json.loads((out / "config.json").read_text())["threshold"] == 0.05
+    assert CorrespondenceLibrary.load(out / "library.json").threshold == 0.05
+
+
+def test_stored_sequences_are_cut_to_max_steps(tmp_path):
+    """A library sequence longer than --max-steps is replayed only up to it."""
+    from alice_gym.alice.loop import run
+    from alice_gym.suite.imitate import make_env
+
+    env = make_env("robots", scenario="report-run1", metrics="relative_displacement",
+                   granularity="end")
+    first = run(env, "random", exposures=1, seed=0, progress=False, max_steps_per_subgoal=30)
+    second = run(env, "random", exposures=1, seed=0, progress=False, max_steps_per_subgoal=4,
+                 library=first.library, history=False)
+    env.close()
+    row = second.rows[0]
+    assert row["hits"] >= 1
+    assert row["actions"] <= 4 * (second.rows[0]["subgoals_achieved"] + 10)
+    needing = len(row["subgoal_metrics"]) - row["already_achieved"]
+    assert row["actions"] <= 4 * needing
