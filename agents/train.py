@@ -38,6 +38,24 @@ keep every target on the table (robots: at least half a robot from the edges,
 within the position tolerance), and the success rate among feasible starts is
 what a perfect policy could bring to 100%.
 
+The run folder is an :class:`~alice_gym.core.outputs.OutputFolder`, locked while
+the run writes to it.  A non-empty ``--out`` is refused unless ``--overwrite``
+(replace it whole: no model of an earlier run is left beside the new
+``config.json``) or ``--resume``.  Every ``--save-freq`` environment steps a
+resume checkpoint is written to ``OUT/resume/step-N/`` (``model.zip`` and the
+replay buffer as SB3 saves them, then ``state.json`` with the counters and the
+``eval.csv`` rows so far, which completes it); ``eval.csv`` is rewritten
+atomically at each evaluation.  ``--resume`` checks that ``config.json`` holds
+the same configuration (naming the first option that differs), loads the last
+complete checkpoint and learns on to the same total steps; a complete run
+removes ``OUT/resume/``.  SIGINT or SIGTERM keeps the last checkpoint and
+prints one line with the command that resumes (exit status 130 or 143).  A
+resumed run is not bit-identical to an uninterrupted one: the evaluations up to
+the checkpoint are, but SB3's load reseeds torch, NumPy and the environments
+with the run's seed (their states at the checkpoint are not saved), and the
+episode in progress restarts.  SB3's logger writes TensorBoard logs to
+``OUT/tb/`` when TensorBoard is importable and nothing otherwise.
+
 A bad configuration exits with status 2 and a one-line message, and leaves no run
 folder behind: every option is checked, and the environments and the model are
 built, before ``--out`` is created.  That covers an unknown algorithm or
@@ -46,8 +64,11 @@ YAML, an unknown hyperparameter or one of the wrong type or range
 (``gamma=abc``, ``vec_env_wrapper.scale=-1``, ``policy_kwargs=[64]``), ``--timesteps``,
 ``--n-envs`` (at most 256), ``--threads`` (at most 256), ``--eval-episodes`` and
 ``--final-eval-episodes`` below 1, a negative ``--eval-freq`` (``0`` or ``off``:
-only the final evaluation), a seed outside ``[0, 2**31 - 1]``, and an
-``--init-model`` that is missing, not a zip or of other spaces.
+only the final evaluation), a seed outside ``[0, 2**31 - 1]``, a ``buffer_size``
+above :data:`~agents.train_config.MAX_BUFFER_SIZE` (ten million transitions), an
+``--init-model`` that is missing, not a zip or of other spaces, and environment
+arguments whose observations the model or the view cannot take (one action is
+tried on an evaluation start first).
 """
 
 from __future__ import annotations
@@ -55,12 +76,15 @@ from __future__ import annotations
 import argparse
 import csv
 import importlib.util
+import io
 import json
 import math
+import shlex
 import shutil
 import sys
 import time
 import zipfile
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -84,8 +108,9 @@ from agents.train_config import (
     resolve_run,
 )
 from alice_gym.core.errors import AliceGymError
-from alice_gym.core.io import atomic_write_text, check_out
+from alice_gym.core.io import atomic_write_text, check_out, load_json_file
 from alice_gym.core.numeric import int_option
+from alice_gym.core.outputs import LOCK_NAME, Interrupted, OutputFolder, interruptible
 from alice_gym.core.solver import ideal_targets
 from alice_gym.core.validate import check_int
 
@@ -247,7 +272,10 @@ def make_callbacks(model_env_steps: int, args: argparse.Namespace, eval_env: gym
     and count in the reported timesteps.  ``unseen``, if given, returns the
     environment steps taken so far that the learner did not see (the per-block
     view's scripted prefixes); they count too, and learning stops once
-    ``model_env_steps`` steps are reached in all.
+    ``model_env_steps`` steps are reached in all.  The evaluator also writes the
+    resume checkpoints every ``--save-freq`` environment steps
+    (:func:`save_checkpoint`); :meth:`restore` before learning continues a
+    checkpoint's counters and ``eval.csv`` rows.
     """
     from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 
@@ -259,9 +287,9 @@ def make_callbacks(model_env_steps: int, args: argparse.Namespace, eval_env: gym
         the budget when some steps are unseen by the learner."""
 
         def _on_training_start(self) -> None:
-            self.bar = tqdm(total=model_env_steps, unit="step", dynamic_ncols=True,
-                            disable=args.no_progress)
-            self.shown = 0
+            self.shown = min(self.num_timesteps // factor + hidden(), model_env_steps)
+            self.bar = tqdm(total=model_env_steps, initial=self.shown, unit="step",
+                            dynamic_ncols=True, disable=args.no_progress)
 
         def _on_step(self) -> bool:
             taken = self.num_timesteps // factor + hidden()
@@ -272,59 +300,156 @@ def make_callbacks(model_env_steps: int, args: argparse.Namespace, eval_env: gym
         def _on_training_end(self) -> None:
             self.bar.close()
 
-    class Evaluate(BaseCallback):
-        """Every ``--eval-freq`` environment steps: evaluate, append a row to eval.csv, keep
-        the best and the latest model (and, with ``--checkpoints``, each one)."""
-
-        fields = EVAL_FIELDS
+    class Evaluate(_Evaluations, BaseCallback):
+        """The SB3 callback of :class:`_Evaluations`."""
 
         def _on_training_start(self) -> None:
-            self.t0 = time.perf_counter()
-            self.cpu0 = time.process_time()  # this process's CPU time (fair on a shared machine)
-            self.eval_cpu = 0.0  # of which spent in these evaluations
-            self.sim_steps = 0.0  # physics control steps of the learner's environment steps
-            self.env_steps = 0.0  # the real environment's steps (a view's step may take several)
-            self.next_eval = args.eval_freq
-            self.best = -1.0
-            with open(out / "eval.csv", "w", newline="") as fh:
-                csv.writer(fh).writerow(self.fields)
-
-        def record(self, episodes: int) -> dict[str, float]:
-            policy = wrap(self.model) if wrap is not None else self.model
-            start = time.process_time()
-            row = {"timesteps": self.num_timesteps // factor + offset + hidden(),
-                   "env_steps": int(round(self.env_steps)) + offset + hidden(),
-                   "sim_steps": int(round(self.sim_steps)),
-                   **evaluate(policy, eval_env, episodes, args.eval_seed)}
-            end = time.process_time()
-            self.eval_cpu += end - start
-            row.update(wall_time=round(time.perf_counter() - self.t0, 1),
-                       cpu_time=round(end - self.cpu0, 1),
-                       cpu_time_excl_eval=round(end - self.cpu0 - self.eval_cpu, 1))
-            with open(out / "eval.csv", "a", newline="") as fh:
-                csv.writer(fh).writerow([row[f] for f in self.fields])
-            if row["success_rate"] > self.best:
-                self.best = row["success_rate"]
-                _save_model(self.model, out / "best_model.zip")
-            _save_model(self.model, out / "model.zip")  # the latest, should the run stop early
-            if args.checkpoints:
-                (out / "checkpoints").mkdir(exist_ok=True)
-                _save_model(self.model, out / "checkpoints" / f"model-{row['timesteps']}.zip")
-            tqdm.write(_eval_line(row))
-            return row
+            self.begin()
 
         def _on_step(self) -> bool:
-            infos = self.locals.get("infos") or ()  # one per learner transition
-            self.sim_steps += sum(float(i.get("sim_steps", 1)) for i in infos) / factor
-            self.env_steps += sum(float(i.get("env_steps", 1)) for i in infos) / factor
-            if (args.eval_freq > 0
-                    and self.num_timesteps // factor + offset + hidden() >= self.next_eval):
-                self.next_eval += args.eval_freq
-                self.record(args.eval_episodes)
+            self.advance(self.locals.get("infos") or ())  # one per learner transition
             return True
 
     evaluator = Evaluate()
+    evaluator.ctx = _EvalContext(args, eval_env, out, factor, wrap, offset, hidden)
     return CallbackList([ProgressBar(), evaluator]), evaluator
+
+
+@dataclass
+class _EvalContext:
+    """What the evaluations of a run need (see :func:`make_callbacks`)."""
+
+    args: argparse.Namespace
+    eval_env: Any
+    out: Path
+    factor: int
+    wrap: Any
+    offset: int
+    hidden: Any
+
+
+class _Evaluations:
+    """Every ``--eval-freq`` environment steps: evaluate, add a row to eval.csv (rewritten
+    atomically), keep the best and the latest model (and, with ``--checkpoints``, each
+    one); every ``--save-freq`` steps: a resume checkpoint.  Mixed into an SB3 callback
+    (``model`` and ``num_timesteps`` are the callback's)."""
+
+    fields = EVAL_FIELDS
+    ctx: _EvalContext
+    model: Any
+    num_timesteps: int
+    restored: dict[str, Any] | None = None
+
+    def restore(self, state: dict[str, Any]) -> None:
+        """Continue from a checkpoint's ``state.json`` (:func:`save_checkpoint`)."""
+        self.restored = state
+
+    def begin(self) -> None:
+        """At the start of learning: the counters (a checkpoint's, on a resume), eval.csv."""
+        state, args = self.restored or {}, self.ctx.args
+        self.t0 = time.perf_counter() - float(state.get("wall_time", 0.0))
+        # this process's CPU time (fair on a shared machine), the run's so far added
+        self.cpu0 = time.process_time() - float(state.get("cpu_time", 0.0))
+        self.eval_cpu = float(state.get("eval_cpu", 0.0))  # of which spent in evaluations
+        self.sim_steps = float(state.get("sim_steps", 0.0))  # the learner's physics steps
+        self.env_steps = float(state.get("env_steps", 0.0))  # the real environment's steps
+        self.next_eval = int(state.get("next_eval", args.eval_freq))
+        self.next_save = int(state.get("next_save", getattr(args, "save_freq", 0)))
+        self.best = float(state.get("best", -1.0))
+        self.rows: list[dict[str, Any]] = list(state.get("rows", []))
+        _write_eval_csv(self.ctx.out, self.rows)
+
+    def steps(self) -> int:
+        """Environment steps so far, as the rows count them."""
+        return self.num_timesteps // self.ctx.factor + self.ctx.offset + self.ctx.hidden()
+
+    def record(self, episodes: int) -> dict[str, Any]:
+        """Evaluate on ``episodes`` starts; the row (added to eval.csv), models saved."""
+        ctx, out = self.ctx, self.ctx.out
+        policy = ctx.wrap(self.model) if ctx.wrap is not None else self.model
+        start = time.process_time()
+        row = {"timesteps": self.steps(),
+               "env_steps": int(round(self.env_steps)) + ctx.offset + ctx.hidden(),
+               "sim_steps": int(round(self.sim_steps)),
+               **evaluate(policy, ctx.eval_env, episodes, ctx.args.eval_seed)}
+        end = time.process_time()
+        self.eval_cpu += end - start
+        row.update(wall_time=round(time.perf_counter() - self.t0, 1),
+                   cpu_time=round(end - self.cpu0, 1),
+                   cpu_time_excl_eval=round(end - self.cpu0 - self.eval_cpu, 1))
+        self.rows.append({f: row[f] for f in self.fields})
+        _write_eval_csv(out, self.rows)
+        if row["success_rate"] > self.best:
+            self.best = row["success_rate"]
+            _save_model(self.model, out / "best_model.zip")
+        _save_model(self.model, out / "model.zip")  # the latest, should the run stop early
+        if ctx.args.checkpoints:
+            (out / "checkpoints").mkdir(exist_ok=True)
+            _save_model(self.model, out / "checkpoints" / f"model-{row['timesteps']}.zip")
+        tqdm.write(_eval_line(row))
+        return row
+
+    def state(self) -> dict[str, Any]:
+        """The counters a resume continues (``state.json`` of a checkpoint)."""
+        return {"num_timesteps": int(self.num_timesteps), "prefix_steps": self.ctx.hidden(),
+                "scripted_steps": self.ctx.offset, "rows": self.rows, "best": self.best,
+                "next_eval": self.next_eval, "next_save": self.next_save,
+                "sim_steps": self.sim_steps, "env_steps": self.env_steps,
+                "eval_cpu": self.eval_cpu, "wall_time": time.perf_counter() - self.t0,
+                "cpu_time": time.process_time() - self.cpu0}
+
+    def advance(self, infos: Any) -> None:
+        """After a learner step: count its steps, evaluate and checkpoint when due."""
+        factor, args = self.ctx.factor, self.ctx.args
+        self.sim_steps += sum(float(i.get("sim_steps", 1)) for i in infos) / factor
+        self.env_steps += sum(float(i.get("env_steps", 1)) for i in infos) / factor
+        if args.eval_freq > 0 and self.steps() >= self.next_eval:
+            self.next_eval += args.eval_freq
+            self.record(args.eval_episodes)
+        save_freq = getattr(args, "save_freq", 0)
+        if save_freq > 0 and self.steps() >= self.next_save:
+            self.next_save += save_freq
+            save_checkpoint(self.model, self.ctx.out, self.state())
+
+
+def _write_eval_csv(out: Path, rows: list[dict[str, Any]]) -> None:
+    """``eval.csv``: the header and ``rows``, written atomically."""
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\r\n")
+    writer.writerow(EVAL_FIELDS)
+    for row in rows:
+        writer.writerow([row[f] for f in EVAL_FIELDS])
+    atomic_write_text(out / "eval.csv", buffer.getvalue())
+
+
+#: the resume checkpoints of a run folder: ``resume/step-<learner steps>/``
+RESUME_DIR = "resume"
+CHECKPOINT_FORMAT = "alice-gym-train-checkpoint"
+
+
+def save_checkpoint(model: Any, out: Path, state: dict[str, Any]) -> Path:
+    """A resume checkpoint in ``out/resume/step-N/``: ``model.zip`` and (off-policy)
+    ``replay_buffer.pkl`` as SB3 saves them, then ``state.json`` (the counters and the
+    ``eval.csv`` rows so far), which completes it; the older checkpoints are removed."""
+    folder = out / RESUME_DIR / f"step-{int(state['num_timesteps']):012d}"
+    shutil.rmtree(folder, ignore_errors=True)
+    folder.mkdir(parents=True)
+    _save_model(model, folder / "model.zip")
+    if hasattr(model, "save_replay_buffer"):
+        tmp = folder / "replay_buffer.partial.pkl"
+        model.save_replay_buffer(tmp)
+        tmp.replace(folder / "replay_buffer.pkl")
+    _write_json(folder / "state.json", {"format": CHECKPOINT_FORMAT, "version": 1, **state})
+    for old in (out / RESUME_DIR).iterdir():
+        if old != folder:
+            shutil.rmtree(old, ignore_errors=True)
+    return folder
+
+
+def last_checkpoint(out: Path) -> Path | None:
+    """The newest complete checkpoint of ``out`` (one with its ``state.json``), or None."""
+    found = sorted(p for p in (out / RESUME_DIR).glob("step-*") if (p / "state.json").is_file())
+    return found[-1] if found else None
 
 
 def _save_model(model: Any, path: Path) -> None:
@@ -413,6 +538,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--checkpoints", action="store_true",
                    help="also keep the model of every evaluation as checkpoints/model-<steps>.zip "
                         "(to evaluate it again on more starts)")
+    p.add_argument("--save-freq", type=_eval_freq, default=10_000,
+                   help="env steps between resume checkpoints in OUT/resume/ (model, replay "
+                        "buffer, eval.csv rows), at least 1 (0 or 'off': none)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the run in --out from its last checkpoint (same options)")
+    p.add_argument("--overwrite", action="store_true", help="replace a non-empty --out whole")
     p.add_argument("--no-progress", action="store_true")
     return p
 
@@ -428,6 +559,10 @@ def check_args(args: argparse.Namespace) -> Path:
     if isinstance(args.eval_freq, bool) or not isinstance(args.eval_freq, int) or args.eval_freq < 0:
         raise TrainConfigurationError(f"must be an integer >= 1, or 0 or 'off' (only the final "
                                       f"evaluation), got {args.eval_freq!r}", argument="--eval-freq")
+    save_freq = getattr(args, "save_freq", 0)
+    if isinstance(save_freq, bool) or not isinstance(save_freq, int) or save_freq < 0:
+        raise TrainConfigurationError(f"must be an integer >= 1, or 0 or 'off' (no resume "
+                                      f"checkpoints), got {save_freq!r}", argument="--save-freq")
     check_int(args.eval_episodes, "--eval-episodes", 1)
     check_int(args.final_eval_episodes, "--final-eval-episodes", 1)
     check_int(args.seed, "--seed", 0, SEED_MAX)
@@ -502,10 +637,9 @@ def build_model(run: dict[str, Any], args: argparse.Namespace, train_env: Any, o
 
         kwargs["replay_buffer_class"] = HerReplayBuffer
         kwargs["replay_buffer_kwargs"] = dict(run["her_kwargs"])
-    tb = str(out / "tb") if importlib.util.find_spec("tensorboard") else None
-    try:
+    try:  # the logger (TensorBoard in out/tb) is set when the folder exists (_set_logger)
         model = algo_class(run["algo"])(run["policy"], train_env, seed=args.seed, verbose=0,
-                                        tensorboard_log=tb, **kwargs)
+                                        **kwargs)
     except (TypeError, ValueError, AssertionError, KeyError, RuntimeError) as exc:
         text = " ".join(str(exc).split()) or repr(exc)
         raise TrainConfigurationError(text[:300], argument="--hyperparams") from exc
@@ -519,70 +653,191 @@ def build_model(run: dict[str, Any], args: argparse.Namespace, train_env: Any, o
     return model
 
 
-def train(args: argparse.Namespace) -> dict[str, Any]:
-    """Run one training; returns the final evaluation.
+def train(args: argparse.Namespace, resume_hint: str | None = None) -> dict[str, Any]:
+    """Run one training (or continue one with ``--resume``); returns the final evaluation.
 
-    Every option is checked, the environments and the model built, before the run folder
-    is created: a bad configuration leaves nothing behind.
+    Every option is checked, the environments and the model built, and the
+    observations tried through the model, before the run folder is created: a bad
+    configuration leaves nothing behind.  ``resume_hint`` is the line an
+    interruption prints (default: this command with ``--resume``).
     """
     out = check_args(args)
+    inputs = [p for p in (args.init_model, args.hyperparams_dir) if p]
+    folder = OutputFolder(out, overwrite=getattr(args, "overwrite", False),
+                          resume=getattr(args, "resume", False), inputs=inputs,
+                          marker="config.json")
     run = resolve_run(args)
     import torch
 
     torch.set_num_threads(args.threads)
     train_env, eval_env = build_envs(run)
-    created = not out.exists()
     try:
         model = build_model(run, args, train_env, out)
-        return _learn(run, args, out, model, train_env, eval_env)
-    except AliceGymError:
-        if created:  # everything in it is this run's
-            shutil.rmtree(out, ignore_errors=True)
-        raise
+        probe_policy(run, model, train_env, eval_env)
+        hint = resume_hint or f"resume with: {run['command']} --resume"
+        with folder, interruptible(f"the last checkpoint is kept in {args.out}; {hint}"):
+            try:
+                return _learn(run, args, folder, model, train_env, eval_env)
+            except AliceGymError:
+                if not folder.resuming and last_checkpoint(folder.path) is None:
+                    _empty(folder.path)  # everything in it is this run's
+                raise
     finally:
         train_env.close()
         eval_env.close()
 
 
-def _learn(run: dict[str, Any], args: argparse.Namespace, out: Path, model: Any, train_env: Any,
-           eval_env: gym.Env[Any, Any]) -> dict[str, Any]:
-    """Write config.json, learn, save the model and the final evaluation (the run folder)."""
-    config = {k: v for k, v in run.items() if k != "kwargs"}
-    out.mkdir(parents=True, exist_ok=True)
-    _write_json(out / "config.json", config)
-    per_robot, per_block = run["per_robot"], run["per_block"]
-    factor, wrap = 1, None  # type: tuple[int, Any]
-    if per_robot:
+def _empty(folder: Path) -> None:
+    """Remove a failed fresh run's files (the lock file stays with the lock)."""
+    for entry in folder.iterdir():
+        if entry.name == LOCK_NAME:
+            continue
+        if entry.is_dir() and not entry.is_symlink():
+            shutil.rmtree(entry, ignore_errors=True)
+        else:
+            entry.unlink(missing_ok=True)
+
+
+def _view_policy(run: dict[str, Any], train_env: Any, eval_env: gym.Env[Any, Any]
+                 ) -> tuple[int, Any]:
+    """``(learner transitions per environment step, model -> evaluated policy or None)``."""
+    if run["per_robot"]:
         factor = train_env.num_envs
-        wrap = lambda m: PerRobotPolicy(m, factor, run["per_robot_scale"])  # noqa: E731
-    elif per_block:
-        wrap = lambda m: PerBlockPolicy.from_kwargs(m, eval_env, run["per_block_kwargs"])  # noqa: E731
-    elif run["per_block_commands"]:
-        factor = train_env.num_envs
+        return factor, lambda m: PerRobotPolicy(m, factor, run["per_robot_scale"])
+    if run["per_block"]:
+        return 1, lambda m: PerBlockPolicy.from_kwargs(m, eval_env, run["per_block_kwargs"])
+    if run["per_block_commands"]:
         view = run["per_block_commands_kwargs"]
-        wrap = lambda m: PerBlockCommandPolicy(m, eval_env, view["scale"], view["dead_zone"])  # noqa: E731
+        return train_env.num_envs, lambda m: PerBlockCommandPolicy(m, eval_env, view["scale"],
+                                                                   view["dead_zone"])
+    return 1, None
+
+
+def probe_policy(run: dict[str, Any], model: Any, train_env: Any,
+                 eval_env: gym.Env[Any, Any]) -> None:
+    """Act once on an evaluation start, through the run's view: an environment argument whose
+    observations the view or the model cannot take (``obs_mode="pixels"`` with the per-robot
+    view) is a :class:`TrainConfigurationError` naming ``--env-kwargs`` before any folder.
+
+    The evaluations reseed the evaluation environment at each reset, and the action is the
+    deterministic one, so this changes nothing in the run."""
+    _, wrap = _view_policy(run, train_env, eval_env)
+    policy = wrap(model) if wrap is not None else model
+    try:
+        obs, _ = eval_env.reset(seed=int(run["eval"]["seed"]))
+        policy.predict(obs, deterministic=True)
+    except (ValueError, TypeError, KeyError, IndexError, RuntimeError) as exc:
+        if isinstance(exc, AliceGymError):
+            raise
+        text = " ".join(str(exc).split()) or type(exc).__name__
+        raise TrainConfigurationError(
+            f"the environment's observations do not fit the {run['algo']} model "
+            f"{run['policy']} and the run's view ({text[:200]}); valid: other env kwargs "
+            "(obs_mode, match_orientation, ...) or another --hyperparams view",
+            argument="--env-kwargs") from exc
+
+
+def _set_logger(model: Any, out: Path) -> None:
+    """SB3's logger: TensorBoard in ``out/tb/`` when importable, else none at all (SB3's
+    own default would make an empty ``SB3-<time>`` folder in the system temp folder)."""
+    from stable_baselines3.common.logger import Logger, configure
+
+    if importlib.util.find_spec("tensorboard"):
+        model.set_logger(configure(str(out / "tb" / f"{type(model).__name__}_1"),
+                                   ["tensorboard"]))
+    else:
+        model.set_logger(Logger(folder=None, output_formats=[]))
+
+
+#: ``config.json`` entries that may differ on a resume (the command line itself)
+_RESUME_FREE = ("command", "scripted_steps")
+#: a ``config.json`` entry -> the option that sets it
+_CONFIG_OPTIONS = {"env": "--env", "algo": "--algo", "her": "--her", "seed": "--seed",
+                   "timesteps": "--timesteps", "n_envs": "--n-envs", "env_kwargs": "--env-kwargs",
+                   "eval": "--eval-freq", "init_model": "--init-model"}
+
+
+def _resume_state(out: Path, config: dict[str, Any]) -> dict[str, Any] | None:
+    """Check ``out/config.json`` against ``config``; the last checkpoint's state (with its
+    folder as ``"path"``), or None when the run has none yet."""
+    if (out / "final_eval.json").exists():
+        raise TrainConfigurationError(f"the run in {str(out)!r} is complete (final_eval.json): "
+                                      "nothing to resume; pass --overwrite to train again",
+                                      argument="--resume")
+    recorded = load_json_file(out / "config.json", error=TrainConfigurationError,
+                              max_bytes=1 << 24, what="run configuration")
+    now = json.loads(json.dumps(config, sort_keys=True, default=str))
+    for key in sorted(set(now) | set(recorded) - set(_RESUME_FREE)):
+        if key not in _RESUME_FREE and recorded.get(key) != now.get(key):
+            raise TrainConfigurationError(
+                f"differs from the run in {str(out)!r}: it was started with {key}="
+                f"{json.dumps(recorded.get(key))[:80]}, now {json.dumps(now.get(key))[:80]}; "
+                "resume with the same options or pass --overwrite",
+                argument=_CONFIG_OPTIONS.get(key, "--hyperparams"))
+    checkpoint = last_checkpoint(out)
+    if checkpoint is None:
+        return None
+    state = load_json_file(checkpoint / "state.json", error=TrainConfigurationError,
+                           max_bytes=1 << 28, what="checkpoint state")
+    return {**state, "path": str(checkpoint)}
+
+
+def _restore(run: dict[str, Any], state: dict[str, Any], train_env: Any) -> Any:
+    """The model of a checkpoint, with its replay buffer, on ``train_env``; the view's
+    counter of unseen steps too.  Like every model load, this unpickles SB3's data."""
+    folder = Path(state["path"])
+    model = algo_class(run["algo"]).load(folder / "model.zip", env=train_env, device="cpu")
+    if (folder / "replay_buffer.pkl").is_file():
+        model.load_replay_buffer(folder / "replay_buffer.pkl")
+    if run["per_block"]:
+        train_env.prefix_steps = int(state["prefix_steps"])
+    return model
+
+
+def _learn(run: dict[str, Any], args: argparse.Namespace, folder: OutputFolder, model: Any,
+           train_env: Any, eval_env: gym.Env[Any, Any]) -> dict[str, Any]:
+    """Write config.json, learn (from the last checkpoint on a resume), save the model and
+    the final evaluation (the run folder)."""
+    out = folder.path
+    config = {k: v for k, v in run.items() if k != "kwargs"}
+    state = _resume_state(out, config) if folder.resuming else None
+    if state is not None:
+        model = _restore(run, state, train_env)
+    elif not folder.resuming or not (out / "config.json").exists():
+        _write_json(out / "config.json", config)
+    _set_logger(model, out)
+    factor, wrap = _view_policy(run, train_env, eval_env)
     t0, cpu0 = time.perf_counter(), time.process_time()
-    scripted_steps = 0
-    if run["scripted_episodes"]:  # demonstrations of the scripted controller in the replay buffer
+    scripted_steps = 0 if state is None else int(state["scripted_steps"])
+    if run["scripted_episodes"] and state is None:  # the scripted controller's episodes
         scripted_steps = prefill_with_scripted(model, train_env, run["scripted_episodes"])
         _write_json(out / "config.json", {**config, "scripted_steps": scripted_steps})
     learn_steps = max(run["timesteps"] - scripted_steps, 1)
-    unseen = (lambda: train_env.prefix_steps) if per_block else None  # noqa: E731
+    unseen = (lambda: train_env.prefix_steps) if run["per_block"] else None  # noqa: E731
     callbacks, evaluator = make_callbacks(learn_steps, args, eval_env, out, factor, wrap,
                                           offset=scripted_steps, unseen=unseen)
-    model.learn(total_timesteps=learn_steps * factor, callback=callbacks)
+    if state is not None:
+        evaluator.restore(state)
+    taken = model.num_timesteps // factor + (unseen() if unseen is not None else 0)
+    if state is None or taken < learn_steps:
+        model.learn(total_timesteps=learn_steps * factor - model.num_timesteps,
+                    callback=callbacks, reset_num_timesteps=state is None)
+    else:  # the checkpoint is at the budget: only the final evaluation is left
+        callbacks.init_callback(model)
+        callbacks.on_training_start(locals(), globals())
+        callbacks.on_training_end()
     train_time, train_cpu = time.perf_counter() - t0, time.process_time() - cpu0
     _save_model(model, out / "model.zip")
-
     final = evaluator.record(args.final_eval_episodes)
     final.update({"episodes": args.final_eval_episodes, "train_wall_time": round(train_time, 1),
                   "train_cpu_time": round(train_cpu, 1),
                   "scripted_steps": scripted_steps,
-                  "prefix_steps": int(train_env.prefix_steps) if per_block else 0,
+                  "prefix_steps": int(train_env.prefix_steps) if run["per_block"] else 0,
                   "format": "alice-gym-final-eval", "version": 1})
     _write_json(out / "final_eval.json", final)
     her = "+her" if args.her else ""
     plot_learning_curve(out, f"{run['algo']}{her} on {run['env']} {run['env_kwargs']}")
+    shutil.rmtree(out / RESUME_DIR, ignore_errors=True)  # complete: nothing to resume
     return final
 
 
@@ -592,9 +847,18 @@ def _write_json(path: Path, data: dict[str, Any]) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point: 0 on success, 2 (after one line on stderr) on a bad configuration."""
+    given = list(sys.argv[1:] if argv is None else argv)
+
     def command(args: argparse.Namespace) -> int:
-        """Train, then print the final evaluation as one JSON line."""
-        final = train(args)
+        """Train, then print the final evaluation as one JSON line; an interruption prints
+        one line, how to resume, and returns 130 (SIGINT) or 143 (SIGTERM)."""
+        again = [a for a in given if a not in ("--overwrite", "--resume")]
+        hint = f"resume with: {shlex.join(['python', '-m', 'agents.train', *again, '--resume'])}"
+        try:
+            final = train(args, resume_hint=hint)
+        except Interrupted as exc:
+            print(f"interrupted: {' '.join(exc.hint.split())}", file=sys.stderr)
+            return exc.exit_code
         print(json.dumps({k: (None if isinstance(v, float) and math.isnan(v) else v)
                           for k, v in final.items()}))
         return 0

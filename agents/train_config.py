@@ -66,7 +66,8 @@ from alice_gym.core.io import parse_json_object
 
 __all__ = ["TrainConfigurationError", "algo_class", "check_env_id", "load_yaml", "parse_overrides",
            "apply_overrides", "resolve_hyperparams", "check_number", "check_algo_hyperparams",
-           "resolve_run", "HYPERPARAMS_DIR", "MAX_N_ENVS", "MAX_THREADS", "ALGOS", "OFF_POLICY",
+           "resolve_run", "HYPERPARAMS_DIR", "MAX_N_ENVS", "MAX_THREADS", "MAX_BUFFER_SIZE", "ALGOS",
+           "OFF_POLICY",
            "ZOO_KEYS", "DOTTED_MAPPINGS", "RESERVED", "ALGO_NUMBERS", "ZOO_CLASSES",
            "VIEW_OPTIONS", "VIEW_ENVS"]
 
@@ -74,6 +75,9 @@ HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
 #: the most environments ``--n-envs`` (or ``n_envs``) and threads ``--threads`` accept
 MAX_N_ENVS = 256
 MAX_THREADS = 256
+#: the largest replay buffer (``buffer_size``, transitions): ten times SB3's default, a few
+#: GiB for the manipulator's observations; a larger one cannot be allocated on one machine
+MAX_BUFFER_SIZE = 10_000_000
 _FLOAT = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?")
 _EXPONENT = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+")
 #: keys of a hyperparameter entry that are not constructor arguments of the algorithm: the
@@ -260,7 +264,7 @@ def _schedule(value: Any, key: str = "learning_rate") -> Any:
 
 #: numeric constructor arguments of the algorithms: (integer, low, high, positive)
 ALGO_NUMBERS: dict[str, tuple[bool, float | None, float | None, bool]] = {
-    "buffer_size": (True, 1, None, False), "learning_starts": (True, 0, None, False),
+    "buffer_size": (True, 1, MAX_BUFFER_SIZE, False), "learning_starts": (True, 0, None, False),
     "batch_size": (True, 1, None, False), "tau": (False, 0, 1, False),
     "gamma": (False, 0, 1, False), "gae_lambda": (False, 0, 1, False),
     "gradient_steps": (True, -1, None, False), "n_steps": (True, 1, None, False),
