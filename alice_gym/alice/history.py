@@ -283,6 +283,47 @@ class History:
         """Bytes held by the ring buffers (fixed once the first step is stored)."""
         return 0 if self._alloc is None else sum(a.nbytes for a in self._alloc.values())
 
+    # ------------------------------------------------------------ persistence
+
+    def to_arrays(self) -> dict[str, NDArray[Any]]:
+        """The history as plain arrays (oldest step first), for :meth:`from_arrays`:
+        ``window``, ``continuity_atol``, ``total`` and, once a step is stored, ``actions``,
+        ``before``, ``after``, ``continuous`` (the raw flags), ``step`` and ``context``."""
+        out: dict[str, NDArray[Any]] = {
+            "window": np.array(self.window), "continuity_atol": np.array(self.continuity_atol),
+            "total": np.array(self._total), "has_last": np.array(self._last_after is not None)}
+        if self._alloc is not None:
+            for name in self._alloc:
+                out[name] = self._chrono(name)
+            out["alloc_actions"] = np.zeros((0, *self._alloc["actions"].shape[1:]),
+                                            dtype=self._alloc["actions"].dtype)
+            out["alloc_before"] = np.zeros((0, *self._alloc["before"].shape[1:]))
+        return out
+
+    @classmethod
+    def from_arrays(cls, arrays: dict[str, NDArray[Any]]) -> History:
+        """The history :meth:`to_arrays` described: the same steps, continuity and counters,
+        so that appending and mining go on exactly as they would have."""
+        hist = cls(int(arrays["window"]), continuity_atol=float(arrays["continuity_atol"]))
+        hist._total = int(arrays["total"])
+        if "alloc_actions" not in arrays:
+            return hist
+        w = hist.window
+        alloc = {"actions": np.zeros((w, *arrays["alloc_actions"].shape[1:]),
+                                     dtype=arrays["alloc_actions"].dtype),
+                 "before": np.zeros((w, *arrays["alloc_before"].shape[1:])),
+                 "after": np.zeros((w, *arrays["alloc_before"].shape[1:])),
+                 "continuous": np.zeros(w, dtype=bool), "step": np.zeros(w, dtype=np.int64)}
+        if "context" in arrays:
+            alloc["context"] = np.zeros((w, *arrays["context"].shape[1:]))
+        n = len(arrays["actions"])
+        for name, arr in alloc.items():
+            arr[:n] = arrays[name]
+        hist._alloc, hist._len, hist._head = alloc, n, 0
+        if bool(arrays["has_last"]) and n:
+            hist._last_after = alloc["after"][n - 1]
+        return hist
+
     # ---------------------------------------------------------------- arrays
 
     def _chrono(self, name: str) -> NDArray[Any]:

@@ -95,7 +95,7 @@ from alice_gym.core.io import atomic_write_text
 from alice_gym.core.solver import target_function
 from alice_gym.core.validate import positive_int
 
-__all__ = ["run", "LoopConfig", "Record", "EffectKey", "RECORD_COLUMNS", "EFFECT_FRAMES", "SELECTIONS"]
+__all__ = ["run", "check_run", "LoopConfig", "Record", "EffectKey", "RECORD_COLUMNS", "EFFECT_FRAMES", "SELECTIONS"]
 
 #: The columns of :meth:`Record.to_csv`, in order.
 RECORD_COLUMNS = (
@@ -1115,6 +1115,14 @@ class _Loop:
                                                exposure=exposure, since=since))
 
 
+def check_run(env: ImitationEnv | gym.Env[Any, Any] | str, generator: GeneratingMechanism | str,
+              *, config: LoopConfig | None = None, **options: Any) -> None:
+    """Raise what :func:`run` with these arguments would raise before its first exposure
+    (a bad setting, a library that does not fit), without running anything."""
+    _check_options(options)
+    _Loop(_resolve_env(env), _resolve_generator(generator), _loop_config(config, options))
+
+
 def run(
     env: ImitationEnv | gym.Env[Any, Any] | str,
     generator: GeneratingMechanism | str,
@@ -1122,6 +1130,7 @@ def run(
     history: bool = _FROM_CONFIG,
     *,
     config: LoopConfig | None = None,
+    checkpoint: Any = None,
     **options: Any,
 ) -> Record:
     """Expose the imitator to the demonstration ``exposures`` times (the ALICE loop).
@@ -1141,6 +1150,9 @@ def run(
             ``history_mechanism``, ``history_window``, ``history_max_length``,
             ``mine``, ``selection``, ``max_sequences``, ``max_steps_per_subgoal``,
             ``progress``), replacing ``config``'s.
+        checkpoint: a :class:`~alice_gym.alice.checkpoint.RunCheckpoint`: the run
+            continues from it if it holds a saved state (the same configuration
+            is the caller's to ensure) and saves into it as it goes.
 
     Returns:
         The :class:`Record` (rows, the final library and the configuration).
@@ -1158,14 +1170,16 @@ def run(
     cfg = _loop_config(config, given)
     loop = _Loop(base, _resolve_generator(generator), cfg)
     record = Record(library=loop.library, config=loop.config(), history=loop.hist)
+    start = 0 if checkpoint is None else checkpoint.restore(loop, record)
     bar = None
     if cfg.progress:
-
-        bar = tqdm(total=cfg.exposures, desc=f"ALICE {record.config['generator']}",
-                   unit="exposure")  # fmt: skip
-    for exposure in range(cfg.exposures):
+        bar = tqdm(total=cfg.exposures, initial=min(start, cfg.exposures),
+                   desc=f"ALICE {record.config['generator']}", unit="exposure")  # fmt: skip
+    for exposure in range(start, cfg.exposures):
         row = loop.exposure(exposure)
         record.rows.append(row)
+        if checkpoint is not None and checkpoint.due(len(record.rows), cfg.exposures):
+            checkpoint.save(loop, record)
         if bar is not None:
             bar.set_postfix(library=len(loop.library), metric=f"{row['mean_metric']:.4f}")
             bar.update(1)

@@ -147,10 +147,12 @@ def run_label(config: dict[str, Any]) -> str:
 
 
 def group_runs(runs: Sequence[Run]) -> list[list[Run]]:
-    """Group runs whose configurations are equal except for ``seed`` (first-seen order)."""
+    """Group runs whose configurations are equal except for ``seed`` (first-seen order; the
+    command line's ``arguments`` and the run's ``status`` are not compared)."""
     groups: dict[str, list[Run]] = {}
     for r in runs:
-        key = json.dumps({k: v for k, v in r.config.items() if k != "seed"}, sort_keys=True)
+        key = json.dumps({k: v for k, v in r.config.items()
+                          if k not in ("seed", "arguments", "status")}, sort_keys=True)
         groups.setdefault(key, []).append(r)
     return list(groups.values())
 

@@ -37,14 +37,16 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import shutil
 from pathlib import Path
 from typing import Any
 
 from tqdm.auto import tqdm
 
 from alice_gym.alice import generators
+from alice_gym.alice.checkpoint import RunCheckpoint
 from alice_gym.alice.library import CorrespondenceLibrary
-from alice_gym.alice.loop import LoopConfig, run
+from alice_gym.alice.loop import LoopConfig, check_run, run
 from alice_gym.alice.objects import KEY_MODES
 from alice_gym.alice.plots import load_run, plot_growth
 from alice_gym.alice.stream import (
@@ -58,9 +60,16 @@ from alice_gym.alice.stream import (
 from alice_gym.bodies.registration import PLATFORM_ENV_IDS
 from alice_gym.bodies.variants import VARIANTS
 from alice_gym.cli.common import check_path_argument, resolve_source
-from alice_gym.core.errors import ConfigurationError
-from alice_gym.core.io import atomic_write_text, check_out, parse_json_object, staged_output_dir
+from alice_gym.core.errors import ConfigurationError, InputError
+from alice_gym.core.io import (
+    atomic_write_text,
+    check_out,
+    load_json_file,
+    parse_json_object,
+    staged_output_dir,
+)
 from alice_gym.core.numeric import float_option, int_option
+from alice_gym.core.outputs import OutputFolder, interruptible
 from alice_gym.core.subgoals import GRANULARITIES
 from alice_gym.core.viz import figure_suffixes
 from alice_gym.suite.imitate import check_env_kwargs, make_env
@@ -158,10 +167,45 @@ def _loop_config(args: argparse.Namespace, library: CorrespondenceLibrary | None
                       warm_radius=args.warm_radius, adapt=args.adapt)  # fmt: skip
 
 
+#: Options that do not change what a run computes: a resumed run may give them anew.
+_VOLATILE = ("quiet", "resume", "overwrite", "checkpoint_every", "exposures", "func",
+             "alice_command", "command")
+
+
+def _arguments(args: argparse.Namespace) -> dict[str, Any]:
+    """The options that define a run (what ``--resume`` must find unchanged)."""
+    return {k: v for k, v in sorted(vars(args).items()) if k not in _VOLATILE}
+
+
+def _check_resumed(folder: Path, args: argparse.Namespace) -> dict[str, Any]:
+    """The saved ``config.json`` of the run being resumed, checked against ``args``."""
+    saved = load_json_file(folder / "config.json", error=InputError, max_bytes=16 << 20,
+                           what="run config.json")
+    before = saved.get("arguments") if isinstance(saved, dict) else None
+    if not isinstance(before, dict):
+        raise ConfigurationError(f"{folder} holds no resumable run (its config.json has no "
+                                 "'arguments'); pass --overwrite to replace it",
+                                 argument="--resume")  # fmt: skip
+    now = json.loads(json.dumps(_arguments(args)))
+    diff = sorted(k for k in set(before) | set(now) if before.get(k) != now.get(k))
+    if diff:
+        shown = "; ".join(f"{k}: {before.get(k)!r:.40} there, {now.get(k)!r:.40} here"
+                          for k in diff)  # fmt: skip
+        raise ConfigurationError(f"the run in {folder} was started with other options "
+                                 f"({shown}); give the same ones", argument="--resume")
+    return saved
+
+
+def _write_config(path: Path, config: dict[str, Any]) -> None:
+    atomic_write_text(path, json.dumps(config, indent=1, sort_keys=True) + "\n")
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
-    out = check_out(args.out, kind="dir")  # before any work: a run may take hours
     _check_run_values(args)
     resolve_source(args.scenario, argument="SCENARIO")  # validates the scenario or file early
+    inputs = [p for p in (args.library, args.scenario) if p is not None and Path(p).exists()]
+    folder = OutputFolder(args.out, overwrite=args.overwrite, resume=args.resume,
+                          inputs=inputs, marker="config.json")  # (checks --out before any work)
     gen_kwargs = _generator_kwargs(args)
     mechanism = _mechanism(args, gen_kwargs)
     library = None
@@ -171,23 +215,46 @@ def _cmd_run(args: argparse.Namespace) -> int:
         if args.threshold is not None:  # the user's threshold, not the saved one
             library.threshold = args.threshold
     env = _make(args.platform, args.scenario, _env_kwargs(args), mechanism)
+    hint = f"progress is kept in {folder.path}; the same command with --resume continues it"
     try:
-        record = run(env, mechanism, config=_loop_config(args, library))
+        check_run(env, mechanism, config=_loop_config(args, library))  # before --out is touched
+        with folder, interruptible(hint):
+            return _run_into(folder, args, env, mechanism, library, gen_kwargs)
     finally:
         env.close()
-    config = dict(record.config)
-    config["generator_kwargs"] = gen_kwargs
-    config["variant"] = env.variant
+
+
+def _run_into(folder: OutputFolder, args: argparse.Namespace, env: Any, mechanism: Any,
+              library: CorrespondenceLibrary | None, gen_kwargs: dict[str, Any]) -> int:
+    """``alice run`` inside its locked output folder: progress after every exposure, the
+    three files at the end."""
+    out = folder.path
+    if folder.resuming and _check_resumed(out, args).get("status") == "complete" and \
+            not (out / "checkpoint").exists():
+        print(f"the run in {out} is complete; nothing to resume")
+        return 0
+    if not folder.resuming:
+        _write_config(out / "config.json", {"arguments": _arguments(args), "status": "running"})
+    elif (out / "record.csv").exists():
+        done = sum(1 for _ in (out / "record.csv").open(encoding="utf-8")) - 1
+        if args.exposures < done:
+            raise ConfigurationError(f"is {args.exposures}, below the {done} exposures the run "
+                                     f"in {out} has done; give at least {done}",
+                                     argument="--exposures")  # fmt: skip
+    checkpoint = RunCheckpoint(out / "checkpoint", args.checkpoint_every,
+                               on_save=lambda rec: rec.to_csv(out / "record.csv"))
+    record = run(env, mechanism, config=_loop_config(args, library), checkpoint=checkpoint)
+    config = {**record.config, "generator_kwargs": gen_kwargs, "variant": env.variant,
+              "arguments": _arguments(args), "status": "complete"}
     inferred = getattr(env.unwrapped, "inferred_metrics", None)
     if inferred is not None:  # --metrics infer: config["metrics"] is the inferred spec
         config["metrics_inferred"] = {"spec": inferred.spec, "ambiguous": inferred.ambiguous,
                                       "n_demonstrations": inferred.n_demonstrations}
     assert record.library is not None
-    with staged_output_dir(out) as scratch:  # all three files or none
-        record.to_csv(scratch / "record.csv")
-        record.library.save(scratch / "library.json")
-        atomic_write_text(scratch / "config.json",
-                          json.dumps(config, indent=1, sort_keys=True) + "\n")
+    record.to_csv(out / "record.csv")
+    record.library.save(out / "library.json")
+    _write_config(out / "config.json", config)
+    shutil.rmtree(checkpoint.folder, ignore_errors=True)
     last = record.rows[-1]
     print(f"{args.generator}: {len(record)} exposures, {last['library_size']} entries, "
           f"mean metric {last['mean_metric']:.4g}, {last['subgoals_achieved']} sub-goals "
@@ -306,6 +373,10 @@ def _loop_options(r: argparse.ArgumentParser) -> None:
                         "Demo); with --random-starts the loop still draws every start")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.add_argument("--out", required=True, metavar="DIR")
+    r.add_argument("--overwrite", action="store_true",
+                   help="replace a non-empty --out whole (no stale files left)")
+    r.add_argument("--resume", action="store_true",
+                   help="continue the interrupted run in --out from its last saved unit")
 
 
 def _register_stream(alice: Any) -> None:
@@ -351,6 +422,9 @@ def register(sub: Any) -> None:
     r.add_argument("--adapt", action="store_true",
                    help="key mode object: try a part adapted from the neighbours within "
                         "--warm-radius (verified by a rollout) before asking the mechanism")
+    r.add_argument("--checkpoint-every", type=int_option, default=1, metavar="K",
+                   help="save the library and history every K exposures (record.csv follows; "
+                        "default 1)")
     r.add_argument("--library", default=None, metavar="FILE",
                    help="start from a library saved by an earlier run (its hits count from "
                         "the first exposure)")

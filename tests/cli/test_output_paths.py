@@ -227,8 +227,14 @@ def test_plot_into_an_existing_folder_keeps_it_on_error(tmp_path, capsys):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["figs"]
 
 
-def test_alice_run_failing_while_writing_leaves_no_output(tmp_path, capsys, monkeypatch):
+def test_alice_run_failing_while_writing_leaves_a_resumable_run(tmp_path, capsys, monkeypatch):
+    """alice run writes its progress as it goes: a failure while saving leaves a run folder
+    that says it is not complete, and --resume finishes it."""
+    import json
+
     from alice_gym.alice.library import CorrespondenceLibrary
+
+    real_save = CorrespondenceLibrary.save
 
     def broken_save(self, path):
         Path(path).write_text("partial")
@@ -237,9 +243,15 @@ def test_alice_run_failing_while_writing_leaves_no_output(tmp_path, capsys, monk
     monkeypatch.setattr(CorrespondenceLibrary, "save", broken_save)
     argv, _, _ = COMMANDS["alice run"]
     out = tmp_path / "run"
-    code = main([*argv, "--granularity", "end", "--max-steps", "2", "--out", str(out)])
-    assert code == 2 and "injected failure" in capsys.readouterr().err
-    assert list(tmp_path.iterdir()) == []  # not even record.csv, written before the failure
+    args = [*argv, "--granularity", "end", "--max-steps", "2", "--out", str(out)]
+    assert main(args) == 2 and "injected failure" in capsys.readouterr().err
+    assert json.loads((out / "config.json").read_text())["status"] == "running"
+    assert not (out / "library.json").exists()
+    monkeypatch.setattr(CorrespondenceLibrary, "save", real_save)
+    assert main(args) == 2 and "--resume" in capsys.readouterr().err  # not silently replaced
+    assert main([*args, "--resume"]) == 0
+    assert json.loads((out / "config.json").read_text())["status"] == "complete"
+    CorrespondenceLibrary.load(out / "library.json")
 
 
 def test_imitate_failing_while_writing_leaves_no_output(tmp_path, capsys, monkeypatch):
