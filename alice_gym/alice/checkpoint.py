@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -29,13 +30,16 @@ import numpy as np
 
 from alice_gym.alice.history import History
 from alice_gym.alice.library import CorrespondenceLibrary
+from alice_gym.alice.stream import Carry
 from alice_gym.core.errors import InputError
 from alice_gym.core.io import atomic_write, atomic_write_text
 from alice_gym.core.validate import positive_int
 
-__all__ = ["RunCheckpoint", "CHECKPOINT_FORMAT"]
+__all__ = ["RunCheckpoint", "StreamCheckpoint", "StreamState", "CHECKPOINT_FORMAT",
+           "STREAM_CHECKPOINT_FORMAT"]
 
 CHECKPOINT_FORMAT = "alice-gym/alice-checkpoint"
+STREAM_CHECKPOINT_FORMAT = "alice-gym/alice-stream-checkpoint"
 _VERSION = 1
 #: The largest ``state.json`` read (rows of at most 100000 exposures).
 _MAX_STATE_BYTES = 1 << 30
@@ -59,6 +63,21 @@ def _nan_for_none(row: dict[str, Any]) -> dict[str, Any]:
             v = [float("nan") if x is None else x for x in v]
         out[k] = v
     return out
+
+
+def _read_state(path: Path, fmt: str) -> dict[str, Any]:
+    """A checkpoint's ``state.json``, checked for its format and version."""
+    try:
+        if path.stat().st_size > _MAX_STATE_BYTES:
+            raise InputError("checkpoint state larger than 1 GiB", path=path)
+        state = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError, UnicodeDecodeError) as exc:
+        raise InputError(f"unreadable checkpoint ({exc}); run without --resume",
+                         path=path) from None
+    if not isinstance(state, dict) or state.get("format") != fmt or \
+            state.get("version") != _VERSION:
+        raise InputError(f"not a checkpoint of this version ({fmt} {_VERSION})", path=path)
+    return state
 
 
 class RunCheckpoint:
@@ -109,27 +128,12 @@ class RunCheckpoint:
         if self.on_save is not None:
             self.on_save(record)
 
-    def _state(self) -> dict[str, Any]:
-        path = self.state_path
-        try:
-            if path.stat().st_size > _MAX_STATE_BYTES:
-                raise InputError("checkpoint state larger than 1 GiB", path=path)
-            state = json.loads(path.read_text(encoding="utf-8"))
-        except (OSError, ValueError, UnicodeDecodeError) as exc:
-            raise InputError(f"unreadable checkpoint ({exc}); run without --resume",
-                             path=path) from None
-        if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT or \
-                state.get("version") != _VERSION:
-            raise InputError(f"not a checkpoint of this version ({CHECKPOINT_FORMAT} "
-                             f"{_VERSION})", path=path)  # fmt: skip
-        return state
-
     def restore(self, loop: Any, record: Any) -> int:
         """Put ``loop`` (fresh, same configuration) and ``record`` back at the saved
         boundary; returns the next exposure's index (0 if nothing was saved)."""
         if not self.exists():
             return 0
-        state = self._state()
+        state = _read_state(self.state_path, CHECKPOINT_FORMAT)
         try:
             library = CorrespondenceLibrary.load(self.folder / state["library"])
             with np.load(self.folder / state["history"], allow_pickle=False) as npz:
@@ -144,3 +148,96 @@ class RunCheckpoint:
         loop.hist = record.history = history
         record.rows[:] = rows
         return len(rows)
+
+
+@dataclass
+class StreamState:
+    """A stream's saved progress (:meth:`StreamCheckpoint.restore`).
+
+    Attributes:
+        rows: every row made so far, of every condition.
+        finished: the libraries of the carried conditions that are done.
+        condition: the condition in progress (None: none).
+        carry: where it stands: the next demonstration's index, its library and history.
+    """
+
+    rows: list[dict[str, Any]]
+    finished: dict[str, CorrespondenceLibrary]
+    condition: str | None
+    carry: Carry
+
+
+class StreamCheckpoint:
+    """The checkpoint folder of one stream (``DIR/checkpoint`` of ``alice-gym alice stream``).
+
+    After every demonstration: ``state.json`` (the rows so far, the condition in progress
+    and its next demonstration), that condition's library and history, and the libraries
+    of the carried conditions already done; written as :class:`RunCheckpoint` writes
+    (files first, ``state.json`` last, stale files removed after).
+
+    Args:
+        folder: the folder (created on the first save).
+        on_save: called with the stream's record after each save (e.g. to rewrite
+            ``stream.csv`` with exactly the saved rows).
+    """
+
+    def __init__(self, folder: str | Path, on_save: Any = None) -> None:
+        self.folder = Path(folder)
+        self.on_save = on_save
+
+    @property
+    def state_path(self) -> Path:
+        """``folder/state.json``."""
+        return self.folder / "state.json"
+
+    def save(self, record: Any, condition: str, carry: Carry) -> None:
+        """Save the stream after a demonstration of ``condition``."""
+        self.folder.mkdir(parents=True, exist_ok=True)
+        keep = {"state.json"}
+        current: dict[str, Any] = {"condition": condition, "next": carry.start}
+        if carry.library is not None:
+            current["library"] = f"library-{condition}-{carry.start:06d}.json"
+            carry.library.save(self.folder / current["library"])
+            keep.add(current["library"])
+        if carry.history is not None:
+            current["history"] = f"history-{condition}-{carry.start:06d}.npz"
+            arrays = carry.history.to_arrays()
+            atomic_write(self.folder / current["history"],
+                         lambda f: np.savez(f, **arrays))  # type: ignore[arg-type]
+            keep.add(current["history"])
+        finished = {}
+        for done, library in record.libraries.items():
+            finished[done] = f"library-{done}-final.json"
+            if not (self.folder / finished[done]).exists():
+                library.save(self.folder / finished[done])
+            keep.add(finished[done])
+        rows = [{k: _finite_or_none(v) for k, v in row.items()} for row in record.rows]
+        state = {"format": STREAM_CHECKPOINT_FORMAT, "version": _VERSION, "rows": rows,
+                 "current": current, "finished": finished}
+        atomic_write_text(self.state_path, json.dumps(state, allow_nan=False) + "\n")
+        for old in self.folder.iterdir():
+            if old.name not in keep and not old.name.startswith("."):
+                old.unlink(missing_ok=True)
+        if self.on_save is not None:
+            self.on_save(record)
+
+    def restore(self) -> StreamState | None:
+        """The saved progress, or None if nothing was saved."""
+        if not self.state_path.is_file():
+            return None
+        state = _read_state(self.state_path, STREAM_CHECKPOINT_FORMAT)
+        try:
+            rows = [_nan_for_none(r) for r in state["rows"]]
+            finished = {c: CorrespondenceLibrary.load(self.folder / name)
+                        for c, name in state["finished"].items()}  # fmt: skip
+            cur = state["current"]
+            carry = Carry(start=int(cur["next"]))
+            if "library" in cur:
+                carry.library = CorrespondenceLibrary.load(self.folder / cur["library"])
+            if "history" in cur:
+                with np.load(self.folder / cur["history"], allow_pickle=False) as npz:
+                    carry.history = History.from_arrays({k: npz[k] for k in npz.files})
+        except (KeyError, TypeError, ValueError, OSError) as exc:
+            raise InputError(f"inconsistent checkpoint ({type(exc).__name__}: {exc!s:.120}); "
+                             "run without --resume", path=self.state_path) from None
+        return StreamState(rows, finished, cur["condition"], carry)

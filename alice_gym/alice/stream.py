@@ -52,7 +52,7 @@ from alice_gym.core.io import atomic_write_text
 from alice_gym.core.scenarios import family_info, parse_spec, spec_string
 from alice_gym.core.viz import save_figure
 
-__all__ = ["CONDITIONS", "STREAM_COLUMNS", "StreamRecord", "parse_scenarios", "run_stream",
+__all__ = ["CONDITIONS", "STREAM_COLUMNS", "StreamRecord", "StreamConfig", "parse_scenarios", "run_stream",
            "plot_stream", "shuffled"]  # fmt: skip
 
 #: The conditions of a stream (see the module docstring).
@@ -222,25 +222,45 @@ def _row(condition: str, index: int, spec: str, cfg: LoopConfig, rows: list[dict
 Progress = Callable[[dict[str, Any]], None] | None
 
 
+@dataclass
+class Carry:
+    """What a condition carries from one demonstration to the next, and where it stands:
+    the next demonstration's index, the library and the history (None when fresh)."""
+
+    start: int = 0
+    library: CorrespondenceLibrary | None = None
+    history: History | None = None
+
+
+def _scene_builder(specs: Sequence[str], make: EnvFactory, cfg: StreamConfig) -> Any:
+    """The key builder of the whole stream: the configured one, else (whole-scene keys) the
+    first demonstration's default, so that one key config holds throughout."""
+    if cfg.loop.key_builder is not None or cfg.loop.key_mode != "scene":
+        return cfg.loop.key_builder
+    env = make(specs[0])
+    try:
+        return default_key_builder(env)
+    finally:
+        env.close()
+
+
 def _condition(specs: Sequence[str], condition: str, make: EnvFactory, generator: Any,
-               cfg: StreamConfig, progress: Progress) -> tuple[list[dict[str, Any]],
-                                                               CorrespondenceLibrary | None]:
-    """Run the stream under one condition: its rows, and the carried library at the end."""
-    rows: list[dict[str, Any]] = []
+               cfg: StreamConfig, carry: Carry, after: Callable[..., None]
+               ) -> CorrespondenceLibrary | None:  # fmt: skip
+    """Run the stream under one condition from ``carry.start``, calling ``after(row, carry)``
+    after each demonstration; the carried library at the end."""
     carried = condition.startswith("carried")
     history = not condition.endswith("no-history")
-    library: CorrespondenceLibrary | None = None
-    buffer: History | None = None
-    key_builder = cfg.loop.key_builder
-    for index, spec in enumerate(specs):
+    key_builder = _scene_builder(specs, make, cfg)
+    for index in range(carry.start, len(specs)):
+        spec = specs[index]
         env = make(spec)
         try:
-            if key_builder is None and cfg.loop.key_mode == "scene":
-                key_builder = default_key_builder(env)  # one key config for the whole stream
             loop_cfg = replace(cfg.loop, seed=cfg.loop.seed + index, history=history,
-                               library=library if carried else None, key_builder=key_builder,
-                               history_buffer=buffer if carried else None, progress=False)
-            before = 0 if library is None or not carried else len(library)
+                               library=carry.library if carried else None,
+                               key_builder=key_builder, progress=False,
+                               history_buffer=carry.history if carried else None)  # fmt: skip
+            before = 0 if carry.library is None or not carried else len(carry.library)
             record = run(env, generator, config=loop_cfg)
         finally:
             env.close()
@@ -248,20 +268,19 @@ def _condition(specs: Sequence[str], condition: str, make: EnvFactory, generator
         row = _row(condition, index, spec, loop_cfg, record.rows, record.library,
                    len(record.library) - before)
         if carried:
-            library, buffer = record.library, record.history
-            row["merged"] = library.merge_duplicates(cfg.merge_radius)
+            carry.library, carry.history = record.library, record.history
+            row["merged"] = carry.library.merge_duplicates(cfg.merge_radius)
             if cfg.max_entries is not None:
-                row["evicted"] = library.evict(cfg.max_entries)
-            row["library_size"] = len(library)
-        rows.append(row)
-        if progress is not None:
-            progress(row)
-    return rows, (library if carried else None)
+                row["evicted"] = carry.library.evict(cfg.max_entries)
+            row["library_size"] = len(carry.library)
+        carry.start = index + 1
+        after(row, carry)
+    return carry.library if carried else None
 
 
 def run_stream(specs: Sequence[str], make: EnvFactory, generator: Any,
                config: StreamConfig | None = None, *,
-               progress: Progress = None) -> StreamRecord:
+               progress: Progress = None, checkpoint: Any = None) -> StreamRecord:
     """Run the stream ``specs`` (in this order) under each of ``config.conditions``.
 
     Args:
@@ -271,6 +290,10 @@ def run_stream(specs: Sequence[str], make: EnvFactory, generator: Any,
         generator: the generating mechanism (an instance or registered name).
         config: the settings (:class:`StreamConfig`).
         progress: called with each row as it is made.
+        checkpoint: a :class:`~alice_gym.alice.checkpoint.StreamCheckpoint`: the stream
+            continues from its saved state, if any, and saves after every
+            demonstration (each demonstration's loop is seeded by its index, so the
+            rows after a resume are those of an uninterrupted stream).
 
     Returns:
         The :class:`StreamRecord`.
@@ -282,12 +305,28 @@ def run_stream(specs: Sequence[str], make: EnvFactory, generator: Any,
                                   "scenarios": list(specs), "conditions": list(cfg.conditions),
                                   "max_entries": cfg.max_entries,
                                   "merge_radius": cfg.merge_radius})  # fmt: skip
+    saved = checkpoint.restore() if checkpoint is not None else None
+    if saved is not None:
+        record.rows, record.libraries = saved.rows, saved.finished
     for condition in cfg.conditions:
+        if sum(r["condition"] == condition for r in record.rows) == len(specs):
+            if saved is not None and saved.condition == condition and \
+                    saved.carry.library is not None:
+                record.libraries.setdefault(condition, saved.carry.library)
+            continue  # done before the resume
+        carry = saved.carry if saved is not None and saved.condition == condition else Carry()
         t0 = time.perf_counter()
-        rows, lib = _condition(specs, condition, make, generator, cfg, progress)
+
+        def after(row: dict[str, Any], carry: Carry, condition: str = condition) -> None:
+            record.rows.append(row)
+            if checkpoint is not None:
+                checkpoint.save(record, condition, carry)
+            if progress is not None:
+                progress(row)
+
+        lib = _condition(specs, condition, make, generator, cfg, carry, after)
         if lib is not None:
             record.libraries[condition] = lib
-        record.rows += rows
         record.config.setdefault("wall_time", {})[condition] = time.perf_counter() - t0
     return record
 

@@ -44,7 +44,7 @@ from typing import Any
 from tqdm.auto import tqdm
 
 from alice_gym.alice import generators
-from alice_gym.alice.checkpoint import RunCheckpoint
+from alice_gym.alice.checkpoint import RunCheckpoint, StreamCheckpoint
 from alice_gym.alice.library import CorrespondenceLibrary
 from alice_gym.alice.loop import LoopConfig, check_run, run
 from alice_gym.alice.objects import KEY_MODES
@@ -66,7 +66,6 @@ from alice_gym.core.io import (
     check_out,
     load_json_file,
     parse_json_object,
-    staged_output_dir,
 )
 from alice_gym.core.numeric import float_option, int_option
 from alice_gym.core.outputs import OutputFolder, interruptible
@@ -173,8 +172,10 @@ _VOLATILE = ("quiet", "resume", "overwrite", "checkpoint_every", "exposures", "f
 
 
 def _arguments(args: argparse.Namespace) -> dict[str, Any]:
-    """The options that define a run (what ``--resume`` must find unchanged)."""
-    return {k: v for k, v in sorted(vars(args).items()) if k not in _VOLATILE}
+    """The options that define a run (what ``--resume`` must find unchanged; a run may be
+    continued to more ``--exposures``, a stream may not)."""
+    volatile = _VOLATILE if args.alice_command == "run" else _VOLATILE[:3] + _VOLATILE[4:]
+    return {k: v for k, v in sorted(vars(args).items()) if k not in volatile}
 
 
 def _check_resumed(folder: Path, args: argparse.Namespace) -> dict[str, Any]:
@@ -275,19 +276,42 @@ def _conditions(args: argparse.Namespace) -> tuple[str, ...]:
 
 
 def _cmd_stream(args: argparse.Namespace) -> int:
-    out = check_out(args.out, kind="dir")  # before any work: a stream may take hours
     if args.warm_radius is None:
         args.warm_radius = STREAM_WARM_RADIUS
     _check_run_values(args)
     if args.max_entries is not None and args.max_entries < 1:
         raise ConfigurationError(f"must be >= 1, got {args.max_entries}", argument="--max-entries")
+    folder = OutputFolder(args.out, overwrite=args.overwrite, resume=args.resume,
+                          marker="config.json")  # (checks --out before any work)
+    _conditions(args)
     specs = shuffled(parse_scenarios(args.scenarios), args.shuffle)
     gen_kwargs = _generator_kwargs(args)
     mechanism = _mechanism(args, gen_kwargs)
     env_kwargs = _env_kwargs(args)
-    _make(args.platform, specs[0], env_kwargs, mechanism).close()  # bad settings fail first
+    first = _make(args.platform, specs[0], env_kwargs, mechanism)  # bad settings fail first
+    try:
+        check_run(first, mechanism, config=_loop_config(args))
+    finally:
+        first.close()
+    hint = f"progress is kept in {folder.path}; the same command with --resume continues it"
+    with folder, interruptible(hint):
+        return _stream_into(folder, args, specs, mechanism, env_kwargs, gen_kwargs)
+
+
+def _stream_into(folder: OutputFolder, args: argparse.Namespace, specs: list[str],
+                 mechanism: Any, env_kwargs: dict[str, Any], gen_kwargs: dict[str, Any]) -> int:
+    """``alice stream`` inside its locked output folder: ``stream.csv`` after every
+    demonstration, every file at the end."""
+    out = folder.path
+    if folder.resuming and _check_resumed(out, args).get("status") == "complete":
+        print(f"the stream in {out} is complete; nothing to resume")
+        return 0
+    if not folder.resuming:
+        _write_config(out / "config.json", {"arguments": _arguments(args), "status": "running"})
     conditions = _conditions(args)
     config = StreamConfig(_loop_config(args), conditions, max_entries=args.max_entries)
+    checkpoint = StreamCheckpoint(out / "checkpoint",
+                                  on_save=lambda rec: rec.to_csv(out / "stream.csv"))
     bar = None if args.quiet else tqdm(total=len(specs) * len(conditions), unit="demo",
                                        desc=f"stream {args.generator}")  # fmt: skip
 
@@ -299,23 +323,40 @@ def _cmd_stream(args: argparse.Namespace) -> int:
     try:
         record = run_stream(specs, lambda spec: make_env(args.platform, scenario=spec,
                                                          **env_kwargs),
-                            mechanism, config, progress=progress)  # fmt: skip
+                            mechanism, config, progress=progress,
+                            checkpoint=checkpoint)  # fmt: skip
     finally:
         if bar is not None:
             bar.close()
-    meta = {**record.config, "platform": args.platform, "generator": args.generator,
-            "generator_kwargs": gen_kwargs, "env_kwargs": env_kwargs, "shuffle": args.shuffle,
+    _write_stream(out, args, record, conditions, {"generator_kwargs": gen_kwargs,
+                                                  "env_kwargs": env_kwargs})
+    shutil.rmtree(checkpoint.folder, ignore_errors=True)
+    _print_stream(record, conditions, out)
+    return 0
+
+
+def _write_stream(out: Path, args: argparse.Namespace, record: Any, conditions: tuple[str, ...],
+                  extra: dict[str, Any]) -> None:
+    """A finished stream's files: ``stream.csv``, the libraries, ``growth.png`` and, last,
+    ``config.json`` saying it is complete (each written atomically)."""
+    record.to_csv(out / "stream.csv")
+    for condition, library in record.libraries.items():
+        name = "library.json" if len(conditions) == 1 else f"library-{condition}.json"
+        library.save(out / name)
+    plot_stream(record.rows, out / "growth.png",
+                f"{args.platform}, {args.generator}, {len(record.config['scenarios'])} "
+                "demonstrations")
+    meta = {**record.config, **extra, "platform": args.platform, "generator": args.generator,
+            "shuffle": args.shuffle, "arguments": _arguments(args), "status": "complete",
             "loop": {k: v for k, v in vars(args).items()
                      if k in ("exposures", "seed", "threshold", "key_mode", "warm_radius",
-                              "max_steps", "random_starts")}}  # fmt: skip
-    with staged_output_dir(out) as scratch:  # every file or none
-        record.to_csv(scratch / "stream.csv")
-        for condition, library in record.libraries.items():
-            name = "library.json" if len(conditions) == 1 else f"library-{condition}.json"
-            library.save(scratch / name)
-        atomic_write_text(scratch / "config.json", json.dumps(meta, indent=1, sort_keys=True) + "\n")
-        plot_stream(record.rows, scratch / "growth.png",
-                    f"{args.platform}, {args.generator}, {len(specs)} demonstrations")
+                              "max_steps", "random_starts", "adapt")}}  # fmt: skip
+    meta.pop("wall_time", None)
+    _write_config(out / "config.json", meta)
+
+
+def _print_stream(record: Any, conditions: tuple[str, ...], out: Path) -> None:
+    """One line per condition: its last five demonstrations' share served and search cost."""
     for condition in conditions:
         rows = [r for r in record.rows if r["condition"] == condition]
         tail = rows[-min(5, len(rows)):]
@@ -325,7 +366,6 @@ def _cmd_stream(args: argparse.Namespace) -> int:
               f"last {len(tail)}: {share:.0%} served on the first exposure, "
               f"{sum(r['search_sim_steps'] for r in tail)} search sim steps")
     print(f"wrote {out}")
-    return 0
 
 
 def _cmd_plot(args: argparse.Namespace) -> int:

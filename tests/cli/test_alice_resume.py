@@ -107,3 +107,33 @@ def test_output_may_not_be_an_input(tmp_path, capsys):
     assert main(again) == 2
     assert "library.json" in capsys.readouterr().err
     assert (out / "library.json").exists()
+
+
+STREAM = ["alice", "stream", "--scenarios", "move-one:seed=5..9", "--platform", "robots",
+          "--generator", "random", "--exposures", "2", "--compare", "--quiet"]  # fmt: skip
+
+
+def _stream_rows(path: Path) -> list[dict[str, str]]:
+    if not path.exists():
+        return []
+    return [{k: v for k, v in r.items() if k != "wall_time"}
+            for r in csv.DictReader(path.open())]
+
+
+def test_stream_sigkill_then_resume_equals_an_uninterrupted_stream(tmp_path):
+    whole = tmp_path / "whole"
+    assert main([*STREAM, "--out", str(whole)]) == 0
+    out = tmp_path / "killed"
+    proc = _spawn([*STREAM, "--out", str(out)])
+    deadline = time.monotonic() + 120
+    while len(_stream_rows(out / "stream.csv")) < 7:  # into the second condition
+        assert proc.poll() is None and time.monotonic() < deadline
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert 7 <= len(_stream_rows(out / "stream.csv")) < 20
+    assert main([*STREAM, "--out", str(out), "--resume"]) == 0
+    assert _stream_rows(out / "stream.csv") == _stream_rows(whole / "stream.csv")
+    for name in ("library-carried.json", "library-carried-no-history.json"):
+        assert (out / name).read_text() == (whole / name).read_text()
+    assert main([*STREAM, "--out", str(out), "--resume"]) == 0  # complete: nothing to do
