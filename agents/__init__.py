@@ -45,7 +45,7 @@ def cli_main(parser: argparse.ArgumentParser, argv: Sequence[str] | None,
     A usage error (already printed on one line by :class:`CliParser`) returns
     2, ``--help`` returns 0; an :class:`~alice_gym.core.errors.AliceGymError` or an
     ``OSError`` (a refused read or write) prints ``error: ...`` on one line and
-    returns 2.
+    returns 2; Ctrl-C prints one line and returns 130.
     """
     try:
         args = parser.parse_args(argv)
@@ -53,6 +53,9 @@ def cli_main(parser: argparse.ArgumentParser, argv: Sequence[str] | None,
         return exc.code if isinstance(exc.code, int) else 2
     try:
         return run(args)
+    except KeyboardInterrupt:  # Ctrl-C outside a command's own interruptible block
+        print("interrupted", file=sys.stderr)
+        return 130
     except AliceGymError as exc:
         message = str(exc)
     except OSError as exc:

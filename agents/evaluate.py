@@ -47,6 +47,7 @@ from agents.train_config import check_env_id
 from alice_gym.core.errors import AliceGymError, ConfigurationError
 from alice_gym.core.io import atomic_write_text, check_out, parse_json_object
 from alice_gym.core.numeric import int_option
+from alice_gym.core.outputs import check_output_not_input
 from alice_gym.core.validate import check_int
 from alice_gym.suite.evaluation import evaluate_env
 
@@ -199,6 +200,8 @@ def model_parser(prog: str, description: str, episodes: int) -> argparse.Argumen
 def check_model_args(args: argparse.Namespace) -> Path | None:
     """Check the options of :func:`model_parser` before any work; the ``--out`` path (or None)."""
     out = None if args.out is None else check_out(args.out, kind="file")
+    if out is not None:  # the report never replaces the model it reports on
+        check_output_not_input(out, [args.model], argument="--out")
     if not str(args.model).strip():
         raise ConfigurationError("is an empty path; give a model zip written by agents.train",
                                  argument="model")

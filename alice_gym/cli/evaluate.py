@@ -23,6 +23,7 @@ from typing import Any
 from alice_gym.core.errors import ConfigurationError, InputError
 from alice_gym.core.io import atomic_write_text, check_out, parse_json_object
 from alice_gym.core.numeric import int_option
+from alice_gym.core.outputs import check_output_not_input
 from alice_gym.core.subgoals import GRANULARITIES
 from alice_gym.suite.evaluation import MAX_EPISODES, MAX_SEED, evaluate, resolve_env_id
 
@@ -41,6 +42,11 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
                                                       argument="--markdown")
     if out is not None and md is not None and out.resolve() == md.resolve():
         raise ConfigurationError("is the same file as --out", argument="--markdown")
+    name, sep, model = str(args.agent).partition(":")  # an agent's file is an input
+    if sep and model:
+        for path, option in ((out, "--out"), (md, "--markdown")):
+            if path is not None:
+                check_output_not_input(path, [model], argument=option)
     if not 1 <= args.episodes <= MAX_EPISODES:
         raise ConfigurationError(f"must be in 1..{MAX_EPISODES}, got {args.episodes}",
                                  argument="--episodes")

@@ -316,3 +316,23 @@ def test_a_trailing_slash_never_overwrites_the_file_before_it(tmp_path, capsys):
     assert main(["solve", "report-run1", "--metrics", "rotation", "--out", f"{victim}/"]) == 2
     assert victim.read_text() == "keep"
     assert "names a folder" in capsys.readouterr().err
+
+
+def test_a_report_never_replaces_the_model_it_reports_on(tmp_path, capsys):
+    import shutil
+
+    from agents import evaluate as agents_evaluate
+
+    shipped = Path(agents_evaluate.__file__).parent / "trained" / "robots-commands" / "model.zip"
+    model = tmp_path / "M" / "model.zip"
+    model.parent.mkdir()
+    shutil.copy(shipped, model)
+    before = model.read_bytes()
+    assert agents_evaluate.main([str(model), "--episodes", "1", "--out", str(model)]) == 2
+    assert "is the input" in capsys.readouterr().err
+    for option in ("--out", "--markdown"):
+        assert main(["evaluate", f"sb3:{model}", "--env", "Jabberwocky-Robots-v0", "--control",
+                     "commands", "--episodes", "1", option, str(model)]) == 2
+        err = capsys.readouterr().err
+        assert option in err and ("is the input" in err or "suffix" in err)
+    assert model.read_bytes() == before
