@@ -87,6 +87,9 @@ def _check_run_values(args: argparse.Namespace) -> None:
         raise ConfigurationError(f"must be >= 1, got {args.exposures}", argument="--exposures")
     if args.seed < 0:
         raise ConfigurationError(f"must be >= 0, got {args.seed}", argument="--seed")
+    if getattr(args, "checkpoint_every", 1) < 1:
+        raise ConfigurationError(f"must be >= 1, got {args.checkpoint_every}",
+                                 argument="--checkpoint-every")
     if args.max_steps is not None and args.max_steps < 1:
         raise ConfigurationError(f"must be >= 1, got {args.max_steps}", argument="--max-steps")
     if args.threshold is not None and not (math.isfinite(args.threshold) and args.threshold >= 0):

@@ -29,6 +29,8 @@ PLOT = ["plot", "report-run1"]
 IMITATE = ["imitate", "report-run1", "--platform", "robots", *M, "--no-video"]
 RUN = ["alice", "run", "report-run1", "--platform", "robots", "--generator", "random", *M,
        "--exposures", "1", "--quiet"]
+STREAM = ["alice", "stream", "--scenarios", "move-one:seed=1", "--platform", "robots",
+          "--generator", "random", "--exposures", "1", "--quiet"]
 LONG = "red=relative_displacement+mirror_rotation,green=relative_displacement+mirror_rotation,blue="
 EARLY, LATE = True, False
 
@@ -110,7 +112,24 @@ TABLES: dict[str, list[tuple[list[str], str, bool]]] = {
          "argument '--env-kwargs': not valid JSON here: an integer of more than 4300 digits",
          EARLY),
     ],
+    "alice stream": [
+        ([*STREAM, "--compare", "--fresh-library", "--out", "OUT"], "'--compare'", EARLY),
+        ([*STREAM, "--max-entries", "0", "--out", "OUT"], "'--max-entries': must be >= 1", EARLY),
+        (["alice", "stream", "--scenarios", "nope:seed=1", *STREAM[4:], "--out", "OUT"], "nope",
+         EARLY),
+        (["alice", "stream", "--scenarios", "swap:seed=4..1", *STREAM[4:], "--out", "OUT"],
+         "range", EARLY),
+        (["alice", "stream", "--scenarios", "seed=3", *STREAM[4:], "--out", "OUT"],
+         "before any scenario", EARLY),
+        ([*STREAM, "--env-kwargs", '{"control": "commands"}', "--out", "OUT"],
+         "'--env-kwargs': key 'control' is set by --control", EARLY),
+        ([*STREAM, "--overwrite", "--resume", "--out", "OUT"], "cannot be given together", EARLY),
+        ([*STREAM, "--key-mode", "object", "--control", "wheels", "--out", "OUT"], "key_mode",
+         LATE),
+    ],
     "alice run": [
+        ([*RUN, "--overwrite", "--resume", "--out", "OUT"], "cannot be given together", EARLY),
+        ([*RUN, "--checkpoint-every", "0", "--out", "OUT"], "checkpoint", EARLY),
         (["alice", "run", "", "--platform", "robots", "--generator", "random", *M,
           "--exposures", "1", "--out", "OUT"], "argument 'SCENARIO': is an empty path", EARLY),
         ([*RUN, "--exposures", "0", "--out", "OUT"], "'--exposures': must be >= 1", EARLY),
