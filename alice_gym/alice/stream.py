@@ -341,11 +341,15 @@ def plot_stream(rows: Sequence[dict[str, Any]], out: str | PathLike[str], title:
         mine = [r for r in rows if r["condition"] == c]
         x = [r["index"] for r in mine]
         cost = [max(1, r["search_sim_steps"]) for r in mine]
-        axes[0].plot(x, cost, marker=".", label=c)
-        axes[1].plot(x, [r["served_share_first"] for r in mine], marker=".", label=c)
-        axes[2].plot(x, [r["library_size"] for r in mine], marker=".", label=c)
+        # carried blue, fresh orange; without history dashed (they often coincide)
+        style = {"color": "C0" if c.startswith("carried") else "C1", "label": c,
+                 "linestyle": "--" if c.endswith("no-history") else "-",
+                 "marker": "x" if c.endswith("no-history") else "o", "markersize": 4}
+        axes[0].plot(x, cost, **style)
+        axes[1].plot(x, [r["served_share_first"] for r in mine], **style)
+        axes[2].plot(x, [r["library_size"] for r in mine], **style)
     axes[0].set_yscale("log")
-    axes[0].set_ylabel("search sim steps (mechanism)")
+    axes[0].set_ylabel("search sim steps (mechanism; 0 shown as 1)")
     axes[1].set_ylabel("served on the first exposure")
     axes[1].set_ylim(-0.05, 1.05)
     axes[2].set_ylabel("library entries")
