@@ -16,7 +16,7 @@ from alice_gym.cli.app import main
 
 BASE = ["alice", "run", "report-run1", "--platform", "robots", "--generator", "random",
         "--metrics", "relative_displacement", "--random-starts", "--seed", "4", "--quiet"]
-RUN = [*BASE, "--exposures", "16"]
+RUN = [*BASE, "--exposures", "10"]
 LONG = [*BASE, "--exposures", "60"]  # (long enough to be interrupted mid-run)
 ONE = [*BASE, "--exposures", "1"]
 
@@ -51,7 +51,7 @@ def test_sigkill_then_resume_equals_an_uninterrupted_run(tmp_path):
     _wait_for_rows(proc, out / "record.csv", 3)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
-    assert 3 <= len(_rows(out / "record.csv")) < 16
+    assert 3 <= len(_rows(out / "record.csv")) < 10
     assert not (out / "library.json").exists()
     assert main([*RUN, "--out", str(out)]) == 2  # a non-empty folder: refused without --resume
     assert main([*BASE, "--exposures", "1", "--out", str(out), "--resume"]) == 2  # below done
@@ -86,7 +86,7 @@ def test_a_second_writer_exits_2_and_mixes_nothing(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "another run is writing" in err and len(err.strip().splitlines()) == 1
     assert proc.wait(timeout=120) == 0
-    assert len(_rows(out / "record.csv")) == 16
+    assert len(_rows(out / "record.csv")) == 10
 
 
 def test_overwrite_replaces_the_folder_whole(tmp_path):
