@@ -41,20 +41,41 @@ what a perfect policy could bring to 100%.
 The run folder is an :class:`~alice_gym.core.outputs.OutputFolder`, locked while
 the run writes to it.  A non-empty ``--out`` is refused unless ``--overwrite``
 (replace it whole: no model of an earlier run is left beside the new
-``config.json``) or ``--resume``.  Every ``--save-freq`` environment steps a
-resume checkpoint is written to ``OUT/resume/step-N/`` (``model.zip`` and the
-replay buffer as SB3 saves them, then ``state.json`` with the counters and the
-``eval.csv`` rows so far, which completes it); ``eval.csv`` is rewritten
-atomically at each evaluation.  ``--resume`` checks that ``config.json`` holds
-the same configuration (naming the first option that differs), loads the last
-complete checkpoint and learns on to the same total steps; a complete run
-removes ``OUT/resume/``.  SIGINT or SIGTERM keeps the last checkpoint and
-prints one line with the command that resumes (exit status 130 or 143).  A
-resumed run is not bit-identical to an uninterrupted one: the evaluations up to
-the checkpoint are, but SB3's load reseeds torch, NumPy and the environments
-with the run's seed (their states at the checkpoint are not saved), and the
-episode in progress restarts.  SB3's logger writes TensorBoard logs to
-``OUT/tb/`` when TensorBoard is importable and nothing otherwise.
+``config.json``) or ``--resume``.  At the first rollout start after every
+``--save-freq`` environment steps (the last rollout's transitions stored and
+learnt from; PPO's rollout buffer empty) a resume checkpoint is written to
+``OUT/resume/step-N/``: ``model.zip`` and the replay buffer as SB3 saves them,
+``run_state.npz`` and then ``state.json``, which completes it.  These two
+(:func:`capture_run_state`; JSON and npz, no pickle) hold the counters and
+``eval.csv`` rows so far, torch's, NumPy's and Python's global random states,
+the model's counters, last observations, episode-information buffers, action
+space generator and action noise, the training VecEnv's own data attributes
+(a view's counters, buffers and generators) and, for each environment under
+it, every wrapper's data attributes (TimeLimit's elapsed steps, Monitor's
+episode rewards), its ``get_state()`` snapshot and its ``np_random``.
+``eval.csv`` is rewritten atomically at each evaluation.  ``--resume`` checks
+that ``config.json`` holds the same configuration (naming the first option that
+differs), loads the last complete checkpoint, restores all of the above after
+SB3's load (which reseeds everything with the run's seed) and learns on, the
+episode in progress included, to the same total steps; a complete run removes
+``OUT/resume/``.  SIGINT or SIGTERM keeps the last checkpoint and prints one
+line with the command that resumes (exit status 130 or 143).
+
+A resumed run is the uninterrupted run with the same options (``--save-freq``
+and ``--threads`` included): the same ``eval.csv`` and ``final_eval.json``
+(timesteps and metrics), the same final model, tensor for tensor (tested with
+SIGKILL for SAC with HER through the per-robot view and for PPO).  What still
+differs: the wall and CPU times; the TensorBoard logs (the resumed process
+writes its own event file, and PPO's logging iteration counts from zero
+again); a run on a CUDA device, which resumes on the CPU (CUDA's generators are
+not saved).  The evaluation environment's state is not saved: every
+evaluation episode reseeds it.  With the robots, a checkpoint's snapshot
+rebuilds the physics space (dropping pymunk's solver caches), so a run with
+checkpoints at other steps may differ from this one by rounding while robots
+touch.  A checkpoint of an earlier agents.train (``state.json`` version 1,
+without ``run_state``) still resumes, reseeded as before and not identically.
+SB3's logger writes TensorBoard logs to ``OUT/tb/`` when TensorBoard is
+importable and nothing otherwise.
 
 A bad configuration exits with status 2 and a one-line message, and leaves no run
 folder behind: every option is checked, and the environments and the model are
@@ -84,6 +105,7 @@ import shutil
 import sys
 import time
 import zipfile
+from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -116,7 +138,7 @@ from alice_gym.core.validate import check_int
 
 __all__ = ["start_is_feasible", "FeasibleStarts", "make_env", "evaluate", "init_from_model",
            "make_callbacks", "plot_learning_curve", "build_parser", "check_args", "build_envs",
-           "build_model", "train", "main"]
+           "build_model", "train", "main", "capture_run_state", "restore_run_state"]
 
 
 # --------------------------------------------------------------------------- environments
@@ -273,9 +295,9 @@ def make_callbacks(model_env_steps: int, args: argparse.Namespace, eval_env: gym
     environment steps taken so far that the learner did not see (the per-block
     view's scripted prefixes); they count too, and learning stops once
     ``model_env_steps`` steps are reached in all.  The evaluator also writes the
-    resume checkpoints every ``--save-freq`` environment steps
-    (:func:`save_checkpoint`); :meth:`restore` before learning continues a
-    checkpoint's counters and ``eval.csv`` rows.
+    resume checkpoints, at the first rollout start after every ``--save-freq``
+    environment steps (:func:`save_checkpoint`); :meth:`restore` before learning
+    continues a checkpoint's counters and ``eval.csv`` rows.
     """
     from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 
@@ -310,8 +332,12 @@ def make_callbacks(model_env_steps: int, args: argparse.Namespace, eval_env: gym
             self.advance(self.locals.get("infos") or ())  # one per learner transition
             return True
 
+        def _on_rollout_start(self) -> None:
+            self.checkpoint()
+
     evaluator = Evaluate()
-    evaluator.ctx = _EvalContext(args, eval_env, out, factor, wrap, offset, hidden)
+    evaluator.ctx = _EvalContext(args, eval_env, out, factor, wrap, offset, hidden,
+                                 model_env_steps)
     return CallbackList([ProgressBar(), evaluator]), evaluator
 
 
@@ -326,12 +352,13 @@ class _EvalContext:
     wrap: Any
     offset: int
     hidden: Any
+    budget: int
 
 
 class _Evaluations:
     """Every ``--eval-freq`` environment steps: evaluate, add a row to eval.csv (rewritten
     atomically), keep the best and the latest model (and, with ``--checkpoints``, each
-    one); every ``--save-freq`` steps: a resume checkpoint.  Mixed into an SB3 callback
+    one); at the first rollout start after every ``--save-freq`` steps: a resume checkpoint.  Mixed into an SB3 callback
     (``model`` and ``num_timesteps`` are the callback's)."""
 
     fields = EVAL_FIELDS
@@ -399,16 +426,24 @@ class _Evaluations:
                 "cpu_time": time.process_time() - self.cpu0}
 
     def advance(self, infos: Any) -> None:
-        """After a learner step: count its steps, evaluate and checkpoint when due."""
+        """After a learner step: count its steps, evaluate when due."""
         factor, args = self.ctx.factor, self.ctx.args
         self.sim_steps += sum(float(i.get("sim_steps", 1)) for i in infos) / factor
         self.env_steps += sum(float(i.get("env_steps", 1)) for i in infos) / factor
         if args.eval_freq > 0 and self.steps() >= self.next_eval:
             self.next_eval += args.eval_freq
             self.record(args.eval_episodes)
-        save_freq = getattr(args, "save_freq", 0)
+
+    def checkpoint(self) -> None:
+        """At the start of a rollout (the last one's transitions stored and learnt from,
+        PPO's rollout buffer empty): a resume checkpoint when ``--save-freq`` steps are due
+        (none once the budget is reached: the run ends within this rollout)."""
+        save_freq, ctx = getattr(self.ctx.args, "save_freq", 0), self.ctx
+        if self.num_timesteps // ctx.factor + ctx.hidden() >= ctx.budget:
+            return
         if save_freq > 0 and self.steps() >= self.next_save:
-            self.next_save += save_freq
+            while self.next_save <= self.steps():
+                self.next_save += save_freq
             save_checkpoint(self.model, self.ctx.out, self.state())
 
 
@@ -429,8 +464,10 @@ CHECKPOINT_FORMAT = "alice-gym-train-checkpoint"
 
 def save_checkpoint(model: Any, out: Path, state: dict[str, Any]) -> Path:
     """A resume checkpoint in ``out/resume/step-N/``: ``model.zip`` and (off-policy)
-    ``replay_buffer.pkl`` as SB3 saves them, then ``state.json`` (the counters and the
-    ``eval.csv`` rows so far), which completes it; the older checkpoints are removed."""
+    ``replay_buffer.pkl`` as SB3 saves them, ``run_state.npz`` (the arrays of
+    :func:`capture_run_state`), then ``state.json`` (the counters, the ``eval.csv`` rows so
+    far and the rest of the run state), which completes it; the older checkpoints are
+    removed."""
     folder = out / RESUME_DIR / f"step-{int(state['num_timesteps']):012d}"
     shutil.rmtree(folder, ignore_errors=True)
     folder.mkdir(parents=True)
@@ -439,7 +476,12 @@ def save_checkpoint(model: Any, out: Path, state: dict[str, Any]) -> Path:
         tmp = folder / "replay_buffer.partial.pkl"
         model.save_replay_buffer(tmp)
         tmp.replace(folder / "replay_buffer.pkl")
-    _write_json(folder / "state.json", {"format": CHECKPOINT_FORMAT, "version": 1, **state})
+    run_state, arrays = capture_run_state(model, _base_vec_env(model.get_env()))
+    with open(folder / "run_state.partial.npz", "wb") as handle:
+        np.savez(handle, **arrays)  # type: ignore[arg-type]
+    (folder / "run_state.partial.npz").replace(folder / "run_state.npz")
+    _write_json(folder / "state.json", {"format": CHECKPOINT_FORMAT, "version": 2, **state,
+                                        "run_state": run_state})
     for old in (out / RESUME_DIR).iterdir():
         if old != folder:
             shutil.rmtree(old, ignore_errors=True)
@@ -450,6 +492,159 @@ def last_checkpoint(out: Path) -> Path | None:
     """The newest complete checkpoint of ``out`` (one with its ``state.json``), or None."""
     found = sorted(p for p in (out / RESUME_DIR).glob("step-*") if (p / "state.json").is_file())
     return found[-1] if found else None
+
+
+# --------------------------------------------------------------------------- resume state
+#: the model attributes a resume continues (SB3's load restores some of them, not all)
+_MODEL_ATTRS = ("num_timesteps", "_episode_num", "_n_updates", "_current_progress_remaining",
+                "_last_obs", "_last_original_obs", "_last_episode_starts", "ep_info_buffer",
+                "ep_success_buffer")
+
+
+def _encode(value: Any, arrays: dict[str, np.ndarray]) -> Any:
+    """``value`` as JSON data, its NumPy arrays moved to ``arrays`` (saved as npz, no pickle).
+
+    Numbers, strings, None, lists, tuples, dicts (any hashable encodable keys, order kept),
+    deques, NumPy arrays and scalars and NumPy random generators; anything else is a
+    TypeError."""
+    if value is None or isinstance(value, (bool, int, float, str)):
+        return value
+    if isinstance(value, (np.ndarray, np.generic)):
+        if np.asarray(value).dtype.hasobject:
+            raise TypeError("an object array")
+        name = f"a{len(arrays)}"
+        arrays[name] = np.asarray(value)
+        return {"__array__": name, "scalar": isinstance(value, np.generic)}
+    if isinstance(value, np.random.Generator):
+        return {"__generator__": _encode(value.bit_generator.state, arrays)}
+    if isinstance(value, (list, tuple)):
+        items = [_encode(v, arrays) for v in value]
+        return items if isinstance(value, list) else {"__tuple__": items}
+    if isinstance(value, deque):
+        return {"__deque__": [_encode(v, arrays) for v in value], "maxlen": value.maxlen}
+    if isinstance(value, dict):
+        return {"__dict__": [[_encode(k, arrays), _encode(v, arrays)] for k, v in value.items()]}
+    raise TypeError(f"cannot save a {type(value).__name__}")
+
+
+def _decode(value: Any, arrays: Any) -> Any:
+    """The inverse of :func:`_encode` (``arrays``: the loaded npz)."""
+    if isinstance(value, list):
+        return [_decode(v, arrays) for v in value]
+    if not isinstance(value, dict):
+        return value
+    if "__array__" in value:
+        array = np.array(arrays[value["__array__"]])
+        return array[()] if value["scalar"] else array
+    if "__generator__" in value:
+        state = _decode(value["__generator__"], arrays)
+        generator = np.random.Generator(getattr(np.random, state["bit_generator"])())
+        generator.bit_generator.state = state
+        return generator
+    if "__tuple__" in value:
+        return tuple(_decode(v, arrays) for v in value["__tuple__"])
+    if "__deque__" in value:
+        return deque((_decode(v, arrays) for v in value["__deque__"]), maxlen=value["maxlen"])
+    return {_decode(k, arrays): _decode(v, arrays) for k, v in value["__dict__"]}
+
+
+def _data_attributes(obj: Any, arrays: dict[str, np.ndarray]) -> dict[str, Any]:
+    """The attributes of ``obj`` that :func:`_encode` takes (its counters, buffers, arrays and
+    random generators), encoded; the others (environments, spaces, options) are left out."""
+    found: dict[str, Any] = {}
+    for name, value in vars(obj).items():
+        try:  # an array of a value that fails half-way stays unused in ``arrays``
+            found[name] = _encode(value, arrays)
+        except TypeError:
+            continue
+    return found
+
+
+def _base_vec_env(venv: Any) -> Any:
+    """The VecEnv under SB3's own VecEnv wrappers (``VecTransposeImage``: stateless)."""
+    while hasattr(venv, "venv"):
+        venv = venv.venv
+    return venv
+
+
+def _gym_envs(train_env: Any) -> list[Any]:
+    """The gymnasium environments under the training VecEnv (a DummyVecEnv or a view)."""
+    return list(train_env.envs) if hasattr(train_env, "envs") else [train_env.env]
+
+
+def _env_state(env: Any, arrays: dict[str, np.ndarray]) -> dict[str, Any]:
+    """One training environment: each wrapper's data attributes (TimeLimit's elapsed steps,
+    Monitor's episode rewards, ...), the environment's snapshot (``get_state``) and its
+    ``np_random``."""
+    layers = []
+    while isinstance(env, gym.Wrapper):
+        layers.append(_data_attributes(env, arrays))
+        env = env.env
+    rng = getattr(env, "_np_random", None)
+    return {"wrappers": layers, "snapshot": _encode(env.get_state(), arrays),
+            "needs_reset": bool(getattr(env, "_needs_reset", False)),
+            "np_random": None if rng is None else _encode(rng, arrays)}
+
+
+def _set_env_state(env: Any, saved: dict[str, Any], arrays: Any) -> None:
+    """Restore :func:`_env_state` into ``env``."""
+    for layer in saved["wrappers"]:
+        for name, value in layer.items():
+            setattr(env, name, _decode(value, arrays))
+        env = env.env
+    if saved["np_random"] is not None:
+        env.np_random = _decode(saved["np_random"], arrays)
+    env.set_state(_decode(saved["snapshot"], arrays))
+    env._needs_reset = saved["needs_reset"]
+
+
+def capture_run_state(model: Any, train_env: Any) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """Everything the rest of a run depends on besides SB3's model and replay buffer files:
+    ``(JSON data, arrays for an npz)``.
+
+    The global random states (torch's CPU generator, NumPy's, Python's), the model's counters,
+    last observations and episode-information buffers, its action space's and action noise's
+    state, the training VecEnv's own attributes and each of its environments
+    (:func:`_env_state`).  Taken at a rollout boundary, where PPO's rollout buffer is empty."""
+    import random
+
+    import torch
+
+    arrays: dict[str, np.ndarray] = {"torch_rng": torch.get_rng_state().numpy().astype(np.uint8)}
+    space_rng = getattr(model.action_space, "_np_random", None)
+    data = {
+        "numpy_rng": _encode(np.random.get_state(), arrays),  # noqa: NPY002  (SB3 draws from it)
+        "python_rng": _encode(random.getstate(), arrays),
+        "model": {name: _encode(getattr(model, name), arrays) for name in _MODEL_ATTRS},
+        "action_space_rng": None if space_rng is None else _encode(space_rng, arrays),
+        "action_noise": (None if model.action_noise is None
+                         else _data_attributes(model.action_noise, arrays)),
+        "vec_env": _data_attributes(train_env, arrays),
+        "envs": [_env_state(env, arrays) for env in _gym_envs(train_env)],
+    }
+    return data, arrays
+
+
+def restore_run_state(model: Any, train_env: Any, data: dict[str, Any], arrays: Any) -> None:
+    """Restore :func:`capture_run_state` after SB3's load (which reseeds everything): the
+    training then continues exactly where the checkpoint was taken."""
+    import random
+
+    import torch
+
+    for name, value in data["model"].items():
+        setattr(model, name, _decode(value, arrays))
+    if data["action_space_rng"] is not None:
+        model.action_space._np_random = _decode(data["action_space_rng"], arrays)
+    for name, value in (data["action_noise"] or {}).items():
+        setattr(model.action_noise, name, _decode(value, arrays))
+    for name, value in data["vec_env"].items():
+        setattr(train_env, name, _decode(value, arrays))
+    for env, saved in zip(_gym_envs(train_env), data["envs"], strict=True):
+        _set_env_state(env, saved, arrays)
+    torch.set_rng_state(torch.from_numpy(np.array(arrays["torch_rng"], dtype=np.uint8)))
+    np.random.set_state(_decode(data["numpy_rng"], arrays))  # noqa: NPY002
+    random.setstate(_decode(data["python_rng"], arrays))
 
 
 def _save_model(model: Any, path: Path) -> None:
@@ -540,7 +735,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "(to evaluate it again on more starts)")
     p.add_argument("--save-freq", type=_eval_freq, default=10_000,
                    help="env steps between resume checkpoints in OUT/resume/ (model, replay "
-                        "buffer, eval.csv rows), at least 1 (0 or 'off': none)")
+                        "buffer, random and environment states, eval.csv rows; taken at the "
+                        "next rollout start), at least 1 (0 or 'off': none)")
     p.add_argument("--resume", action="store_true",
                    help="continue the run in --out from its last checkpoint (same options)")
     p.add_argument("--overwrite", action="store_true", help="replace a non-empty --out whole")
@@ -791,6 +987,10 @@ def _restore(run: dict[str, Any], state: dict[str, Any], train_env: Any) -> Any:
         model.load_replay_buffer(folder / "replay_buffer.pkl")
     if run["per_block"]:
         train_env.prefix_steps = int(state["prefix_steps"])
+    if "run_state" not in state:  # a checkpoint of an earlier agents.train (version 1)
+        return model
+    with np.load(folder / "run_state.npz", allow_pickle=False) as arrays:
+        restore_run_state(model, _base_vec_env(train_env), state["run_state"], arrays)
     return model
 
 
