@@ -956,9 +956,11 @@ class _Loop:
         sit = Situation(observation=self.base.observe(), snapshot=snapshot, subgoal=k,
                         targets=targets, rng=self.rng, max_steps=self.max_steps)  # fmt: skip
         plan = self._object_plan(poses0, targets, sit, tally)
-        self.base.set_state(snapshot)
         assert plan.actions is not None
-        end = self._execute(np.asarray(plan.actions), None, tally)
+        end = plan.end  # (the library's composition, executed already when it succeeded)
+        if end is None:
+            self.base.set_state(snapshot)
+            end = self._execute(np.asarray(plan.actions), None, tally)
         value, ok = self.cost_of(end, targets)
         tally.score(value, bool(ok))
         tally.env_steps += sit.env_steps
@@ -1001,7 +1003,7 @@ class _Loop:
         need = [i for i, ok in enumerate(self._object_errors(poses0, targets)[1]) if not ok]
         plan = ObjectPlan(need)
         parts = self._object_parts(plan, poses0, targets, sit, tally)
-        hits, hit_value = self._object_served(plan, parts, poses0, sit)
+        hits, hit_value = self._object_served(plan, parts, poses0, sit, tally)
         if plan.actions is not None:
             tally.served += 1
             tally.adapted += bool(plan.adapted)
@@ -1044,13 +1046,38 @@ class _Loop:
                     parts[i] = self.library.use(near, "best_recent").actions
         return parts
 
+    def _object_try(self, actions: NDArray[np.float32], sit: Situation, tally: _Tally,
+                    keep: bool) -> NDArray[np.float64] | None:
+        """Execute ``actions`` from the snapshot for real (into the history and the tally) when
+        the result may be kept (``keep``), else roll them out: the poses at the end, or None
+        after a fault (rewound).  A try that falls short is undone by :meth:`_object_rewind`,
+        so a composition that works costs one execution, not a rollout and an execution."""
+        if not keep:
+            poses, fault = rollout_poses(self.base, sit, actions, restore=False)
+            return None if fault else poses[-1]
+        mark = tally.exec_sim
+        self.base.set_state(sit.snapshot)
+        end = self._execute(np.asarray(actions), None, tally)
+        if tally.faulted:
+            tally.faulted = False
+            self._object_rewind(sit, tally, mark)
+            return None
+        return end
+
+    def _object_rewind(self, sit: Situation, tally: _Tally, mark: int) -> None:
+        """Undo a try that falls short: the world back to the snapshot; its low-level steps
+        (those executed since ``tally.exec_sim`` was ``mark``) count as the library's
+        verification, not as the sub-goal's execution."""
+        self.base.set_state(sit.snapshot)
+        tally.exec_sim = mark
+
     def _object_served(self, plan: ObjectPlan, parts: dict[int, Any],
-                       poses0: NDArray[np.float64], sit: Situation
+                       poses0: NDArray[np.float64], sit: Situation, tally: _Tally
                        ) -> tuple[NDArray[np.float32], float]:  # fmt: skip
-        """The composition of the hits and adapted parts and its value from the snapshot;
-        ``plan.actions`` is set when it covers every object needing action and achieves the
-        sub-goal, after up to :data:`ADAPT_CORRECTIONS` corrections of the adapted parts
-        (each one more rollout)."""
+        """The composition of the hits and adapted parts, tried (:meth:`_object_try`), and its
+        best value; ``plan.actions`` and ``plan.end`` are set when it covers every object
+        needing action and achieves the sub-goal, after up to :data:`ADAPT_CORRECTIONS`
+        corrections of the adapted parts (each one more try)."""
         assert self.objects is not None
         own = [i for i in plan.need if i in plan.picks or i in plan.adapted]  # (no warm-only)
         covered = len(own) == len(plan.need)
@@ -1059,18 +1086,22 @@ class _Loop:
         for attempt in range(ADAPT_CORRECTIONS + 1):
             if not len(hits):
                 break
-            poses, fault = rollout_poses(self.base, sit, hits, restore=False)
-            if fault:
+            mark = tally.exec_sim
+            end = self._object_try(hits, sit, tally, keep=covered)
+            if end is None:
                 break
-            value, ok = self.cost_of(poses[-1], sit.targets)
+            value, ok = self.cost_of(end, sit.targets)
             if value < best[1]:
                 best = (hits, value)
             if ok and covered:
-                plan.actions = hits
+                plan.actions, plan.end = hits, end
                 return best
+            if not covered:  # the mechanism is asked anyway: no corrections
+                break
+            self._object_rewind(sit, tally, mark)
             fixed = False
             for i, adaptation in plan.adapted.items():
-                step = adaptation.corrected(self.objects.key(poses0[i], poses[-1][i]))
+                step = adaptation.corrected(self.objects.key(poses0[i], end[i]))
                 if step is not None and attempt < ADAPT_CORRECTIONS:
                     adaptation.part = parts[i] = step
                     fixed = True

@@ -49,7 +49,7 @@ __all__ = ["KEY_MODES", "ObjectKeys", "ObjectPlan", "Adaptation", "adapted_part"
 
 #: How many neighbours :func:`adapted_part` fits, and its ridge (key units squared).
 ADAPT_NEIGHBOURS = 8
-ADAPT_RIDGE = 1e-4
+ADAPT_RIDGE = 1e-6
 #: How many corrections (:meth:`Adaptation.corrected`) the loop tries after the first
 #: adapted rollout, each verified by one more rollout.
 ADAPT_CORRECTIONS = 2
@@ -193,6 +193,8 @@ class ObjectPlan:
         actions: the ``(L, dim)`` commands to execute.
         generated: whether ``actions`` is the mechanism's proposal (else the hits'
             composition).
+        end: the poses after ``actions`` where the loop executed them already (a
+            composition tried and kept), else None.
     """
 
     need: list[int]
@@ -200,6 +202,7 @@ class ObjectPlan:
     adapted: dict[int, Adaptation] = field(default_factory=dict)
     actions: NDArray[np.float32] | None = None
     generated: bool = False
+    end: NDArray[np.float64] | None = None
 
 
 @dataclass
