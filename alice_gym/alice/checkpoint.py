@@ -86,8 +86,9 @@ class RunCheckpoint:
     Args:
         folder: the folder (created on the first save).
         every: save after every ``every`` exposures (and after the last).
-        on_save: called with the record after each save (e.g. to rewrite
-            ``record.csv`` so that it holds exactly the saved rows).
+        on_save: called with the record after every exposure, after the save when one is
+            due (e.g. to rewrite ``record.csv``; a resume takes its rows from
+            ``state.json``, so rows written after the last save are made again).
     """
 
     def __init__(self, folder: str | Path, every: int = 1, on_save: Any = None) -> None:
@@ -108,6 +109,13 @@ class RunCheckpoint:
         """Whether to save after ``done`` of ``total`` exposures."""
         return done % self.every == 0 or done == total
 
+    def after_exposure(self, loop: Any, record: Any, total: int) -> None:
+        """After each exposure: :meth:`save` when due, then ``on_save``."""
+        if self.due(len(record.rows), total):
+            self.save(loop, record)
+        if self.on_save is not None:
+            self.on_save(record)
+
     def save(self, loop: Any, record: Any) -> None:
         """Save the loop's state after the exposures in ``record.rows``."""
         self.folder.mkdir(parents=True, exist_ok=True)
@@ -125,8 +133,6 @@ class RunCheckpoint:
         for old in self.folder.iterdir():  # files of earlier checkpoints
             if old.name not in (lib_name, hist_name, "state.json") and not old.name.startswith("."):
                 old.unlink(missing_ok=True)
-        if self.on_save is not None:
-            self.on_save(record)
 
     def restore(self, loop: Any, record: Any) -> int:
         """Put ``loop`` (fresh, same configuration) and ``record`` back at the saved

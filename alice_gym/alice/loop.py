@@ -53,6 +53,7 @@ import csv
 import io
 import math
 import time
+import warnings
 import weakref
 from dataclasses import dataclass, field, fields, replace
 from os import PathLike
@@ -572,6 +573,11 @@ def _check_library(library: CorrespondenceLibrary, wanted: dict[str, Any], key_d
     ``key_config`` saved before it named its ``control`` and ``key_mode`` is taken as
     whole-scene keys at any level (its widths are still checked)."""
     stored = getattr(library, "key_config", None)
+    if stored and "control" not in stored:
+        where = getattr(library, "source", None) or "the library"
+        warnings.warn(f"{where} does not record its control level (made before libraries "
+                      f"did); it is taken as made at this run's, {wanted.get('control')!r}",
+                      stacklevel=3)
     if stored:
         stored = {"key_mode": "scene", **stored}
         given = {"key_mode": "scene", **wanted}
@@ -986,7 +992,7 @@ class _Loop:
             return Pick(entry, self.library.use(entry, criterion, rng=self.rng))
         best = Pick(entry, entry.sequences[0])
         for seq in entry.sequences:
-            actions = self.layer.compose([(i, seq.actions)])
+            actions = self.layer.compose([(i, seq.actions)])[: self.max_steps]
             poses, fault = rollout_poses(self.base, sit, actions, restore=False)
             value = math.inf if fault else self._object_errors(poses[-1], sit.targets)[0][i]
             if value < best.value:
@@ -1055,7 +1061,7 @@ class _Loop:
         if not keep:
             poses, fault = rollout_poses(self.base, sit, actions, restore=False)
             return None if fault else poses[-1]
-        mark = tally.exec_sim
+        mark = (tally.exec_sim, tally.actions)
         self.base.set_state(sit.snapshot)
         end = self._execute(np.asarray(actions), None, tally)
         if tally.faulted:
@@ -1064,12 +1070,14 @@ class _Loop:
             return None
         return end
 
-    def _object_rewind(self, sit: Situation, tally: _Tally, mark: int) -> None:
-        """Undo a try that falls short: the world back to the snapshot; its low-level steps
-        (those executed since ``tally.exec_sim`` was ``mark``) count as the library's
-        verification, not as the sub-goal's execution."""
+    def _object_rewind(self, sit: Situation, tally: _Tally, mark: tuple[int, int]) -> None:
+        """Undo a try that falls short: the world back to the snapshot.  Its low-level steps
+        (since ``mark``, the tally's ``(exec_sim, actions)`` before it) count as the library's
+        verification, and its actions not as the imitation's; they stay in ``env_steps``
+        (performed, like rollouts) and in the history (what those commands did is
+        experience)."""
         self.base.set_state(sit.snapshot)
-        tally.exec_sim = mark
+        tally.exec_sim, tally.actions = mark
 
     def _object_served(self, plan: ObjectPlan, parts: dict[int, Any],
                        poses0: NDArray[np.float64], sit: Situation, tally: _Tally
@@ -1086,7 +1094,7 @@ class _Loop:
         for attempt in range(ADAPT_CORRECTIONS + 1):
             if not len(hits):
                 break
-            mark = tally.exec_sim
+            mark = (tally.exec_sim, tally.actions)
             end = self._object_try(hits, sit, tally, keep=covered)
             if end is None:
                 break
@@ -1209,8 +1217,8 @@ def run(
     for exposure in range(start, cfg.exposures):
         row = loop.exposure(exposure)
         record.rows.append(row)
-        if checkpoint is not None and checkpoint.due(len(record.rows), cfg.exposures):
-            checkpoint.save(loop, record)
+        if checkpoint is not None:
+            checkpoint.after_exposure(loop, record, cfg.exposures)
         if bar is not None:
             bar.set_postfix(library=len(loop.library), metric=f"{row['mean_metric']:.4f}")
             bar.update(1)

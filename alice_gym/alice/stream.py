@@ -244,6 +244,21 @@ def _scene_builder(specs: Sequence[str], make: EnvFactory, cfg: StreamConfig) ->
         env.close()
 
 
+def _check_one_count(specs: Sequence[str], make: EnvFactory) -> None:
+    """Whole-scene keys hold every object's effect: the stream must keep one object count."""
+    counts: dict[int, str] = {}
+    for spec in specs:
+        env = make(spec)
+        try:
+            counts.setdefault(int(env.n_objects), spec)
+        finally:
+            env.close()
+    if len(counts) > 1:
+        shown = ", ".join(f"{n} in {spec!r}" for n, spec in sorted(counts.items()))
+        raise ConfigurationError(f"whole-scene keys need one object count over the stream, got "
+                                 f"{shown}; use key mode 'object'", argument="key_mode")
+
+
 def _condition(specs: Sequence[str], condition: str, make: EnvFactory, generator: Any,
                cfg: StreamConfig, carry: Carry, after: Callable[..., None]
                ) -> CorrespondenceLibrary | None:  # fmt: skip
@@ -305,6 +320,8 @@ def run_stream(specs: Sequence[str], make: EnvFactory, generator: Any,
                                   "scenarios": list(specs), "conditions": list(cfg.conditions),
                                   "max_entries": cfg.max_entries,
                                   "merge_radius": cfg.merge_radius})  # fmt: skip
+    if cfg.loop.key_mode == "scene":
+        _check_one_count(specs, make)
     saved = checkpoint.restore() if checkpoint is not None else None
     if saved is not None:
         record.rows, record.libraries = saved.rows, saved.finished

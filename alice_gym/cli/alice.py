@@ -177,7 +177,8 @@ _VOLATILE = ("quiet", "resume", "overwrite", "checkpoint_every", "exposures", "f
 def _arguments(args: argparse.Namespace) -> dict[str, Any]:
     """The options that define a run (what ``--resume`` must find unchanged; a run may be
     continued to more ``--exposures``, a stream may not)."""
-    volatile = _VOLATILE if args.alice_command == "run" else _VOLATILE[:3] + _VOLATILE[4:]
+    volatile = (_VOLATILE if args.alice_command == "run"
+                else tuple(v for v in _VOLATILE if v != "exposures"))
     return {k: v for k, v in sorted(vars(args).items()) if k not in volatile}
 
 
@@ -235,6 +236,11 @@ def _run_into(folder: OutputFolder, args: argparse.Namespace, env: Any, mechanis
     out = folder.path
     if folder.resuming and _check_resumed(out, args).get("status") == "complete" and \
             not (out / "checkpoint").exists():
+        done = int(_check_resumed(out, args).get("exposures", 0))
+        if args.exposures > done:
+            raise ConfigurationError(f"the run in {out} is complete with {done} exposures; to "
+                                     "expose further, start a new run with --library "
+                                     f"{out / 'library.json'}", argument="--resume")  # fmt: skip
         print(f"the run in {out} is complete; nothing to resume")
         return 0
     if not folder.resuming:

@@ -310,3 +310,42 @@ def test_adaptation_serves_a_new_move_without_the_mechanism(tmp_path) -> None:
             rows[adapt] = (served, needing, row)
     assert rows[True][0] > rows[False][0]
     assert rows[True][2]["served_adapted"] <= rows[True][2]["served"]
+
+
+def test_scene_keys_refuse_a_stream_of_mixed_counts() -> None:
+    cfg = StreamConfig(LoopConfig(exposures=1, key_mode="scene", progress=False))
+    with pytest.raises(ConfigurationError, match="one object count"):
+        run_stream(["move-one:seed=1", "line-up:seed=1"],
+                   lambda s: make_env("manipulator", scenario=s, control="commands"),
+                   "analytic", cfg)
+
+
+def test_an_undone_try_counts_as_verification_not_as_actions(monkeypatch) -> None:
+    """Carried over move-one demonstrations, adapted tries that fall short are undone: the
+    record's actions are those of the kept executions alone."""
+    from alice_gym.alice import loop as loop_module
+
+    executed: list[list[int]] = []  # per execution: [its length, undone?]
+    real_execute, real_rewind = loop_module._Loop._execute, loop_module._Loop._object_rewind
+
+    def execute(self, seq, proprio, tally):
+        executed.append([len(seq), 0])
+        return real_execute(self, seq, proprio, tally)
+
+    def rewind(self, sit, tally, mark):
+        executed[-1][1] = 1
+        return real_rewind(self, sit, tally, mark)
+
+    monkeypatch.setattr(loop_module._Loop, "_execute", execute)
+    monkeypatch.setattr(loop_module._Loop, "_object_rewind", rewind)
+    lib, undone = None, 0
+    for seed in range(1, 6):
+        executed.clear()
+        env = make_env("manipulator", scenario=f"move-one:seed={seed}", control="commands")
+        rec = run(env, "analytic", exposures=1, seed=0, key_mode="object", library=lib,
+                  warm_radius=0.1, adapt=True, progress=False)
+        env.close()
+        lib = rec.library
+        assert rec.rows[0]["actions"] == sum(n for n, gone in executed if not gone)
+        undone += sum(gone for _, gone in executed)
+    assert undone >= 1  # (the stream does undo tries, so the check above means something)
