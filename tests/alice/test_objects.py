@@ -349,3 +349,15 @@ def test_an_undone_try_counts_as_verification_not_as_actions(monkeypatch) -> Non
         assert rec.rows[0]["actions"] == sum(n for n, gone in executed if not gone)
         undone += sum(gone for _, gone in executed)
     assert undone >= 1  # (the stream does undo tries, so the check above means something)
+
+
+def test_a_library_without_a_control_level_is_used_with_a_warning() -> None:
+    env = make_env("robots", scenario="report-run1", metrics="relative_displacement",
+                   granularity="end")
+    first = run(env, "random", exposures=1, seed=0, progress=False)
+    assert first.library is not None and first.library.key_config["control"] == "wheels"
+    old = {k: v for k, v in first.library.key_config.items() if k != "control"}
+    first.library.key_config = old  # as saved before libraries recorded it
+    with pytest.warns(UserWarning, match="control level"):
+        run(env, "random", exposures=1, seed=0, progress=False, library=first.library)
+    env.close()

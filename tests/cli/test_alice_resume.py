@@ -137,3 +137,19 @@ def test_stream_sigkill_then_resume_equals_an_uninterrupted_stream(tmp_path):
     for name in ("library-carried.json", "library-carried-no-history.json"):
         assert (out / name).read_text() == (whole / name).read_text()
     assert main([*STREAM, "--out", str(out), "--resume"]) == 0  # complete: nothing to do
+
+
+def test_resume_refuses_other_exposures_for_a_stream_and_more_for_a_complete_run(tmp_path,
+                                                                                  capsys):
+    out = tmp_path / "stream"
+    short = [*STREAM[:-2], "--quiet"]  # (without --compare: one condition)
+    assert main([*short, "--out", str(out)]) == 0
+    changed = [a if a != "2" else "3" for a in short]  # --exposures 3
+    assert main([*changed, "--out", str(out), "--resume"]) == 2
+    err = capsys.readouterr().err
+    assert "exposures" in err and len(err.strip().splitlines()) == 1
+    run_out = tmp_path / "run"
+    assert main([*ONE, "--out", str(run_out)]) == 0
+    assert main([*BASE, "--exposures", "3", "--out", str(run_out), "--resume"]) == 2
+    err = capsys.readouterr().err
+    assert "complete with 1 exposures" in err and "--library" in err
