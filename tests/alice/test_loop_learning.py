@@ -48,6 +48,7 @@ def test_a_saved_library_gives_hits_from_the_first_exposure(tmp_path):
     env.close()
 
 
+@pytest.mark.filterwarnings("ignore:.*does not record its control level")
 def test_a_library_keyed_otherwise_is_refused(tmp_path):
     env = robots("coarse")
     lib = CorrespondenceLibrary(0.02, key_config={"parts": ["imitator_pose"]})
