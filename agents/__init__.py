@@ -22,6 +22,7 @@ from typing import NoReturn
 
 from agents.sb3_generator import SB3Generator, register_sb3
 from alice_gym.core.errors import AliceGymError
+from alice_gym.core.outputs import Interrupted
 
 __all__ = ["SB3Generator", "register_sb3", "CliParser", "cli_main", "SEED_MAX"]
 
@@ -53,6 +54,9 @@ def cli_main(parser: argparse.ArgumentParser, argv: Sequence[str] | None,
         return exc.code if isinstance(exc.code, int) else 2
     try:
         return run(args)
+    except Interrupted as exc:  # a command's interruptible block: progress kept
+        print(f"interrupted: {' '.join(exc.hint.split())}", file=sys.stderr)
+        return exc.exit_code
     except KeyboardInterrupt:  # Ctrl-C outside a command's own interruptible block
         print("interrupted", file=sys.stderr)
         return 130

@@ -54,8 +54,13 @@ count below 1 (``--seeds``, ``--exposures``, ``--max-steps-per-subgoal``,
 ``--workers``), options that do not go together (``--quick`` with the options
 it sets, ``--address`` without ``--backend ray``, ``--workers`` with
 ``--backend serial``), a grid with no task, or an ``sb3:`` model that cannot be
-loaded or does not fit a platform it is paired with.  The output folder is
-filled only when the benchmark succeeds.
+loaded or does not fit a platform it is paired with.
+
+Progress is kept as it is made: ``benchmark.json`` (the options) at the start and
+``tasks/KEY.json`` as each task finishes, so that ``--resume`` runs only the tasks
+not done and gives the results of an uninterrupted run (wall times aside); a
+non-empty ``--out`` needs ``--resume`` or ``--overwrite``, and Ctrl-C or SIGTERM
+prints one line with the command that resumes (``docs/runs.md``).
 """
 
 from __future__ import annotations
@@ -63,16 +68,18 @@ from __future__ import annotations
 import argparse
 import csv
 import datetime
+import hashlib
 import io
 import json
 import multiprocessing as mp
 import os
 import shlex
+import signal
 import sys
 import time
 from collections.abc import Callable, Iterable, Sequence
-from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -89,9 +96,10 @@ from alice_gym.bodies.registration import PLATFORM_ENV_IDS, env_class
 from alice_gym.bodies.variants import check_variant
 from alice_gym.core import scenarios
 from alice_gym.core.errors import AliceGymError, ConfigurationError, choices_text
-from alice_gym.core.io import atomic_write_text, check_out, staged_output_dir
+from alice_gym.core.io import atomic_write_text, check_out
 from alice_gym.core.metrics import parse_metrics
 from alice_gym.core.numeric import MAX_EXPOSURES, MAX_SEQUENCE_LENGTH, int_option
+from alice_gym.core.outputs import OutputFolder, check_output_not_input, interruptible
 from alice_gym.core.score import episode_score
 from alice_gym.core.validate import check_int
 from alice_gym.core.viz import save_figure
@@ -245,16 +253,51 @@ def _plain(value: Any) -> Any:
 
 
 # --------------------------------------------------------------------------- backends
-def run_local(tasks: list[Task], workers: int) -> list[list[dict[str, Any]]]:
-    """A spawn-started process pool over the local cores."""
-
-    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
-        return list(pool.map(run_task, tasks))
+OnResult = Callable[[Task, list[dict[str, Any]]], None] | None
 
 
-def run_serial(tasks: list[Task]) -> list[list[dict[str, Any]]]:
-    """In this process, one after another (debugging)."""
-    return [run_task(t) for t in tasks]
+def _ignore_sigint() -> None:
+    """A pool worker's initializer: Ctrl-C (sent to the whole process group) is the main
+    process's to handle; it ends the workers itself."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def run_local(tasks: list[Task], workers: int, on_result: OnResult = None
+              ) -> list[list[dict[str, Any]]]:
+    """A spawn-started process pool over the local cores; ``on_result(task, rows)`` as each
+    task finishes.  When stopped early (an error or an interruption), the tasks not started
+    are cancelled and the running ones ended at once."""
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
+                               initializer=_ignore_sigint)
+    results: dict[int, list[dict[str, Any]]] = {}
+    finished = False
+    try:
+        pending = {pool.submit(run_task, task): i for i, task in enumerate(tasks)}
+        while pending:
+            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for future in sorted(done, key=lambda f: pending[f]):
+                i = pending.pop(future)
+                results[i] = future.result()
+                if on_result is not None:
+                    on_result(tasks[i], results[i])
+        finished = True
+    finally:
+        running = list((getattr(pool, "_processes", None) or {}).values())
+        pool.shutdown(wait=finished, cancel_futures=True)
+        if not finished:
+            for process in running:
+                process.terminate()
+    return [results[i] for i in range(len(tasks))]
+
+
+def run_serial(tasks: list[Task], on_result: OnResult = None) -> list[list[dict[str, Any]]]:
+    """In this process, one after another (debugging); ``on_result`` after each."""
+    out = []
+    for task in tasks:
+        out.append(run_task(task))
+        if on_result is not None:
+            on_result(task, out[-1])
+    return out
 
 
 def run_ray(tasks: list[Task], address: str | None,
@@ -402,18 +445,23 @@ def build_tasks(platforms: Iterable[str], generators: Iterable[str],
 
 
 def run_benchmark(tasks: list[Task], backend: str = "local", workers: int | None = None,
-                  address: str | None = None, ray_num_cpus: int | None = None) -> list[dict[str, Any]]:
-    """Run every task on ``backend``; the rows, sorted deterministically."""
+                  address: str | None = None, ray_num_cpus: int | None = None,
+                  on_result: OnResult = None) -> list[dict[str, Any]]:
+    """Run every task on ``backend``; the rows, sorted deterministically.  ``on_result(task,
+    rows)`` is called as each task finishes (on Ray: when all have)."""
     if backend not in BACKENDS:
         raise BenchmarkConfigurationError(f"unknown backend {backend!r}; valid: "
                                           f"{choices_text(BACKENDS)}", argument="--backend")
     check_generators(tasks)  # fail early, in this process, on a bad generator
     if backend == "serial" or not tasks:
-        results = run_serial(tasks)
+        results = run_serial(tasks, on_result)
     elif backend == "local":
-        results = run_local(tasks, workers or os.cpu_count() or 1)
+        results = run_local(tasks, workers or os.cpu_count() or 1, on_result)
     else:
         results = run_ray(tasks, address, num_cpus=ray_num_cpus or workers)
+        for task, rows in zip(tasks, results):
+            if on_result is not None:
+                on_result(task, rows)
     order = {id(t): i for i, t in enumerate(tasks)}
     pairs = sorted(zip(tasks, results), key=lambda p: (p[0].sort_key(), order[id(p[0])]))
     return [row for _, rows in pairs for row in sorted(rows, key=lambda r: r["exposure"])]
@@ -746,6 +794,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--address", default=None, help="Ray cluster address (--backend ray)")
     p.add_argument("--workers", type=int_option, default=None,
                    help=f"processes, in [1, {MAX_WORKERS}] (default: cores)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace a non-empty --out whole")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the run in --out: tasks whose files OUT/tasks/*.json exist "
+                        "are not run again")
     p.add_argument("--quick", action="store_true",
                    help="a small grid (about a minute), instead of the four options: "
                         + json.dumps(QUICK))
@@ -758,6 +811,9 @@ def check_args(args: argparse.Namespace) -> Path:
     """Validate the command line before any work (``--out`` first); fills in the defaults
     of the options ``--quick`` sets, and returns the output folder."""
     out = check_out(args.out, kind="dir")
+    if args.overwrite and args.resume:
+        raise BenchmarkConfigurationError("--overwrite and --resume cannot be given together",
+                                          argument="--resume")
     if args.markdown is not None:
         check_out(args.markdown, kind="file", argument="--markdown")
     given = [f"--{k}" for k in QUICK if getattr(args, k) is not None]
@@ -786,12 +842,107 @@ def check_args(args: argparse.Namespace) -> Path:
     return out
 
 
+#: The options that do not change what a benchmark computes (a resume may give them anew).
+_VOLATILE = ("backend", "address", "workers", "markdown", "overwrite", "resume", "out")
+
+
+def task_key(task: Task) -> str:
+    """The name of a task's job file: a hash of everything that defines it."""
+    text = json.dumps(asdict(task), sort_keys=True, default=str)
+    return hashlib.sha1(text.encode()).hexdigest()[:16]
+
+
+class _Jobs:
+    """The job files of a benchmark folder: one ``tasks/KEY.json`` per finished task."""
+
+    def __init__(self, out: Path) -> None:
+        self.dir = out / "tasks"
+
+    def load(self, tasks: list[Task]) -> dict[str, list[dict[str, Any]]]:
+        """The rows of the tasks whose job files exist (unreadable ones are run again)."""
+        found = {}
+        for task in tasks:
+            path = self.dir / f"{task_key(task)}.json"
+            try:
+                found[task_key(task)] = json.loads(path.read_text(encoding="utf-8"))["rows"]
+            except (OSError, ValueError, KeyError, TypeError):
+                continue
+        return found
+
+    def save(self, task: Task, rows: list[dict[str, Any]]) -> None:
+        """Write one task's rows atomically."""
+        self.dir.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(self.dir / f"{task_key(task)}.json",
+                          json.dumps({"task": asdict(task), "rows": rows}, default=str) + "\n")
+
+
+def _grouped(tasks: list[Task], rows: list[dict[str, Any]]) -> dict[str, list[dict[str, Any]]]:
+    """Rows of a runner that returns them flat, per task (by the task columns of each row)."""
+    by_head: dict[tuple[Any, ...], list[dict[str, Any]]] = {}
+    for row in rows:
+        head = (row["platform"], row["scenario"], row["variant"], row["control"],
+                row["metrics"], row["generator"], bool(row["history"]), row["seed"])
+        by_head.setdefault(head, []).append(row)
+    return {task_key(t): by_head.get((t.platform, t.scenario, t.variant or "", t.control,
+                                      t.metrics, t.generator, bool(t.history), t.seed), [])
+            for t in tasks}  # fmt: skip
+
+
+def _ordered(tasks: list[Task], results: dict[str, list[dict[str, Any]]]) -> list[dict[str, Any]]:
+    """The rows of every task in :func:`run_benchmark`'s deterministic order."""
+    order = sorted(range(len(tasks)), key=lambda i: (tasks[i].sort_key(), i))
+    return [row for i in order
+            for row in sorted(results[task_key(tasks[i])], key=lambda r: r["exposure"])]
+
+
+def _check_resumed(out: Path, options: dict[str, Any]) -> None:
+    """The resumed folder's ``benchmark.json`` must hold the same options."""
+    try:
+        before = json.loads((out / "benchmark.json").read_text(encoding="utf-8"))["options"]
+    except (OSError, ValueError, KeyError, TypeError):
+        raise BenchmarkConfigurationError(f"{out} holds no resumable benchmark (no readable "
+                                          "benchmark.json); pass --overwrite to replace it",
+                                          argument="--resume") from None
+    diff = sorted(k for k in set(before) | set(options) if before.get(k) != options.get(k))
+    if diff:
+        raise BenchmarkConfigurationError(f"the benchmark in {out} was started with other "
+                                          f"options ({', '.join(diff)}); give the same ones",
+                                          argument="--resume")
+
+
+def _run_grid(args: argparse.Namespace, folder: OutputFolder, tasks: list[Task],
+              runner: Callable[..., list[dict[str, Any]]] | None) -> list[dict[str, Any]]:
+    """Run the tasks without a job file in ``folder`` (each written as it finishes); every
+    task's rows, in order."""
+    out = folder.path
+    options = json.loads(json.dumps({k: v for k, v in sorted(vars(args).items())
+                                     if k not in _VOLATILE}, default=str))
+    if folder.resuming:
+        _check_resumed(out, options)
+    else:
+        atomic_write_text(out / "benchmark.json", json.dumps({"options": options}) + "\n")
+    jobs = _Jobs(out)
+    done = jobs.load(tasks) if folder.resuming else {}
+    todo = [t for t in tasks if task_key(t) not in done]
+    if todo:
+        fresh = (runner or run_benchmark)(todo, backend=args.backend, workers=args.workers,
+                                          address=args.address, on_result=jobs.save)
+        for key, rows in _grouped(todo, fresh).items():
+            if key not in done:
+                done[key] = rows
+        for task in todo:  # (a runner that does not call on_result)
+            if not (jobs.dir / f"{task_key(task)}.json").exists():
+                jobs.save(task, done[task_key(task)])
+    return _ordered(tasks, done)
+
+
 def benchmark_command(args: argparse.Namespace,
                       runner: Callable[..., list[dict[str, Any]]] | None = None,
                       argv: Sequence[str] | None = None) -> int:
-    """Run the parsed command line (``argv``, as given): the grid, then its outputs (all or
-    nothing), and with ``--markdown`` the BENCHMARK.md-style file."""
-    out = check_args(args)
+    """Run the parsed command line (``argv``, as given): the grid (each task's rows written to
+    ``OUT/tasks/`` as it finishes, so ``--resume`` continues a stopped run), then its
+    outputs, and with ``--markdown`` the BENCHMARK.md-style file."""
+    check_args(args)
     grid = Grid(tuple(_split(args.platforms, ",", "--platforms")),
                 tuple(_split(args.generators, ",", "--generators")),
                 None if args.metrics is None else tuple(_split(args.metrics, ";", "--metrics")),
@@ -803,20 +954,26 @@ def benchmark_command(args: argparse.Namespace,
     tasks, notes = grid.tasks()
     if not tasks:
         raise BenchmarkConfigurationError(f"nothing to run: {'; '.join(notes)}", argument="--metrics")
-    t0 = time.perf_counter()
-    rows = (runner or run_benchmark)(tasks, backend=args.backend, workers=args.workers,
-                                     address=args.address)
-    elapsed = time.perf_counter() - t0
-    header = (f"{len(tasks)} tasks ({args.seeds} seeds x {args.exposures} exposures), backend "
-              f"{args.backend}, {elapsed:.1f} s in total; success rate = fraction of exposures "
-              "imitating every sub-goal; last exposure's mean metric = its metric per sub-goal, "
-              "averaged over sub-goals.")
-    tables = markdown_table(summarise(rows), notes, header)
-    with staged_output_dir(out) as staging:
-        write_outputs(rows, notes, staging, header)
+    check_generators(tasks)  # fail early, before --out is touched, on a bad generator
+    models = [g.partition(":")[2] for g in grid.generators if g.partition(":")[2]]
+    folder = OutputFolder(args.out, overwrite=args.overwrite, resume=args.resume, inputs=models)
     if args.markdown is not None:
-        command = shlex.join(["python", "-m", "agents.benchmark",
-                              *(sys.argv[1:] if argv is None else argv)])
+        check_output_not_input(args.markdown, models, argument="--markdown")
+    command = shlex.join(["python", "-m", "agents.benchmark",
+                          *(sys.argv[1:] if argv is None else argv)])
+    hint = f"resume with: {command.replace(' --overwrite', '')} --resume".replace(
+        " --resume --resume", " --resume")
+    t0 = time.perf_counter()
+    with folder, interruptible(hint):
+        rows = _run_grid(args, folder, tasks, runner)
+        elapsed = time.perf_counter() - t0
+        header = (f"{len(tasks)} tasks ({args.seeds} seeds x {args.exposures} exposures), "
+                  f"backend {args.backend}, {elapsed:.1f} s in total; success rate = fraction of "
+                  "exposures imitating every sub-goal; last exposure's mean metric = its metric "
+                  "per sub-goal, averaged over sub-goals.")
+        tables = markdown_table(summarise(rows), notes, header)
+        write_outputs(rows, notes, folder.path, header)
+    if args.markdown is not None:
         when = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
         atomic_write_text(Path(args.markdown), benchmark_markdown(tables, command,
                                                                   grid_text(grid), when))

@@ -297,28 +297,37 @@ def test_benchmark_bad_input_is_one_line_and_leaves_nothing(
     assert not out.exists() and os.listdir(tmp_path) == []
 
 
-def test_benchmark_outputs_appear_only_when_it_succeeds(
+def test_benchmark_keeps_its_progress_when_the_outputs_fail(
         tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
-    """The figure fails after results.csv and results.md were written: the folder stays
-    empty (staged output); a good run then fills it, with no staging folder left."""
+    """The figure fails after the tasks ran: their job files stay (no figure claims a
+    result), a plain re-run is refused, and --resume writes every output without running
+    the tasks again."""
     out = tmp_path / "bench"
     argv = ["--out", str(out), "--platforms", "robots", "--generators", "analytic",
             "--seeds", "1", "--exposures", "1", "--backend", "serial"]
     rows = benchmark.run_benchmark(benchmark.build_tasks(["robots"], ["analytic"], None, 1, 1)[0],
                                    backend="serial")
+    calls: list[int] = []
+
+    def runner(*a: object, **k: object) -> list[dict[str, object]]:
+        calls.append(1)
+        return rows
 
     def failing_figure(*a: object, **k: object) -> None:
         raise ConfigurationError("the figure failed", argument="--out")
 
     monkeypatch.setattr(benchmark, "plot_growth", failing_figure)
     capsys.readouterr()
-    assert benchmark.main(argv, runner=lambda *a, **k: rows) == 2
+    assert benchmark.main(argv, runner=runner) == 2
     _one_line(2, capsys.readouterr().err.strip().splitlines(), "the figure failed")
-    assert os.listdir(tmp_path) == []
+    assert (out / "tasks").is_dir() and not (out / "library_growth.png").exists()
     monkeypatch.undo()
-    assert benchmark.main(argv, runner=lambda *a, **k: rows) == 0
-    assert sorted(p.name for p in out.iterdir()) == ["learning_curves.png", "library_growth.png",
-                                                     "results.csv", "results.md"]
+    assert benchmark.main(argv, runner=runner) == 2  # a non-empty folder: --resume or not
+    assert "--resume" in capsys.readouterr().err
+    assert benchmark.main([*argv, "--resume"], runner=runner) == 0
+    assert calls == [1]  # the resume ran nothing again
+    assert {"learning_curves.png", "library_growth.png", "results.csv", "results.md",
+            "benchmark.json", "tasks"} <= {p.name for p in out.iterdir()}
     assert [p.name for p in tmp_path.iterdir()] == ["bench"]  # no staging folder left
 
 

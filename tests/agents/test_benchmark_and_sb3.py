@@ -212,8 +212,9 @@ def test_benchmark_control_levels_learning_table_and_curves(tmp_path):
                            "--generators", "analytic", "--seeds", "1", "--exposures", "2",
                            "--granularity", "coarse", "--backend", "serial", "--out", str(out)])
     assert code == 0
-    assert {p.name for p in out.iterdir()} == {"results.csv", "results.md",
-                                               "library_growth.png", "learning_curves.png"}
+    assert {p.name for p in out.iterdir() if not p.name.startswith(".")} == {
+        "results.csv", "results.md", "library_growth.png", "learning_curves.png",
+        "benchmark.json", "tasks"}
     md = (out / "results.md").read_text()
     assert "| robots | report-run1 | default | commands | relative_displacement | analytic | yes |" in md
     assert "| robots | report-run1 | default | low | relative_displacement | analytic | yes |" in md
@@ -263,3 +264,40 @@ def test_scenario_and_variant_sweep(tmp_path: Path) -> None:
     assert rows[0].startswith("platform,scenario,variant,control") and len(rows) == 1 + 4
     assert benchmark.main([*argv[:-2], "--variants", "Nope", "--out", str(tmp_path / "c")]) == 2
     assert not (tmp_path / "c").exists()
+
+
+def test_benchmark_interrupted_then_resumed_gives_the_uninterrupted_results(tmp_path, capsys,
+                                                                           monkeypatch):
+    """Ctrl-C after the first task: one line, exit 130, that task's job file kept; --resume
+    runs only the other and writes the results of an uninterrupted run."""
+    import csv
+
+    from agents import benchmark
+
+    argv = ["--platforms", "robots", "--generators", "analytic,random", "--seeds", "1",
+            "--exposures", "2", "--granularity", "end", "--backend", "serial"]
+    whole = tmp_path / "whole"
+    assert benchmark.main([*argv, "--out", str(whole)]) == 0
+    real, calls = benchmark.run_task, []
+
+    def interrupted_second(task):
+        calls.append(task)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(task)
+
+    monkeypatch.setattr(benchmark, "run_task", interrupted_second)
+    out = tmp_path / "stopped"
+    capsys.readouterr()
+    assert benchmark.main([*argv, "--out", str(out)]) == 130
+    err = capsys.readouterr().err
+    assert "--resume" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert len(list((out / "tasks").iterdir())) == 1
+    monkeypatch.setattr(benchmark, "run_task", real)
+    assert benchmark.main([*argv, "--out", str(out), "--resume"]) == 0
+
+    def rows(folder):
+        return [{k: v for k, v in r.items() if k != "wall_time"}
+                for r in csv.DictReader((folder / "results.csv").open())]
+
+    assert rows(out) == rows(whole)
