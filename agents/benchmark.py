@@ -71,14 +71,12 @@ import datetime
 import hashlib
 import io
 import json
-import multiprocessing as mp
 import os
 import shlex
-import signal
 import sys
 import time
 from collections.abc import Callable, Iterable, Sequence
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from contextlib import closing
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -104,7 +102,7 @@ from alice_gym.core.score import episode_score
 from alice_gym.core.validate import check_int
 from alice_gym.core.viz import save_figure
 from alice_gym.suite.evaluation import wilson_interval
-from alice_gym.suite.leaderboard import init_ray
+from alice_gym.suite.leaderboard import init_ray, pool_results
 
 #: platform name -> environment id
 PLATFORMS = PLATFORM_ENV_IDS
@@ -256,37 +254,18 @@ def _plain(value: Any) -> Any:
 OnResult = Callable[[Task, list[dict[str, Any]]], None] | None
 
 
-def _ignore_sigint() -> None:
-    """A pool worker's initializer: Ctrl-C (sent to the whole process group) is the main
-    process's to handle; it ends the workers itself."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-
-
 def run_local(tasks: list[Task], workers: int, on_result: OnResult = None
               ) -> list[list[dict[str, Any]]]:
     """A spawn-started process pool over the local cores; ``on_result(task, rows)`` as each
     task finishes.  When stopped early (an error or an interruption), the tasks not started
-    are cancelled and the running ones ended at once."""
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
-                               initializer=_ignore_sigint)
+    are cancelled and the running ones ended at once
+    (:func:`alice_gym.suite.leaderboard.pool_results`)."""
     results: dict[int, list[dict[str, Any]]] = {}
-    finished = False
-    try:
-        pending = {pool.submit(run_task, task): i for i, task in enumerate(tasks)}
-        while pending:
-            done, _ = wait(pending, return_when=FIRST_COMPLETED)
-            for future in sorted(done, key=lambda f: pending[f]):
-                i = pending.pop(future)
-                results[i] = future.result()
-                if on_result is not None:
-                    on_result(tasks[i], results[i])
-        finished = True
-    finally:
-        running = list((getattr(pool, "_processes", None) or {}).values())
-        pool.shutdown(wait=finished, cancel_futures=True)
-        if not finished:
-            for process in running:
-                process.terminate()
+    with closing(pool_results(run_task, tasks, workers)) as finished:
+        for i, rows in finished:
+            results[i] = rows
+            if on_result is not None:
+                on_result(tasks[i], rows)
     return [results[i] for i in range(len(tasks))]
 
 

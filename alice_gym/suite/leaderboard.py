@@ -100,9 +100,9 @@ import re
 import signal
 import time
 import zlib
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Generator, Iterable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from contextlib import contextmanager
+from contextlib import closing, contextmanager
 from dataclasses import asdict, dataclass, field, replace
 from os import PathLike
 from pathlib import Path
@@ -124,7 +124,7 @@ from alice_gym.suite.grid import canonical_grid
 __all__ = ["Cell", "Job", "LeaderboardOptions", "GRIDS", "COLUMNS", "BACKENDS", "CONTROLS",
            "DEFAULT_EPISODES", "SB3", "cell_seed", "check_builds", "grid_cells", "select_cells", "plan_jobs",
            "run_job", "run_leaderboard", "rebuild_tables", "build_outputs", "markdown_tables",
-           "OPEN_MARK", "NOT_RUN", "init_ray", "model_inputs"]
+           "OPEN_MARK", "NOT_RUN", "init_ray", "model_inputs", "pool_results"]
 
 #: ``format`` of the files this module writes (``run.json``, the job files, ``results.json``)
 RUN_FORMAT = "alice-gym/leaderboard-run"
@@ -466,22 +466,26 @@ def _ignore_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
-def run_local(jobs: list[Job], workers: int = 1, address: str | None = None
-              ) -> Iterator[tuple[Job, dict[str, Any]]]:
-    """Run the jobs in a spawn-started process pool of ``workers`` processes.
+def pool_results(fn: Callable[[Any], Any], items: Sequence[Any], workers: int
+                 ) -> Generator[tuple[int, Any], None, None]:
+    """``(index, fn(items[index]))`` as each finishes, in a spawn-started process pool of
+    ``workers`` processes that ignore Ctrl-C (among results ready together, the lower index
+    first).
 
-    When the caller stops early (an error or an interruption), the jobs not
-    started are cancelled and the running ones are ended at once.
+    When the caller stops early (an error or an interruption), the items not started are
+    cancelled and the running ones are ended at once; close the generator
+    (``contextlib.closing``) to have that happen when the caller leaves.
     """
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
                                initializer=_ignore_sigint)
     finished = False
     try:
-        pending = {pool.submit(run_job, job): job for job in jobs}
+        pending = {pool.submit(fn, item): i for i, item in enumerate(items)}
         while pending:
             done, _ = wait(pending, return_when=FIRST_COMPLETED)
-            for future in sorted(done, key=lambda f: jobs.index(pending[f])):
-                yield pending.pop(future), future.result()
+            for future in sorted(done, key=lambda f: pending[f]):
+                i = pending.pop(future)
+                yield i, future.result()
         finished = True
     finally:
         running = list((getattr(pool, "_processes", None) or {}).values())
@@ -489,6 +493,15 @@ def run_local(jobs: list[Job], workers: int = 1, address: str | None = None
         if not finished:
             for process in running:
                 process.terminate()
+
+
+def run_local(jobs: list[Job], workers: int = 1, address: str | None = None
+              ) -> Iterator[tuple[Job, dict[str, Any]]]:
+    """Run the jobs in a spawn-started process pool of ``workers`` processes
+    (:func:`pool_results`: when the caller stops early, the pool's work ends at once)."""
+    with closing(pool_results(run_job, jobs, workers)) as results:
+        for i, row in results:
+            yield jobs[i], row
 
 
 def init_ray(ray: Any, address: str | None, workers: int | None = None) -> None:
