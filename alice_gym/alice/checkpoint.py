@@ -65,6 +65,25 @@ def _nan_for_none(row: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def _save_history(path: Path, history: History) -> None:
+    """Write a history's arrays (:meth:`History.to_arrays`) to an npz file atomically."""
+    arrays = history.to_arrays()
+    atomic_write(path, lambda f: np.savez(f, **arrays))  # type: ignore[arg-type]
+
+
+def _load_history(path: Path) -> History:
+    """The history :func:`_save_history` wrote (nothing unpickled)."""
+    with np.load(path, allow_pickle=False) as npz:
+        return History.from_arrays({k: npz[k] for k in npz.files})
+
+
+def _remove_stale(folder: Path, keep: set[str]) -> None:
+    """Remove the files of earlier checkpoints: every file but ``keep`` (and hidden ones)."""
+    for old in folder.iterdir():
+        if old.name not in keep and not old.name.startswith("."):
+            old.unlink(missing_ok=True)
+
+
 def _read_state(path: Path, fmt: str) -> dict[str, Any]:
     """A checkpoint's ``state.json``, checked for its format and version."""
     try:
@@ -122,17 +141,14 @@ class RunCheckpoint:
         done = len(record.rows)
         lib_name, hist_name = f"library-{done:06d}.json", f"history-{done:06d}.npz"
         loop.library.save(self.folder / lib_name)
-        arrays = loop.hist.to_arrays()
-        atomic_write(self.folder / hist_name, lambda f: np.savez(f, **arrays))
+        _save_history(self.folder / hist_name, loop.hist)
         rows = [{k: _finite_or_none(v) for k, v in row.items()} for row in record.rows]
         state = {"format": CHECKPOINT_FORMAT, "version": _VERSION, "exposures_done": done,
                  "library": lib_name, "history": hist_name, "rows": rows,
                  "rng": loop.rng.bit_generator.state,
                  "env_rng": loop.base.np_random.bit_generator.state}  # fmt: skip
         atomic_write_text(self.state_path, json.dumps(state, allow_nan=False) + "\n")
-        for old in self.folder.iterdir():  # files of earlier checkpoints
-            if old.name not in (lib_name, hist_name, "state.json") and not old.name.startswith("."):
-                old.unlink(missing_ok=True)
+        _remove_stale(self.folder, {lib_name, hist_name, "state.json"})
 
     def restore(self, loop: Any, record: Any) -> int:
         """Put ``loop`` (fresh, same configuration) and ``record`` back at the saved
@@ -142,8 +158,7 @@ class RunCheckpoint:
         state = _read_state(self.state_path, CHECKPOINT_FORMAT)
         try:
             library = CorrespondenceLibrary.load(self.folder / state["library"])
-            with np.load(self.folder / state["history"], allow_pickle=False) as npz:
-                history = History.from_arrays({k: npz[k] for k in npz.files})
+            history = _load_history(self.folder / state["history"])
             rows = [_nan_for_none(r) for r in state["rows"]]
             loop.rng.bit_generator.state = state["rng"]
             loop.base.np_random.bit_generator.state = state["env_rng"]
@@ -207,9 +222,7 @@ class StreamCheckpoint:
             keep.add(current["library"])
         if carry.history is not None:
             current["history"] = f"history-{condition}-{carry.start:06d}.npz"
-            arrays = carry.history.to_arrays()
-            atomic_write(self.folder / current["history"],
-                         lambda f: np.savez(f, **arrays))  # type: ignore[arg-type]
+            _save_history(self.folder / current["history"], carry.history)
             keep.add(current["history"])
         finished = {}
         for done, library in record.libraries.items():
@@ -221,9 +234,7 @@ class StreamCheckpoint:
         state = {"format": STREAM_CHECKPOINT_FORMAT, "version": _VERSION, "rows": rows,
                  "current": current, "finished": finished}
         atomic_write_text(self.state_path, json.dumps(state, allow_nan=False) + "\n")
-        for old in self.folder.iterdir():
-            if old.name not in keep and not old.name.startswith("."):
-                old.unlink(missing_ok=True)
+        _remove_stale(self.folder, keep)
         if self.on_save is not None:
             self.on_save(record)
 
@@ -241,8 +252,7 @@ class StreamCheckpoint:
             if "library" in cur:
                 carry.library = CorrespondenceLibrary.load(self.folder / cur["library"])
             if "history" in cur:
-                with np.load(self.folder / cur["history"], allow_pickle=False) as npz:
-                    carry.history = History.from_arrays({k: npz[k] for k in npz.files})
+                carry.history = _load_history(self.folder / cur["history"])
         except (KeyError, TypeError, ValueError, OSError) as exc:
             raise InputError(f"inconsistent checkpoint ({type(exc).__name__}: {exc!s:.120}); "
                              "run without --resume", path=self.state_path) from None
