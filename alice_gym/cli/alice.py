@@ -234,9 +234,9 @@ def _run_into(folder: OutputFolder, args: argparse.Namespace, env: Any, mechanis
     """``alice run`` inside its locked output folder: progress after every exposure, the
     three files at the end."""
     out = folder.path
-    if folder.resuming and _check_resumed(out, args).get("status") == "complete" and \
-            not (out / "checkpoint").exists():
-        done = int(_check_resumed(out, args).get("exposures", 0))
+    saved = _check_resumed(out, args) if folder.resuming else {}
+    if saved.get("status") == "complete" and not (out / "checkpoint").exists():
+        done = int(saved.get("exposures", 0))
         if args.exposures > done:
             raise ConfigurationError(f"the run in {out} is complete with {done} exposures; to "
                                      "expose further, start a new run with --library "
@@ -246,7 +246,8 @@ def _run_into(folder: OutputFolder, args: argparse.Namespace, env: Any, mechanis
     if not folder.resuming:
         _write_config(out / "config.json", {"arguments": _arguments(args), "status": "running"})
     elif (out / "record.csv").exists():
-        done = sum(1 for _ in (out / "record.csv").open(encoding="utf-8")) - 1
+        with (out / "record.csv").open(encoding="utf-8") as rows:
+            done = sum(1 for _ in rows) - 1
         if args.exposures < done:
             raise ConfigurationError(f"is {args.exposures}, below the {done} exposures the run "
                                      f"in {out} has done; give at least {done}",
