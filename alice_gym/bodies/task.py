@@ -36,9 +36,16 @@ from alice_gym.core.demonstration import Demonstration
 from alice_gym.core.errors import ConfigurationError, InputError, choices_text
 from alice_gym.core.inference import infer_metrics
 from alice_gym.core.metrics import MetricSpec
+from alice_gym.core.numeric import fmt
 from alice_gym.core.solver import ideal_targets
 from alice_gym.core.types import Scenario, Subgoals
-from alice_gym.core.workspace import Workspace, configuration_problems
+from alice_gym.core.workspace import (
+    SCREEN_AMBIGUOUS,
+    SCREEN_INVALID,
+    Workspace,
+    configuration_ok,
+    configuration_screen,
+)
 
 __all__ = [
     "TaskEnv",
@@ -55,6 +62,16 @@ __all__ = [
 
 #: Batches of at most this many goals: :meth:`JabberwockyEnv.compute_reward` row by row.
 _ROW_BY_ROW = 16
+#: Uniform tries of :meth:`TaskEnv.sample_start`, screened in batches of this many
+#: (doubling, up to 16 times as many, as the tries fail).
+_START_TRIES = 10_000
+_START_BATCH = 32
+#: Tries of each of :meth:`TaskEnv._fallback_start`'s two strategies.
+_FALLBACK_TRIES = 200
+#: Draws per block of :meth:`TaskEnv._sequential_start`, and the half-width (m, m, rad)
+#: of its first draw about an anchor pose.
+_BLOCK_TRIES = 100
+_JITTER = np.array([0.01, 0.01, 0.05])
 #: Bounds of encoded x, y coordinates (m): generous, beyond the table, since a
 #: block may be pushed off it (the episode then ends).
 XY_LOW, XY_HIGH = -1.0, 1.5
@@ -325,34 +342,151 @@ class TaskEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]]):
         from it (:meth:`_target_chain`) keep all footprints on the table and
         apart, so that the imitation can succeed; set
         ``require_feasible_start = False`` to accept any collision-free start.
+
+        Up to 10,000 uniform draws of all the poses (each object ``start_margin``
+        from the table's edges and from the others) are tried in order, screened in
+        vectorised batches (:func:`~alice_gym.core.workspace.configuration_screen`,
+        then :func:`~alice_gym.core.workspace.configuration_ok` and the feasibility
+        test in order): the start and the random numbers used are exactly those of
+        trying them one by one with ``configuration_problems``.  Only
+        when none qualifies (crowded tables, where the loop used to raise)
+        :meth:`_fallback_start` tries other placements, from the same generator.
         """
-        n = self.n_objects
         m = self.start_margin
+        if self.workspace.width - 2 * m < 0 or self.workspace.height - 2 * m < 0:
+            self.np_random.uniform(m, self.workspace.width - m, self.n_objects)  # raises
+        tried = 0
+        while tried < _START_TRIES:
+            size = min(_START_BATCH << min(tried // _START_BATCH, 4), _START_TRIES - tried)
+            start = self._sample_batch(size)
+            if start is not None:
+                return start
+            tried += size
+        return self._fallback_start()
+
+    def _uniform_batch(self, size: int) -> NDArray[np.float64]:
+        """``(size, N, 3)`` the uniform starts of ``size`` tries, as ``rng.uniform`` per
+        coordinate draws them (``low + (high - low) * u`` on the same doubles)."""
+        n, m = self.n_objects, self.start_margin
+        u = self.np_random.random((size, 3, n))
+        w, h = self.workspace.width - m, self.workspace.height - m
+        poses = np.empty((size, n, 3))
+        poses[:, :, 0] = m + (w - m) * u[:, 0]
+        poses[:, :, 1] = m + (h - m) * u[:, 1]
+        poses[:, :, 2] = wrap_angle(-math.pi + (math.pi - -math.pi) * u[:, 2])
+        return poses
+
+    def _sample_batch(self, size: int) -> NDArray[np.float64] | None:
+        """The first of ``size`` uniform tries that qualifies (see :meth:`sample_start`),
+        with the generator left just after it, or None with all ``size`` tries used."""
         rng = self.np_random
-        for _ in range(10_000):
-            poses = np.column_stack([
-                rng.uniform(m, self.workspace.width - m, n),
-                rng.uniform(m, self.workspace.height - m, n),
-                rng.uniform(-math.pi, math.pi, n),
-            ])
-            poses[:, 2] = wrap_angle(poses[:, 2])
-            if configuration_problems(poses, self.footprints + 2 * m, self.objects, self.workspace):
+        state = rng.bit_generator.state
+        poses = self._uniform_batch(size)
+        inflated = self.footprints + 2 * self.start_margin
+        code, _, _ = configuration_screen(poses, inflated, self.workspace)
+        for t in np.flatnonzero(code != SCREEN_INVALID):
+            candidate = np.ascontiguousarray(poses[t])
+            if code[t] == SCREEN_AMBIGUOUS and not configuration_ok(candidate, inflated,
+                                                                     self.workspace):
                 continue
-            if not self.require_feasible_start or self._feasible(poses):
+            if not self.require_feasible_start or self._feasible(candidate):
+                rng.bit_generator.state = state
+                rng.random(3 * self.n_objects * (int(t) + 1))
+                return candidate
+        return None
+
+    def _fallback_start(self) -> NDArray[np.float64]:
+        """A start for a table too crowded for joint uniform draws (see :meth:`sample_start`).
+
+        Tries, from ``self.np_random``, up to ``_FALLBACK_TRIES`` times each, in turn:
+        :meth:`_moved_copy` (the demonstrator's start moved, turned and spread, which
+        suits start-relative targets such as line-up's row) and
+        :meth:`_sequential_start` (uniform, block by block, which suits many blocks
+        with targets of their own, such as move-one's); a start qualifies as in
+        :meth:`sample_start` (collision-free with ``start_margin``, and feasible).
+
+        Raises:
+            ConfigurationError: no such start found (one line: scenario, count, why).
+        """
+        inflated = self.footprints + 2 * self.start_margin
+        for t in range(2 * _FALLBACK_TRIES):
+            poses = self._sequential_start() if t % 2 else self._moved_copy()
+            if poses is not None and configuration_ok(poses, inflated, self.workspace) and (
+                    not self.require_feasible_start or self._feasible(poses)):
                 return poses
+        name = getattr(self, "scenario_name", None) or type(self).__name__
         raise ConfigurationError(
-            "could not sample a collision-free, feasible start in 10,000 tries "
-            "(set require_feasible_start = False to drop feasibility)",
+            f"{name!r} with {self.n_objects} objects: no collision-free, feasible start in "
+            f"{_START_TRIES:,} uniform draws, {_FALLBACK_TRIES:,} block-by-block placements "
+            f"and {_FALLBACK_TRIES:,} moved copies of the demonstrator's start (the blocks, "
+            f"{fmt(2 * self.start_margin)} m apart, and their targets do not fit on the table; "
+            "set require_feasible_start = False to drop feasibility)",
             argument="imitator_start",
         )
 
+    def _sequential_start(self, anchor: NDArray[np.float64] | None = None
+                          ) -> NDArray[np.float64] | None:
+        """Poses placed block by block, each redrawn up to ``_BLOCK_TRIES`` times until
+        clear of the table's margin and of the blocks placed before it; None when a
+        block finds no place.  Uniform on the table, or, given ``anchor`` poses, drawn
+        about the block's anchor pose within a box growing from ``_JITTER`` to twenty times it.
+        """
+        rng, n, m = self.np_random, self.n_objects, self.start_margin
+        inflated = self.footprints + 2 * m
+        low = np.array([m, m, -math.pi])
+        high = np.array([self.workspace.width - m, self.workspace.height - m, math.pi])
+        poses = np.empty((n, 3))
+        for i in range(n):
+            for attempt in range(_BLOCK_TRIES):
+                if anchor is None:
+                    poses[i] = rng.uniform(low, high)
+                else:
+                    reach = _JITTER * (1.0 + 19.0 * attempt / _BLOCK_TRIES)
+                    poses[i] = anchor[i] + rng.uniform(-reach, reach)
+                poses[i, 2] = wrap_angle(poses[i, 2])
+                if configuration_ok(poses[:i + 1], inflated[:i + 1], self.workspace):
+                    break
+            else:
+                return None
+        return poses
+
+    def _moved_copy(self) -> NDArray[np.float64] | None:
+        """The demonstrator's start turned about its centre by a random angle and moved to
+        a random place where it fits on the table, with the demonstration's later poses
+        too when they can (a moved copy of the demonstration fits as a whole), then
+        spread block by block until it is clear (:meth:`_sequential_start` about it)."""
+        rng, m = self.np_random, self.start_margin
+        base = np.asarray(self._model_pair(0)[0], dtype=np.float64)
+        later = np.concatenate([self._model_pair(k)[1][:, :2] for k in range(self._n_subgoals)])
+        angle = rng.uniform(-math.pi, math.pi)
+        c, s = math.cos(angle), math.sin(angle)
+        rot = np.array([[c, s], [-s, c]])
+        centre = base[:, :2].mean(axis=0)
+        xy = (base[:, :2] - centre) @ rot
+        top = np.array([self.workspace.width, self.workspace.height])
+        lo, hi = m - xy.min(axis=0), top - m - xy.max(axis=0)
+        pad = np.tile(0.5 * self.footprints.max(axis=1), self._n_subgoals)[:, None]
+        moved = (later - centre) @ rot
+        lo_all = np.maximum(lo, (pad - moved).max(axis=0))
+        hi_all = np.minimum(hi, (top - pad - moved).min(axis=0))
+        if np.all(lo_all <= hi_all):
+            lo, hi = lo_all, hi_all
+        shift = rng.uniform(np.minimum(lo, hi), np.maximum(lo, hi))
+        return self._sequential_start(np.column_stack([xy + shift, base[:, 2] + angle]))
+
     def _feasible(self, start: NDArray[np.float64]) -> bool:
-        """Do the chained targets from ``start`` stay on the table and apart at every sub-goal?"""
-        chain = self._target_chain(start)
-        return not any(
-            configuration_problems(chain[k], self.footprints, self.objects, self.workspace)
-            for k in range(self._n_subgoals)
-        )
+        """Do the chained targets from ``start`` stay on the table and apart at every sub-goal?
+
+        The targets are those of :meth:`_target_chain`, computed one sub-goal at a
+        time so that the first off-table or overlapping one ends the test.
+        """
+        previous = np.asarray(start, dtype=np.float64)
+        for k in range(self._n_subgoals):
+            before, after = self._model_pair(k)
+            previous = ideal_targets(self.metric_spec, before, after, previous)
+            if not configuration_ok(previous, self.footprints, self.workspace):
+                return False
+        return True
 
     def safe_poses(self) -> NDArray[np.float64]:
         """``(N, 3)`` current object poses, or the sub-goal's start poses where they are not finite.
