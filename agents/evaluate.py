@@ -40,6 +40,7 @@ import gymnasium as gym
 
 import alice_gym  # noqa: F401  (registers the environment ids)
 from agents import SEED_MAX, CliParser, cli_main
+from agents.mixture import SuiteOptions
 from agents.removed import removed_option
 from agents.sb3_generator import _config, load_model, model_policy
 from agents.train import start_is_feasible
@@ -48,10 +49,11 @@ from alice_gym.core.errors import AliceGymError, ConfigurationError
 from alice_gym.core.io import atomic_write_text, check_out, parse_json_object
 from alice_gym.core.numeric import int_option
 from alice_gym.core.outputs import check_output_not_input
+from alice_gym.core.scenarios import families as all_families
 from alice_gym.core.validate import check_int
 from alice_gym.suite.evaluation import evaluate_env
 
-__all__ = ["evaluate_model", "load_run_policy", "model_parser", "check_model_args",
+__all__ = ["evaluate_model", "evaluate_families", "trained_families", "load_run_policy", "model_parser", "check_model_args",
            "run_model_command", "main"]
 
 
@@ -178,6 +180,49 @@ def evaluate_model(path: str | Path, episodes: int = 100, seed: int = 50_000,
             "format": "alice-gym-eval", "version": 1}
 
 
+def trained_families(config: dict[str, Any]) -> list[str] | None:
+    """The families a suite model trained on (its ``config.json``'s ``suite``), or None for a
+    single-task model."""
+    suite = config.get("suite")
+    if not isinstance(suite, dict):
+        return None
+    return list(SuiteOptions.from_mapping(suite).mixture().scenarios)
+
+
+def evaluate_families(path: str | Path, families: list[str], episodes: int = 100,
+                      seed: int = 50_000, env_kwargs: dict[str, Any] | None = None,
+                      deterministic: bool = True) -> dict[str, Any]:
+    """:func:`evaluate_model` once per family: family ``F`` at demonstration seed ``seed``
+    (no training episode drew it: training seeds lie below
+    :data:`agents.mixture.TRAIN_SEEDS`), random starts from ``seed, seed + 1, ...``, each
+    result marked ``seen`` when the model trained on ``F`` (a single-task model: its own
+    scenario's family); then the mean success over the seen and the unseen families."""
+    known = all_families()
+    names = [n for n in known if n != "debug"] if families == ["all"] else families
+    for name in names:
+        if name not in known:
+            raise ConfigurationError(f"unknown family {name!r:.40}; valid: "
+                                     f"{', '.join(known)}", argument="--families")
+    config = _config(Path(path))
+    trained = trained_families(config)
+    if trained is None:
+        own = str((config.get("env_kwargs") or {}).get("scenario") or "report-run1")
+        trained = [own.partition(":")[0]]
+    rows: dict[str, Any] = {}
+    for name in names:
+        kwargs = {**dict(env_kwargs or {}), "scenario": f"{name}:seed={seed}",
+                  "imitator_start": "random"}
+        rows[name] = {**evaluate_model(path, episodes, seed, kwargs, deterministic=deterministic),
+                      "seen": name in trained}
+    rates = {seen: [r["success_rate"] for r in rows.values() if r["seen"] == seen]
+             for seen in (True, False)}
+    return {"families": rows, "episodes": episodes, "seed": seed, "model": recorded_path(path),
+            "seen_success": sum(rates[True]) / len(rates[True]) if rates[True] else float("nan"),
+            "unseen_success": (sum(rates[False]) / len(rates[False]) if rates[False]
+                               else float("nan")),
+            "format": "alice-gym-eval-families", "version": 1}
+
+
 def model_parser(prog: str, description: str, episodes: int) -> argparse.ArgumentParser:
     """The command line shared by ``agents.evaluate`` and ``agents.diagnose``."""
     p = CliParser(prog=prog, description=description)
@@ -211,6 +256,17 @@ def check_model_args(args: argparse.Namespace) -> Path | None:
     return out
 
 
+def _no_nan(value: Any) -> Any:
+    """``value`` with every NaN (at any depth) as None: strict JSON."""
+    if isinstance(value, float) and math.isnan(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _no_nan(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_no_nan(v) for v in value]
+    return value
+
+
 def run_model_command(args: argparse.Namespace, run: Any) -> int:
     """Call ``run(model, episodes, seed, env_kwargs, view_kwargs)`` with the parsed ``args`` and
     print (with ``--out`` also write, atomically) its JSON result.
@@ -230,8 +286,7 @@ def run_model_command(args: argparse.Namespace, run: Any) -> int:
         if exc.path is None and exc.argument == "path":  # the API's name of the positional
             raise ConfigurationError(exc.reason, argument="model") from exc
         raise
-    text = json.dumps({k: (None if isinstance(v, float) and math.isnan(v) else v)
-                       for k, v in result.items()}, indent=2, sort_keys=True)
+    text = json.dumps(_no_nan(result), indent=2, sort_keys=True)
     if out is not None:
         atomic_write_text(out, text + "\n")
     print(text)
@@ -243,6 +298,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = model_parser("python -m agents.evaluate", __doc__.splitlines()[0], 100)
     p.add_argument("--stochastic", action="store_true",
                    help="sample the policy's actions instead of taking its mean action")
+    p.add_argument("--families", default=None,
+                   help="evaluate per task family (comma-separated, or 'all'): each at "
+                        "demonstration seed --seed from random starts, marked seen or unseen "
+                        "by the model's training")
     return p
 
 
@@ -253,7 +312,15 @@ def main(argv: list[str] | None = None) -> int:
 
         def run(path: str, episodes: int, seed: int, env_kwargs: dict[str, Any],
                 view_kwargs: dict[str, Any]) -> dict[str, Any]:
-            """:func:`evaluate_model` with the command's ``--stochastic``."""
+            """:func:`evaluate_model` (per family with ``--families``) with the command's
+            ``--stochastic``."""
+            if args.families is not None:
+                if view_kwargs:
+                    raise ConfigurationError("--per-block-kwargs cannot be combined with "
+                                             "--families", argument="--families")
+                names = [f.strip() for f in args.families.split(",") if f.strip()]
+                return evaluate_families(path, names, episodes, seed, env_kwargs,
+                                         deterministic=not args.stochastic)
             return evaluate_model(path, episodes, seed, env_kwargs, view_kwargs,
                                   deterministic=not args.stochastic)
 

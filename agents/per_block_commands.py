@@ -164,6 +164,14 @@ class BlockCommands:
         self.blocks = BlockView(u, self.scale)
         self.layer = u.command_layer
         self.n = self.blocks.n
+        self.check_aspects()
+
+    def check_aspects(self) -> None:
+        """Every block constrains the same aspects (the goal encoding has no per-block flag).
+
+        Raises:
+            ConfigurationError: the metric's blocks differ in their aspects.
+        """
         if len({a[:2] for a in self.blocks.aspects}) != 1:
             raise ConfigurationError("the per-block command view needs a metric whose blocks all "
                                      "constrain the same aspects (position, angle)",
@@ -252,13 +260,20 @@ class PerBlockCommandVecEnv(OneEnvVecEnv):
     def __init__(self, env: Any, scale: float = DEFAULT_SCALE,
                  dead_zone: float = DEFAULT_DEAD_ZONE) -> None:
         self.env = env
-        self.view = BlockCommands(env, scale, dead_zone)
+        self.view = self.view_class(env, scale, dead_zone)
         self.n = self.view.n
-        obs_space, act_space = command_block_spaces(self.n)
+        obs_space, act_space = self.spaces()
         super().__init__(self.n, obs_space, act_space)
         self._actions = np.zeros((self.n, 3), np.float32)
         self._obs: dict[str, NDArray[np.float32]] | None = None
         self._seed: int | None = None
+
+    #: the per-block observations, commands and rewards
+    view_class: type[BlockCommands] = BlockCommands
+
+    def spaces(self) -> tuple[spaces.Dict, spaces.Box]:
+        """The single-block observation and action spaces."""
+        return command_block_spaces(self.n)
 
     # ----------------------------------------------------------- VecEnv API
     def reset(self) -> dict[str, NDArray[np.float32]]:  # type: ignore[override]
@@ -321,11 +336,13 @@ class PerBlockCommandPolicy:
 
     #: the platform this view acts on
     platform = VIEW_PLATFORM
+    #: the per-block observations and commands
+    view_class: type[BlockCommands] = BlockCommands
 
     def __init__(self, model: Any, env: Any, scale: float = DEFAULT_SCALE,
                  dead_zone: float = DEFAULT_DEAD_ZONE) -> None:
         self.model = model
-        self.view = BlockCommands(env, scale, dead_zone)
+        self.view = self.view_class(env, scale, dead_zone)
         self.action_space = spaces.Box(-1.0, 1.0, (4,), np.float32)
 
     def predict(self, obs: dict[str, NDArray[Any]], deterministic: bool = True) -> tuple[Any, None]:

@@ -125,6 +125,10 @@ class PerRobotVecEnv(OneEnvVecEnv):
         """Reset the environment (seeded once by :meth:`seed`)."""
         obs, _ = self.env.reset(seed=self._seed)
         self._seed = None
+        return self.split(obs)
+
+    def split(self, obs: dict[str, NDArray[Any]]) -> dict[str, NDArray[np.float32]]:
+        """The environment's observation as the learner's per-robot observations."""
         return split_observation(obs, self.n, self.scale)
 
     def step_async(self, actions: NDArray[Any]) -> None:
@@ -134,7 +138,7 @@ class PerRobotVecEnv(OneEnvVecEnv):
     def step_wait(self) -> Any:
         """Step the real environment with the concatenated actions."""
         obs, _, terminated, truncated, info = self.env.step(self._actions.reshape(-1))
-        split = split_observation(obs, self.n, self.scale)
+        split = self.split(obs)
         rewards = self.compute_reward(split["achieved_goal"], split["desired_goal"], None)
         done = bool(terminated or truncated)
         infos: list[dict[str, Any]] = [
@@ -171,6 +175,9 @@ class PerRobotPolicy:
 
     def predict(self, obs: dict[str, NDArray[Any]], deterministic: bool = True) -> tuple[Any, None]:
         """The concatenated per-robot actions."""
-        actions, _ = self.model.predict(split_observation(obs, self.n, self.scale),
-                                        deterministic=deterministic)
+        actions, _ = self.model.predict(self.split(obs), deterministic=deterministic)
         return np.asarray(actions, dtype=np.float32).reshape(-1), None
+
+    def split(self, obs: dict[str, NDArray[Any]]) -> dict[str, NDArray[np.float32]]:
+        """The environment's observation as the model's per-robot observations."""
+        return split_observation(obs, self.n, self.scale)

@@ -261,6 +261,8 @@ def model_policy(model: Any, path: Path, env: Any, config: dict[str, Any]) -> An
     if config:
         _require_observation(path, env, env_kwargs)
     # the views need stable-baselines3 (an optional dependency): imported when a model is used
+    if config.get("suite") is not None:
+        return _require_actions(_suite_policy(model, path, env, config, platform), path, env)
     if config.get("per_robot"):
         from agents.per_robot import PerRobotPolicy, robot_spaces
 
@@ -315,6 +317,30 @@ def model_policy(model: Any, path: Path, env: Any, config: dict[str, Any]) -> An
             f"the model {str(path)!r} acts in shape {model.action_space.shape}, the "
             f"environment in {env.action_space.shape}", argument="path")
     return model
+
+
+def _suite_policy(model: Any, path: Path, env: Any, config: dict[str, Any], platform: str) -> Any:
+    """A count-free suite model (:mod:`agents.set_views`) on ``env``: any number of objects up
+    to the set's padding."""
+    from agents.set_views import SetBlockCommandPolicy, SetRobotPolicy, check_count
+
+    n = int(env.n_objects)
+    try:
+        check_count(n)
+    except ValueError as exc:
+        raise ConfigurationError(f"the model {str(path)!r}: {exc}", argument="path") from None
+    suite = config["suite"] if isinstance(config["suite"], dict) else {}
+    scale = config_number(suite, "scale", 6.67, path)
+    if config.get("per_robot"):
+        _require_platform(SetRobotPolicy, "suite", platform, path)
+        return SetRobotPolicy(model, n, scale)
+    _require_platform(SetBlockCommandPolicy, "suite", platform, path)
+    dead_zone = suite.get("dead_zone", 0.5)  # 0 allowed, as in training
+    if (isinstance(dead_zone, bool) or not isinstance(dead_zone, (int, float))
+            or not 0.0 <= dead_zone <= 1.0):
+        raise ConfigurationError(f"dead_zone must be a number in [0, 1], got {dead_zone!r}",
+                                 path=path.parent / "config.json")
+    return SetBlockCommandPolicy(model, env, scale, dead_zone)
 
 
 class SB3Generator:

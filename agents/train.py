@@ -117,9 +117,11 @@ from tqdm import tqdm
 
 import alice_gym  # noqa: F401  (registers the environment ids)
 from agents import SEED_MAX, CliParser, cli_main
+from agents.mixture import suite_envs, suite_policy
 from agents.per_block import PerBlockPolicy, PerBlockVecEnv, prefill_with_scripted
 from agents.per_block_commands import PerBlockCommandPolicy, PerBlockCommandVecEnv
 from agents.per_robot import PerRobotPolicy, PerRobotVecEnv
+from agents.sets import MaskedHerReplayBuffer, SetExtractor
 from agents.train_config import (
     ALGOS,
     HYPERPARAMS_DIR,
@@ -709,6 +711,16 @@ def build_parser() -> argparse.ArgumentParser:
                    help="an environment variant (Demo, TestStart, TestFootprint, TestDynamics, "
                         "TestJitter, TestCount, TestAll); the same as --env-kwargs "
                         "'{\"variant\": ...}'")
+    p.add_argument("--scenarios", default=None,
+                   help="train on a mixture of task families (comma-separated, or 'all'), one "
+                        "count-free per-object policy (agents/mixture.py); each episode draws "
+                        "a family, a seed, a count and a variant, from random starts")
+    p.add_argument("--n-objects", default=None, metavar="N|LOW-HIGH",
+                   help="with --scenarios: the object counts drawn (within each family's range; "
+                        "default: each family's own count)")
+    p.add_argument("--variants", default=None,
+                   help="with --scenarios: the variants drawn, comma-separated (Demo, "
+                        "TestStart, TestFootprint, TestDynamics, TestJitter; default Demo)")
     p.add_argument("--hyperparams", nargs="*", default=[], metavar="KEY=VALUE",
                    help="override the YAML entry, values parsed as YAML, in order: KEY=VALUE sets "
                         "an algorithm argument or a Zoo key (learning_rate=0.001, "
@@ -789,6 +801,8 @@ def build_envs(run: dict[str, Any]) -> tuple[Any, gym.Env[Any, Any]]:
 
     env_id, env_kwargs, feasible = run["env"], run["env_kwargs"], run["feasible_starts"]
     made: list[Any] = []
+    if run.get("suite") is not None:
+        return suite_envs(run)
     try:
         if run["per_robot"]:  # one environment seen as N single-robot environments
             made.append(make_env(env_id, env_kwargs, feasible))
@@ -828,10 +842,14 @@ def build_model(run: dict[str, Any], args: argparse.Namespace, train_env: Any, o
         from stable_baselines3.common.noise import NormalActionNoise
 
         kwargs["action_noise"] = NormalActionNoise(np.zeros(dim), kwargs["action_noise"] * np.ones(dim))
+    if run.get("suite") is not None:
+        kwargs["policy_kwargs"] = {**(kwargs.get("policy_kwargs") or {}),
+                                   "features_extractor_class": SetExtractor}
     if args.her:
         from stable_baselines3 import HerReplayBuffer
 
-        kwargs["replay_buffer_class"] = HerReplayBuffer
+        kwargs["replay_buffer_class"] = (MaskedHerReplayBuffer if run.get("suite") is not None
+                                         else HerReplayBuffer)
         kwargs["replay_buffer_kwargs"] = dict(run["her_kwargs"])
     try:  # the logger (TensorBoard in out/tb) is set when the folder exists (_set_logger)
         model = algo_class(run["algo"])(run["policy"], train_env, seed=args.seed, verbose=0,
@@ -897,6 +915,8 @@ def _empty(folder: Path) -> None:
 def _view_policy(run: dict[str, Any], train_env: Any, eval_env: gym.Env[Any, Any]
                  ) -> tuple[int, Any]:
     """``(learner transitions per environment step, model -> evaluated policy or None)``."""
+    if run.get("suite") is not None:
+        return suite_policy(run, train_env, eval_env)
     if run["per_robot"]:
         factor = train_env.num_envs
         return factor, lambda m: PerRobotPolicy(m, factor, run["per_robot_scale"])
@@ -987,6 +1007,10 @@ def _restore(run: dict[str, Any], state: dict[str, Any], train_env: Any) -> Any:
         model.load_replay_buffer(folder / "replay_buffer.pkl")
     if run["per_block"]:
         train_env.prefix_steps = int(state["prefix_steps"])
+    if run.get("suite") is not None:  # the scenes start afresh: end the stored episodes there
+        model.replay_buffer.truncate_last_trajectory()
+        model._last_obs = train_env.reset()
+        return model
     if "run_state" not in state:  # a checkpoint of an earlier agents.train (version 1)
         return model
     with np.load(folder / "run_state.npz", allow_pickle=False) as arrays:

@@ -55,6 +55,7 @@ import gymnasium as gym
 import yaml
 
 import alice_gym  # noqa: F401  (registers the environment ids)
+from agents.mixture import SuiteOptions
 from agents.per_block import PerBlockOptions, PerBlockPolicy
 from agents.per_block_commands import PerBlockCommandOptions, PerBlockCommandPolicy
 from agents.per_robot import PerRobotOptions, PerRobotPolicy
@@ -359,12 +360,13 @@ def _policy_kwargs(kwargs: Any) -> dict[str, Any] | None:
 #: the classes agents.train understands in an entry's Zoo keys (agents/zoo.py), per key
 ZOO_CLASSES = {"env_wrapper": ("agents.zoo.FeasibleStarts",),
                "vec_env_wrapper": ("agents.zoo.PerRobotView", "agents.zoo.PerBlockView",
-                                   "agents.zoo.PerBlockCommandView"),
+                                   "agents.zoo.PerBlockCommandView", "agents.zoo.SuiteView"),
                "callback": ("agents.zoo.ScriptedPrefill",)}
 #: each view's table of options (its dataclass: defaults, checks and documentation)
 VIEW_OPTIONS: dict[str, Any] = {"agents.zoo.PerRobotView": PerRobotOptions,
                                 "agents.zoo.PerBlockView": PerBlockOptions,
-                                "agents.zoo.PerBlockCommandView": PerBlockCommandOptions}
+                                "agents.zoo.PerBlockCommandView": PerBlockCommandOptions,
+                                "agents.zoo.SuiteView": SuiteOptions}
 #: the environment each view applies to (its policy's platform, in the table of bodies)
 VIEW_ENVS = {view: PLATFORM_ENV_IDS[policy.platform]
              for view, policy in (("agents.zoo.PerRobotView", PerRobotPolicy),
@@ -490,15 +492,61 @@ def _read_views(hp: dict[str, Any], overrides: dict[str, Any], env_id: str) -> d
     prefill = dict(_zoo_specs(hp.pop("callback", None), "callback"))
     scripted = _scripted_episodes(prefill, "agents.zoo.PerBlockView" in views, overridden)
     for name in views:
-        if env_id != VIEW_ENVS[name]:
+        if name != SUITE_VIEW and env_id != VIEW_ENVS[name]:
             raise TrainConfigurationError(f"{name} applies to {VIEW_ENVS[name]} only",
                                           argument="--hyperparams")
     robot = options.get("agents.zoo.PerRobotView")
     block = options.get("agents.zoo.PerBlockView")
     commands = options.get("agents.zoo.PerBlockCommandView")
-    return {"feasible_starts": feasible, "per_robot": robot is not None,
+    suite = options.get(SUITE_VIEW)
+    if suite is not None:
+        robot, commands = suite_views(suite, env_id)
+    return {"suite": suite,"feasible_starts": feasible, "per_robot": robot is not None,
             "per_robot_scale": (robot or {}).get("scale", 1.0),
             "per_block": block is not None, "per_block_kwargs": block, "scripted_episodes": scripted,
+            "per_block_commands": commands is not None, "per_block_commands_kwargs": commands}
+
+
+#: the task-mixture view (agents/mixture.py): the per-robot or per-block command view with set
+#: observations, over tasks drawn across the suite
+SUITE_VIEW = "agents.zoo.SuiteView"
+
+
+def suite_views(suite: dict[str, Any], env_id: str) -> tuple[dict[str, Any] | None,
+                                                             dict[str, Any] | None]:
+    """``(per-robot options, per-block command options)`` of a suite view on ``env_id``:
+    the robots' per-robot view, or the command-level manipulator's per-block command view."""
+    if env_id == VIEW_ENVS["agents.zoo.PerRobotView"]:
+        return {"scale": suite["scale"]}, None
+    if env_id == VIEW_ENVS["agents.zoo.PerBlockCommandView"]:
+        return None, {"scale": suite["scale"], "dead_zone": suite["dead_zone"]}
+    raise TrainConfigurationError(f"{SUITE_VIEW} applies to {', '.join(sorted(set(VIEW_ENVS.values())))}",
+                                  argument="--hyperparams")
+
+
+def apply_suite_options(views: dict[str, Any], args: Any, env_id: str) -> dict[str, Any]:
+    """``views`` with ``--scenarios``, ``--n-objects`` and ``--variants`` applied: they make
+    a suite view from the entry's per-robot or per-block command view (its scale and dead
+    zone kept), or change the entry's suite view."""
+    given = {k: getattr(args, k, None) for k in ("scenarios", "n_objects", "variants")}
+    given = {k: v for k, v in given.items() if v is not None}
+    if not given:
+        return views
+    if views.get("suite") is not None:
+        base = dict(views["suite"])
+    elif views.get("per_robot"):
+        base = {"scale": views["per_robot_scale"]}
+    elif views.get("per_block_commands"):
+        base = dict(views["per_block_commands_kwargs"])
+    else:
+        raise TrainConfigurationError("a task mixture needs the per-robot view (robots) or the "
+                                      "per-block command view (manipulator, control: commands) in "
+                                      "the entry", argument="--scenarios")
+    base.update(given)
+    suite = _view_options(SUITE_VIEW, base)
+    robot, commands = suite_views(suite, env_id)
+    return {**views, "suite": suite, "per_robot": robot is not None,
+            "per_robot_scale": (robot or {}).get("scale", 1.0),
             "per_block_commands": commands is not None, "per_block_commands_kwargs": commands}
 
 
@@ -559,7 +607,7 @@ def resolve_run(args: argparse.Namespace) -> dict[str, Any]:
     env_kwargs = {**yaml_env_kwargs, **cli_env_kwargs}
     her_kwargs = _read_her(hp, overrides, bool(args.her))
     n_envs = _number(hp, "n_envs", 1, integer=True, low=1, high=MAX_N_ENVS)
-    views = _read_views(hp, overrides, env_id)
+    views = apply_suite_options(_read_views(hp, overrides, env_id), args, env_id)
     if views["per_robot"] or views["per_block"] or views["per_block_commands"]:
         if args.n_envs not in (None, 1) or overrides.get("n_envs", 1) != 1:
             raise TrainConfigurationError(f"the {'per-robot' if views['per_robot'] else 'per-block'}"

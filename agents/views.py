@@ -28,6 +28,8 @@ class OneEnvVecEnv(VecEnv):
 
     env: Any
     _seed: int | None
+    #: reset the real environment when its episode ends (a task mixture resets it itself)
+    autoreset: bool = True
 
     def compute_reward(self, achieved_goal: NDArray[Any], desired_goal: NDArray[Any],
                        info: Any) -> Any:
@@ -42,12 +44,13 @@ class OneEnvVecEnv(VecEnv):
                      info: dict[str, Any]) -> Any:
         """At the real environment's episode end: every learner environment's
         ``terminal_observation`` from ``last`` (``(num_envs, ...)`` per key), the Monitor's
-        ``episode`` record on the first, then the reset's observation."""
+        ``episode`` record on the first, then the reset's observation (``last`` itself
+        without :attr:`autoreset`)."""
         for i in range(self.num_envs):
             infos[i]["terminal_observation"] = {k: v[i] for k, v in last.items()}
         if "episode" in info:
             infos[0]["episode"] = info["episode"]
-        return self.reset()
+        return self.reset() if self.autoreset else last
 
     def close(self) -> None:
         """Close the real environment."""

@@ -28,12 +28,14 @@ one block); ``rl_zoo3.enjoy`` replays it through the same view.
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
+from agents.mixture import MixtureVecEnv
 from agents.per_block import PerBlockOptions, PerBlockVecEnv, prefill_with_scripted
 from agents.per_block_commands import (
     DEFAULT_DEAD_ZONE,
@@ -46,7 +48,7 @@ from agents.train import FeasibleStarts
 from alice_gym.core.errors import ConfigurationError
 
 __all__ = ["PerRobotView", "TogetherDones", "PerBlockView", "PerBlockCommandView",
-           "ScriptedPrefill", "FeasibleStarts"]
+           "ScriptedPrefill", "FeasibleStarts", "SuiteView"]
 
 
 def _only_env(venv: VecEnv, view: str) -> Any:
@@ -174,3 +176,30 @@ class ScriptedPrefill(BaseCallback):
         assert self._view is not None
         taken = self.num_timesteps + self.scripted_steps + self._view.prefix_steps
         return not self._budget or taken < self._budget
+
+
+class SuiteView(MixtureVecEnv):
+    """``vec_env_wrapper``: a task mixture across the suite seen by one count-free per-object
+    policy (:mod:`agents.mixture`, :mod:`agents.set_views`).  The Zoo's one environment names
+    the body and its keyword arguments; the mixture builds its own per task.
+
+    Args:
+        venv: the Zoo's vectorised environment (one robots or command-level manipulator).
+        **options: the suite's options (:class:`agents.mixture.SuiteOptions`).
+    """
+
+    def __init__(self, venv: VecEnv, **options: Any) -> None:
+        from agents.mixture import SuiteOptions, suite_envs
+
+        env = _only_env(venv, "suite")
+        spec = env.unwrapped.spec
+        suite = dataclasses.asdict(SuiteOptions.from_mapping(options))
+        robots = spec.id == "Jabberwocky-Robots-v0"
+        run = {"suite": suite, "env": spec.id, "per_robot": robots,
+               "env_kwargs": {k: v for k, v in (spec.kwargs or {}).items()
+                              if k not in ("scenario", "variant", "imitator_start")},
+               "seed": 0}
+        train, evaluation = suite_envs(run)
+        evaluation.close()
+        self.__dict__.update(train.__dict__)
+        venv.close()
