@@ -20,7 +20,9 @@ cells, order and seeds on every machine; a change is a new grid name.
 
 **Jobs.**  Each (cell, mechanism) is one job: one call of
 :func:`alice_gym.suite.evaluation.evaluate`.  The bare mechanism ``sb3`` is
-the shipped model ``sb3:{platform}-{control}`` of the cell; where none is
+the shipped suite model ``sb3:{platform}-{control}-suite`` of the cell (one
+count-free model across the families), else the single-task
+``sb3:{platform}-{control}``; where none is
 shipped or it does not fit the cell (``evaluate`` raises a
 :class:`~alice_gym.core.errors.ConfigurationError`, e.g. another number of
 objects), the row has status ``n/a`` and the reason.  Any other spec is passed
@@ -91,6 +93,7 @@ from __future__ import annotations
 
 import csv
 import hashlib
+import importlib.util
 import io
 import json
 import math
@@ -137,8 +140,10 @@ BACKENDS = ("local", "serial", "ray")
 CONTROLS = ("commands", "low")
 #: the bare mechanism that stands for the shipped model of each cell
 SB3 = "sb3"
-#: the shipped model of a cell for :data:`SB3`
+#: the shipped model of a cell for :data:`SB3`: the body's suite model (every family and count)
+#: where one is shipped for the control level, else its single-task model
 SB3_SHIPPED = "sb3:{platform}-{control}"
+SB3_SUITE = "sb3:{platform}-{control}-suite"
 #: default episodes per variant (others: :data:`OTHER_EPISODES`)
 DEFAULT_EPISODES = {"Demo": 10, "TestStart": 10}
 OTHER_EPISODES = 5
@@ -339,6 +344,17 @@ def select_cells(options: LeaderboardOptions) -> list[Cell]:
 # ---------------------------------------------------------------------------- jobs
 
 
+def shipped_model_exists(spec: str) -> bool:
+    """Whether ``sb3:NAME`` names a model shipped with the installed ``agents`` package
+    (``agents/trained/NAME/model.zip``), found without importing it."""
+    found = importlib.util.find_spec("agents")
+    if found is None or not found.submodule_search_locations:
+        return False
+    name = spec.removeprefix("sb3:")
+    return any((Path(folder) / "trained" / name / "model.zip").is_file()
+               for folder in found.submodule_search_locations)
+
+
 @dataclass(frozen=True)
 class Job:
     """One evaluation of the leaderboard: a cell and a mechanism.
@@ -357,7 +373,9 @@ class Job:
     def agent(self) -> str:
         """The spec passed to ``evaluate`` (the shipped model for :data:`SB3`)."""
         if self.mechanism == SB3:
-            return SB3_SHIPPED.format(platform=self.cell.body, control=self.cell.control)
+            names = {"platform": self.cell.body, "control": self.cell.control}
+            suite = SB3_SUITE.format(**names)
+            return suite if shipped_model_exists(suite) else SB3_SHIPPED.format(**names)
         return self.mechanism
 
     def key(self) -> dict[str, Any]:
