@@ -5,8 +5,9 @@
 #   python -m agents.train --env ENV_ID --algo sac --her \
 #       --hyperparams-dir agents/hyperparams/suite --out runs/NAME
 #   (--scenarios / --n-objects / --variants change the entry's suite options)
-#   python -m rl_zoo3.train --algo sac --env ENV_ID --gym-packages alice_gym \
-#       --conf-file agents/hyperparams/suite/sac.yml
+# agents.train adds the set features extractor (agents.sets.SetExtractor) and the replay buffer
+# that skips idle slots (agents.sets.MaskedHerReplayBuffer); the RL Zoo does not, so train
+# these entries with agents.train.
 # learning_starts counts learner transitions: slots per mixture step (12 here) times the steps.
 default: &default
   policy: MultiInputPolicy
