@@ -29,7 +29,6 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from numpy.typing import NDArray
-from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from agents.set_views import (
     SetBlockCommandPolicy,
@@ -38,6 +37,7 @@ from agents.set_views import (
     SetRobotVecEnv,
 )
 from agents.sets import MAX_OBJECTS
+from agents.views import ViewVecEnv
 from alice_gym.bodies.variants import START_VARIANTS, VARIANTS
 from alice_gym.core.errors import ConfigurationError
 from alice_gym.core.scenarios import families
@@ -239,7 +239,7 @@ class _Scene:
     slots: list[int]
 
 
-class MixtureVecEnv(VecEnv):
+class MixtureVecEnv(ViewVecEnv):
     """Tasks of a :class:`TaskMixture` seen as ``slots`` per-object environments (module doc).
 
     Args:
@@ -409,21 +409,6 @@ class MixtureVecEnv(VecEnv):
         if method_name != "compute_reward":
             raise AttributeError(f"a task mixture has no environment method {method_name!r}")
         return [self._reward(*method_args[:2])] * len(self._indices(indices))
-
-    def env_is_wrapped(self, wrapper_class: Any, indices: Any = None) -> list[bool]:
-        """Never reported as wrapped."""
-        return [False] * len(self._indices(indices))
-
-    def get_images(self) -> Any:
-        """No images."""
-        return [None] * self.num_envs
-
-    def _indices(self, indices: Any) -> list[int]:
-        if indices is None:
-            return list(range(self.num_envs))
-        if isinstance(indices, int):
-            return [indices]
-        return list(indices)
 
     @property
     def idle_fraction(self) -> float:

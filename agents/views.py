@@ -16,10 +16,30 @@ from typing import Any
 from numpy.typing import NDArray
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
-__all__ = ["OneEnvVecEnv"]
+__all__ = ["OneEnvVecEnv", "ViewVecEnv"]
 
 
-class OneEnvVecEnv(VecEnv):
+class ViewVecEnv(VecEnv):
+    """What every view and the task mixture share: learner environments that are not gym
+    wrappers and render nothing."""
+
+    def env_is_wrapped(self, wrapper_class: Any, indices: Any = None) -> list[bool]:
+        """Never reported as wrapped (a view is not a gym wrapper)."""
+        return [False] * len(self._indices(indices))
+
+    def get_images(self) -> Any:
+        """No images."""
+        return [None] * self.num_envs
+
+    def _indices(self, indices: Any) -> list[int]:
+        if indices is None:
+            return list(range(self.num_envs))
+        if isinstance(indices, int):
+            return [indices]
+        return list(indices)
+
+
+class OneEnvVecEnv(ViewVecEnv):
     """A ``VecEnv`` over one real environment ``self.env`` (set by the subclass).
 
     Subclasses implement ``reset``, ``step_async``, ``step_wait`` and
@@ -77,17 +97,3 @@ class OneEnvVecEnv(VecEnv):
         return [getattr(self.env, method_name)(*method_args, **method_kwargs)] * len(
             self._indices(indices))
 
-    def env_is_wrapped(self, wrapper_class: Any, indices: Any = None) -> list[bool]:
-        """Never reported as wrapped (a view is not a gym wrapper)."""
-        return [False] * len(self._indices(indices))
-
-    def get_images(self) -> Any:
-        """No images."""
-        return [None] * self.num_envs
-
-    def _indices(self, indices: Any) -> list[int]:
-        if indices is None:
-            return list(range(self.num_envs))
-        if isinstance(indices, int):
-            return [indices]
-        return list(indices)
