@@ -94,6 +94,17 @@ def test_extractor_is_order_free_and_takes_any_count() -> None:
             assert ext(_batch(np.random.default_rng(n).uniform(-1, 1, (n, 2)), 0)).shape == (1, 32)
 
 
+def test_extractor_rows_follow_the_objects() -> None:
+    """Equivariance: permuting a scene's objects permutes their features (row i is object i)."""
+    ext, _ = _extractor()
+    xy = np.random.default_rng(8).uniform(-1, 1, (5, 2))
+    perm = [3, 0, 4, 1, 2]
+    with torch.no_grad():
+        rows = torch.cat([ext(_batch(xy, i)) for i in range(5)])
+        permuted = torch.cat([ext(_batch(xy[perm], i)) for i in range(5)])
+    torch.testing.assert_close(permuted, rows[perm])
+
+
 def test_extractor_ignores_the_padding() -> None:
     ext, _ = _extractor()
     xy = np.random.default_rng(4).uniform(-1, 1, (3, 2))

@@ -24,8 +24,9 @@ def suite_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     code = train_main(["--env", "Jabberwocky-Robots-v0", "--algo", "sac", "--her",
                        "--hyperparams-dir", str(SUITE_YAML), "--scenarios", "swap,sort",
                        "--n-objects", "2-4", "--variants", "Demo,TestDynamics",
-                       "--timesteps", "60", "--eval-freq", "off", "--final-eval-episodes", "2",
-                       "--hyperparams", "learning_starts=100000", "vec_env_wrapper.slots=8",
+                       "--timesteps", "300", "--eval-freq", "off", "--final-eval-episodes", "2",
+                       "--hyperparams", "learning_starts=1600", "batch_size=64",
+                       "vec_env_wrapper.slots=8",
                        "--no-progress", "--out", str(out)])
     assert code == 0
     return out
@@ -37,7 +38,7 @@ def test_a_mixture_run_writes_its_folder(suite_run: Path) -> None:
     assert config["suite"]["n_objects"] == "2-4" and config["suite"]["slots"] == 8
     assert config["per_robot"] is True
     final = json.loads((suite_run / "final_eval.json").read_text())
-    assert final["timesteps"] == 60 and final["env_steps"] > 60
+    assert final["timesteps"] == 300 and final["env_steps"] > 300
     assert (suite_run / "model.zip").is_file()
 
 
