@@ -278,6 +278,8 @@ class MixtureVecEnv(ViewVecEnv):
         self.env_steps = 0
         self.sim_steps = 0
         self.episodes = 0
+        #: tasks drawn but skipped: the environment found no feasible random start
+        self.skipped: list[str] = []
 
     # ------------------------------------------------------------------ scenes
     def _make(self, task: Task) -> Any:
@@ -303,7 +305,12 @@ class MixtureVecEnv(ViewVecEnv):
             self._queue.popleft()
             view = self._view(self._cache.take(task))
             view.seed(int(self._rng.integers(2**31 - 1)))
-            obs = view.reset()
+            try:
+                obs = view.reset()
+            except ConfigurationError:  # no feasible random start for this task: skip it
+                view.env.close()
+                self.skipped.append(task.scenario)
+                continue
             slots, free = free[: task.n_objects], free[task.n_objects:]
             self._scenes.append(_Scene(task, view, slots))
             for k in self._obs:

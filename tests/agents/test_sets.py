@@ -194,6 +194,34 @@ def test_mixture_slots_idle_and_deterministic() -> None:
         np.testing.assert_array_equal(d1, d2)
 
 
+class _NoSortStarts(SetRobotVecEnv):
+    """A view whose ``sort`` scenes find no feasible start (as a few line-up demonstrations
+    with 5 blocks do)."""
+
+    def reset(self):
+        if self.env.unwrapped.scenario_name.startswith("sort"):
+            raise ConfigurationError("no feasible start", argument="imitator_start")
+        return super().reset()
+
+
+def test_a_task_without_a_feasible_start_is_skipped() -> None:
+    def view(env):
+        made = _NoSortStarts(env, 6.67)
+        made.autoreset = False
+        return made
+
+    mix = TaskMixture.parse("swap,sort", "3-4")
+    venv = MixtureVecEnv("Jabberwocky-Robots-v0", {"control": "commands"}, mix, view, slots=8,
+                         seed=4)
+    venv.reset()
+    rng = np.random.default_rng(0)
+    for _ in range(150):
+        venv.step(rng.uniform(-1, 1, (8, 2)))
+        assert all(t.family == "swap" for t in venv.scenes)
+    assert venv.skipped and all(s.startswith("sort") for s in venv.skipped)
+    venv.close()
+
+
 def test_masked_buffer_never_samples_idle_slots() -> None:
     venv = _mixture(seed=2, slots=8)
     buf = MaskedHerReplayBuffer(5000, venv.observation_space, venv.action_space, env=venv,
