@@ -22,6 +22,7 @@ from agents.sb3_generator import (  # noqa: E402
     shipped_models,
 )
 from alice_gym.core.errors import ConfigurationError  # noqa: E402
+from alice_gym.core.scenarios import families  # noqa: E402
 
 SHORT = 10  # episodes of the short evaluation, the first of the shipped evaluation's seed
 
@@ -31,7 +32,38 @@ def test_models_are_shipped_for_both_platforms_at_both_levels():
             "manipulator-low"} <= set(shipped_models())
 
 
-@pytest.mark.parametrize("name", shipped_models())
+SUITE = [name for name in shipped_models() if name.endswith("-suite")]
+
+
+def test_a_suite_model_is_shipped():
+    assert "robots-commands-suite" in SUITE
+
+
+@pytest.mark.parametrize("name", SUITE)
+def test_suite_model_fits_every_family_and_performs(name):
+    """A suite model acts on every family (each at its own count and at another) of today's
+    environments; its first episodes on a seen family stay within sampling error of its
+    shipped per-family evaluation."""
+    folder = TRAINED_DIR / name
+    config = json.loads((folder / "config.json").read_text())
+    shipped = json.loads((folder / "eval.json").read_text())
+    assert shipped["format"] == "alice-gym-eval-families"
+    for family in families():
+        low, high = families()[family].n_objects
+        for count in sorted({low, high}):
+            scenario = f"{family}:seed=1" + (f",n_objects={count}" if low < high else "")
+            env = gym.make(config["env"], **{**config["env_kwargs"], "scenario": scenario}).unwrapped
+            SB3Generator(name).check(env)
+            env.close()
+    best = max(shipped["families"], key=lambda f: shipped["families"][f]["success_rate"])
+    rate = shipped["families"][best]["success_rate"]
+    short = evaluate_model(folder / "model.zip", episodes=SHORT, seed=shipped["seed"],
+                           env_kwargs={"scenario": f"{best}:seed={shipped['seed']}",
+                                       "imitator_start": "random"})
+    assert short["success_rate"] >= rate - 0.25, (best, short, rate)
+
+
+@pytest.mark.parametrize("name", [n for n in shipped_models() if n not in SUITE])
 def test_shipped_model_fits_and_performs(name):
     folder = TRAINED_DIR / name
     config = json.loads((folder / "config.json").read_text())
