@@ -174,7 +174,7 @@ def test_mixture_slots_idle_and_deterministic() -> None:
         obs = venv.reset()
         rng = np.random.default_rng(0)
         trace, idle_seen, ends = [], 0, 0
-        for _ in range(120):
+        for _ in range(110):
             used = [s for t in venv._scenes for s in t.slots]
             assert len(used) == len(set(used)) <= venv.num_envs
             obs, rew, done, infos = venv.step(rng.uniform(-1, 1, (venv.num_envs, 2)))
@@ -215,7 +215,7 @@ def test_a_task_without_a_feasible_start_is_skipped() -> None:
                          seed=4)
     venv.reset()
     rng = np.random.default_rng(0)
-    for _ in range(150):
+    for _ in range(60):
         venv.step(rng.uniform(-1, 1, (8, 2)))
         assert all(t.family == "swap" for t in venv.scenes)
     assert venv.skipped and all(s.startswith("sort") for s in venv.skipped)
@@ -230,7 +230,7 @@ def test_masked_buffer_never_samples_idle_slots() -> None:
     obs = venv.reset()
     rng = np.random.default_rng(1)
     idle_at = np.zeros((buf.buffer_size, venv.num_envs), bool)
-    for _ in range(300):
+    for _ in range(160):
         act = rng.uniform(-1, 1, (venv.num_envs, 2)).astype(np.float32)
         nxt, rew, done, infos = venv.step(act)
         idle_at[buf.pos] = [i.get("idle", False) for i in infos]

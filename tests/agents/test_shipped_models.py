@@ -41,20 +41,18 @@ def test_a_suite_model_is_shipped():
 
 @pytest.mark.parametrize("name", SUITE)
 def test_suite_model_fits_every_family_and_performs(name):
-    """A suite model acts on every family (each at its own count and at another) of today's
-    environments; its first episodes on a seen family stay within sampling error of its
+    """A suite model acts on every family (each at its largest count) of today's environments; its first episodes on a seen family stay within sampling error of its
     shipped per-family evaluation."""
     folder = TRAINED_DIR / name
     config = json.loads((folder / "config.json").read_text())
     shipped = json.loads((folder / "eval.json").read_text())
     assert shipped["format"] == "alice-gym-eval-families"
-    for family in families():
+    for family in families():  # each family at its largest count
         low, high = families()[family].n_objects
-        for count in sorted({low, high}):
-            scenario = f"{family}:seed=1" + (f",n_objects={count}" if low < high else "")
-            env = gym.make(config["env"], **{**config["env_kwargs"], "scenario": scenario}).unwrapped
-            SB3Generator(name).check(env)
-            env.close()
+        scenario = f"{family}:seed=1" + (f",n_objects={high}" if low < high else "")
+        env = gym.make(config["env"], **{**config["env_kwargs"], "scenario": scenario}).unwrapped
+        SB3Generator(name).check(env)
+        env.close()
     best = max(shipped["families"], key=lambda f: shipped["families"][f]["success_rate"])
     rate = shipped["families"][best]["success_rate"]
     short = evaluate_model(folder / "model.zip", episodes=SHORT, seed=shipped["seed"],

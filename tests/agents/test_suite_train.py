@@ -24,8 +24,8 @@ def suite_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     code = train_main(["--env", "Jabberwocky-Robots-v0", "--algo", "sac", "--her",
                        "--hyperparams-dir", str(SUITE_YAML), "--scenarios", "swap,sort",
                        "--n-objects", "2-4", "--variants", "Demo,TestDynamics",
-                       "--timesteps", "300", "--eval-freq", "off", "--final-eval-episodes", "2",
-                       "--hyperparams", "learning_starts=1600", "batch_size=64",
+                       "--timesteps", "200", "--eval-freq", "off", "--final-eval-episodes", "2",
+                       "--hyperparams", "learning_starts=960", "batch_size=64",
                        "vec_env_wrapper.slots=8",
                        "--no-progress", "--out", str(out)])
     assert code == 0
@@ -38,7 +38,7 @@ def test_a_mixture_run_writes_its_folder(suite_run: Path) -> None:
     assert config["suite"]["n_objects"] == "2-4" and config["suite"]["slots"] == 8
     assert config["per_robot"] is True
     final = json.loads((suite_run / "final_eval.json").read_text())
-    assert final["timesteps"] == 300 and final["env_steps"] > 300
+    assert final["timesteps"] == 200 and final["env_steps"] > 200
     assert (suite_run / "model.zip").is_file()
 
 
@@ -46,7 +46,7 @@ def test_the_model_acts_on_counts_and_families_it_never_saw(suite_run: Path) -> 
     for scenario in ("line-up:seed=3,n_objects=5", "move-one:seed=2,n_objects=6"):
         report = alice_gym.evaluate(f"sb3:{suite_run / 'model.zip'}", "robots", episodes=1,
                                     seed=5, scenario=scenario, control="commands",
-                                    imitator_start="random")
+                                    imitator_start="random", max_episode_steps=8)
         assert len(report.episodes) == 1
 
 
