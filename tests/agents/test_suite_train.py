@@ -43,10 +43,10 @@ def test_a_mixture_run_writes_its_folder(suite_run: Path) -> None:
 
 
 def test_the_model_acts_on_counts_and_families_it_never_saw(suite_run: Path) -> None:
-    for scenario in ("line-up:seed=3,n_objects=5", "move-one:seed=2,n_objects=6"):
+    for scenario in ("move-one:seed=2,n_objects=6", "rotate-all:seed=2,n_objects=5"):
         report = alice_gym.evaluate(f"sb3:{suite_run / 'model.zip'}", "robots", episodes=1,
                                     seed=5, scenario=scenario, control="commands",
-                                    imitator_start="random", max_episode_steps=8)
+                                    imitator_start="random", granularity="end")
         assert len(report.episodes) == 1
 
 
