@@ -257,8 +257,13 @@ class OutputFolder:
         self._release(remove_empty=exc_type is not None)
 
 
-class Interrupted(Exception):
+class Interrupted(BaseException):
     """SIGINT/SIGTERM during a long run: progress so far is kept.
+
+    A ``BaseException``, as ``KeyboardInterrupt`` is: the handlers that keep a step or a
+    candidate going when its physics fails (``except Exception``) must not swallow it.  They
+    did while it was an ``Exception``: a signal that arrived inside ``env.step`` was taken for
+    a diverged simulator and the run went on.
 
     Attributes:
         signum: the signal received.

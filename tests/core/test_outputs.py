@@ -337,3 +337,25 @@ def test_the_command_line_prints_one_line_and_exits_130(tmp_path: Path) -> None:
     _, err = proc.communicate()
     assert proc.returncode == 130
     assert err.splitlines() == ["alice-gym: interrupted: resume with: alice-gym slow --resume"]
+
+
+def test_an_interruption_inside_a_step_is_not_taken_for_a_fault(monkeypatch):
+    """A signal that lands inside ``env.step`` ends the run: the step's guard against diverged
+    physics (``except Exception``) must not swallow :class:`Interrupted`."""
+    import signal
+
+    import gymnasium as gym
+
+    import alice_gym  # noqa: F401
+    from alice_gym.core.outputs import Interrupted
+
+    env = gym.make("Jabberwocky-Robots-v0").unwrapped
+    env.reset(seed=0)
+
+    def interrupted(*_args, **_kwargs):
+        raise Interrupted(signal.SIGINT, "resume with: ...")
+
+    monkeypatch.setattr(env.embodiment, "step", interrupted)
+    with pytest.raises(Interrupted):
+        env.step(env.action_space.sample())
+    env.close()

@@ -68,7 +68,9 @@ def test_jobs_are_every_cell_with_every_mechanism_in_grid_order():
     assert [j.mechanism for j in jobs[:4]] == ["analytic", "random", "analytic", "random"]
     assert len({j.file_name() for j in jobs}) == len(jobs)
     sb3 = lb.Job("suite-v1", jobs[0].cell, "sb3")
-    assert sb3.agent == f"sb3:robots-{jobs[0].cell.control}"
+    control = jobs[0].cell.control
+    suite = f"sb3:robots-{control}-suite"  # the suite model first, where one is shipped
+    assert sb3.agent == (suite if lb.shipped_model_exists(suite) else f"sb3:robots-{control}")
 
 
 @pytest.mark.parametrize(("change", "argument", "text"), [
@@ -199,17 +201,19 @@ def test_a_resume_may_narrow_or_add_mechanisms_and_reuses_the_jobs_written(tiny_
 @pytest.mark.skipif(importlib.util.find_spec("stable_baselines3") is None,
                     reason="needs the rl extra (stable-baselines3)")
 def test_sb3_without_a_fitting_shipped_model_is_an_na_row(tmp_path):
-    # the shipped robots-commands model acts per robot for another number of robots than debug's
-    # (and so does the same model named explicitly)
+    # the single-task models act per object for another number of objects than debug's: the
+    # manipulator's bare sb3 (no suite model is shipped for it) and robots-commands named
+    # explicitly; the robots' bare sb3 is the count-free suite model, which acts
     options = lb.LeaderboardOptions(mechanisms=("sb3", "sb3:robots-commands"), episodes=1,
-                                    families=("debug",), bodies=("robots",), variants=("Demo",),
-                                    controls=("commands",))
+                                    families=("debug",), bodies=("robots", "manipulator"),
+                                    variants=("Demo",), controls=("commands",))
     rows = lb.run_leaderboard(options, tmp_path, backend="serial", progress=False)
-    assert [r["agent"] for r in rows] == ["sb3:robots-commands"] * 2
-    for row in rows:
-        assert row["status"] == "n/a" and row["score"] is None
-        assert "number of robots" in row["reason"]
-    assert "| sb3 | n/a | n/a |" in (tmp_path / "leaderboard.md").read_text()
+    by_agent = {(r["body"], r["agent"]): r for r in rows}
+    assert by_agent[("robots", "sb3:robots-commands-suite")]["status"] == "ok"
+    for key, reason in [(("robots", "sb3:robots-commands"), "number of robots"),
+                        (("manipulator", "sb3:manipulator-commands"), "number of blocks")]:
+        assert by_agent[key]["status"] == "n/a" and by_agent[key]["score"] is None
+        assert reason in by_agent[key]["reason"]
     with pytest.raises(ConfigurationError, match="no model file at") as info:
         lb.check_builds(["analytic", "sb3:no-such-model.zip"])
     assert info.value.argument == "mechanisms"
