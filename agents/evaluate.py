@@ -53,8 +53,8 @@ from alice_gym.core.scenarios import families as all_families
 from alice_gym.core.validate import check_int
 from alice_gym.suite.evaluation import evaluate_env
 
-__all__ = ["evaluate_model", "evaluate_families", "trained_families", "load_run_policy", "model_parser", "check_model_args",
-           "run_model_command", "main"]
+__all__ = ["evaluate_model", "evaluate_families", "trained_families", "load_run_policy",
+           "model_parser", "check_model_args", "run_model_command", "main"]
 
 
 #: the per-block view's options that act at evaluation (``--per-block-kwargs``)

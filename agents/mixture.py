@@ -20,7 +20,6 @@ reuses its simulator.
 
 from __future__ import annotations
 
-import math
 from collections import OrderedDict, deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -45,7 +44,7 @@ from alice_gym.core.validate import choices_text, options_from_mapping
 
 __all__ = ["Task", "TaskMixture", "MixtureVecEnv", "SuiteOptions", "TRAIN_SEEDS", "ENV_CACHE",
            "parse_count_range", "task_env_kwargs", "default_slots", "TaskSwitcher",
-           "EnvBoundPolicy", "suite_envs", "suite_policy"]
+           "EnvBoundPolicy", "suite_envs", "suite_policy", "set_view_factory"]
 
 #: demonstration seeds of training tasks lie in ``[0, TRAIN_SEEDS)``
 TRAIN_SEEDS = 1000
@@ -269,7 +268,9 @@ class MixtureVecEnv(ViewVecEnv):
         self.envs: list[Any] = []
         probe = view(self._make(mixture.draw(np.random.default_rng(seed))))
         super().__init__(slots, probe.observation_space, probe.action_space)
-        probe.close()
+        #: a view of the first drawn task, kept for its reward (a function of the goals only,
+        #: the same for every task of the body)
+        self._reward_view = probe
         obs_spaces: dict[str, Any] = dict(probe.observation_space.spaces)
         self._zero = {k: np.zeros(s.shape, s.dtype) for k, s in obs_spaces.items()}
         self._obs = self._blank()
@@ -385,16 +386,15 @@ class MixtureVecEnv(ViewVecEnv):
         return self._reward(achieved_goal, desired_goal)
 
     def _reward(self, achieved_goal: NDArray[Any], desired_goal: NDArray[Any]) -> Any:
-        if not self._scenes:
-            self._start_scenes()
-        return self._scenes[0].view.compute_reward(achieved_goal, desired_goal, None)
+        return self._reward_view.compute_reward(achieved_goal, desired_goal, None)
 
     def close(self) -> None:
-        """Close every scene's and every cached environment."""
+        """Close every scene's, every cached and the reward view's environment."""
         for scene in self._scenes:
             scene.view.env.close()
         self._scenes.clear()
         self._cache.close()
+        self._reward_view.close()
 
     def seed(self, seed: int | None = None) -> list[int | None]:  # type: ignore[override]
         """Reseed the task draws and starts (from the next reset)."""
@@ -417,20 +417,11 @@ class MixtureVecEnv(ViewVecEnv):
             raise AttributeError(f"a task mixture has no environment method {method_name!r}")
         return [self._reward(*method_args[:2])] * len(self._indices(indices))
 
-    @property
-    def idle_fraction(self) -> float:
-        """The share of slots idle now."""
-        return len(self._free_slots()) / self.num_envs
 
 
 def default_slots(mixture: TaskMixture) -> int:
     """Slots for a mixture: room for two of its largest scenes."""
     return int(2 * mixture.max_objects) if mixture.max_objects > 1 else 2
-
-
-def fraction(a: float, b: float) -> float:
-    """``a / b`` or nan."""
-    return a / b if b else math.nan
 
 
 @dataclass(frozen=True)
@@ -459,14 +450,14 @@ class SuiteOptions:
 
     def __post_init__(self) -> None:
         try:
-            self.mixture()
+            largest = self.mixture().max_objects
         except ConfigurationError as exc:
             raise ValueError(str(exc)) from None
         if not (isinstance(self.scale, (int, float)) and self.scale > 0):
             raise ValueError(f"scale must be a number > 0, got {self.scale!r}")
         if self.slots is not None and not (isinstance(self.slots, int) and
-                                           self.mixture().max_objects <= self.slots <= 256):
-            raise ValueError(f"slots must be an integer in [{self.mixture().max_objects}, 256] "
+                                           largest <= self.slots <= 256):
+            raise ValueError(f"slots must be an integer in [{largest}, 256] "
                              f"(the largest scene), got {self.slots!r}")
 
     @classmethod
@@ -547,20 +538,27 @@ class EnvBoundPolicy:
         return self._policy.predict(obs, deterministic=deterministic)
 
 
+def set_view_factory(options: SuiteOptions, robots: bool) -> Callable[[Any], Any]:
+    """``env -> set view`` of a mixture's scenes: the robots' per-robot view or the
+    manipulator's per-block command view, in set form, reset by the mixture itself."""
+
+    def view(env: Any) -> Any:
+        made = (SetRobotVecEnv(env, options.scale) if robots
+                else SetBlockCommandVecEnv(env, options.scale, options.dead_zone))
+        made.autoreset = False
+        return made
+
+    return view
+
+
 def suite_envs(run: dict[str, Any]) -> tuple[MixtureVecEnv, TaskSwitcher]:
     """The training mixture and the evaluation switcher of a suite run (``config.json``'s
     ``suite``, with the body's per-robot or per-block command options)."""
     options = SuiteOptions.from_mapping(run["suite"])
     mixture = options.mixture()
-
-    def view(env: Any) -> Any:
-        made = (SetRobotVecEnv(env, options.scale) if run["per_robot"]
-                else SetBlockCommandVecEnv(env, options.scale, options.dead_zone))
-        made.autoreset = False
-        return made
-
-    train = MixtureVecEnv(run["env"], run["env_kwargs"], mixture, view, options.slot_count(),
-                          seed=int(run["seed"]))
+    train = MixtureVecEnv(run["env"], run["env_kwargs"], mixture,
+                          set_view_factory(options, bool(run["per_robot"])),
+                          options.slot_count(), seed=int(run["seed"]))
     return train, TaskSwitcher(run["env"], run["env_kwargs"], mixture)
 
 

@@ -130,6 +130,17 @@ def config_number(config: dict[str, Any], key: str, default: float, path: Path) 
     return float(value)
 
 
+def config_dead_zone(config: dict[str, Any], default: float, path: Path) -> float:
+    """``config["dead_zone"]`` (default ``default``) as a number in [0, 1] (0 allowed, as in
+    training), else a ConfigurationError naming the ``config.json`` beside ``path``."""
+    dead_zone = config.get("dead_zone", default)
+    if (isinstance(dead_zone, bool) or not isinstance(dead_zone, (int, float))
+            or not 0.0 <= dead_zone <= 1.0):
+        raise ConfigurationError(f"dead_zone must be a number in [0, 1], got {dead_zone!r}",
+                                 path=path.parent / "config.json")
+    return float(dead_zone)
+
+
 def _algo_from_config(path: Path) -> str | None:
     algo = _config(path).get("algo")
     return str(algo).lower() if algo else None
@@ -299,11 +310,7 @@ def model_policy(model: Any, path: Path, env: Any, config: dict[str, Any]) -> An
                                      f"{kwargs!r:.60}", path=path.parent / "config.json")
         _require_view(model, path, command_block_spaces(n)[0], "blocks", n)
         scale = config_number(kwargs, "scale", DEFAULT_SCALE, path)
-        dead_zone = kwargs.get("dead_zone", DEFAULT_DEAD_ZONE)  # 0 allowed, as in training
-        if (isinstance(dead_zone, bool) or not isinstance(dead_zone, (int, float))
-                or not 0.0 <= dead_zone <= 1.0):
-            raise ConfigurationError(f"dead_zone must be a number in [0, 1], got {dead_zone!r}",
-                                     path=path.parent / "config.json")
+        dead_zone = config_dead_zone(kwargs, DEFAULT_DEAD_ZONE, path)
         return _require_actions(PerBlockCommandPolicy(model, env, scale, dead_zone), path, env)
     model_obs, env_obs = model.observation_space, env.observation_space
     for key, space in model_obs.spaces.items():
@@ -335,12 +342,7 @@ def _suite_policy(model: Any, path: Path, env: Any, config: dict[str, Any], plat
         _require_platform(SetRobotPolicy, "suite", platform, path)
         return SetRobotPolicy(model, n, scale)
     _require_platform(SetBlockCommandPolicy, "suite", platform, path)
-    dead_zone = suite.get("dead_zone", 0.5)  # 0 allowed, as in training
-    if (isinstance(dead_zone, bool) or not isinstance(dead_zone, (int, float))
-            or not 0.0 <= dead_zone <= 1.0):
-        raise ConfigurationError(f"dead_zone must be a number in [0, 1], got {dead_zone!r}",
-                                 path=path.parent / "config.json")
-    return SetBlockCommandPolicy(model, env, scale, dead_zone)
+    return SetBlockCommandPolicy(model, env, scale, config_dead_zone(suite, 0.5, path))
 
 
 class SB3Generator:

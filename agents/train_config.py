@@ -501,9 +501,13 @@ def _read_views(hp: dict[str, Any], overrides: dict[str, Any], env_id: str) -> d
     suite = options.get(SUITE_VIEW)
     if suite is not None:
         robot, commands = suite_views(suite, env_id)
-    return {"suite": suite,"feasible_starts": feasible, "per_robot": robot is not None,
-            "per_robot_scale": (robot or {}).get("scale", 1.0),
-            "per_block": block is not None, "per_block_kwargs": block, "scripted_episodes": scripted,
+    return {"suite": suite, "feasible_starts": feasible, **_body_views(robot, commands),
+            "per_block": block is not None, "per_block_kwargs": block, "scripted_episodes": scripted}
+
+
+def _body_views(robot: dict[str, Any] | None, commands: dict[str, Any] | None) -> dict[str, Any]:
+    """The ``config.json`` entries of the per-robot and per-block command views' options."""
+    return {"per_robot": robot is not None, "per_robot_scale": (robot or {}).get("scale", 1.0),
             "per_block_commands": commands is not None, "per_block_commands_kwargs": commands}
 
 
@@ -544,10 +548,7 @@ def apply_suite_options(views: dict[str, Any], args: Any, env_id: str) -> dict[s
                                       "the entry", argument="--scenarios")
     base.update(given)
     suite = _view_options(SUITE_VIEW, base)
-    robot, commands = suite_views(suite, env_id)
-    return {**views, "suite": suite, "per_robot": robot is not None,
-            "per_robot_scale": (robot or {}).get("scale", 1.0),
-            "per_block_commands": commands is not None, "per_block_commands_kwargs": commands}
+    return {**views, "suite": suite, **_body_views(*suite_views(suite, env_id))}
 
 
 def _read_her(hp: dict[str, Any], overrides: dict[str, Any], her: bool) -> dict[str, Any] | None:

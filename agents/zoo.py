@@ -28,14 +28,13 @@ one block); ``rl_zoo3.enjoy`` replays it through the same view.
 
 from __future__ import annotations
 
-import dataclasses
 from typing import Any
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
-from agents.mixture import MixtureVecEnv
+from agents.mixture import MixtureVecEnv, SuiteOptions, set_view_factory
 from agents.per_block import PerBlockOptions, PerBlockVecEnv, prefill_with_scripted
 from agents.per_block_commands import (
     DEFAULT_DEAD_ZONE,
@@ -189,17 +188,11 @@ class SuiteView(MixtureVecEnv):
     """
 
     def __init__(self, venv: VecEnv, **options: Any) -> None:
-        from agents.mixture import SuiteOptions, suite_envs
-
-        env = _only_env(venv, "suite")
-        spec = env.unwrapped.spec
-        suite = dataclasses.asdict(SuiteOptions.from_mapping(options))
-        robots = spec.id == "Jabberwocky-Robots-v0"
-        run = {"suite": suite, "env": spec.id, "per_robot": robots,
-               "env_kwargs": {k: v for k, v in (spec.kwargs or {}).items()
-                              if k not in ("scenario", "variant", "imitator_start")},
-               "seed": 0}
-        train, evaluation = suite_envs(run)
-        evaluation.close()
-        self.__dict__.update(train.__dict__)
+        suite = SuiteOptions.from_mapping(options)
+        spec = _only_env(venv, "suite").unwrapped.spec
+        env_kwargs = {k: v for k, v in (spec.kwargs or {}).items()
+                      if k not in ("scenario", "variant", "imitator_start")}
         venv.close()
+        super().__init__(spec.id, env_kwargs, suite.mixture(),
+                         set_view_factory(suite, spec.id == "Jabberwocky-Robots-v0"),
+                         suite.slot_count())

@@ -286,3 +286,19 @@ def test_set_policies_act_on_any_count(n: int) -> None:
     assert split["desired_goal"].shape == (n, 7)
     robots.close()
     arm.close()
+
+
+def test_the_zoo_suite_view_builds_the_mixture_from_the_zoo_env() -> None:
+    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from agents.zoo import SuiteView
+
+    zoo = DummyVecEnv([lambda: Monitor(gym.make("Jabberwocky-Robots-v0", control="commands"))])
+    view = SuiteView(zoo, scenarios="swap,sort", n_objects="2-4", slots=8)
+    obs = view.reset()
+    assert view.num_envs == 8 and obs["others"].shape == (8, MAX_OBJECTS - 1, 4)
+    assert {t.family for t in view.scenes} <= {"swap", "sort"}
+    reward = view.env_method("compute_reward", obs["achieved_goal"], obs["desired_goal"], None)[0]
+    assert reward.shape == (8,) and np.all(reward <= 0)
+    view.close()
