@@ -23,6 +23,7 @@ theta)`` so that :meth:`compute_reward` is a function of the two alone and SB3's
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -238,12 +239,18 @@ class TaskEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]]):
         sequence.
         """
         chain = np.empty((self._n_subgoals, self.n_objects, 3))
+        for k, targets in enumerate(self._chained_targets(start)):
+            chain[k] = targets
+        return chain
+
+    def _chained_targets(self, start: NDArray[np.float64]) -> Iterator[NDArray[np.float64]]:
+        """Each sub-goal's targets of :meth:`_target_chain` in turn, computed as they are
+        asked for (so that a caller can stop at the first it rejects)."""
         previous = np.asarray(start, dtype=np.float64)
         for k in range(self._n_subgoals):
             before, after = self._model_pair(k)
             previous = ideal_targets(self.metric_spec, before, after, previous)
-            chain[k] = previous
-        return chain
+            yield previous
 
     def _achieved(self, pos_err: list[float], ang_err: list[float]) -> bool:
         return bool(max(pos_err) <= self.position_tolerance
@@ -480,13 +487,8 @@ class TaskEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]]):
         The targets are those of :meth:`_target_chain`, computed one sub-goal at a
         time so that the first off-table or overlapping one ends the test.
         """
-        previous = np.asarray(start, dtype=np.float64)
-        for k in range(self._n_subgoals):
-            before, after = self._model_pair(k)
-            previous = ideal_targets(self.metric_spec, before, after, previous)
-            if not configuration_ok(previous, self.footprints, self.workspace):
-                return False
-        return True
+        return all(configuration_ok(targets, self.footprints, self.workspace)
+                   for targets in self._chained_targets(start))
 
     def safe_poses(self) -> NDArray[np.float64]:
         """``(N, 3)`` current object poses, or the sub-goal's start poses where they are not finite.
